@@ -1,0 +1,120 @@
+"""One frame end to end: render radiance, cast ground truth, expose the sensor, write the files.
+
+Output folder (every file written to a temporary name, then renamed):
+
+``frame.png``       sensor counts, 8- or 16-bit grayscale
+``radiance.exr``    float32 channels ``laser`` and ``ambient``, W/(mm² sr)
+``truth.csv``       ``col,row,height_mm,state,saturated``, one line per crossing
+``calibration.json`` image <-> laser-plane homography
+``meta.json``       scene, hash, variant, versions, spp, seed, timings
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench import imageio, sensor
+from bench.calibration import Calibration
+from bench.truthtable import TruthTable
+
+
+@dataclasses.dataclass
+class Frame:
+    """A rendered frame with its ground truth.
+
+    Attributes
+    ----------
+    frame : (H, W) uint8 or uint16 counts
+    laser, ambient : (H, W) float32 radiance, W/(mm² sr)
+    truth : TruthTable
+    calibration : Calibration
+    settings : bench.sensor.SensorSettings
+    meta : dict
+    """
+
+    frame: np.ndarray
+    laser: np.ndarray
+    ambient: np.ndarray
+    truth: TruthTable
+    calibration: Calibration
+    settings: sensor.SensorSettings
+    meta: dict
+
+
+def versions() -> dict:
+    """Versions of the packages that shape a result."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("laserbench", "mitsuba", "drjit", "numpy", "trimesh"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def render_frame(source, *, spp=None, seed=None, variant=None, progress=None) -> Frame:
+    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`."""
+    from bench import render, scene, truth
+
+    t0 = time.perf_counter()
+    loaded = scene.load(source, variant=variant, spp=spp, seed=seed)
+    t_load = time.perf_counter() - t0
+    if progress:
+        progress("rendering")
+    laser, ambient, t_render = render.render_radiance(loaded)
+    if progress:
+        progress("ground truth")
+    t1 = time.perf_counter()
+    table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+    t_truth = time.perf_counter() - t1
+    settings = render.sensor_settings(loaded)
+    expected = sensor.expected_counts(laser, ambient, settings)
+    table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
+    counts = sensor.expose(laser, ambient, settings, seed=loaded.seed)
+    calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    import mitsuba as mi
+
+    meta = {
+        "scene": source.name,
+        "scene_file": str(source.path),
+        "scene_hash": scene.scene_hash(source, {"spp": loaded.spp, "seed": loaded.seed}),
+        "kind": source.kind,
+        "variant": mi.variant(),
+        "spp": loaded.spp,
+        "seed": loaded.seed,
+        "params": loaded.params,
+        "width": int(counts.shape[1]),
+        "height": int(counts.shape[0]),
+        "bits": settings.bits,
+        "full_scale": sensor.full_scale(settings),
+        "sensor": dataclasses.asdict(settings),
+        "camera": {
+            "focal_length_mm": loaded.camera.focal_length,
+            "f_number": loaded.camera.f_number,
+            "focus_distance_mm": loaded.camera.focus_distance,
+            "tilt_deg": loaded.camera.tilt_deg,
+            "pixel_pitch_um": loaded.camera.pixel_pitch_um,
+        },
+        "versions": versions(),
+        "timings_s": {"load": t_load, "render": t_render, "truth": t_truth},
+    }
+    return Frame(counts, laser, ambient, table, calibration, settings, meta)
+
+
+def write_frame(frame: Frame, out_dir: str | Path) -> Path:
+    """Write a frame's files into ``out_dir`` (created if needed); returns the folder."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    imageio.write_exr(out / "radiance.exr", {"laser": frame.laser, "ambient": frame.ambient})
+    frame.truth.write(out / "truth.csv")
+    imageio.write_json(out / "calibration.json", frame.calibration.to_json())
+    imageio.write_png(out / "frame.png", frame.frame)
+    imageio.write_json(out / "meta.json", frame.meta)
+    return out

@@ -1,0 +1,271 @@
+"""Reading and writing bench files (PNG, EXR, CSV, JSON, text), every write atomic.
+
+Each writer renders into a temporary file in the target's directory and ``os.replace``s it onto
+the target, so a crash or a bad argument never leaves a half-written file: the target is either
+the old file or the complete new one. Temporary names start with ``.`` and end with ``.tmp``.
+
+This module never imports Mitsuba.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "read_exr",
+    "read_png",
+    "write_csv_rows",
+    "write_exr",
+    "write_json",
+    "write_png",
+    "write_text",
+]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
+    """Run ``write(tmp_path)`` on a temp file beside ``path``, then rename it onto ``path``."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        # mkstemp creates 0600; give the file the permissions a plain open() would have.
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return target
+
+
+def _write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+    return _atomic_write(path, write)
+
+
+# --------------------------------------------------------------------------------------------- PNG
+
+
+def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """Write a grayscale frame as PNG (true 16-bit for uint16).
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Target file; its directory must exist.
+    array : (H, W) uint8 or uint16
+        Pixel values in counts.
+
+    Returns
+    -------
+    Path
+        The written path.
+    """
+    from PIL import Image  # local: keeps `import bench.imageio` cheap
+
+    arr = np.asarray(array)
+    if arr.ndim != 2 or arr.size == 0:
+        raise ValueError(f"write_png: array must be a non-empty 2-D (H, W) image, got shape {arr.shape}")
+    if arr.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"write_png: array dtype must be uint8 or uint16, got {arr.dtype}")
+    image = Image.fromarray(np.ascontiguousarray(arr))  # mode "L" or "I;16"
+    return _atomic_write(path, lambda tmp: image.save(tmp, format="PNG"))
+
+
+def read_png(path: str | os.PathLike) -> np.ndarray:
+    """Read a grayscale PNG.
+
+    Returns
+    -------
+    (H, W) uint8 or uint16
+        uint8 for 8-bit files, uint16 for 16-bit files.
+    """
+    from PIL import Image
+
+    with Image.open(path) as image:
+        mode = image.mode
+        if mode in ("L", "1"):
+            return np.asarray(image.convert("L"), dtype=np.uint8).copy()
+        if mode.startswith("I;16") or mode == "I":
+            arr = np.asarray(image)
+            if arr.dtype != np.uint16:
+                if arr.min() < 0 or arr.max() > 65535:
+                    raise ValueError(f"read_png: {path} holds values outside 0..65535")
+                arr = arr.astype(np.uint16)
+            return arr.copy()
+    raise ValueError(f"read_png: {path} is mode {mode!r}, expected 8- or 16-bit grayscale")
+
+
+# --------------------------------------------------------------------------------------------- EXR
+
+
+def write_exr(path: str | os.PathLike, channels: Mapping[str, np.ndarray]) -> Path:
+    """Write named float channels to a lossless (ZIP) scanline OpenEXR file.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Target file; its directory must exist.
+    channels : dict of str -> (H, W) float32 (or float16)
+        All channels share one shape. float32 is stored bit-exactly (NaN included).
+    """
+    import OpenEXR
+
+    if not isinstance(channels, Mapping) or not channels:
+        raise ValueError("write_exr: channels must be a non-empty dict of name -> (H, W) array")
+    shape = None
+    prepared: dict[str, np.ndarray] = {}
+    for name, value in channels.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"write_exr: channel names must be non-empty strings, got {name!r}")
+        arr = np.asarray(value)
+        if arr.ndim != 2 or arr.size == 0:
+            raise ValueError(f"write_exr: channel {name!r} must be a non-empty 2-D array, got {arr.shape}")
+        if arr.dtype not in (np.float32, np.float16):
+            raise ValueError(
+                f"write_exr: channel {name!r} has dtype {arr.dtype}, expected float32 (cast with .astype)"
+            )
+        if shape is None:
+            shape = arr.shape
+        elif arr.shape != shape:
+            raise ValueError(f"write_exr: channel {name!r} has shape {arr.shape}, expected {shape}")
+        prepared[name] = np.ascontiguousarray(arr)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    return _atomic_write(path, lambda tmp: OpenEXR.File(header, prepared).write(tmp))
+
+
+def read_exr(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read every channel of an OpenEXR file.
+
+    Returns
+    -------
+    dict of str -> (H, W) ndarray
+        One array per channel, in the file's dtype (float32 for files from :func:`write_exr`).
+        Channels named R/G/B are kept separate (never merged into an RGB array).
+    """
+    import OpenEXR
+
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"read_exr: no such file {str(path)!r}")
+    exr = OpenEXR.File(str(path), separate_channels=True)
+    return {name: np.asarray(ch.pixels).copy() for name, ch in exr.channels().items()}
+
+
+# ------------------------------------------------------------------------------------ CSV/JSON/text
+
+
+def _csv_cell(value: Any) -> str:
+    """Format one CSV cell: None/NaN -> empty, floats round-trip exactly, bools as 1/0."""
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return "1" if value else "0"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        if math.isnan(v):
+            return ""
+        return repr(v)  # shortest repr that round-trips ("inf" / "-inf" for infinities)
+    return str(value)
+
+
+def write_csv_rows(
+    path: str | os.PathLike,
+    fieldnames: Sequence[str],
+    rows: Iterable[Mapping[str, Any] | Sequence[Any]],
+) -> Path:
+    """Write a CSV file with a header line.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        Target file.
+    fieldnames : sequence of str
+        Header, in column order.
+    rows : iterable of dict or sequence
+        A dict row must have exactly the header's keys; a sequence row one value per column.
+        Cells: None and NaN are written empty, floats with the shortest exact repr, bools as 1/0.
+    """
+    fieldnames = list(fieldnames)
+    if not fieldnames:
+        raise ValueError("write_csv_rows: fieldnames is empty")
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(fieldnames)
+    for i, row in enumerate(rows):
+        if isinstance(row, Mapping):
+            if set(row) != set(fieldnames):
+                missing, extra = set(fieldnames) - set(row), set(row) - set(fieldnames)
+                raise ValueError(
+                    f"write_csv_rows: row {i} keys differ from fieldnames "
+                    f"(missing {sorted(missing)}, extra {sorted(extra)})"
+                )
+            values = [row[k] for k in fieldnames]
+        else:
+            values = list(row)
+            if len(values) != len(fieldnames):
+                raise ValueError(
+                    f"write_csv_rows: row {i} has {len(values)} cells, expected {len(fieldnames)}"
+                )
+        writer.writerow([_csv_cell(v) for v in values])
+    return _write_bytes_atomic(path, buf.getvalue().encode("utf-8"))
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain-JSON view of ``obj``: numpy to Python, non-finite floats to null, paths to str."""
+    if obj is None or isinstance(obj, str | bool):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
+
+
+def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
+    """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
+    text = json.dumps(_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+    return _write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write a UTF-8 text file."""
+    if not isinstance(text, str):
+        raise ValueError(f"write_text: text must be str, got {type(text).__name__}")
+    return _write_bytes_atomic(path, text.encode("utf-8"))

@@ -1,0 +1,91 @@
+"""``laser_split``: radiance split into laser-only and ambient-only parts in one pass.
+
+The sensor model needs the two separately: speckle multiplies only the coherent laser light.
+Laser light is gathered by next-event estimation toward every ``laser_sheet`` emitter (a delta
+light, so it can never be hit by a sampled ray); ambient light is gathered by BSDF sampling toward
+every other emitter (environment and area lights), which is the low-variance choice for the broad
+ambient lights of a factory hall. With ``max_depth`` 1 this is direct lighting only; larger values
+follow BSDF-sampled paths so interreflections (ghost lines in a glossy groove) appear.
+
+==============  =====================================================================
+Parameter       Meaning
+==============  =====================================================================
+max_depth       number of surface interactions with laser next-event estimation (default 1)
+ambient         gather ambient light (default true; false skips the ambient pass)
+==============  =====================================================================
+
+AOVs: ``laser``, ``ambient`` (radiance, W/(mm²·sr)). The primary output is their sum.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+
+class LaserSplitIntegrator(mi.SamplingIntegrator):
+    """Direct (or multi-bounce) integrator with separate laser and ambient AOVs."""
+
+    def __init__(self, props: mi.Properties):
+        mi.SamplingIntegrator.__init__(self, props)
+        self.max_depth = int(props.get("max_depth", 1))
+        if self.max_depth < 1:
+            raise ValueError(f"laser_split: parameter 'max_depth' must be >= 1, got {self.max_depth}")
+        self.gather_ambient = bool(props.get("ambient", True))
+
+    def aov_names(self):
+        return ["laser", "ambient"]
+
+    @staticmethod
+    def _is_laser(emitter) -> bool:
+        from bench.plugins.laser_sheet import LaserSheet
+
+        return isinstance(emitter, LaserSheet)
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        lasers = [e for e in scene.emitters() if self._is_laser(e)]
+        has_ambient = self.gather_ambient and any(not self._is_laser(e) for e in scene.emitters())
+        ctx = mi.BSDFContext()
+        laser = mi.Spectrum(0.0)
+        ambient = mi.Spectrum(0.0)
+        throughput = mi.Spectrum(1.0)
+        ray = mi.Ray3f(ray)
+        active = mi.Bool(active)
+        si = scene.ray_intersect(ray, active)
+        if has_ambient:
+            # Emitters seen directly by the camera (area lights, the environment).
+            ambient += dr.select(si.is_valid(), si.emitter(scene).eval(si, active), 0.0)
+            env = scene.environment()
+            if env is not None:
+                ambient += dr.select(active & ~si.is_valid(), env.eval(si, active), 0.0)
+        active &= si.is_valid()
+        for depth in range(self.max_depth):
+            bsdf = si.bsdf(ray)
+            for emitter in lasers:
+                ds, irradiance = emitter.sample_direction(si, sampler.next_2d(active), active)
+                lit = active & (irradiance[0] > 0)
+                wo = si.to_local(ds.d)
+                value = bsdf.eval(ctx, si, wo, lit)
+                visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
+                laser += dr.select(visible, throughput * value * irradiance, 0.0)
+            if not has_ambient and depth + 1 == self.max_depth:
+                break
+            bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+            active &= bs.pdf > 0
+            ray = si.spawn_ray(si.to_world(bs.wo))
+            si_next = scene.ray_intersect(ray, active)
+            throughput *= weight
+            if has_ambient:
+                hit_emitter = si_next.emitter(scene)
+                ambient += dr.select(active & si_next.is_valid(), throughput * hit_emitter.eval(si_next, active), 0.0)
+                env = scene.environment()
+                if env is not None:
+                    ambient += dr.select(active & ~si_next.is_valid(), throughput * env.eval(si_next, active), 0.0)
+            active &= si_next.is_valid()
+            si = si_next
+        total = laser + ambient
+        return total, mi.Bool(True), [laser[0], ambient[0]]
+
+
+def register() -> None:
+    mi.register_integrator("laser_split", lambda props: LaserSplitIntegrator(props))

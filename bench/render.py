@@ -1,0 +1,93 @@
+"""Rendering radiance with Mitsuba: laser and ambient components of one frame.
+
+The ``laser_split`` integrator writes two AOVs after the film's own channel(s); this module
+returns them as float32 (H, W) maps in W/(mm²·sr). Dr.Jit launches kernels asynchronously, so
+timings synchronise first.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from bench.calibration import Calibration
+from bench.sensor import SensorSettings
+
+
+def render_radiance(loaded, *, spp: int | None = None, seed: int | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Render one frame of a loaded scene.
+
+    Returns
+    -------
+    laser, ambient : (H, W) float32, W/(mm² sr)
+    seconds : float
+        Wall time of the render (kernel compile included on a cold cache).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    spp = loaded.spp if spp is None else int(spp)
+    seed = loaded.seed if seed is None else int(seed)
+    if spp <= 0:
+        raise ValueError(f"spp must be > 0, got {spp}")
+    start = time.perf_counter()
+    image = mi.render(loaded.scene, spp=spp, seed=seed)
+    dr.sync_thread()
+    array = np.array(image, dtype=np.float32)
+    seconds = time.perf_counter() - start
+    # AOVs come last: (..., laser, ambient).
+    return array[..., -2].copy(), array[..., -1].copy(), seconds
+
+
+def sensor_settings(loaded) -> SensorSettings:
+    """The scene's sensor electronics as :class:`bench.sensor.SensorSettings`."""
+    e = loaded.electronics
+    cam = loaded.camera
+    f_number = cam.f_number if cam.f_number > 0 else e["radiometric_f_number"]
+    return SensorSettings(
+        exposure_time_us=e["exposure_time_us"],
+        quantum_efficiency=e["quantum_efficiency"],
+        pixel_pitch_um=cam.pixel_pitch_um,
+        f_number=f_number,
+        wavelength_nm=loaded.lasers[0]["wavelength_nm"],
+        full_well_e=e["full_well_e"],
+        read_noise_e=e["read_noise_e"],
+        gain_counts_per_e=e["gain_counts_per_e"] or None,
+        black_level_counts=e["black_level_counts"],
+        bits=int(e["bits"]),
+        speckle_contrast=e["speckle_contrast"],
+        magnification=cam.magnification,
+        seed=loaded.seed,
+    )
+
+
+def laser_plane_calibration(camera, laser_geometry: dict) -> Calibration:
+    """Image <-> laser-plane homography from the camera model (exact for chief rays).
+
+    The plane coordinates are world x and height z above the belt (mm). Fitted on a grid of
+    plane points projected through the float64 camera model.
+    """
+    m = np.asarray(laser_geometry["to_world"], dtype=np.float64)
+    origin, normal = m[:3, 3], m[:3, 1] / np.linalg.norm(m[:3, 1])
+    if abs(normal[1]) < 1e-9:
+        raise ValueError("the laser sheet contains the scan direction: heights cannot be triangulated")
+    xs, zs = np.meshgrid(np.linspace(-150, 150, 7), np.linspace(-20, 150, 7))
+    ys = (normal @ origin - normal[0] * xs - normal[2] * zs) / normal[1]
+    pts = np.stack([xs, ys, zs], -1).reshape(-1, 3)
+    cols, rows = camera.project(pts)
+    ok = np.isfinite(cols) & np.isfinite(rows)
+    return Calibration.fit(cols[ok], rows[ok], xs.ravel()[ok], zs.ravel()[ok])
+
+
+def height_sensitivity(calibration: Calibration, col: float, row: float) -> float:
+    """d(row)/d(height) in px/mm at an image point (negative: higher is up in the image)."""
+    x, h = calibration.to_plane(col, row)
+    _, r1 = calibration.to_image(x, h + 0.5)
+    _, r0 = calibration.to_image(x, h - 0.5)
+    return float(r1 - r0)
+
+
+def _is_finite(value) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value)

@@ -1,0 +1,195 @@
+"""Ground truth by ray casting: where the laser line truly crosses each image column.
+
+The true line is the chief-ray image of the curve where the laser sheet's centre plane meets the
+surfaces. Per column the camera's chief rays are cast down every row; the line crosses the column
+where the first surface hit changes side of the laser plane. Each such bracket is refined by
+false position (Illinois variant) on the row, re-intersecting the chief ray in float64 with the
+plane of the hit facet, so the row is exact to far below 1e-3 px (float32 hit positions are
+only used to pick the facet). Brackets across a depth discontinuity (an occlusion edge) do not
+converge to the plane and are dropped.
+
+Each crossing is then ``valid`` if the laser reaches it (inside the fan, shadow ray unblocked),
+``laser_shadow`` otherwise. Laser-lit points hidden from the camera are found from the laser's
+side (fan rays, then a visibility ray to the lens centre) and reported as ``camera_occluded`` in
+columns with no valid crossing. Columns with neither are ``no_target``.
+
+Heights are world z of the crossing point (the belt top is z = 0 in every bench scene), mm.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bench.truthtable import TruthTable
+
+#: A refined crossing must lie this close to the laser plane (mm) or it is an occlusion edge.
+PLANE_TOLERANCE_MM = 1e-4
+#: False-position iterations; the bracket is already one row wide.
+REFINE_ITERATIONS = 8
+#: Fan rays per image column used to find camera-occluded lit points.
+FAN_RAYS_PER_COLUMN = 4
+
+
+def _rays(origins: np.ndarray, directions: np.ndarray):
+    import mitsuba as mi
+
+    o = np.broadcast_to(origins, directions.shape).astype(np.float32)
+    d = directions.astype(np.float32)
+    return mi.Ray3f(mi.Point3f(*(mi.Float(o[:, i].copy()) for i in range(3))),
+                    mi.Vector3f(*(mi.Float(d[:, i].copy()) for i in range(3))))
+
+
+def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
+    """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
+    si = scene.ray_intersect(_rays(origins, directions))
+    valid = np.array(si.is_valid(), dtype=bool)
+    return valid, np.array(si.p, dtype=np.float64).T, np.array(si.n, dtype=np.float64).T
+
+
+def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """True where the segment origin -> target is blocked (ends shortened by a relative epsilon)."""
+    import mitsuba as mi
+
+    delta = targets - origins
+    dist = np.linalg.norm(delta, axis=1)
+    d = delta / dist[:, None]
+    eps = 1e-4 * np.maximum(dist, 1.0)
+    ray = _rays(origins + d * eps[:, None], d)
+    ray.maxt = mi.Float((dist - 2 * eps).astype(np.float32))
+    return np.array(scene.ray_test(ray), dtype=bool)
+
+
+class LaserPlane:
+    """The centre plane of a ``laser_sheet`` and its fan (float64, world mm)."""
+
+    def __init__(self, geometry: dict):
+        m = np.asarray(geometry["to_world"], dtype=np.float64)
+        self.origin = m[:3, 3]
+        self.fan_axis, self.normal, self.axis = (m[:3, i] / np.linalg.norm(m[:3, i]) for i in range(3))
+        self.half_fan = math.radians(geometry["fan_angle_deg"]) / 2
+
+    def signed_distance(self, p: np.ndarray) -> np.ndarray:
+        return (p - self.origin) @ self.normal
+
+    def inside_fan(self, p: np.ndarray) -> np.ndarray:
+        q = p - self.origin
+        z, x = q @ self.axis, q @ self.fan_axis
+        return (z > 0) & (np.abs(x) <= z * math.tan(self.half_fan) + 1e-9)
+
+    def fan_directions(self, count: int) -> np.ndarray:
+        angles = np.linspace(-self.half_fan, self.half_fan, count)
+        return np.cos(angles)[:, None] * self.axis + np.sin(angles)[:, None] * self.fan_axis
+
+
+def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0) -> TruthTable:
+    """Ray-cast ground truth of one frame.
+
+    Parameters
+    ----------
+    scene : mitsuba.Scene
+    camera : bench.camera_model.CameraModel
+    laser_geometry : dict from ``LaserSheet.geometry()``.
+    row_step : float
+        Coarse sampling step down each column (px); brackets are refined afterwards.
+
+    Returns
+    -------
+    TruthTable with one entry per crossing, saturated all False (see :func:`mark_saturated`).
+    """
+    plane = LaserPlane(laser_geometry)
+    W, H = camera.width, camera.height
+    rows = np.arange(-0.5, H - 0.5 + 1e-9, row_step)
+    cc, rr = np.meshgrid(np.arange(W, dtype=np.float64), rows)  # (R, W)
+    origin, dirs = camera.chief_rays(cc.ravel(), rr.ravel())
+    valid, p, n = _intersect(scene, origin, dirs)
+    s = np.where(valid, plane.signed_distance(p), np.nan).reshape(rr.shape)
+    # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
+    sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)
+    bi, bc = np.nonzero(sign_change)
+    r0, r1 = rows[bi], rows[bi + 1]
+    s0, s1 = s[bi, bc], s[bi + 1, bc]
+    cols = bc.astype(np.float64)
+    found_row, found_p, found_s = _refine(scene, camera, plane, cols, r0, r1, s0, s1)
+    keep = np.abs(found_s) < PLANE_TOLERANCE_MM
+    cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
+    lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
+    states = np.where(lit, "valid", "laser_shadow")
+    entries = [(int(c), float(r), float(pt[2]), str(st)) for c, r, pt, st in zip(cols_k, rows_k, p_k, states, strict=True)]
+
+    seen_valid = set(int(c) for c in cols_k[lit])
+    entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
+    have = {e[0] for e in entries}
+    entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
+    entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
+    cols_a, rows_a, h_a, st_a = zip(*entries, strict=True)
+    return TruthTable(
+        cols=np.asarray(cols_a, dtype=np.int64),
+        rows=np.asarray(rows_a, dtype=np.float64),
+        height_mm=np.asarray(h_a, dtype=np.float64),
+        state=np.asarray(st_a, dtype=object),
+        saturated=np.zeros(len(entries), dtype=bool),
+    )
+
+
+def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):
+    """Illinois false position on the row for every bracket; returns (row, point, distance)."""
+    origin = camera.to_world[:3, 3]
+    row = (r0 + r1) / 2
+    point = np.zeros((len(cols), 3))
+    dist = np.full(len(cols), np.inf)
+    last_side = np.zeros(len(cols))
+    for _ in range(REFINE_ITERATIONS):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            row = np.where(s1 != s0, r1 - s1 * (r1 - r0) / (s1 - s0), (r0 + r1) / 2)
+        row = np.clip(row, np.minimum(r0, r1), np.maximum(r0, r1))
+        _, d = camera.chief_rays(cols, row)
+        valid, p, n = _intersect(scene, origin, d)
+        # Re-intersect in float64 with the plane of the hit facet.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.einsum("ij,ij->i", p - origin, n) / np.einsum("ij,ij->i", d, n)
+        exact = origin + t[:, None] * d
+        point = np.where(valid[:, None], exact, np.nan)
+        dist = np.where(valid, plane.signed_distance(point), np.nan)
+        left = np.sign(dist) == np.sign(s0)
+        # Illinois: halve the retained end's value when the same side is kept twice in a row.
+        s1 = np.where(left, np.where(last_side == 1, s1 / 2, s1), dist)
+        r1 = np.where(left, r1, row)
+        s0 = np.where(left, dist, np.where(last_side == -1, s0 / 2, s0))
+        r0 = np.where(left, row, r0)
+        last_side = np.where(left, 1, -1)
+    return row, point, dist
+
+
+def _camera_occluded(scene, camera, plane: LaserPlane, W: int, H: int, seen_valid: set) -> list:
+    """Lit points hidden from the camera, in columns without a valid crossing."""
+    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
+    valid, p, _ = _intersect(scene, plane.origin, dirs)
+    p = p[valid]
+    if not len(p):
+        return []
+    cols, rows = camera.project(p)
+    inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
+    p, cols, rows = p[inside], cols[inside], rows[inside]
+    hidden = _occluded(scene, p, np.broadcast_to(camera.to_world[:3, 3], p.shape))
+    out = {}
+    for c, r, pt in zip(np.rint(cols[hidden]).astype(int), rows[hidden], p[hidden], strict=True):
+        if c not in seen_valid and c not in out:
+            out[c] = (int(c), float(r), float(pt[2]), "camera_occluded")
+    return list(out.values())
+
+
+def mark_saturated(truth: TruthTable, expected_counts: np.ndarray, full_scale: float, radius_px: int = 3) -> TruthTable:
+    """Flag valid crossings whose noise-free frame reaches full scale within ``radius_px`` rows.
+
+    A noise-free value within half a count of full scale is read out as full scale by the ADC.
+    """
+    sat = np.zeros(len(truth.cols), dtype=bool)
+    H = expected_counts.shape[0]
+    for i, (c, r, st) in enumerate(zip(truth.cols, truth.rows, truth.state, strict=True)):
+        if st != "valid" or not np.isfinite(r):
+            continue
+        lo, hi = max(int(round(r)) - radius_px, 0), min(int(round(r)) + radius_px + 1, H)
+        sat[i] = hi > lo and expected_counts[lo:hi, c].max() >= full_scale - 0.5
+    return TruthTable(truth.cols, truth.rows, truth.height_mm, truth.state, sat)

@@ -1,0 +1,266 @@
+"""Ground truth of a frame: where the laser line truly crosses each image column.
+
+File ``truth.csv``, header exactly ``col,row,height_mm,state,saturated``, one line per crossing.
+A column may cross the line more than once (e.g. a vertical wall), and every column has at least
+one line: a column with no crossing has a single ``no_target`` line with empty row and height.
+
+States
+------
+valid
+    The laser lights the surface and the camera sees it; ``row`` and ``height_mm`` are finite.
+laser_shadow
+    The surface is under the laser plane but another part blocks the laser (row may be given).
+camera_occluded
+    The lit point is hidden from the camera (row may be given).
+no_target
+    The laser plane hits nothing in this column; row and height are empty.
+
+``saturated`` (0/1) marks valid crossings whose noise-free peak reaches the ADC full scale.
+
+Per-column segments used for scoring: ``normal`` (a valid crossing, none saturated), ``saturated``
+(a valid crossing and any valid crossing saturated), ``shadowed`` (no valid crossing and a
+``laser_shadow`` or ``camera_occluded`` one). ``no_target``-only columns belong to no segment.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+from pathlib import Path
+
+import numpy as np
+
+from bench.imageio import write_csv_rows
+
+__all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
+
+HEADER = ("col", "row", "height_mm", "state", "saturated")
+STATES = ("valid", "laser_shadow", "camera_occluded", "no_target")
+SEGMENTS = ("normal", "saturated", "shadowed")
+_HIDDEN = ("laser_shadow", "camera_occluded")
+
+
+def _parse_float(text: str, where: str) -> float:
+    text = text.strip()
+    if text == "" or text.lower() == "nan":
+        return np.nan
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"{where}: {text!r} is not a number") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class TruthTable:
+    """One entry per line crossing.
+
+    Attributes
+    ----------
+    cols : (N,) int64
+        Image column, 0 .. W-1; every column appears at least once.
+    rows : (N,) float64
+        True subpixel row of the line centre (pixel centres at integers); NaN where unknown.
+    height_mm : (N,) float64
+        True height above the belt, mm; NaN where unknown.
+    state : (N,) str
+        One of :data:`STATES`.
+    saturated : (N,) bool
+        Noise-free peak at or above the ADC full scale.
+    """
+
+    cols: np.ndarray
+    rows: np.ndarray
+    height_mm: np.ndarray
+    state: np.ndarray
+    saturated: np.ndarray
+
+    def __post_init__(self):
+        cols = np.asarray(self.cols)
+        if cols.ndim != 1 or cols.size == 0:
+            raise ValueError(f"TruthTable.cols must be a non-empty 1-D array, got shape {cols.shape}")
+        if not np.issubdtype(cols.dtype, np.integer):
+            if not (np.isfinite(cols.astype(np.float64)).all() and (cols == np.round(cols)).all()):
+                raise ValueError("TruthTable.cols must hold integer column indices")
+        cols = cols.astype(np.int64)
+        n = cols.size
+        rows = np.asarray(self.rows, dtype=np.float64)
+        height = np.asarray(self.height_mm, dtype=np.float64)
+        state = np.asarray(self.state, dtype=str)
+        saturated = np.asarray(self.saturated)
+        for name, arr in (("rows", rows), ("height_mm", height), ("state", state), ("saturated", saturated)):
+            if arr.shape != (n,):
+                raise ValueError(f"TruthTable.{name} has shape {arr.shape}, expected ({n},) like cols")
+        if saturated.dtype != bool:
+            if not np.isin(saturated, (0, 1)).all():
+                raise ValueError("TruthTable.saturated must hold 0/1 or booleans")
+            saturated = saturated.astype(bool)
+        if cols.min() < 0:
+            raise ValueError(f"TruthTable.cols has a negative column {cols.min()}")
+        bad_state = ~np.isin(state, STATES)
+        if bad_state.any():
+            first = str(state[bad_state][0])
+            raise ValueError(f"TruthTable.state has unknown value {first!r}; known: {STATES}")
+        width = int(cols.max()) + 1
+        missing = np.setdiff1d(np.arange(width), cols)
+        if missing.size:
+            raise ValueError(
+                f"TruthTable.cols misses {missing.size} column(s) (first {missing[0]}); "
+                "every column needs a line (no_target if nothing is there)"
+            )
+        valid = state == "valid"
+        if not (np.isfinite(rows[valid]).all() and np.isfinite(height[valid]).all()):
+            raise ValueError("TruthTable: every valid crossing needs a finite row and height_mm")
+        if np.isfinite(rows[state == "no_target"]).any():
+            raise ValueError("TruthTable: no_target lines must have an empty (NaN) row")
+        for name, arr in (("cols", cols), ("rows", rows), ("height_mm", height), ("state", state)):
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "saturated", saturated)
+
+    # ---------------------------------------------------------------------------------- building
+
+    @classmethod
+    def from_columns(
+        cls,
+        rows: np.ndarray,
+        height_mm: np.ndarray,
+        state: np.ndarray | str = "valid",
+        saturated: np.ndarray | bool = False,
+    ) -> TruthTable:
+        """Table with exactly one crossing per column.
+
+        Parameters
+        ----------
+        rows, height_mm : (W,) float64
+            True row (px) and height (mm) of column ``c`` at index ``c``.
+        state : (W,) str or str
+            Per-column state (broadcast).
+        saturated : (W,) bool or bool
+            Per-column saturation flag (broadcast).
+        """
+        rows = np.asarray(rows, dtype=np.float64)
+        if rows.ndim != 1:
+            raise ValueError(f"TruthTable.from_columns: rows must be 1-D (W,), got shape {rows.shape}")
+        w = rows.size
+        return cls(
+            cols=np.arange(w, dtype=np.int64),
+            rows=rows,
+            height_mm=np.broadcast_to(np.asarray(height_mm, dtype=np.float64), (w,)).copy(),
+            state=np.broadcast_to(np.asarray(state, dtype=str), (w,)).copy(),
+            saturated=np.broadcast_to(np.asarray(saturated, dtype=bool), (w,)).copy(),
+        )
+
+    # ----------------------------------------------------------------------------------- file I/O
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> TruthTable:
+        """Read ``truth.csv``; empty or ``nan`` row/height cells become NaN."""
+        path = Path(path)
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None or tuple(h.strip() for h in header) != HEADER:
+                raise ValueError(f"{path}: header must be exactly {','.join(HEADER)}, got {header}")
+            cols, rows, height, state, sat = [], [], [], [], []
+            for lineno, rec in enumerate(reader, start=2):
+                if not rec:
+                    continue
+                where = f"{path}:{lineno}"
+                if len(rec) != len(HEADER):
+                    raise ValueError(f"{where}: expected {len(HEADER)} cells, got {len(rec)}")
+                try:
+                    cols.append(int(rec[0]))
+                except ValueError:
+                    raise ValueError(f"{where}: col {rec[0]!r} is not an integer") from None
+                rows.append(_parse_float(rec[1], where))
+                height.append(_parse_float(rec[2], where))
+                state.append(rec[3].strip())
+                if rec[4].strip() not in ("0", "1"):
+                    raise ValueError(f"{where}: saturated must be 0 or 1, got {rec[4]!r}")
+                sat.append(rec[4].strip() == "1")
+        if not cols:
+            raise ValueError(f"{path}: no crossings")
+        return cls(
+            cols=np.asarray(cols, dtype=np.int64),
+            rows=np.asarray(rows, dtype=np.float64),
+            height_mm=np.asarray(height, dtype=np.float64),
+            state=np.asarray(state, dtype=str),
+            saturated=np.asarray(sat, dtype=bool),
+        )
+
+    def write(self, path: str | os.PathLike) -> Path:
+        """Write ``truth.csv`` atomically, sorted by column (stable); NaN cells are empty."""
+        order = np.argsort(self.cols, kind="stable")
+        records = zip(
+            self.cols[order].tolist(),
+            self.rows[order].tolist(),
+            self.height_mm[order].tolist(),
+            self.state[order].tolist(),
+            self.saturated[order].astype(int).tolist(),
+            strict=True,
+        )
+        return write_csv_rows(path, HEADER, records)
+
+    # ------------------------------------------------------------------------------ column views
+
+    @property
+    def width(self) -> int:
+        """Number of image columns W."""
+        return int(self.cols.max()) + 1
+
+    def _any_per_column(self, mask: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.width, dtype=bool)
+        out[self.cols[mask]] = True
+        return out
+
+    def segment_masks(self) -> dict[str, np.ndarray]:
+        """Per-column segment membership.
+
+        Returns
+        -------
+        dict of str -> (W,) bool
+            Keys ``normal``, ``saturated``, ``shadowed``; disjoint; columns with only
+            ``no_target`` lines are in none.
+        """
+        valid = self.state == "valid"
+        has_valid = self._any_per_column(valid)
+        has_saturated = self._any_per_column(valid & self.saturated)
+        has_hidden = self._any_per_column(np.isin(self.state, _HIDDEN))
+        return {
+            "normal": has_valid & ~has_saturated,
+            "saturated": has_saturated,
+            "shadowed": ~has_valid & has_hidden,
+        }
+
+    def column_segments(self) -> np.ndarray:
+        """(W,) str: ``normal``, ``saturated``, ``shadowed`` or ``""`` (no segment)."""
+        out = np.full(self.width, "", dtype="<U9")
+        for name, mask in self.segment_masks().items():
+            out[mask] = name
+        return out
+
+    def valid_crossings(self) -> tuple[np.ndarray, np.ndarray]:
+        """Valid crossings laid out per column.
+
+        Returns
+        -------
+        rows : (W, K) float64
+            True rows of the valid crossings of each column, NaN-padded; K >= 1 is the largest
+            number of valid crossings in one column.
+        height_mm : (W, K) float64
+            Matching true heights, NaN-padded.
+        """
+        valid = self.state == "valid"
+        cols = self.cols[valid]
+        order = np.lexsort((self.rows[valid], cols))
+        cols = cols[order]
+        counts = np.bincount(cols, minlength=self.width)
+        k = max(int(counts.max(initial=0)), 1)
+        # Slot of each crossing within its column: running index since the column's first entry.
+        starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        slot = np.arange(cols.size) - starts[cols]
+        rows = np.full((self.width, k), np.nan)
+        height = np.full((self.width, k), np.nan)
+        rows[cols, slot] = self.rows[valid][order]
+        height[cols, slot] = self.height_mm[valid][order]
+        return rows, height

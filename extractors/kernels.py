@@ -1,0 +1,146 @@
+"""Hot loops shared by the built-ins: column argmax and the band gather.
+
+Both are single passes over memory. numpy cannot express "argmax along a strided axis" or "gather a
+band, convert, average its ends" without several passes and temporaries (the numpy fallback costs
+~0.35 ms per 640 x 480 uint8 frame against ~0.05 ms compiled), so they are compiled with numba when
+it is installed (``cache=True``: compiled once per machine, ~1 s, then loaded from the cache).
+Without numba the numpy versions below are used; both give identical results (tested).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # numba is an optional accelerator, not a requirement.
+    import numba
+except ImportError:  # pragma: no cover - exercised only where numba is absent
+    numba = None
+
+HAVE_NUMBA = numba is not None
+
+
+def column_argmax_numpy(a: np.ndarray) -> np.ndarray:
+    """(W,) intp row of the first maximum of each column of ``a`` (H, W); numpy implementation."""
+    from extractors.peaks import column_argmax
+
+    return column_argmax(a)
+
+
+def gather_band_numpy(
+    sub: np.ndarray, centre: np.ndarray, reach: int, half_width: int, background_rows: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(values, valid, background)`` of the band ``centre + (-reach .. reach)``; numpy implementation.
+
+    See :func:`extractors.columns.gather_rows` and :func:`extractors.columns.local_background`.
+    """
+    from extractors.columns import gather_rows, local_background
+
+    values, valid = gather_rows(sub, centre, np.arange(-reach, reach + 1))
+    return values, valid, local_background(values, valid, reach, half_width, background_rows)
+
+
+if HAVE_NUMBA:
+
+    @numba.njit(cache=True, nogil=True)
+    def _argmax_kernel(a):  # pragma: no cover - compiled
+        h, w = a.shape
+        best = a[0].copy()  # native dtype: uint8 compares vectorise 16-32 wide
+        idx = np.zeros(w, dtype=np.int32)
+        for r in range(1, h):
+            for c in range(w):
+                v = a[r, c]
+                # Branch-free update vectorises; strict '>' keeps the first maximum.
+                gt = v > best[c]
+                best[c] = v if gt else best[c]
+                idx[c] = r if gt else idx[c]
+        return idx
+
+    @numba.njit(cache=True, nogil=True)
+    def _plateau_kernel(a, centre, max_run):  # pragma: no cover - compiled
+        h, w = a.shape
+        run = np.ones(w, dtype=np.int64)
+        for c in range(w):
+            p = centre[c]
+            v = a[p, c]
+            n = 1
+            while n < max_run and p + n < h and a[p + n, c] == v:
+                n += 1
+            run[c] = n
+        return run
+
+    @numba.njit(cache=True, nogil=True)
+    def _band_kernel(a, centre, reach, half_width, background_rows):  # pragma: no cover - compiled
+        h, w = a.shape
+        k = 2 * reach + 1
+        values = np.zeros((k, w), dtype=np.float64)
+        valid = np.zeros((k, w), dtype=np.bool_)
+        background = np.empty(w, dtype=np.float64)
+        for j in range(k):
+            for c in range(w):
+                r = centre[c] + j - reach
+                if 0 <= r < h:
+                    values[j, c] = a[r, c]
+                    valid[j, c] = True
+        lo_start = max(reach - half_width - background_rows, 0)
+        lo_end = max(reach - half_width, 0)
+        hi_start = reach + half_width + 1
+        hi_end = min(hi_start + background_rows, k)
+        for c in range(w):
+            s_lo = 0.0
+            n_lo = 0
+            for j in range(lo_start, lo_end):
+                if valid[j, c]:
+                    s_lo += values[j, c]
+                    n_lo += 1
+            s_hi = 0.0
+            n_hi = 0
+            for j in range(hi_start, hi_end):
+                if valid[j, c]:
+                    s_hi += values[j, c]
+                    n_hi += 1
+            m_lo = s_lo / n_lo if n_lo > 0 else np.inf
+            m_hi = s_hi / n_hi if n_hi > 0 else np.inf
+            b = min(m_lo, m_hi)
+            if b == np.inf:
+                b = np.inf
+                for j in range(k):
+                    if valid[j, c] and values[j, c] < b:
+                        b = values[j, c]
+            background[c] = b
+        return values, valid, background
+
+
+def column_argmax(a: np.ndarray) -> np.ndarray:
+    """(W,) intp row of the first maximum of each column of ``a`` (H, W)."""
+    if HAVE_NUMBA and a.shape[0] > 0:
+        return _argmax_kernel(a).astype(np.intp, copy=False)
+    return column_argmax_numpy(a)
+
+
+def plateau_runs(sub: np.ndarray, centre: np.ndarray, max_run: int) -> np.ndarray:
+    """(W,) run length of samples equal to the peak value starting at ``centre`` (1 if none)."""
+    if HAVE_NUMBA:
+        return _plateau_kernel(sub, centre.astype(np.int64, copy=False), max_run).astype(np.intp)
+    from extractors.columns import plateau_runs as numpy_runs
+
+    return numpy_runs(sub, centre, sub[centre, np.arange(sub.shape[1])], max_run)
+
+
+def gather_band(
+    sub: np.ndarray, centre: np.ndarray, reach: int, half_width: int, background_rows: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Band samples around ``centre`` and the local background.
+
+    Returns
+    -------
+    values : (2 reach + 1, W) float64
+        ``sub[centre + k, c]`` for ``k = -reach .. reach``; 0 outside the ROI.
+    valid : (2 reach + 1, W) bool
+        False outside the ROI.
+    background : (W,) float64
+        Lower of the means of the ``background_rows`` rows beyond ``+-half_width``; band minimum if
+        neither side has a valid row.
+    """
+    if HAVE_NUMBA:
+        return _band_kernel(sub, centre.astype(np.int64, copy=False), reach, half_width, background_rows)
+    return gather_band_numpy(sub, centre, reach, half_width, background_rows)

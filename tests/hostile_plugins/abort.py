@@ -1,0 +1,7 @@
+"""Aborts the process (SIGABRT)."""
+
+import os
+
+
+def extract(image):
+    os.abort()

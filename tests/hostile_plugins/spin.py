@@ -1,0 +1,6 @@
+"""Never returns."""
+
+
+def extract(image):
+    while True:
+        pass
