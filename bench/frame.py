@@ -118,3 +118,44 @@ def write_frame(frame: Frame, out_dir: str | Path) -> Path:
     imageio.write_png(out / "frame.png", frame.frame)
     imageio.write_json(out / "meta.json", frame.meta)
     return out
+
+
+def analytic_frame(source, *, seed=None) -> Frame:
+    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`."""
+    from bench.scene import load_module
+
+    module = load_module(source.path)
+    t0 = time.perf_counter()
+    tf = module.render(seed=0 if seed is None else int(seed))
+    seconds = time.perf_counter() - t0
+    k = sensor.electrons_per_radiance(tf.settings)
+    meta = dict(tf.meta)
+    meta.update(
+        {
+            "scene": source.name,
+            "scene_file": str(source.path),
+            "kind": "analytic",
+            "variant": None,
+            "spp": None,
+            "seed": 0 if seed is None else int(seed),
+            "width": int(tf.frame.shape[1]),
+            "height": int(tf.frame.shape[0]),
+            "bits": tf.settings.bits,
+            "full_scale": sensor.full_scale(tf.settings),
+            "versions": versions(),
+            "timings_s": {"render": seconds},
+        }
+    )
+    from bench.scene import scene_hash
+
+    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"]})
+    laser = (tf.laser_e / k).astype(np.float32)
+    ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
+    return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
+
+
+def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None) -> Frame:
+    """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
+    if source.kind == "analytic":
+        return analytic_frame(source, seed=seed)
+    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)

@@ -28,7 +28,7 @@ def level_crossings(
     d_down = np.where(down.any(axis=0), down.argmax(axis=0), -1)
     d_up = np.where(up.any(axis=0), up.argmax(axis=0), -1)
     cols = np.arange(y.shape[1])
-    log_level = np.log(level)
+    log_level = np.log(np.where(level > 0, level, 1.0))  # unused where level <= 0 (no clip level)
     out = []
     for dist, sign in ((d_up, -1), (d_down, 1)):
         below_i = centre_index + sign * dist

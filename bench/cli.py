@@ -1,0 +1,212 @@
+"""``laserbench`` command line (typer + rich).
+
+User mistakes end as one line on stderr (``laserbench: error: ...``) and exit code 2; nothing is
+left half-written because every file is written to a temporary name and renamed. Progress goes
+to stderr and only on a terminal outside CI. Mitsuba is imported only by commands that render.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Physically based test bench for laser-line (sheet-of-light) extraction.",
+    pretty_exceptions_enable=False,
+)
+
+
+class UserError(Exception):
+    """A mistake in the user's input: printed as one line, exit code 2."""
+
+
+def _fail(message: str, code: int = 2):
+    typer.echo(f"laserbench: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _interactive() -> bool:
+    return sys.stderr.isatty() and not os.environ.get("CI")
+
+
+class Progress:
+    """A rich status line on stderr when interactive; silent otherwise."""
+
+    def __init__(self):
+        self._status = None
+        if _interactive():
+            from rich.console import Console
+
+            self._status = Console(stderr=True).status("starting")
+
+    def __enter__(self):
+        if self._status:
+            self._status.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self._status:
+            self._status.__exit__(*exc)
+
+    def __call__(self, message: str):
+        if self._status:
+            self._status.update(message)
+
+
+def _output_dir(path: Path) -> Path:
+    """Create ``path`` and check it is writable (one-line error otherwise)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".laserbench-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UserError(f"output directory {str(path)!r} is not writable: {exc.strerror or exc}") from None
+    return path
+
+
+def _guard(func):
+    """Turn the bench's user-facing exceptions into one-line errors."""
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        from bench.mitsuba_env import BackendError
+        from bench.scene import SceneError
+        from extractors.base import ExtractorInputError
+        from extractors.registry import UnknownExtractorError
+
+        try:
+            return func(*args, **kwargs)
+        except (UserError, SceneError, BackendError, UnknownExtractorError, ExtractorInputError) as exc:
+            _fail(str(exc))
+        except KeyboardInterrupt:
+            _fail("interrupted; outputs written so far are complete files", code=130)
+
+    return wrapper
+
+
+def _positive(name: str, value: int | None):
+    if value is not None and value <= 0:
+        raise UserError(f"{name} must be > 0, got {value}")
+
+
+@app.command()
+@_guard
+def render(
+    scene: Annotated[str, typer.Argument(help="Scene file (.xml/.py) or a name under scenes/.")],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/render"),
+    seed: Annotated[int | None, typer.Option(help="Seed (Monte Carlo and sensor noise).")] = None,
+    spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
+    variant: Annotated[str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")] = None,
+):
+    """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
+    from bench import scene as scenes
+    from bench.frame import produce_frame, write_frame
+
+    _positive("--spp", spp)
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
+    source = scenes.resolve(scene)
+    out = _output_dir(out)
+    with Progress() as progress:
+        progress(f"loading {source.name}")
+        frame = produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)
+        progress("writing")
+        write_frame(frame, out)
+    t = frame.meta.get("timings_s", {})
+    typer.echo(
+        f"{source.name}: wrote {out} (render {t.get('render', float('nan')):.2f} s, "
+        f"truth {t.get('truth', float('nan')) * 1e3:.0f} ms)",
+        err=True,
+    )
+
+
+@app.command("extractors")
+@_guard
+def list_extractors():
+    """List installed extractors: name, description, reference."""
+    import warnings
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from extractors import registry
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rows = registry.describe_all()
+    for w in caught:
+        typer.echo(f"laserbench: warning: {w.message}", err=True)
+    table = Table("name", "kind", "description", "reference", show_lines=False)
+    for r in rows:
+        kind = "built-in" if r["builtin"] else "plugin"
+        desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"
+        table.add_row(r["name"], kind, desc, r["reference"])
+    Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+@app.command()
+@_guard
+def run(
+    scenes_: Annotated[list[str] | None, typer.Argument(metavar="[SCENE]...", help="Scenes (default: the suite).")] = None,
+    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
+    extractors: Annotated[str | None, typer.Option(help="Comma-separated extractor names (default: all).")] = None,
+    variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+):
+    """The main job: render each scene, run every extractor, score, write tables, print a summary."""
+    from bench import scene as scenes
+    from bench.suite import DEFAULT_SUITE, run_suite
+    from extractors import registry
+
+    sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
+    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    out = _output_dir(out)
+    get_frame = _frame_getter(variant, cache)
+    with Progress() as progress:
+        results = run_suite(sources, names, out, get_frame=get_frame, progress=progress)
+    _print_summary(results)
+    if all(r["status"] != "ok" for rows in results.values() for r in rows):
+        _fail("no extractor produced a result", code=1)
+
+
+def _frame_getter(variant, cache_dir):
+    from bench.frame import produce_frame
+
+    def get(source):
+        return produce_frame(source, variant=variant)
+
+    return get
+
+
+def _print_summary(results: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table("scene", "extractor", "status", "segment", "n", "mean |err| px", "bias px", "valid", "false det", "ms/frame")
+    for rows in results.values():
+        for r in rows:
+            def f(key, fmt="{:.3f}"):
+                v = r.get(key)
+                return "" if v is None or v != v else fmt.format(v)
+
+            table.add_row(
+                r["scene"], r["extractor"], r["status"], r["segment"], str(r["n"]),
+                f("mean_abs_px"), f("bias_px"), f("valid_rate", "{:.0%}"), f("false_detect_rate", "{:.0%}"), f("ms_per_frame", "{:.2f}"),
+            )
+    Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

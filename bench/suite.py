@@ -1,0 +1,144 @@
+"""The main job: every extractor on every scene of the suite, scored per segment.
+
+For each scene: render (or reuse) a frame, run each extractor through the crash-isolating
+:class:`bench.runner.ExtractorRunner`, score the rows against the ground truth and write
+``OUT/<scene>/scores.csv``, ``scores.json`` and ``scores.md`` next to the frame's own files.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import statistics
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from bench import imageio, score
+from bench.frame import Frame, versions
+
+#: Scenes of the default suite (names under scenes/).
+DEFAULT_SUITE = ("profile_target", "textbook_profile")
+#: Timed repetitions per extractor and frame (median reported); the first call also warms caches.
+TIMING_REPEATS = 5
+
+
+def machine() -> dict:
+    """Where a result was measured."""
+    import os
+
+    return {
+        "node": platform.node(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": os.cpu_count(),
+        "system": f"{platform.system()} {platform.release()}",
+    }
+
+
+def git_commit() -> str | None:
+    """Commit of the working tree, if it is a git checkout."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=Path(__file__).resolve().parent.parent,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS):
+    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms)."""
+    level = frame.meta.get("full_scale")
+    outcome = runner.run(name, frame.frame, saturation_level=level)
+    times = [outcome.seconds]
+    if outcome.status == "ok":
+        for _ in range(repeats - 1):
+            again = runner.run(name, frame.frame, saturation_level=level)
+            if again.status != "ok":
+                break
+            times.append(again.seconds)
+    finite = [t for t in times if math.isfinite(t)]
+    return outcome, (1e3 * statistics.median(finite) if finite else math.nan)
+
+
+def score_frame(frame: Frame, names: Sequence[str], runner, scene_name: str, log_dir: Path | None = None):
+    """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
+
+    A failing plugin's log (traceback, captured output) goes to ``log_dir/<name>.log``.
+    """
+    rows, outcomes = [], {}
+    for name in names:
+        outcome, ms = extract_and_time(runner, name, frame)
+        outcomes[name] = {"status": outcome.status, "message": outcome.message}
+        line = outcome.result.rows if outcome.status == "ok" else None
+        rows += score.score_line(
+            frame.truth,
+            line,
+            frame.calibration,
+            scene=scene_name,
+            extractor=name,
+            status=outcome.status,
+            ms_per_frame=ms,
+        )
+        if log_dir is not None and outcome.status != "ok" and outcome.log:
+            imageio.write_text(log_dir / f"{name}.log", outcome.log)
+    return rows, outcomes
+
+
+def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: dict | None = None) -> None:
+    """``scores.csv``, ``scores.json`` (with provenance) and ``scores.md`` for one scene."""
+    score.write_scores(out_dir / "scores.csv", rows)
+    imageio.write_json(
+        out_dir / "scores.json",
+        {
+            "scene": frame.meta.get("scene"),
+            "scene_hash": frame.meta.get("scene_hash"),
+            "seed": frame.meta.get("seed"),
+            "spp": frame.meta.get("spp"),
+            "variant": frame.meta.get("variant"),
+            "machine": machine(),
+            "commit": git_commit(),
+            "versions": versions(),
+            "outcomes": outcomes or {},
+            "rows": rows,
+        },
+    )
+    imageio.write_text(out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n")
+
+
+def run_suite(
+    scenes: Sequence,
+    names: Sequence[str],
+    out: Path,
+    *,
+    get_frame: Callable,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, list[dict]]:
+    """Run the main job; returns score rows per scene name.
+
+    ``get_frame(source) -> Frame`` renders or reuses a frame (the CLI wires the cache in).
+    """
+    from bench.frame import write_frame
+    from bench.runner import ExtractorRunner
+
+    results = {}
+    with ExtractorRunner(list(names)) as runner:
+        for source in scenes:
+            if progress:
+                progress(f"{source.name}: frame")
+            frame = get_frame(source)
+            scene_dir = out / source.name
+            write_frame(frame, scene_dir)
+            if progress:
+                progress(f"{source.name}: extracting")
+            rows, outcomes = score_frame(frame, names, runner, source.name, log_dir=scene_dir)
+            write_scene_scores(scene_dir, rows, frame, outcomes)
+            results[source.name] = rows
+    return results
+
