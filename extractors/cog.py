@@ -48,10 +48,9 @@ class CentreOfGravity(ColumnExtractor):
         w = vals - band.background[None, :]
         np.maximum(w, 0.0, out=w)
         w *= valid
-        k = offs[:, None].astype(np.float64)
-        s0 = w.sum(axis=0)
-        s1 = (w * k).sum(axis=0)
-        s2 = (w * (k * k)).sum(axis=0)
+        # The three moments in one small matrix product: rows of `powers` are k^0, k^1, k^2.
+        k = offs.astype(np.float64)
+        s0, s1, s2 = np.stack([np.ones_like(k), k, k * k]) @ w
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = s1 / s0
             var = s2 / s0 - mean * mean

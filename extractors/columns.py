@@ -79,14 +79,13 @@ def estimate_noise_sigma(sub: np.ndarray) -> float:
     Horizontal differences are blind to the line's width (the line is roughly horizontal) and
     the median makes the few columns where the line crosses a sampled row irrelevant.
     """
-    h = sub.shape[0]
-    picks = np.unique(np.linspace(0, h - 1, min(NOISE_SAMPLE_ROWS, h)).astype(np.intp))
-    if sub.shape[1] < 2:
+    h, w = sub.shape
+    if w < 2:
         return 0.0
     # int16 holds any uint8 difference exactly and halves the traffic of float64 for uint8 frames.
     work = np.int32 if sub.dtype == np.uint16 else (np.int16 if sub.dtype == np.uint8 else np.float64)
-    sample = sub[picks].astype(work)
-    diffs = np.abs(np.diff(sample, axis=1)).ravel()
+    sample = sub[:: max(h // NOISE_SAMPLE_ROWS, 1)][:NOISE_SAMPLE_ROWS].astype(work)
+    diffs = np.abs(sample[:, 1:] - sample[:, :-1]).ravel()
     half = diffs.size // 2
     median = float(np.partition(diffs, half)[half])
     # MAD of a difference of two iid samples: sigma * sqrt(2) * 0.6745.

@@ -72,13 +72,12 @@ class GaussianFit(ColumnExtractor):
         use = valid & ~clipped & (y > float(params["floor"]) * height[None, :]) & (y > 0)
         ly = np.log(np.where(use, y, 1.0))
         w = np.where(use, y * y, 0.0)
-        k = offs[:, None].astype(np.float64)
-        k2 = k * k
-        # Normal equations of the 3-parameter weighted fit, solved by Cramer's rule per column.
-        s0, s1, s2 = w.sum(0), (w * k).sum(0), (w * k2).sum(0)
-        s3, s4 = (w * k2 * k).sum(0), (w * k2 * k2).sum(0)
-        wl = w * ly
-        t0, t1, t2 = wl.sum(0), (wl * k).sum(0), (wl * k2).sum(0)
+        # Normal equations of the 3-parameter weighted fit (moments by two small matrix products),
+        # solved by Cramer's rule per column.
+        k = offs.astype(np.float64)
+        powers = np.stack([np.ones_like(k), k, k * k, k**3, k**4])
+        s0, s1, s2, s3, s4 = powers @ w
+        t0, t1, t2 = powers[:3] @ (w * ly)
         det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s2 * s3) + s2 * (s1 * s3 - s2 * s2)
         with np.errstate(invalid="ignore", divide="ignore"):
             a0 = (t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)) / det

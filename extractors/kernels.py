@@ -2,7 +2,7 @@
 
 Both are single passes over memory. numpy cannot express "argmax along a strided axis" or "gather a
 band, convert, average its ends" without several passes and temporaries (the numpy fallback costs
-~0.35 ms per 640 x 480 uint8 frame against ~0.05 ms compiled), so they are compiled with numba when
+~0.45 ms more per 640 x 480 uint8 frame than compiled), so they are compiled with numba when
 it is installed (``cache=True``: compiled once per machine, ~1 s, then loaded from the cache).
 Without numba the numpy versions below are used; both give identical results (tested).
 """

@@ -108,11 +108,15 @@ def _one_line(exc: BaseException) -> str:
 def _instantiate(obj: Any, name: str, value: str) -> Extractor:
     if inspect.isclass(obj):
         if not issubclass(obj, Extractor):
-            raise BrokenExtractorError(f"extractor {name!r} ({value}) is a class but not an Extractor subclass")
+            raise BrokenExtractorError(
+                f"extractor {name!r} ({value}) is a class but not an Extractor subclass"
+            )
         try:
             ext = obj()
         except Exception as exc:
-            raise BrokenExtractorError(f"extractor {name!r} ({value}) failed to instantiate: {_one_line(exc)}") from exc
+            raise BrokenExtractorError(
+                f"extractor {name!r} ({value}) failed to instantiate: {_one_line(exc)}"
+            ) from exc
     elif isinstance(obj, Extractor):
         ext = obj
     elif callable(obj):
@@ -144,7 +148,9 @@ def load(name: str) -> Extractor:
     try:
         obj = ep.load()
     except Exception as exc:
-        raise BrokenExtractorError(f"extractor {name!r} ({ep.value}) failed to import: {_one_line(exc)}") from exc
+        raise BrokenExtractorError(
+            f"extractor {name!r} ({ep.value}) failed to import: {_one_line(exc)}"
+        ) from exc
     return _instantiate(obj, name, ep.value)
 
 

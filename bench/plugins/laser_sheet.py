@@ -51,7 +51,7 @@ class LaserSheet(mi.Emitter):
 
     def __init__(self, props: mi.Properties):
         mi.Emitter.__init__(self, props)
-        if props.has_property("to_world"):
+        if "to_world" in props:
             self.matrix = np.array(props.get("to_world").matrix, dtype=np.float64).reshape(4, 4)
         else:
             self.matrix = np.eye(4)

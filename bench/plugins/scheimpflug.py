@@ -73,7 +73,7 @@ class ScheimpflugSensor(mi.Sensor):
             raise ValueError(f"scheimpflug: {exc}") from None
         self.electronics = {}
         for name, (kind, default) in ELECTRONICS.items():
-            if props.has_property(name):
+            if name in props:
                 self.electronics[name] = kind(props.get(name))
             else:
                 self.electronics[name] = default

@@ -55,7 +55,8 @@ def run(name: str, image: np.ndarray, sigma: float, **kw) -> np.ndarray:
 
 @pytest.mark.parametrize("sigma", SIGMAS)
 @pytest.mark.parametrize(
-    "name", ["cog", "robust", "gaussian", "plateau_center", "steger", "fir_peak", "blais_rioux", "parabola", "max"]
+    "name",
+    ["cog", "robust", "gaussian", "plateau_center", "steger", "fir_peak", "blais_rioux", "parabola", "max"],
 )
 def test_bias_bound_pixel_integrated(name, sigma):
     centre = phases(41, 40.0)

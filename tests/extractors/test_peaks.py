@@ -93,3 +93,14 @@ def test_band_kernel_matches_numpy(dtype):
     run_fast = kernels.plateau_runs(a, centre, 8)
     run_slow = columns.plateau_runs(a, centre, a[centre, np.arange(30)], 8)
     np.testing.assert_array_equal(run_fast, run_slow)
+
+
+@pytest.mark.parametrize("name", sorted(registry.available()))
+def test_numpy_fallback_gives_identical_results(name, monkeypatch):
+    image = np.clip(np.rint(glint_image(noise=2.0)), 0, 255).astype(np.uint8)
+    image[40:44, 30:34] = 255  # a clipped blob, to exercise the plateau path
+    fast = registry.load(name).extract(image)
+    monkeypatch.setattr(kernels, "HAVE_NUMBA", False)
+    slow = registry.load(name).extract(image)
+    np.testing.assert_array_equal(fast.rows, slow.rows)
+    np.testing.assert_array_equal(fast.saturated, slow.saturated)

@@ -163,5 +163,7 @@ def test_load_by_name_in_fresh_interpreter():
         "img = np.zeros((20, 4)); img[9:12] = [[1], [4], [1]]\n"
         "print(e.name, np.round(e.extract(img).rows, 6).tolist())\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
     assert out.stdout.strip() == "gaussian [10.0, 10.0, 10.0, 10.0]"

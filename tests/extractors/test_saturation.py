@@ -14,7 +14,9 @@ SAT = 255.0
 
 def clipped(sigma: float, amplitude: float, integrated: bool = True) -> tuple[np.ndarray, np.ndarray]:
     centre = phases(41, 50.0)
-    image = gaussian_line(centre, sigma, height=100, amplitude=amplitude, background=20.0, pixel_integrated=integrated)
+    image = gaussian_line(
+        centre, sigma, height=100, amplitude=amplitude, background=20.0, pixel_integrated=integrated
+    )
     return np.minimum(image, SAT), centre
 
 

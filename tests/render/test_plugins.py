@@ -1,0 +1,194 @@
+"""The Mitsuba plugins: laser radiometry, the Scheimpflug camera's geometry, crop windows."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bench import camera_model, geometry, scene
+
+W, H, PITCH_UM, F_MM = 160, 120, 6.0, 8.0
+CAMERA_HEIGHT = 600.0
+LASER_HEIGHT = 400.0
+ALBEDO = 0.5
+POWER = 0.02
+FAN_DEG = 40.0
+
+
+def film(width=W, height=H, **crop):
+    return {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "luminance",
+            "rfilter": {"type": "box"}, **crop}
+
+
+def flat_scene(mi, sensor: dict) -> dict:
+    """A Lambertian plane z = 0 under a downward laser whose line runs along world x."""
+    T = mi.ScalarTransform4f
+    return {
+        "type": "scene",
+        "integrator": {"type": "laser_split"},
+        "sensor": sensor,
+        "laser": {"type": "laser_sheet", "to_world": T().look_at(origin=[0, 0, LASER_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
+                  "power": POWER, "fan_angle": FAN_DEG, "waist": 1.0, "waist_distance": LASER_HEIGHT},
+        "plane": {"type": "rectangle", "to_world": T().scale(500),
+                  "bsdf": {"type": "diffuse", "reflectance": ALBEDO}},
+    }
+
+
+def down_camera(mi, **extra) -> dict:
+    T = mi.ScalarTransform4f
+    return {"type": "scheimpflug", "to_world": T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
+            "focal_length": F_MM, "pixel_pitch": PITCH_UM, "film": film(**extra.pop("film", {})),
+            "sampler": {"type": "independent", "sample_count": extra.pop("spp", 64)}, **extra}
+
+
+def laser_image(mi, scene_dict, spp=64, seed=0) -> np.ndarray:
+    img = np.array(mi.render(mi.load_dict(scene_dict), spp=spp, seed=seed))
+    return img[..., -2]
+
+
+def test_laser_line_integral_matches_closed_form(mi):
+    """Σ_rows L·Δy over the line equals ρ/π · P / (Θ·d) on a flat Lambertian plane (within 2 %)."""
+    img = laser_image(mi, flat_scene(mi, down_camera(mi)))
+    dy_mm = PITCH_UM * 1e-3 * CAMERA_HEIGHT / F_MM  # plane parallel to the sensor: uniform footprint
+    measured = img[:, W // 2 - 5 : W // 2 + 5].sum(axis=0).mean() * dy_mm
+    expected = ALBEDO / math.pi * POWER / (math.radians(FAN_DEG) * LASER_HEIGHT)
+    assert measured == pytest.approx(expected, rel=0.02)
+
+
+def test_laser_is_zero_outside_the_fan(mi):
+    """The fan ends at ±Θ/2: columns beyond the edge get no laser light."""
+    T = mi.ScalarTransform4f
+    # A wide view (f = 1.5 mm) so the fan edge at x = ±d·tan(20°) = ±145.6 mm is in the image.
+    sensor = down_camera(mi, focal_length=1.5, spp=16)
+    img = laser_image(mi, flat_scene(mi, sensor), spp=16)
+    model = camera_model.CameraModel(np.array(T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]).matrix),
+                                     1.5, 0.0, math.inf, 0.0, PITCH_UM, W, H)
+    edge = LASER_HEIGHT * math.tan(math.radians(FAN_DEG / 2))
+    cols, _ = model.project(np.array([[edge + 8, 0, 0], [edge - 8, 0, 0]]))
+    outside, inside = int(round(cols[0])), int(round(cols[1]))
+    assert img[:, outside].max() == 0
+    assert img[:, inside].max() > 0
+
+
+def test_pinhole_untilted_equals_perspective(mi):
+    """f_number 0, tilt 0, focus at infinity: the same image as Mitsuba's perspective camera."""
+    T = mi.ScalarTransform4f
+    fov = math.degrees(2 * math.atan(W * PITCH_UM * 1e-3 / (2 * F_MM)))
+    view = T().look_at(origin=[30, -250, 550], target=[0, 0, 0], up=[0, 0, 1])
+    sampler = {"type": "independent", "sample_count": 16}
+    ours = {"type": "scheimpflug", "to_world": view, "focal_length": F_MM, "pixel_pitch": PITCH_UM,
+            "film": film(), "sampler": sampler}
+    theirs = {"type": "perspective", "to_world": view, "fov": fov, "fov_axis": "x", "film": film(), "sampler": sampler}
+    a = laser_image(mi, flat_scene(mi, ours), spp=16)
+    b = laser_image(mi, flat_scene(mi, theirs), spp=16)
+    assert a.max() > 0
+    assert np.abs(a - b).sum() / np.abs(b).sum() < 0.01
+    # Line centre per column agrees to a small fraction of a pixel.
+    rows = np.arange(H)[:, None]
+    lit = b.sum(axis=0) > 0.2 * b.sum(axis=0).max()
+    ca = (a * rows).sum(0)[lit] / a.sum(0)[lit]
+    cb = (b * rows).sum(0)[lit] / b.sum(0)[lit]
+    assert np.median(np.abs(ca - cb)) < 0.02
+
+
+def test_crop_window_renders_the_same_pixels(mi):
+    """A crop window renders the same part of the image as the full film."""
+    full = laser_image(mi, flat_scene(mi, down_camera(mi, spp=32)), spp=32)
+    crop = {"crop_offset_x": 40, "crop_offset_y": 40, "crop_width": 80, "crop_height": 40}
+    part = laser_image(mi, flat_scene(mi, down_camera(mi, spp=32, film=crop)), spp=32)
+    assert part.shape == (40, 80)
+    ref = full[40:80, 40:120]
+    rows = np.arange(40)[:, None]
+    centre = lambda img: (img * rows).sum(0) / img.sum(0)  # noqa: E731
+    # Monte Carlo noise only: a wrong crop mapping would shift or stretch the line by pixels.
+    assert np.median(np.abs(centre(part) - centre(ref))) < 0.03
+    assert np.max(np.abs(centre(part) - centre(ref))) < 0.15
+    assert part.sum() == pytest.approx(ref.sum(), rel=0.02)
+
+
+def _ramp_scene(mi, profile_module, tilt: float, focus: float, f_number: float) -> dict:
+    """Profile-target camera and laser over a ramp rising 0 -> 300 mm across the image."""
+    ramp = geometry.extrude_section(np.array([[-130.0, 0.0], [130.0, 0.0], [130.0, 300.0]]), 200.0)
+    mesh = profile_module._mitsuba_mesh("ramp", ramp, {"type": "diffuse", "reflectance": 0.5})
+    d = profile_module.scene(f_number=f_number, tilt=tilt, speckle_contrast=0.0)
+    for key in ("prism", "bump", "belt", "ambient"):
+        d.pop(key)
+    d["ramp"] = mesh
+    d["sensor"]["focus_distance"] = focus
+    return d
+
+
+def _line_widths(img: np.ndarray) -> np.ndarray:
+    """Per-column rms width (px) of the laser line around its peak."""
+    rows = np.arange(img.shape[0])[:, None]
+    peak = img.argmax(axis=0)
+    mask = np.abs(rows - peak) <= 12
+    w = img * mask
+    mean = (w * rows).sum(0) / w.sum(0)
+    return np.sqrt((w * (rows - mean) ** 2).sum(0) / w.sum(0))
+
+
+def test_scheimpflug_tilt_keeps_the_line_in_focus(mi, profile_module):
+    """With the Scheimpflug tilt the line width is nearly constant across the image; untilted with a
+    wide aperture, focused at the middle, it grows toward the ends.
+
+    The width is compared with a pinhole render of the same geometry: the excess
+    sqrt(w² - w_pinhole²) is the defocus blur (magnification alone changes w along the ramp).
+    """
+    tw = profile_module.camera_to_world()
+    focus, tilt = profile_module._focus_and_tilt(tw)
+    cols = np.arange(40, 600, 40)
+
+    def widths(tilt_deg, focus_mm, f_number):
+        img = laser_image(mi, _ramp_scene(mi, profile_module, tilt_deg, focus_mm, f_number), spp=32)
+        return _line_widths(img)[cols]
+
+    pinhole = widths(tilt, focus, 0.0)
+    excess = lambda w: np.sqrt(np.maximum(w**2 - pinhole**2, 0.0))  # noqa: E731
+    tilted = excess(widths(tilt, focus, 1.0))
+    # Untilted, focused on the ramp's line at the image centre (x = 0, 150 mm up the ramp).
+    mid = np.array([0.0, 150.0 * math.tan(math.radians(-profile_module.LASER_SLANT_DEG)), 150.0])
+    axial = float((np.linalg.inv(tw) @ np.append(mid, 1.0))[2])
+    untilted = excess(widths(0.0, axial, 1.0))
+    assert tilted.max() < 0.35, tilted
+    ends = np.r_[untilted[:2], untilted[-2:]].mean()
+    centre = untilted[len(cols) // 2 - 1 : len(cols) // 2 + 1].mean()
+    assert ends > 1.0 and ends > 3 * centre, untilted
+
+
+def test_image_distance_follows_the_thin_lens_equation():
+    assert camera_model.image_distance(8.0, math.inf) == 8.0
+    assert camera_model.image_distance(8.0, 400.0) == pytest.approx(8.0 * 400 / 392)
+    with pytest.raises(ValueError, match="focus_distance"):
+        camera_model.image_distance(8.0, 8.0)
+
+
+def test_scheimpflug_condition_holds(profile_module):
+    """tan β = (s_i / s_o)·tan α for the helper's tilt (α: sheet vs lens plane)."""
+    tw = profile_module.camera_to_world()
+    m = profile_module.laser_to_world()
+    so, beta = camera_model.scheimpflug_setup(tw, 8.0, m[:3, 3], m[:3, 1])
+    n_local = np.linalg.inv(tw)[:3, :3] @ m[:3, 1]
+    # α: angle between the sheet and the lens plane (z = 0 in camera space), about the x axis.
+    alpha = math.atan2(abs(n_local[1]), abs(n_local[2]))
+    si = camera_model.image_distance(8.0, so)
+    assert math.tan(math.radians(abs(beta))) == pytest.approx(si / so * math.tan(alpha), rel=1e-6)
+
+
+def test_bad_plugin_parameters_name_the_parameter(mi):
+    with pytest.raises(Exception, match="fan_angle"):
+        mi.load_dict({"type": "laser_sheet", "fan_angle": 200.0})
+    with pytest.raises(Exception, match="power"):
+        mi.load_dict({"type": "laser_sheet", "power": -1.0})
+    with pytest.raises(Exception, match="tilt"):
+        mi.load_dict({"type": "scheimpflug", "tilt": 60.0, "film": film()})
+    with pytest.raises(Exception, match="unreferenced"):
+        mi.load_dict({"type": "laser_sheet", "powr": 1.0})
+
+
+def test_scene_loader_rejects_undeclared_parameters(variant):
+    src = scene.resolve("profile_target")
+    with pytest.raises(scene.SceneError, match="unknown scene parameter"):
+        scene.load(src, exposure=3)
