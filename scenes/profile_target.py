@@ -25,10 +25,10 @@ from bench import geometry
 DEFAULTS = {
     "spp": 16,
     "seed": 0,
-    "exposure_time_us": 1020.0,
+    "exposure_time_us": 1102.0,
     "laser_power": 0.01,
     "speckle_contrast": 0.1,
-    "ambient_radiance": 6.73e-7,
+    "ambient_radiance": 6.23e-7,
     "f_number": 4.0,
     "tilt": None,  # None: the Scheimpflug tilt for the laser sheet
 }
@@ -101,7 +101,8 @@ MATERIALS = {
         "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
         "gloss": {"type": "roughconductor", "material": "Al", "distribution": "ggx", "alpha": 0.15},
     },
-    "bump": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
+    # Darker than the belt: its crown faces the laser from 420 mm, the brightest diffuse spot.
+    "bump": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.42}},
 }
 
 

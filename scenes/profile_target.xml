@@ -3,7 +3,7 @@
   Profile target, authored as plain Mitsuba 3 XML (the same scene as profile_target.py).
 
   A conveyor belt carries a triangular prism 50 mm tall (apex rounded, r = 20 mm, glossy) and a
-  circular-arc bump 30 mm tall (matte), long axes along the scan direction y. A 10 mW, 660 nm
+  circular-arc bump 30 mm tall (matte, darker), long axes along the scan direction y. A 10 mW, 660 nm
   line laser strikes from above at a slant; a Scheimpflug camera (f = 8 mm, F/4, 6 um pixels,
   640x480) looks down from the other side. Units: mm. World: x along the laser line, y scan
   direction, z up, belt top z = 0. Meshes: trimesh, written by profile_target.write_meshes().
@@ -14,10 +14,10 @@
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="seed" value="0"/>
-    <default name="exposure_time_us" value="1020"/>
+    <default name="exposure_time_us" value="1102"/>
     <default name="laser_power" value="0.01"/>
     <default name="speckle_contrast" value="0.1"/>
-    <default name="ambient_radiance" value="6.73e-7"/>
+    <default name="ambient_radiance" value="6.23e-7"/>
     <default name="f_number" value="4"/>
     <!-- The Scheimpflug tilt for the laser sheet (bench.camera_model.scheimpflug_setup). -->
     <default name="tilt" value="3.22135832999"/>
@@ -98,7 +98,7 @@
         <string name="filename" value="meshes/profile_target_bump.ply"/>
         <boolean name="face_normals" value="true"/>
         <bsdf type="diffuse">
-            <spectrum name="reflectance" value="0.5"/>
+            <spectrum name="reflectance" value="0.42"/>
         </bsdf>
     </shape>
 </scene>
