@@ -15,11 +15,12 @@ was measured and how) into an output folder, every file atomically through :mod:
     :data:`EXPOSURE_COLUMNS`).
 
 The frame's geometry stays fixed: new frames are re-exposures of its laser and ambient radiance
-maps (:func:`bench.sensor.apply_electrons`), never re-renders. The speckle pattern is frozen
-(one realisation, drawn once per experiment) because speckle is set by the static surface and
-laser, not by the read-out: only shot and read noise change from seed to seed, as they do when a
-static target is imaged repeatedly. Extractors run through :class:`bench.runner.ExtractorRunner`
-so third-party plugins stay crash-isolated; every extractor sees the same frames.
+maps (:func:`bench.sensor.apply_electrons`), never re-renders. By default the speckle pattern is
+frozen (one realisation, drawn once per experiment) because speckle is set by the static surface
+and laser, not by the read-out: only shot and read noise change from seed to seed, as they do when
+a static target is imaged repeatedly (``frozen_speckle=False``: a moving surface).
+Extractors run through :class:`bench.runner.ExtractorRunner` so third-party plugins stay
+crash-isolated; every extractor sees the same frames.
 """
 
 from __future__ import annotations

@@ -95,7 +95,10 @@ def one_line(message: str) -> str:
     """Mitsuba errors span lines and carry '[file.cpp:123]' tags: keep the content on one line."""
     message = re.sub(r"\[[\w./]+\.(cpp|h|py):\d+\]\s*", "", message)
     parts = [p.strip(" -") for p in message.splitlines() if p.strip()]
-    return "; ".join(parts)
+    # A Python plugin's exception arrives with its traceback inlined: keep only the message.
+    parts = [p for p in parts if not p.startswith(("Traceback (most recent call last)", 'File "'))]
+    parts = [p.replace("Traceback (most recent call last):", "").strip() for p in parts]
+    return "; ".join(p for p in parts if p and not p.startswith("^"))
 
 
 def scene_hash(source: SceneSource, params: dict[str, Any] | None = None) -> str:

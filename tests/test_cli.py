@@ -1,0 +1,130 @@
+"""The command line: bad input ends in one clear line, a non-zero exit and no partial output."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+XML = (ROOT / "scenes" / "profile_target.xml").read_text()
+
+
+def laserbench(*args, env=None, timeout=300):
+    e = dict(os.environ)
+    e.pop("CI", None)
+    if env:
+        e.update(env)
+    p = subprocess.run([sys.executable, "-m", "bench.cli", *map(str, args)], capture_output=True, text=True,
+                       timeout=timeout, env=e, cwd=ROOT)
+    return p.returncode, p.stdout, p.stderr
+
+
+def assert_clean_failure(rc, out, err, *words):
+    assert rc != 0
+    assert "Traceback" not in out + err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w.lower() in lines[0].lower(), lines[0]
+
+
+def assert_no_outputs(folder: Path):
+    names = {"frame.png", "radiance.exr", "truth.csv", "meta.json", "calibration.json"}
+    assert not folder.exists() or not (names & {p.name for p in folder.iterdir()})
+
+
+def broken_scene(tmp_path: Path, old: str, new: str) -> Path:
+    assert old in XML
+    path = tmp_path / "scene.xml"
+    path.write_text(XML.replace(old, new).replace('value="meshes/', f'value="{ROOT}/scenes/meshes/'))
+    return path
+
+
+def test_missing_scene_file(tmp_path):
+    rc, out, err = laserbench("render", tmp_path / "nope.xml", "--out", tmp_path / "o")
+    assert_clean_failure(rc, out, err, "not found", "nope.xml")
+    assert_no_outputs(tmp_path / "o")
+
+
+def test_unknown_scene_name_lists_the_available_ones(tmp_path):
+    rc, out, err = laserbench("render", "no_such_scene", "--out", tmp_path / "o")
+    assert_clean_failure(rc, out, err, "profile_target", "textbook_profile")
+
+
+def test_malformed_xml_keeps_line_and_column(tmp_path):
+    bad = tmp_path / "broken.xml"
+    bad.write_text('<scene version="3.0.0">\n  <shape type="ply">\n    <string name="filename" value="x.ply"\n</scene>\n')
+    rc, out, err = laserbench("render", bad, "--out", tmp_path / "o")
+    assert_clean_failure(rc, out, err, "line 4", "broken.xml")
+    assert_no_outputs(tmp_path / "o")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "words"),
+    [
+        ('<float name="fan_angle" value="60"/>', '<float name="fan_angel" value="60"/>', ["fan_angel", "line"]),
+        ('<float name="fan_angle" value="60"/>', '<float name="fan_angle" value="sixty"/>', ["sixty"]),
+        ('<float name="fan_angle" value="60"/>', '<float name="fan_angle" value="400"/>', ["fan_angle"]),
+        ('<emitter type="laser_sheet">', '<emitter type="laser_sheets">', ["laser_sheets"]),
+        ('<float name="pixel_pitch" value="6"/>', '<float name="pixel_pitch" value="-6"/>', ["pixel_pitch"]),
+    ],
+    ids=["misspelt-parameter", "not-a-number", "out-of-range", "unknown-plugin", "negative-pitch"],
+)
+def test_bad_plugin_parameters(tmp_path, old, new, words):
+    rc, out, err = laserbench("render", broken_scene(tmp_path, old, new), "--out", tmp_path / "o")
+    assert_clean_failure(rc, out, err, *words)
+    assert_no_outputs(tmp_path / "o")
+
+
+@pytest.mark.parametrize("spp", ["0", "-3"])
+def test_non_positive_spp(tmp_path, spp):
+    rc, out, err = laserbench("render", "profile_target", "--out", tmp_path / "o", "--spp", spp)
+    assert_clean_failure(rc, out, err, "--spp")
+    assert_no_outputs(tmp_path / "o")
+
+
+def test_unwritable_output_directory(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    rc, out, err = laserbench("render", "textbook_profile", "--out", blocker / "sub")
+    assert_clean_failure(rc, out, err, "not writable", "a-file")
+    assert blocker.read_text() == "not a folder"
+
+
+def test_undeclared_scene_parameter_is_refused(tmp_path):
+    """A name the scene does not declare with <default> is an error, not silently ignored."""
+    from bench import scene
+
+    with pytest.raises(scene.SceneError, match="declares"):
+        scene.load(scene.resolve("profile_target"), exposure_us=3)
+
+
+@pytest.mark.skipif(not Path("/lib/x86_64-linux-gnu/libLLVM-15.so.1").exists(), reason="needs Debian's libLLVM 15")
+def test_old_llvm_gives_a_one_line_fix(tmp_path):
+    """An LLVM < 16 aborts Dr.Jit; the probe in a child process turns that into one line."""
+    rc, out, err = laserbench("render", "profile_target", "--out", tmp_path / "o",
+                              env={"DRJIT_LIBLLVM_PATH": "/lib/x86_64-linux-gnu/libLLVM-15.so.1"})
+    assert_clean_failure(rc, out, err, "libllvm19")
+    assert_no_outputs(tmp_path / "o")
+
+
+def test_unknown_variant(tmp_path):
+    rc, out, err = laserbench("render", "profile_target", "--out", tmp_path / "o", "--variant", "llvm_ad_bogus")
+    assert_clean_failure(rc, out, err, "llvm_ad_bogus", "llvm_ad_mono")
+
+
+def test_render_textbook_writes_every_file(tmp_path):
+    rc, out, err = laserbench("render", "textbook_profile", "--out", tmp_path / "tb")
+    assert rc == 0, err
+    for name in ("frame.png", "radiance.exr", "truth.csv", "meta.json", "calibration.json"):
+        assert (tmp_path / "tb" / name).is_file()
+    assert not [p for p in (tmp_path / "tb").iterdir() if p.name.endswith(".tmp")]
+
+
+def test_run_unknown_extractor_lists_installed(tmp_path):
+    rc, out, err = laserbench("run", "textbook_profile", "--out", tmp_path / "r", "--extractors", "cog,nope")
+    assert_clean_failure(rc, out, err, "nope", "cog", "gaussian")
