@@ -45,6 +45,7 @@ __all__ = [
     "HEIGHT_COLUMNS",
     "REPEATABILITY_COLUMNS",
     "exposure_experiment",
+    "exposure_summary",
     "find_objects",
     "flat_columns",
     "repeatability_experiment",
@@ -462,7 +463,8 @@ def repeatability_experiment(
     if cols.size == 0:
         raise ValueError(f"repeatability: scene {_scene_name(frame)!r} has no flat, unsaturated belt columns")
     laser_e, ambient_e = _electrons(frame)
-    laser_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
+    # Noise-free levels (peak targets, saturation) come from the speckle-free mean, as in the truth.
+    speckled_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
     level = float(sensor.full_scale(settings))
     colsf = cols.astype(np.float64)
 
@@ -473,7 +475,7 @@ def repeatability_experiment(
             lines = {name: np.full((n_seeds, cols.size), np.nan) for name in names}
             read_peaks = np.empty((n_seeds, cols.size))
             for i in range(n_seeds):
-                image = sensor.apply_electrons(scale * laser_e, ambient_e, settings, seed=FIRST_SEED + i)
+                image = sensor.apply_electrons(scale * speckled_e, ambient_e, settings, seed=FIRST_SEED + i)
                 read_peaks[i] = image[:, cols].max(axis=0)
                 for name in names:
                     outcome = runner.run(name, image, saturation_level=level)
@@ -568,7 +570,8 @@ def exposure_experiment(
     if normal.size == 0:
         raise ValueError(f"exposure: scene {_scene_name(frame)!r} has no normal (valid, unsaturated) columns")
     laser_e, ambient_e = _electrons(frame)
-    laser_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
+    # Noise-free levels (peak targets, saturation) come from the speckle-free mean, as in the truth.
+    speckled_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
     fs = float(sensor.full_scale(settings))
 
     out, failures = [], {}
@@ -578,7 +581,7 @@ def exposure_experiment(
             peaks = _crossing_peaks(frame, expected, normal)
             errors = {name: [] for name in names}
             for i in range(n_seeds):
-                image = sensor.apply_electrons(f * laser_e, f * ambient_e, settings, seed=FIRST_SEED + i)
+                image = sensor.apply_electrons(f * speckled_e, f * ambient_e, settings, seed=FIRST_SEED + i)
                 for name in names:
                     outcome = runner.run(name, image, saturation_level=fs)
                     _count_failure(failures, name, outcome.status)

@@ -35,17 +35,40 @@ FAN_RAYS_PER_COLUMN = 4
 def _rays(origins: np.ndarray, directions: np.ndarray):
     import mitsuba as mi
 
-    o = np.broadcast_to(origins, directions.shape).astype(np.float32)
-    d = directions.astype(np.float32)
-    return mi.Ray3f(mi.Point3f(*(mi.Float(o[:, i].copy()) for i in range(3))),
-                    mi.Vector3f(*(mi.Float(d[:, i].copy()) for i in range(3))))
+    o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
+    d = np.ascontiguousarray(directions.T, dtype=np.float32)
+    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d))
 
 
 def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
     """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
     si = scene.ray_intersect(_rays(origins, directions))
-    valid = np.array(si.is_valid(), dtype=bool)
-    return valid, np.array(si.p, dtype=np.float64).T, np.array(si.n, dtype=np.float64).T
+    valid = si.is_valid().numpy().astype(bool)
+    return valid, si.p.numpy().T.astype(np.float64), si.n.numpy().T.astype(np.float64)
+
+
+def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarray:
+    """Signed distance (mm, float32 precision) to the laser plane of the first hit of every chief
+    ray (rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit, so only one
+    float per ray comes back to numpy."""
+    import drjit as dr
+    import mitsuba as mi
+
+    W = camera.width
+    idx = dr.arange(mi.UInt32, len(rows) * W)
+    col = mi.Float(idx % W)
+    row = dr.gather(mi.Float, mi.Float(rows.astype(np.float32)), idx // W)
+    pitch = camera.pitch_mm
+    beta = math.radians(camera.tilt_deg)
+    xs = (col + 0.5 - W / 2) * pitch
+    ys = (row + 0.5 - camera.height / 2) * pitch
+    local = mi.Vector3f(-xs, -ys * math.cos(beta), camera.image_distance - ys * math.sin(beta))
+    to_world = mi.AffineTransform4f(mi.ScalarMatrix4f(camera.to_world))
+    ray = mi.Ray3f(mi.Point3f(*map(float, camera.to_world[:3, 3])), dr.normalize(to_world @ local))
+    si = scene.ray_intersect(ray)
+    n = mi.Vector3f(*map(float, plane.normal))
+    dist = dr.dot(si.p - mi.Point3f(*map(float, plane.origin)), n)
+    return np.where(si.is_valid().numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
 
 
 def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -100,11 +123,9 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     """
     plane = LaserPlane(laser_geometry)
     W, H = camera.width, camera.height
-    rows = np.arange(-0.5, H - 0.5 + 1e-9, row_step)
-    cc, rr = np.meshgrid(np.arange(W, dtype=np.float64), rows)  # (R, W)
-    origin, dirs = camera.chief_rays(cc.ravel(), rr.ravel())
-    valid, p, n = _intersect(scene, origin, dirs)
-    s = np.where(valid, plane.signed_distance(p), np.nan).reshape(rr.shape)
+    lo, hi = _row_band(scene, camera, plane)
+    rows = np.arange(lo, hi + 1e-9, row_step)
+    s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
     sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)
     bi, bc = np.nonzero(sign_change)
@@ -131,6 +152,31 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
         state=np.asarray(st_a, dtype=object),
         saturated=np.zeros(len(entries), dtype=bool),
     )
+
+
+def _row_band(scene, camera, plane: LaserPlane) -> tuple[float, float]:
+    """Rows that can show the laser plane: the image of (laser plane ∩ scene bounding box).
+
+    Every surface point on the plane lies in that convex polygon, so its image lies within the
+    projected vertices' row range; only those rows are ray cast (plus a 2-row margin).
+    """
+    box = scene.bbox()
+    lo, hi = np.array(box.min, dtype=np.float64), np.array(box.max, dtype=np.float64)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    dist = plane.signed_distance(corners)
+    points = []
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if np.count_nonzero(corners[i] != corners[j]) == 1 and dist[i] * dist[j] <= 0 and dist[i] != dist[j]:
+                t = dist[i] / (dist[i] - dist[j])
+                points.append(corners[i] + t * (corners[j] - corners[i]))
+    full = (-0.5, camera.height - 0.5)
+    if not points:
+        return full
+    _, rows = camera.project(np.array(points))
+    if not np.isfinite(rows).all():  # part of the polygon is behind the lens
+        return full
+    return max(full[0], float(np.floor(rows.min())) - 2.0), min(full[1], float(np.ceil(rows.max())) + 2.0)
 
 
 def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):

@@ -134,7 +134,8 @@ def test_repeatability_std_falls_with_peak(frame, tmp_path):
     for r in rows:
         assert r["n_columns"] == 20 and r["n_seeds"] == 8
         assert r["detect_rate"] == 1.0
-        assert abs(r["measured_peak"] - r["peak"]) <= 5
+        # Scaled on the noise- and speckle-free peak; speckle lifts the column maxima as read a little.
+        assert r["peak"] - 3 <= r["measured_peak"] <= 1.1 * r["peak"]
         # Textbook calibration is linear, 1.25 mm per px: heights' std is exactly 1.25 x the rows'.
         assert r["std_mm"] == pytest.approx(1.25 * r["std_px"], rel=1e-9)
     # SNR: more light, less jitter (frozen speckle: shot and read noise only).
@@ -157,7 +158,7 @@ def test_repeatability_rejects_unreachable_peaks(frame, tmp_path):
 
 
 def test_exposure_sweep_saturates_monotonically(frame, tmp_path):
-    factors = [0.1, 0.3, 0.8, 1.5, 4.0, 10.0]
+    factors = [0.1, 0.3, 0.8, 1.0, 1.5, 4.0, 10.0]
     rows = run_experiment("exposure", frame, NAMES, tmp_path, factors=factors, n_seeds=1)
     header, csv_rows = read_csv(tmp_path / "exposure.csv")
     assert header == EXPOSURE_COLUMNS
@@ -167,6 +168,8 @@ def test_exposure_sweep_saturates_monotonically(frame, tmp_path):
     sat = np.array([r["saturated_fraction"] for r in cog])
     peak = np.array([r["peak_counts"] for r in cog])
     assert np.all(np.diff(sat) >= 0) and sat[0] == 0.0 and sat[-1] == 1.0
+    # At the frame's own exposure the truth's normal columns are unsaturated by definition.
+    assert sat[factors.index(1.0)] == 0.0 and sat[factors.index(1.5)] > 0.5
     assert np.all(np.diff(peak) >= 0) and peak[-1] == 255.0
     # The scene's 220-count peak scales with the light: 0.1x gives ~ 0.1 x 220 counts.
     assert cog[0]["peak_counts"] == pytest.approx(22.0, abs=1.5)
@@ -174,7 +177,7 @@ def test_exposure_sweep_saturates_monotonically(frame, tmp_path):
         assert r["valid_rate"] == 1.0 and r["mean_abs_px"] < 0.3
         assert r["rms_px"] >= r["mean_abs_px"] >= abs(r["bias_px"])
     md = (tmp_path / "exposure.md").read_text()
-    assert "just not clipping" in md and "**0.8×**" in md and "- cog:" in md
+    assert "just not clipping" in md and "**1×**" in md and "- cog:" in md
 
 
 def test_exposure_summary_picks_factors():
