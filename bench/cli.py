@@ -177,6 +177,35 @@ def run(
         _fail("no extractor produced a result", code=1)
 
 
+@app.command()
+@_guard
+def experiment(
+    name: Annotated[str, typer.Argument(help="segments, repeatability or exposure.")],
+    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
+    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path("results/experiments"),
+    extractors: Annotated[str | None, typer.Option(help="Comma-separated extractor names (default: all).")] = None,
+    variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
+):
+    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
+    from bench import scene as scenes
+    from bench.experiments import EXPERIMENTS, run_experiment
+    from bench.frame import produce_frame
+    from extractors import registry
+
+    if name not in EXPERIMENTS:
+        raise UserError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    source = scenes.resolve(scene_)
+    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    target = _output_dir(out / source.name)
+    with Progress() as progress:
+        progress(f"{source.name}: frame")
+        frame = produce_frame(source, seed=seed, variant=variant)
+        progress(f"{name}: running")
+        rows = run_experiment(name, frame, names, target)
+    typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
+
+
 def _frame_getter(variant, cache_dir):
     from bench.frame import produce_frame
 

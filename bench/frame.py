@@ -59,8 +59,12 @@ def versions() -> dict:
     return out
 
 
-def render_frame(source, *, spp=None, seed=None, variant=None, progress=None) -> Frame:
-    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`."""
+def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, full_frame=False) -> Frame:
+    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
+
+    By default only the band of rows where the laser can appear is rendered at the scene's spp
+    (the rest, ambient light only, at 1 spp); ``full_frame=True`` renders everything at full spp.
+    """
     from bench import render, scene, truth
 
     t0 = time.perf_counter()
@@ -68,7 +72,8 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None) ->
     t_load = time.perf_counter() - t0
     if progress:
         progress("rendering")
-    laser, ambient, t_render = render.render_radiance(loaded)
+    band = None if full_frame else render.laser_band(loaded)
+    laser, ambient, t_render = render.render_radiance(loaded, band=band)
     if progress:
         progress("ground truth")
     t1 = time.perf_counter()
@@ -89,6 +94,7 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None) ->
         "variant": mi.variant(),
         "spp": loaded.spp,
         "seed": loaded.seed,
+        "band_rows": list(band) if band else None,
         "params": loaded.params,
         "width": int(counts.shape[1]),
         "height": int(counts.shape[0]),
@@ -154,8 +160,8 @@ def analytic_frame(source, *, seed=None) -> Frame:
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
 
 
-def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None) -> Frame:
+def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, full_frame=False) -> Frame:
     """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
     if source.kind == "analytic":
         return analytic_frame(source, seed=seed)
-    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)
+    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, full_frame=full_frame)

@@ -26,7 +26,7 @@ def _cog_rows(counts: np.ndarray, cols: np.ndarray) -> np.ndarray:
 
 
 def render_convergence(name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), reference_spp: int = 256,
-                       noise_seeds: int = 20) -> dict:
+                       noise_seeds: int = 20) -> dict:  # noqa: E501
     """Measure MC row error and time per frame for each spp; returns a dict of rows and the floor."""
     loaded = scene.load(scene.resolve(name))
     settings = render.sensor_settings(loaded)
@@ -50,7 +50,15 @@ def render_convergence(name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), 
             errs.append(_cog_rows(counts, normal) - ref_rows)
             times.append(seconds)
         err = np.concatenate(errs)
-        rows.append({"spp": spp, "mc_rms_px": float(np.sqrt(np.nanmean(err**2))), "seconds": float(np.median(times))})
+        err = err[np.isfinite(err)]
+        # Robust sigma: a few dim columns at the shadow edge jump to another peak under MC noise;
+        # they are counted separately, not allowed to dominate the figure.
+        rows.append({
+            "spp": spp,
+            "mc_sigma_px": float(1.4826 * np.median(np.abs(err))),
+            "outlier_share": float(np.mean(np.abs(err) > 0.5)),
+            "seconds": float(np.median(times)),
+        })
     return {"scene": name, "reference_spp": reference_spp, "sensor_noise_std_px": float(np.nanmean(floor)), "rows": rows}
 
 
@@ -60,9 +68,10 @@ def main(argv=None) -> None:
     res = render_convergence(argv[0] if argv else "profile_target")
     floor = res["sensor_noise_std_px"]
     print(f"scene {res['scene']}: sensor-noise row std (cog) {floor:.4f} px; reference {res['reference_spp']} spp")
-    print("spp  mc_rms_px  mc/sensor  s/frame")
+    print("spp  mc_sigma_px  mc/sensor  outliers  s/frame")
     for r in res["rows"]:
-        print(f"{r['spp']:>3}  {r['mc_rms_px']:.4f}     {r['mc_rms_px'] / floor:.2f}       {r['seconds']:.3f}")
+        print(f"{r['spp']:>3}  {r['mc_sigma_px']:.4f}       {r['mc_sigma_px'] / floor:.2f}       "
+              f"{r['outlier_share']:.2%}    {r['seconds']:.3f}")
     print(f"({time.perf_counter() - t0:.1f} s)")
 
 

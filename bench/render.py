@@ -7,7 +7,6 @@ timings synchronise first.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -16,8 +15,18 @@ from bench.calibration import Calibration
 from bench.sensor import SensorSettings
 
 
-def render_radiance(loaded, *, spp: int | None = None, seed: int | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+def render_radiance(
+    loaded, *, spp: int | None = None, seed: int | None = None, band: tuple[int, int] | None = None,
+    background_spp: int = 1,
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Render one frame of a loaded scene.
+
+    Parameters
+    ----------
+    spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
+    band : (row0, row1) or None
+        Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
+        laser cannot appear there) at ``background_spp``. None renders the full frame at ``spp``.
 
     Returns
     -------
@@ -33,12 +42,42 @@ def render_radiance(loaded, *, spp: int | None = None, seed: int | None = None) 
     if spp <= 0:
         raise ValueError(f"spp must be > 0, got {spp}")
     start = time.perf_counter()
-    image = mi.render(loaded.scene, spp=spp, seed=seed)
+    band_sensor = _band_sensor(loaded, band) if band is not None else None
+    if band_sensor is None:
+        image = np.array(mi.render(loaded.scene, spp=spp, seed=seed), dtype=np.float32)
+    else:
+        image = np.array(mi.render(loaded.scene, spp=background_spp, seed=seed + 7919), dtype=np.float32)
+        row0, row1 = band
+        image[row0:row1] = np.array(mi.render(loaded.scene, sensor=band_sensor, spp=spp, seed=seed), dtype=np.float32)
     dr.sync_thread()
-    array = np.array(image, dtype=np.float32)
     seconds = time.perf_counter() - start
     # AOVs come last: (..., laser, ambient).
-    return array[..., -2].copy(), array[..., -1].copy(), seconds
+    return image[..., -2].copy(), image[..., -1].copy(), seconds
+
+
+def _band_sensor(loaded, band):
+    """The scene camera restricted to ``band`` rows, cached on the loaded scene."""
+    cache = loaded.__dict__.setdefault("_band_sensors", {})
+    if band not in cache:
+        cache[band] = loaded.scene.sensors()[0].band_sensor(*band)
+    return cache[band]
+
+
+def laser_band(loaded, margin_px: int = 16) -> tuple[int, int] | None:
+    """Rows where the laser line, its glints and their blur can appear; None = render everything.
+
+    The band is the image of (laser plane ∩ scene bounding box) — every lit surface point lies in
+    it — widened by ``margin_px`` for the line's own width, defocus and speckle. A scene that
+    renders interreflections (``max_depth`` > 1) can show ghost lines anywhere: no band.
+    """
+    if loaded.max_depth > 1:
+        return None
+    from bench.truth import LaserPlane, _row_band
+
+    lo, hi = _row_band(loaded.scene, loaded.camera, LaserPlane(loaded.lasers[0]))
+    H = loaded.camera.height
+    row0, row1 = max(int(np.floor(lo)) - margin_px, 0), min(int(np.ceil(hi)) + margin_px + 1, H)
+    return None if row1 - row0 >= 0.8 * H else (row0, row1)
 
 
 def sensor_settings(loaded) -> SensorSettings:
@@ -88,6 +127,3 @@ def height_sensitivity(calibration: Calibration, col: float, row: float) -> floa
     _, r0 = calibration.to_image(x, h - 0.5)
     return float(r1 - r0)
 
-
-def _is_finite(value) -> bool:
-    return isinstance(value, int | float) and math.isfinite(value)

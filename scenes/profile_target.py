@@ -23,7 +23,7 @@ import numpy as np
 from bench import geometry
 
 DEFAULTS = {
-    "spp": 16,
+    "spp": 32,
     "seed": 0,
     "exposure_time_us": 1102.0,
     "laser_power": 0.01,
@@ -142,7 +142,7 @@ def scene(**params) -> dict:
                 "pixel_format": "luminance",
                 "rfilter": {"type": "box"},
             },
-            "sampler": {"type": "independent", "sample_count": int(p["spp"]), "seed": int(p["seed"])},
+            "sampler": {"type": "multijitter", "sample_count": int(p["spp"]), "seed": int(p["seed"])},
         },
         "laser": {
             "type": "laser_sheet",
