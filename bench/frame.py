@@ -63,7 +63,7 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, fu
     """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
 
     By default only the band of rows where the laser can appear is rendered at the scene's spp
-    (the rest, ambient light only, at 1 spp); ``full_frame=True`` renders everything at full spp.
+    (the rest, ambient light only, at 9 spp); ``full_frame=True`` renders everything at full spp.
     """
     from bench import render, scene, truth
 

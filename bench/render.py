@@ -17,7 +17,7 @@ from bench.sensor import SensorSettings
 
 def render_radiance(
     loaded, *, spp: int | None = None, seed: int | None = None, band: tuple[int, int] | None = None,
-    background_spp: int = 1,
+    background_spp: int = 9,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Render one frame of a loaded scene.
 
@@ -26,7 +26,10 @@ def render_radiance(
     spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
     band : (row0, row1) or None
         Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
-        laser cannot appear there) at ``background_spp``. None renders the full frame at ``spp``.
+        laser cannot appear there) at ``background_spp``: enough that the ambient's Monte Carlo
+        noise (visibility near occluders) stays below the sensor noise, so no extractor sees a
+        spike there (at 1-4 spp, cog reported 13-23 % of shadowed columns as lines; at 9, one column
+        like the full render). None renders the full frame at ``spp``.
 
     Returns
     -------
@@ -42,13 +45,20 @@ def render_radiance(
     if spp <= 0:
         raise ValueError(f"spp must be > 0, got {spp}")
     start = time.perf_counter()
-    band_sensor = _band_sensor(loaded, band) if band is not None else None
-    if band_sensor is None:
+    if band is None or _band_sensor(loaded, band) is None:
         image = np.array(mi.render(loaded.scene, spp=spp, seed=seed), dtype=np.float32)
     else:
-        image = np.array(mi.render(loaded.scene, spp=background_spp, seed=seed + 7919), dtype=np.float32)
         row0, row1 = band
-        image[row0:row1] = np.array(mi.render(loaded.scene, sensor=band_sensor, spp=spp, seed=seed), dtype=np.float32)
+        H = loaded.camera.height
+        parts = [((row0, row1), spp, seed), ((0, row0), background_spp, seed + 7919), ((row1, H), background_spp, seed + 7927)]
+        image = None
+        for (a, b), n, s in parts:
+            if b <= a:
+                continue
+            part = np.array(mi.render(loaded.scene, sensor=_band_sensor(loaded, (a, b)), spp=n, seed=s), dtype=np.float32)
+            if image is None:
+                image = np.zeros((H,) + part.shape[1:], dtype=np.float32)
+            image[a:b] = part
     dr.sync_thread()
     seconds = time.perf_counter() - start
     # AOVs come last: (..., laser, ambient).
