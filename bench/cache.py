@@ -24,8 +24,9 @@ same content). :func:`load` verifies every checksum before use; a missing file, 
 flipped byte, unparsable JSON or an older format is a miss, and the entry is renamed aside and
 deleted so the next :func:`store` can write it afresh.
 
-Compression: ``np.savez_compressed`` (measured on a 640x480 frame: 0.13-1.3 MB vs 2.8 MB plain;
-load + verify 6-16 ms vs ~5 ms; store 70-150 ms vs ~2 ms, negligible next to a render).
+Compression: ``np.savez_compressed``. Measured on 640x480 8-bit frames (2 CPU cores): a Mitsuba
+``profile_target`` frame is 0.69 MB compressed vs 2.80 MB plain, load + verify 16 ms vs 9 ms, store
+118 ms vs 19 ms; a textbook frame 0.15 vs 2.79 MB. A 4x smaller cache for ~7 ms per warm frame.
 """
 
 from __future__ import annotations
@@ -207,7 +208,9 @@ def _encode(obj: Any, where: str) -> Any:
             out[k] = _encode(v, f"{where}[{k!r}]")
         # A user dict that looks like a tag is wrapped so it decodes as a dict.
         return {"__dict__": out} if len(out) == 1 and next(iter(out)) in _TAGS else out
-    raise ValueError(f"{where} holds a {type(obj).__name__}; meta must be JSON-like (dict/list/tuple/str/number)")
+    raise ValueError(
+        f"{where} holds a {type(obj).__name__}; meta must be JSON-like (dict/list/tuple/str/number)"
+    )
 
 
 def _decode(obj: Any) -> Any:
@@ -215,7 +218,7 @@ def _decode(obj: Any) -> Any:
         return [_decode(v) for v in obj]
     if isinstance(obj, dict):
         if len(obj) == 1:
-            (tag, value), = obj.items()
+            ((tag, value),) = obj.items()
             if tag == "__tuple__":
                 return tuple(_decode(v) for v in value)
             if tag == "__float__":
@@ -280,7 +283,9 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None) -> P
     body = {
         "format": FORMAT,
         "key": key,
-        "arrays": {n: {"dtype": getattr(frame, n).dtype.str, "shape": list(getattr(frame, n).shape)} for n in ARRAYS},
+        "arrays": {
+            n: {"dtype": getattr(frame, n).dtype.str, "shape": list(getattr(frame, n).shape)} for n in ARRAYS
+        },
         "calibration": frame.calibration.to_json(),
         "settings": _encode(dataclasses.asdict(frame.settings), "cache.store: frame.settings"),
         "meta": _encode(frame.meta, "cache.store: frame.meta"),
@@ -388,7 +393,9 @@ def _read_entry(entry: Path, key: str) -> Frame:
             arrays = {n: archive[n] for n in ARRAYS}
         for n, spec in body["arrays"].items():
             if arrays[n].dtype.str != spec["dtype"] or list(arrays[n].shape) != spec["shape"]:
-                raise _CorruptEntry(f"array {n} is {arrays[n].dtype}{arrays[n].shape}, manifest says otherwise")
+                raise _CorruptEntry(
+                    f"array {n} is {arrays[n].dtype}{arrays[n].shape}, manifest says otherwise"
+                )
         truth = TruthTable.read(entry / TRUTH_NAME)
         calibration = Calibration.from_json(body["calibration"])
         settings = SensorSettings(**_decode(body["settings"]))

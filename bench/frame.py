@@ -59,11 +59,12 @@ def versions() -> dict:
     return out
 
 
-def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, full_frame=False) -> Frame:
+def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
     """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
 
-    By default only the band of rows where the laser can appear is rendered at the scene's spp
-    (the rest, ambient light only, at 9 spp); ``full_frame=True`` renders everything at full spp.
+    The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
+    laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
+    for callers that then search only those rows (scans pass them as the extractors' ROI).
     """
     from bench import render, scene, truth
 
@@ -72,7 +73,7 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, fu
     t_load = time.perf_counter() - t0
     if progress:
         progress("rendering")
-    band = None if full_frame else render.laser_band(loaded)
+    band = render.laser_band(loaded) if band else None
     laser, ambient, t_render = render.render_radiance(loaded, band=band)
     if progress:
         progress("ground truth")
@@ -160,8 +161,8 @@ def analytic_frame(source, *, seed=None) -> Frame:
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
 
 
-def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, full_frame=False) -> Frame:
+def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
     """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
     if source.kind == "analytic":
         return analytic_frame(source, seed=seed)
-    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, full_frame=full_frame)
+    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, band=band)

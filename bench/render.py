@@ -17,7 +17,7 @@ from bench.sensor import SensorSettings
 
 def render_radiance(
     loaded, *, spp: int | None = None, seed: int | None = None, band: tuple[int, int] | None = None,
-    background_spp: int = 9,
+    background_spp: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Render one frame of a loaded scene.
 
@@ -26,10 +26,11 @@ def render_radiance(
     spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
     band : (row0, row1) or None
         Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
-        laser cannot appear there) at ``background_spp``: enough that the ambient's Monte Carlo
-        noise (visibility near occluders) stays below the sensor noise, so no extractor sees a
-        spike there (at 1-4 spp, cog reported 13-23 % of shadowed columns as lines; at 9, one column
-        like the full render). None renders the full frame at ``spp``.
+        laser cannot appear there) at ``background_spp``. The background's ambient Monte Carlo
+        noise is then higher than in a full render (visibility noise near occluders: at 1-4 spp
+        cog read 13-23 % of shadowed columns as lines when searching whole columns), so a banded
+        frame is only equivalent when extraction is restricted to the band (search ROI).
+        None renders the full frame at ``spp``.
 
     Returns
     -------
@@ -46,16 +47,23 @@ def render_radiance(
         raise ValueError(f"spp must be > 0, got {spp}")
     start = time.perf_counter()
     if band is None or _band_sensor(loaded, band) is None:
-        image = np.array(mi.render(loaded.scene, spp=spp, seed=seed), dtype=np.float32)
+        image = np.array(mi.render(loaded.scene, spp=spp, seed=_opaque_seed(seed)), dtype=np.float32)
     else:
         row0, row1 = band
         H = loaded.camera.height
-        parts = [((row0, row1), spp, seed), ((0, row0), background_spp, seed + 7919), ((row1, H), background_spp, seed + 7927)]
+        ambient_only = _ambient_integrator(loaded)
+        parts = [
+            ((row0, row1), spp, seed, loaded.scene.integrator()),
+            ((0, row0), background_spp, seed + 7919, ambient_only),
+            ((row1, H), background_spp, seed + 7927, ambient_only),
+        ]
         image = None
-        for (a, b), n, s in parts:
+        for (a, b), n, s, integrator in parts:
             if b <= a:
                 continue
-            part = np.array(mi.render(loaded.scene, sensor=_band_sensor(loaded, (a, b)), spp=n, seed=s), dtype=np.float32)
+            sensor = _band_sensor(loaded, (a, b))
+            part = mi.render(loaded.scene, sensor=sensor, integrator=integrator, spp=n, seed=_opaque_seed(s))
+            part = np.array(part, dtype=np.float32)
             if image is None:
                 image = np.zeros((H,) + part.shape[1:], dtype=np.float32)
             image[a:b] = part
@@ -71,6 +79,26 @@ def _band_sensor(loaded, band):
     if band not in cache:
         cache[band] = loaded.scene.sensors()[0].band_sensor(*band)
     return cache[band]
+
+
+def _opaque_seed(seed: int):
+    """The seed as an opaque Dr.Jit value: a Python int would be baked into the kernel, and every
+    new seed (every scan frame) would recompile it."""
+    import drjit as dr
+    import mitsuba as mi
+
+    return dr.opaque(mi.UInt32, seed)
+
+
+def _ambient_integrator(loaded):
+    """A ``laser_split`` that skips laser next-event estimation (rows outside the laser band)."""
+    import mitsuba as mi
+
+    if "_ambient_integrator" not in loaded.__dict__:
+        loaded.__dict__["_ambient_integrator"] = mi.load_dict(
+            {"type": "laser_split", "max_depth": loaded.max_depth, "laser": False}
+        )
+    return loaded.__dict__["_ambient_integrator"]
 
 
 def laser_band(loaded, margin_px: int = 16) -> tuple[int, int] | None:

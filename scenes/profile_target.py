@@ -23,7 +23,7 @@ import numpy as np
 from bench import geometry
 
 DEFAULTS = {
-    "spp": 36,
+    "spp": 16,
     "seed": 0,
     "exposure_time_us": 1102.0,
     "laser_power": 0.01,

@@ -12,7 +12,7 @@
   mitsuba.load_file("scenes/profile_target.xml") loads it; `laserbench render` renders it.
 -->
 <scene version="3.0.0">
-    <default name="spp" value="36"/>
+    <default name="spp" value="16"/>
     <default name="seed" value="0"/>
     <default name="exposure_time_us" value="1102"/>
     <default name="laser_power" value="0.01"/>

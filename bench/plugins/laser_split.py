@@ -12,6 +12,8 @@ Parameter       Meaning
 ==============  =====================================================================
 max_depth       number of surface interactions with laser next-event estimation (default 1)
 ambient         gather ambient light (default true; false skips the ambient pass)
+laser           gather laser light (default true; false renders ambient only, e.g. for rows
+                the laser cannot reach)
 ==============  =====================================================================
 
 AOVs: ``laser``, ``ambient`` (radiance, W/(mm²·sr)). The primary output is their sum.
@@ -32,6 +34,7 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
         if self.max_depth < 1:
             raise ValueError(f"laser_split: parameter 'max_depth' must be >= 1, got {self.max_depth}")
         self.gather_ambient = bool(props.get("ambient", True))
+        self.gather_laser = bool(props.get("laser", True))
 
     def aov_names(self):
         return ["laser", "ambient"]
@@ -43,7 +46,7 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
         return isinstance(emitter, LaserSheet)
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        lasers = [e for e in scene.emitters() if self._is_laser(e)]
+        lasers = [e for e in scene.emitters() if self._is_laser(e)] if self.gather_laser else []
         has_ambient = self.gather_ambient and any(not self._is_laser(e) for e in scene.emitters())
         ctx = mi.BSDFContext()
         laser = mi.Spectrum(0.0)
