@@ -83,7 +83,9 @@ class Calibration:
     @classmethod
     def linear(cls, col0: float, mm_per_col: float, row0: float, px_per_mm: float) -> Calibration:
         """Affine calibration: x = (col - col0) * mm_per_col, height = (row0 - row) / px_per_mm."""
-        return cls(np.array([[mm_per_col, 0, -col0 * mm_per_col], [0, -1 / px_per_mm, row0 / px_per_mm], [0, 0, 1]]))
+        return cls(
+            np.array([[mm_per_col, 0, -col0 * mm_per_col], [0, -1 / px_per_mm, row0 / px_per_mm], [0, 0, 1]])
+        )
 
     def to_json(self) -> dict:
         return {"type": "homography", "maps": "image(col,row) -> plane(x_mm,height_mm)", "H": self.H.tolist()}

@@ -77,7 +77,9 @@ class CameraModel:
         xs = (cols + 0.5 - self.width / 2) * self.pitch_mm
         ys = (rows + 0.5 - self.height / 2) * self.pitch_mm
         beta = math.radians(self.tilt_deg)
-        return np.stack(np.broadcast_arrays(xs, ys * math.cos(beta), -self.image_distance + ys * math.sin(beta)), -1)
+        return np.stack(
+            np.broadcast_arrays(xs, ys * math.cos(beta), -self.image_distance + ys * math.sin(beta)), -1
+        )
 
     def chief_rays(self, cols, rows) -> tuple[np.ndarray, np.ndarray]:
         """World-space chief rays (origin (3,), unit directions (..., 3)) of image points."""
@@ -115,9 +117,7 @@ def image_distance(focal_length: float, focus_distance: float) -> float:
     if math.isinf(focus_distance):
         return focal_length
     if focus_distance <= focal_length:
-        raise ValueError(
-            f"focus_distance ({focus_distance} mm) must exceed focal_length ({focal_length} mm)"
-        )
+        raise ValueError(f"focus_distance ({focus_distance} mm) must exceed focal_length ({focal_length} mm)")
     return focal_length * focus_distance / (focus_distance - focal_length)
 
 

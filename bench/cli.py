@@ -7,6 +7,7 @@ to stderr and only on a terminal outside CI. Mitsuba is imported only by command
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from pathlib import Path
@@ -73,7 +74,6 @@ def _output_dir(path: Path) -> Path:
 
 def _guard(func):
     """Turn the bench's user-facing exceptions into one-line errors."""
-    import functools
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -104,7 +104,9 @@ def render(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/render"),
     seed: Annotated[int | None, typer.Option(help="Seed (Monte Carlo and sensor noise).")] = None,
     spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
-    variant: Annotated[str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")] = None,
+    variant: Annotated[
+        str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")
+    ] = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
     from bench import scene as scenes
@@ -155,9 +157,13 @@ def list_extractors():
 @app.command()
 @_guard
 def run(
-    scenes_: Annotated[list[str] | None, typer.Argument(metavar="[SCENE]...", help="Scenes (default: the suite).")] = None,
+    scenes_: Annotated[
+        list[str] | None, typer.Argument(metavar="[SCENE]...", help="Scenes (default: the suite).")
+    ] = None,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results"),
-    extractors: Annotated[str | None, typer.Option(help="Comma-separated extractor names (default: all).")] = None,
+    extractors: Annotated[
+        str | None, typer.Option(help="Comma-separated extractor names (default: all).")
+    ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
 ):
@@ -182,8 +188,12 @@ def run(
 def experiment(
     name: Annotated[str, typer.Argument(help="segments, repeatability or exposure.")],
     scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
-    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path("results/experiments"),
-    extractors: Annotated[str | None, typer.Option(help="Comma-separated extractor names (default: all).")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path(
+        "results/experiments"
+    ),
+    extractors: Annotated[
+        str | None, typer.Option(help="Comma-separated extractor names (default: all).")
+    ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
 ):
@@ -219,16 +229,37 @@ def _print_summary(results: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table("scene", "extractor", "status", "segment", "n", "mean |err| px", "bias px", "valid", "false det", "ms/frame")
+    table = Table(
+        "scene",
+        "extractor",
+        "status",
+        "segment",
+        "n",
+        "mean |err| px",
+        "bias px",
+        "valid",
+        "false det",
+        "ms/frame",
+    )
+
+    def cell(r: dict, key: str, fmt: str = "{:.3f}") -> str:
+        v = r.get(key)
+        return "" if v is None or v != v else fmt.format(v)
+
     for rows in results.values():
         for r in rows:
-            def f(key, fmt="{:.3f}"):
-                v = r.get(key)
-                return "" if v is None or v != v else fmt.format(v)
-
+            f = functools.partial(cell, r)
             table.add_row(
-                r["scene"], r["extractor"], r["status"], r["segment"], str(r["n"]),
-                f("mean_abs_px"), f("bias_px"), f("valid_rate", "{:.0%}"), f("false_detect_rate", "{:.0%}"), f("ms_per_frame", "{:.2f}"),
+                r["scene"],
+                r["extractor"],
+                r["status"],
+                r["segment"],
+                str(r["n"]),
+                f("mean_abs_px"),
+                f("bias_px"),
+                f("valid_rate", "{:.0%}"),
+                f("false_detect_rate", "{:.0%}"),
+                f("ms_per_frame", "{:.2f}"),
             )
     Console(width=200 if not sys.stdout.isatty() else None).print(table)
 

@@ -25,8 +25,9 @@ def _cog_rows(counts: np.ndarray, cols: np.ndarray) -> np.ndarray:
     return registry.load("cog").extract(counts, saturation_level=255).rows[cols]
 
 
-def render_convergence(name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), reference_spp: int = 256,
-                       noise_seeds: int = 20) -> dict:  # noqa: E501
+def render_convergence(
+    name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), reference_spp: int = 256, noise_seeds: int = 20
+) -> dict:  # noqa: E501
     """Measure MC row error and time per frame for each spp; returns a dict of rows and the floor."""
     loaded = scene.load(scene.resolve(name))
     settings = render.sensor_settings(loaded)
@@ -38,8 +39,10 @@ def render_convergence(name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), 
     table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
     normal = np.nonzero(table.segment_masks()["normal"])[0]
     ref_rows = _cog_rows(np.rint(expected).astype(np.uint8), normal)
-    floor = np.std([_cog_rows(sensor.expose(ref_laser, ref_amb, settings, seed=s), normal) for s in range(noise_seeds)],
-                   axis=0)
+    floor = np.std(
+        [_cog_rows(sensor.expose(ref_laser, ref_amb, settings, seed=s), normal) for s in range(noise_seeds)],
+        axis=0,
+    )
     rows = []
     for spp in spps:
         render.render_radiance(loaded, spp=spp, seed=1)  # warm the kernel for this spp
@@ -53,13 +56,20 @@ def render_convergence(name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), 
         err = err[np.isfinite(err)]
         # Robust sigma: a few dim columns at the shadow edge jump to another peak under MC noise;
         # they are counted separately, not allowed to dominate the figure.
-        rows.append({
-            "spp": spp,
-            "mc_sigma_px": float(1.4826 * np.median(np.abs(err))),
-            "outlier_share": float(np.mean(np.abs(err) > 0.5)),
-            "seconds": float(np.median(times)),
-        })
-    return {"scene": name, "reference_spp": reference_spp, "sensor_noise_std_px": float(np.nanmean(floor)), "rows": rows}
+        rows.append(
+            {
+                "spp": spp,
+                "mc_sigma_px": float(1.4826 * np.median(np.abs(err))),
+                "outlier_share": float(np.mean(np.abs(err) > 0.5)),
+                "seconds": float(np.median(times)),
+            }
+        )
+    return {
+        "scene": name,
+        "reference_spp": reference_spp,
+        "sensor_noise_std_px": float(np.nanmean(floor)),
+        "rows": rows,
+    }
 
 
 def main(argv=None) -> None:
@@ -67,11 +77,16 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     res = render_convergence(argv[0] if argv else "profile_target")
     floor = res["sensor_noise_std_px"]
-    print(f"scene {res['scene']}: sensor-noise row std (cog) {floor:.4f} px; reference {res['reference_spp']} spp")
+    print(
+        f"scene {res['scene']}: sensor-noise row std (cog) {floor:.4f} px; "
+        f"reference {res['reference_spp']} spp"
+    )
     print("spp  mc_sigma_px  mc/sensor  outliers  s/frame")
     for r in res["rows"]:
-        print(f"{r['spp']:>3}  {r['mc_sigma_px']:.4f}       {r['mc_sigma_px'] / floor:.2f}       "
-              f"{r['outlier_share']:.2%}    {r['seconds']:.3f}")
+        print(
+            f"{r['spp']:>3}  {r['mc_sigma_px']:.4f}       {r['mc_sigma_px'] / floor:.2f}       "
+            f"{r['outlier_share']:.2%}    {r['seconds']:.3f}"
+        )
     print(f"({time.perf_counter() - t0:.1f} s)")
 
 

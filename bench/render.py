@@ -16,7 +16,11 @@ from bench.sensor import SensorSettings
 
 
 def render_radiance(
-    loaded, *, spp: int | None = None, seed: int | None = None, band: tuple[int, int] | None = None,
+    loaded,
+    *,
+    spp: int | None = None,
+    seed: int | None = None,
+    band: tuple[int, int] | None = None,
     background_spp: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Render one frame of a loaded scene.
@@ -164,4 +168,3 @@ def height_sensitivity(calibration: Calibration, col: float, row: float) -> floa
     _, r1 = calibration.to_image(x, h + 0.5)
     _, r0 = calibration.to_image(x, h - 0.5)
     return float(r1 - r0)
-

@@ -58,11 +58,13 @@ def resolve(spec: str | Path) -> SceneSource:
             if path.suffix == ".xml":
                 return SceneSource(path.stem, path, "xml")
             if path.suffix == ".py":
-                kind = "analytic" if "SCENE_KIND = \"analytic\"" in path.read_text() else "python"
+                kind = "analytic" if 'SCENE_KIND = "analytic"' in path.read_text() else "python"
                 return SceneSource(path.stem, path, kind)
     if spec_str.endswith((".xml", ".py")):
         raise SceneError(f"scene file not found: {spec_str}")
-    known = sorted({p.stem for p in SCENES_DIR.glob("*.xml")} | {p.stem for p in SCENES_DIR.glob("*.py")} - {"__init__"})
+    known = sorted(
+        {p.stem for p in SCENES_DIR.glob("*.xml")} | {p.stem for p in SCENES_DIR.glob("*.py")} - {"__init__"}
+    )
     raise SceneError(f"unknown scene '{spec_str}'; available: {', '.join(known)}")
 
 
@@ -72,7 +74,9 @@ def xml_defaults(path: Path) -> dict[str, str]:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         line, col = exc.position
-        raise SceneError(f"{path}: malformed XML (line {line}, col {col + 1}): {exc.msg if hasattr(exc, 'msg') else exc}") from None
+        raise SceneError(
+            f"{path}: malformed XML (line {line}, col {col + 1}): {exc.msg if hasattr(exc, 'msg') else exc}"
+        ) from None
     return {d.get("name"): d.get("value") for d in root.iter("default") if d.get("name")}
 
 
@@ -211,7 +215,8 @@ def _check_overrides(source: SceneSource, overrides: dict, defaults: dict) -> No
     unknown = sorted(set(overrides) - set(defaults))
     if unknown:
         raise SceneError(
-            f"{source.path}: unknown scene parameter(s) {unknown}; the scene declares: {', '.join(sorted(defaults))}"
+            f"{source.path}: unknown scene parameter(s) {unknown}; "
+            f"the scene declares: {', '.join(sorted(defaults))}"
         )
 
 

@@ -109,7 +109,9 @@ def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: 
             "rows": rows,
         },
     )
-    imageio.write_text(out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n")
+    imageio.write_text(
+        out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n"
+    )
 
 
 def run_suite(
@@ -141,4 +143,3 @@ def run_suite(
             write_scene_scores(scene_dir, rows, frame, outcomes)
             results[source.name] = rows
     return results
-

@@ -137,7 +137,10 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
     lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
     states = np.where(lit, "valid", "laser_shadow")
-    entries = [(int(c), float(r), float(pt[2]), str(st)) for c, r, pt, st in zip(cols_k, rows_k, p_k, states, strict=True)]
+    entries = [
+        (int(c), float(r), float(pt[2]), str(st))
+        for c, r, pt, st in zip(cols_k, rows_k, p_k, states, strict=True)
+    ]
 
     seen_valid = set(int(c) for c in cols_k[lit])
     entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
@@ -167,7 +170,11 @@ def _row_band(scene, camera, plane: LaserPlane) -> tuple[float, float]:
     points = []
     for i in range(8):
         for j in range(i + 1, 8):
-            if np.count_nonzero(corners[i] != corners[j]) == 1 and dist[i] * dist[j] <= 0 and dist[i] != dist[j]:
+            if (
+                np.count_nonzero(corners[i] != corners[j]) == 1
+                and dist[i] * dist[j] <= 0
+                and dist[i] != dist[j]
+            ):
                 t = dist[i] / (dist[i] - dist[j])
                 points.append(corners[i] + t * (corners[j] - corners[i]))
     full = (-0.5, camera.height - 0.5)
@@ -226,7 +233,9 @@ def _camera_occluded(scene, camera, plane: LaserPlane, W: int, H: int, seen_vali
     return list(out.values())
 
 
-def mark_saturated(truth: TruthTable, expected_counts: np.ndarray, full_scale: float, radius_px: int = 3) -> TruthTable:
+def mark_saturated(
+    truth: TruthTable, expected_counts: np.ndarray, full_scale: float, radius_px: int = 3
+) -> TruthTable:
     """Flag valid crossings whose noise-free frame reaches full scale within ``radius_px`` rows.
 
     A noise-free value within half a count of full scale is read out as full scale by the ADC.

@@ -57,7 +57,9 @@ def laser_to_world() -> np.ndarray:
     return m
 
 
-def camera_to_world(focal_length: float = 8.0, pixel_pitch_um: float = 6.0, belt_row: float = 360.0) -> np.ndarray:
+def camera_to_world(
+    focal_length: float = 8.0, pixel_pitch_um: float = 6.0, belt_row: float = 360.0
+) -> np.ndarray:
     """4x4 camera frame: the belt line (x axis) is imaged near ``belt_row``."""
     from bench.camera_model import image_distance, look_at
 
@@ -153,7 +155,10 @@ def scene(**params) -> dict:
             "waist_distance": 450.0,
             "wavelength": 660.0,
         },
-        "ambient": {"type": "constant", "radiance": {"type": "spectrum", "value": float(p["ambient_radiance"])}},
+        "ambient": {
+            "type": "constant",
+            "radiance": {"type": "spectrum", "value": float(p["ambient_radiance"])},
+        },
         **shapes,
     }
 

@@ -18,8 +18,14 @@ def laserbench(*args, env=None, timeout=300):
     e.pop("CI", None)
     if env:
         e.update(env)
-    p = subprocess.run([sys.executable, "-m", "bench.cli", *map(str, args)], capture_output=True, text=True,
-                       timeout=timeout, env=e, cwd=ROOT)
+    p = subprocess.run(
+        [sys.executable, "-m", "bench.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=e,
+        cwd=ROOT,
+    )
     return p.returncode, p.stdout, p.stderr
 
 
@@ -57,7 +63,9 @@ def test_unknown_scene_name_lists_the_available_ones(tmp_path):
 
 def test_malformed_xml_keeps_line_and_column(tmp_path):
     bad = tmp_path / "broken.xml"
-    bad.write_text('<scene version="3.0.0">\n  <shape type="ply">\n    <string name="filename" value="x.ply"\n</scene>\n')
+    bad.write_text(
+        '<scene version="3.0.0">\n  <shape type="ply">\n    <string name="filename" value="x.ply"\n</scene>\n'
+    )
     rc, out, err = laserbench("render", bad, "--out", tmp_path / "o")
     assert_clean_failure(rc, out, err, "line 4", "broken.xml")
     assert_no_outputs(tmp_path / "o")
@@ -66,7 +74,11 @@ def test_malformed_xml_keeps_line_and_column(tmp_path):
 @pytest.mark.parametrize(
     ("old", "new", "words"),
     [
-        ('<float name="fan_angle" value="60"/>', '<float name="fan_angel" value="60"/>', ["fan_angel", "line"]),
+        (
+            '<float name="fan_angle" value="60"/>',
+            '<float name="fan_angel" value="60"/>',
+            ["fan_angel", "line"],
+        ),
         ('<float name="fan_angle" value="60"/>', '<float name="fan_angle" value="sixty"/>', ["sixty"]),
         ('<float name="fan_angle" value="60"/>', '<float name="fan_angle" value="400"/>', ["fan_angle"]),
         ('<emitter type="laser_sheet">', '<emitter type="laser_sheets">', ["laser_sheets"]),
@@ -103,17 +115,26 @@ def test_undeclared_scene_parameter_is_refused(tmp_path):
         scene.load(scene.resolve("profile_target"), exposure_us=3)
 
 
-@pytest.mark.skipif(not Path("/lib/x86_64-linux-gnu/libLLVM-15.so.1").exists(), reason="needs Debian's libLLVM 15")
+@pytest.mark.skipif(
+    not Path("/lib/x86_64-linux-gnu/libLLVM-15.so.1").exists(), reason="needs Debian's libLLVM 15"
+)
 def test_old_llvm_gives_a_one_line_fix(tmp_path):
     """An LLVM < 16 aborts Dr.Jit; the probe in a child process turns that into one line."""
-    rc, out, err = laserbench("render", "profile_target", "--out", tmp_path / "o",
-                              env={"DRJIT_LIBLLVM_PATH": "/lib/x86_64-linux-gnu/libLLVM-15.so.1"})
+    rc, out, err = laserbench(
+        "render",
+        "profile_target",
+        "--out",
+        tmp_path / "o",
+        env={"DRJIT_LIBLLVM_PATH": "/lib/x86_64-linux-gnu/libLLVM-15.so.1"},
+    )
     assert_clean_failure(rc, out, err, "libllvm19")
     assert_no_outputs(tmp_path / "o")
 
 
 def test_unknown_variant(tmp_path):
-    rc, out, err = laserbench("render", "profile_target", "--out", tmp_path / "o", "--variant", "llvm_ad_bogus")
+    rc, out, err = laserbench(
+        "render", "profile_target", "--out", tmp_path / "o", "--variant", "llvm_ad_bogus"
+    )
     assert_clean_failure(rc, out, err, "llvm_ad_bogus", "llvm_ad_mono")
 
 

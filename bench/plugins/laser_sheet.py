@@ -61,7 +61,9 @@ class LaserSheet(mi.Emitter):
         self.power = mi.Float(_positive(props, "power", 0.01))
         self.fan_angle_deg = _positive(props, "fan_angle", 60.0)
         if self.fan_angle_deg >= 180:
-            raise ValueError(f"laser_sheet: parameter 'fan_angle' must be < 180 deg, got {self.fan_angle_deg}")
+            raise ValueError(
+                f"laser_sheet: parameter 'fan_angle' must be < 180 deg, got {self.fan_angle_deg}"
+            )
         self.waist = _positive(props, "waist", 1.0)
         self.waist_distance = float(props.get("waist_distance", 400.0))
         self.wavelength_nm = _positive(props, "wavelength", 660.0)

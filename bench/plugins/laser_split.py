@@ -80,10 +80,14 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
             throughput *= weight
             if has_ambient:
                 hit_emitter = si_next.emitter(scene)
-                ambient += dr.select(active & si_next.is_valid(), throughput * hit_emitter.eval(si_next, active), 0.0)
+                ambient += dr.select(
+                    active & si_next.is_valid(), throughput * hit_emitter.eval(si_next, active), 0.0
+                )
                 env = scene.environment()
                 if env is not None:
-                    ambient += dr.select(active & ~si_next.is_valid(), throughput * env.eval(si_next, active), 0.0)
+                    ambient += dr.select(
+                        active & ~si_next.is_valid(), throughput * env.eval(si_next, active), 0.0
+                    )
             active &= si_next.is_valid()
             si = si_next
         total = laser + ambient

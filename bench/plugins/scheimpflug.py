@@ -101,28 +101,41 @@ class ScheimpflugSensor(mi.Sensor):
         Returns None when the film or sampler is not one the bench knows how to copy.
         """
         film = self.film()
-        samplers = {"IndependentSampler": "independent", "StratifiedSampler": "stratified",
-                    "MultijitterSampler": "multijitter", "LowDiscrepancySampler": "ldsampler",
-                    "OrthogonalSampler": "orthogonal"}
+        samplers = {
+            "IndependentSampler": "independent",
+            "StratifiedSampler": "stratified",
+            "MultijitterSampler": "multijitter",
+            "LowDiscrepancySampler": "ldsampler",
+            "OrthogonalSampler": "orthogonal",
+        }
         sampler = samplers.get(self.sampler().class_name())
         if sampler is None or film.rfilter().class_name() != "BoxFilter":
             return None
         width, height = (int(v) for v in film.size())
         mono = mi.variant().endswith("mono") or "_mono_" in mi.variant()
-        return mi.load_dict({
-            "type": "scheimpflug",
-            "to_world": mi.ScalarTransform4f(self.camera_model().to_world),
-            "focal_length": self.focal_length,
-            "f_number": self.f_number,
-            "focus_distance": 0.0 if math.isinf(self.focus_distance) else self.focus_distance,
-            "tilt": self.tilt_deg,
-            "pixel_pitch": self.pixel_pitch_um,
-            "film": {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"},
-                     "pixel_format": "luminance" if mono else "rgb",
-                     "crop_offset_x": 0, "crop_offset_y": int(row0), "crop_width": width,
-                     "crop_height": int(row1 - row0)},
-            "sampler": {"type": sampler, "sample_count": self.sampler().sample_count()},
-        })
+        return mi.load_dict(
+            {
+                "type": "scheimpflug",
+                "to_world": mi.ScalarTransform4f(self.camera_model().to_world),
+                "focal_length": self.focal_length,
+                "f_number": self.f_number,
+                "focus_distance": 0.0 if math.isinf(self.focus_distance) else self.focus_distance,
+                "tilt": self.tilt_deg,
+                "pixel_pitch": self.pixel_pitch_um,
+                "film": {
+                    "type": "hdrfilm",
+                    "width": width,
+                    "height": height,
+                    "rfilter": {"type": "box"},
+                    "pixel_format": "luminance" if mono else "rgb",
+                    "crop_offset_x": 0,
+                    "crop_offset_y": int(row0),
+                    "crop_width": width,
+                    "crop_height": int(row1 - row0),
+                },
+                "sampler": {"type": sampler, "sample_count": self.sampler().sample_count()},
+            }
+        )
 
     def _local_ray(self, sample2, sample3):
         film = self.film()

@@ -18,8 +18,14 @@ FAN_DEG = 40.0
 
 
 def film(width=W, height=H, **crop):
-    return {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "luminance",
-            "rfilter": {"type": "box"}, **crop}
+    return {
+        "type": "hdrfilm",
+        "width": width,
+        "height": height,
+        "pixel_format": "luminance",
+        "rfilter": {"type": "box"},
+        **crop,
+    }
 
 
 def flat_scene(mi, sensor: dict) -> dict:
@@ -29,18 +35,33 @@ def flat_scene(mi, sensor: dict) -> dict:
         "type": "scene",
         "integrator": {"type": "laser_split"},
         "sensor": sensor,
-        "laser": {"type": "laser_sheet", "to_world": T().look_at(origin=[0, 0, LASER_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
-                  "power": POWER, "fan_angle": FAN_DEG, "waist": 1.0, "waist_distance": LASER_HEIGHT},
-        "plane": {"type": "rectangle", "to_world": T().scale(500),
-                  "bsdf": {"type": "diffuse", "reflectance": ALBEDO}},
+        "laser": {
+            "type": "laser_sheet",
+            "to_world": T().look_at(origin=[0, 0, LASER_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
+            "power": POWER,
+            "fan_angle": FAN_DEG,
+            "waist": 1.0,
+            "waist_distance": LASER_HEIGHT,
+        },
+        "plane": {
+            "type": "rectangle",
+            "to_world": T().scale(500),
+            "bsdf": {"type": "diffuse", "reflectance": ALBEDO},
+        },
     }
 
 
 def down_camera(mi, **extra) -> dict:
     T = mi.ScalarTransform4f
-    return {"type": "scheimpflug", "to_world": T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
-            "focal_length": F_MM, "pixel_pitch": PITCH_UM, "film": film(**extra.pop("film", {})),
-            "sampler": {"type": "independent", "sample_count": extra.pop("spp", 64)}, **extra}
+    return {
+        "type": "scheimpflug",
+        "to_world": T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]),
+        "focal_length": F_MM,
+        "pixel_pitch": PITCH_UM,
+        "film": film(**extra.pop("film", {})),
+        "sampler": {"type": "independent", "sample_count": extra.pop("spp", 64)},
+        **extra,
+    }
 
 
 def laser_image(mi, scene_dict, spp=64, seed=0) -> np.ndarray:
@@ -63,8 +84,16 @@ def test_laser_is_zero_outside_the_fan(mi):
     # A wide view (f = 1.5 mm) so the fan edge at x = ±d·tan(20°) = ±145.6 mm is in the image.
     sensor = down_camera(mi, focal_length=1.5, spp=16)
     img = laser_image(mi, flat_scene(mi, sensor), spp=16)
-    model = camera_model.CameraModel(np.array(T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]).matrix),
-                                     1.5, 0.0, math.inf, 0.0, PITCH_UM, W, H)
+    model = camera_model.CameraModel(
+        np.array(T().look_at(origin=[0, 0, CAMERA_HEIGHT], target=[0, 0, 0], up=[0, 1, 0]).matrix),
+        1.5,
+        0.0,
+        math.inf,
+        0.0,
+        PITCH_UM,
+        W,
+        H,
+    )
     edge = LASER_HEIGHT * math.tan(math.radians(FAN_DEG / 2))
     cols, _ = model.project(np.array([[edge + 8, 0, 0], [edge - 8, 0, 0]]))
     outside, inside = int(round(cols[0])), int(round(cols[1]))
@@ -78,9 +107,22 @@ def test_pinhole_untilted_equals_perspective(mi):
     fov = math.degrees(2 * math.atan(W * PITCH_UM * 1e-3 / (2 * F_MM)))
     view = T().look_at(origin=[30, -250, 550], target=[0, 0, 0], up=[0, 0, 1])
     sampler = {"type": "independent", "sample_count": 16}
-    ours = {"type": "scheimpflug", "to_world": view, "focal_length": F_MM, "pixel_pitch": PITCH_UM,
-            "film": film(), "sampler": sampler}
-    theirs = {"type": "perspective", "to_world": view, "fov": fov, "fov_axis": "x", "film": film(), "sampler": sampler}
+    ours = {
+        "type": "scheimpflug",
+        "to_world": view,
+        "focal_length": F_MM,
+        "pixel_pitch": PITCH_UM,
+        "film": film(),
+        "sampler": sampler,
+    }
+    theirs = {
+        "type": "perspective",
+        "to_world": view,
+        "fov": fov,
+        "fov_axis": "x",
+        "film": film(),
+        "sampler": sampler,
+    }
     a = laser_image(mi, flat_scene(mi, ours), spp=16)
     b = laser_image(mi, flat_scene(mi, theirs), spp=16)
     assert a.max() > 0

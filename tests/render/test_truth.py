@@ -130,8 +130,11 @@ def test_camera_occlusion_is_reported(variant, profile_module):
     T = mi.ScalarTransform4f
     # A plate 60 mm up, across the camera's sight line to the belt (y = -11 there) but clear of
     # the laser sheet (y = +5 there), over x in [-20, 20].
-    d["wall"] = {"type": "rectangle", "to_world": T().translate([0, -11, 60]) @ T().scale([20, 5, 1]),
-                 "bsdf": {"type": "diffuse"}}
+    d["wall"] = {
+        "type": "rectangle",
+        "to_world": T().translate([0, -11, 60]) @ T().scale([20, 5, 1]),
+        "bsdf": {"type": "diffuse"},
+    }
     sc = mi.load_dict(d)
     sensor = sc.sensors()[0]
     lasers = [e.geometry() for e in sc.emitters() if hasattr(e, "geometry")]
