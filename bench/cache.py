@@ -260,7 +260,7 @@ def _sweep_stale(root: Path, key: str) -> None:
             pass
 
 
-def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None) -> Path:
+def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True) -> Path:
     """Store one frame under ``key``; returns the entry folder.
 
     Parameters
@@ -273,6 +273,9 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None) -> P
         NaN/inf, None; numpy scalars come back as Python numbers).
     root : str or PathLike, optional
         Cache directory (see :func:`cache_dir`); created if needed.
+    compress : bool
+        Deflate the arrays (4x smaller, ~100 ms per full frame); scans store band-sized frames
+        uncompressed so caching stays a small part of the per-frame time.
 
     Notes
     -----
@@ -291,7 +294,7 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None) -> P
         "meta": _encode(frame.meta, "cache.store: frame.meta"),
     }
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **{n: getattr(frame, n) for n in ARRAYS})
+    (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS})
     npz = buffer.getvalue()
 
     directory = cache_dir(root)

@@ -88,6 +88,14 @@ def _guard(func):
             _fail(str(exc))
         except KeyboardInterrupt:
             _fail("interrupted; outputs written so far are complete files", code=130)
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as exc:  # a bench bug: one line for the user, the traceback on request
+            if os.environ.get("LASERBENCH_DEBUG"):
+                raise
+            from bench.scene import one_line
+
+            _fail(f"internal error: {type(exc).__name__}: {one_line(str(exc))} (LASERBENCH_DEBUG=1 shows the traceback)", code=1)
 
     return wrapper
 
@@ -217,10 +225,22 @@ def experiment(
 
 
 def _frame_getter(variant, cache_dir):
-    from bench.frame import produce_frame
+    """Frames from the render cache when present (no Mitsuba import), else rendered and stored."""
+    from bench import cache
+    from bench.frame import frame_key, produce_frame
+
+    root = cache.cache_dir(cache_dir)
 
     def get(source):
-        return produce_frame(source, variant=variant)
+        key = frame_key(source, variant=variant)
+        frame = cache.load(key, root=root)
+        if frame is None:
+            frame = produce_frame(source, variant=variant)
+            try:
+                cache.store(key, frame, root=root)
+            except OSError as exc:  # an unwritable cache costs speed, not results
+                typer.echo(f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True)
+        return frame
 
     return get
 

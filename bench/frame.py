@@ -166,3 +166,45 @@ def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, b
     if source.kind == "analytic":
         return analytic_frame(source, seed=seed)
     return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, band=band)
+
+
+#: Sources whose changes change rendered frames or their truth: part of every cache key.
+_RENDER_SOURCES = (
+    "plugins/laser_sheet.py", "plugins/scheimpflug.py", "plugins/laser_split.py", "render.py", "truth.py",
+    "sensor.py", "camera_model.py", "frame.py", "scene.py", "geometry.py", "truthtable.py", "calibration.py",
+)
+
+
+def render_code_hash() -> str:
+    """Hash of the bench code that produces frames (so an edited plugin never hits a stale frame)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for name in _RENDER_SOURCES:
+        h.update((root / name).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None) -> str:
+    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba."""
+    from bench import cache, scene
+
+    if source.kind == "xml":
+        params = dict(scene.xml_defaults(source.path))
+    elif source.kind == "python":
+        params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
+    else:
+        params = {}
+    for name, value in (("spp", spp), ("seed", seed)):
+        if value is not None:
+            params[name] = value
+    if source.kind != "analytic":
+        from bench.mitsuba_env import default_variant
+
+        params["variant"] = variant or default_variant()
+        params["band"] = bool(band)
+    params.update(extra or {})
+    vers = {**versions(), "render_code": render_code_hash()}
+    seed_value = int(params.get("seed", 0))
+    return cache.cache_key(scene.scene_hash(source), {k: str(v) for k, v in params.items()}, vers, seed_value)

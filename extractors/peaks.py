@@ -19,7 +19,6 @@ Rows are ROI rows (0 = first row of the array passed in).
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 POLICIES = ("brightest", "first", "last", "continuity")
 
@@ -78,6 +77,8 @@ def candidate_mask(a: np.ndarray, threshold: float, min_separation: int) -> np.n
     above the sample before it (so a clipped plateau yields one candidate, at its first row), and
     exceeds the column background by more than ``threshold`` counts.
     """
+    from scipy import ndimage  # lazy: ~0.45 s to import, not needed on every path
+
     if min_separation < 1:
         raise ValueError(f"min_separation must be >= 1, got {min_separation}")
     window_max = ndimage.maximum_filter1d(a, size=2 * min_separation + 1, axis=0, mode="nearest")
@@ -94,6 +95,8 @@ def link_segments(cand: np.ndarray, max_jump: int, max_gap: int) -> np.ndarray:
     ``(max_jump // 2, max_gap // 2)``: two dilated candidates touch when their rows differ by at
     most ``2 * (max_jump // 2) + 1`` and their columns by at most ``2 * (max_gap // 2) + 1``.
     """
+    from scipy import ndimage  # lazy: ~0.45 s to import, not needed on every path
+
     jh, gh = max(int(max_jump) // 2, 0), max(int(max_gap) // 2, 0)
     grown = ndimage.maximum_filter(cand.view(np.uint8), size=(2 * jh + 1, 2 * gh + 1), mode="constant")
     labels, n = ndimage.label(grown, structure=np.ones((3, 3), dtype=bool))

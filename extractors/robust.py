@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from extractors import peaks
 from extractors.base import ExtractorInputError, Parameter
@@ -78,6 +77,8 @@ class RobustStripe(CentreOfGravity):
                 raise ExtractorInputError(f"robust: {key} must be an integer >= 0, got {v!r}")
 
     def peak_source(self, sub: np.ndarray, params: dict[str, Any]) -> np.ndarray:
+        from scipy import ndimage  # lazy: ~0.45 s to import, not needed on every path
+
         sigma = float(params["sigma"])
         if sigma == 0:
             return sub
