@@ -224,6 +224,76 @@ def experiment(
     typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
 
 
+@app.command()
+@_guard
+def scan(
+    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
+    frames: Annotated[int, typer.Option(help="Number of frames (profiles).")] = 200,
+    step: Annotated[float | None, typer.Option(help="Belt travel between frames, mm (default: the scene's).")] = None,
+    extractor: Annotated[str, typer.Option(help="Extractor for the profiles.")] = "gaussian",
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/scan"),
+    spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
+    variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
+    cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+):
+    """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
+    from bench import cache as render_cache
+    from bench import scene as scenes
+    from bench.scan import ScanError, run_scan, write_scan
+    from extractors import registry
+
+    if frames <= 0:
+        raise UserError(f"--frames must be > 0, got {frames}")
+    if step is not None and not step > 0:
+        raise UserError(f"--step must be > 0 mm, got {step}")
+    _positive("--spp", spp)
+    (name,) = registry.resolve_list(extractor)[:1]
+    source = scenes.resolve(scene_)
+    if source.kind == "analytic":
+        raise UserError(f"{source.name} is an analytic single-frame scene; scans need a Mitsuba scene")
+    out = _output_dir(out)
+    root = render_cache.cache_dir(cache)
+    try:
+        with _scan_progress(frames) as advance:
+            result = run_scan(source, frames=frames, step_mm=step, extractor=name, variant=variant, spp=spp,
+                              cache_root=root, progress=advance)
+    except ScanError as exc:
+        raise UserError(str(exc)) from None
+    write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
+    s = result.scores
+    typer.echo(
+        f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s ({result.timings['cache_hits']} cached); "
+        f"mean |err| {s['mean_abs_mm']:.3f} mm, false holes {s['false_holes']}, filled holes {s['filled_holes']} -> {out}",
+        err=True,
+    )
+
+
+class _scan_progress:
+    """A rich progress bar with ETA on an interactive stderr; a no-op otherwise."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self._progress = None
+
+    def __enter__(self):
+        if _interactive():
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._progress = Progress(TextColumn("scan"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                                      TimeRemainingColumn(), transient=True)
+            self._progress.__enter__()
+            self._task = self._progress.add_task("scan", total=self.total)
+        return self.advance
+
+    def advance(self, done: int, total: int) -> None:
+        if self._progress:
+            self._progress.update(self._task, completed=done)
+
+    def __exit__(self, *exc):
+        if self._progress:
+            self._progress.__exit__(*exc)
+
+
 def _frame_getter(variant, cache_dir):
     """Frames from the render cache when present (no Mitsuba import), else rendered and stored."""
     from bench import cache

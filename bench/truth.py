@@ -28,8 +28,9 @@ from bench.truthtable import TruthTable
 PLANE_TOLERANCE_MM = 1e-4
 #: False-position iterations; the bracket is already one row wide.
 REFINE_ITERATIONS = 8
-#: Fan rays per image column used to find camera-occluded lit points.
-FAN_RAYS_PER_COLUMN = 4
+#: Fan rays per image column used to find camera-occluded lit points (the fan is wider than the
+#: image, so only part of them land in it; 4 left some columns without any).
+FAN_RAYS_PER_COLUMN = 16
 
 
 def _rays(origins: np.ndarray, directions: np.ndarray):

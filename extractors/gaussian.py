@@ -79,7 +79,8 @@ class GaussianFit(ColumnExtractor):
         s0, s1, s2, s3, s4 = powers @ w
         t0, t1, t2 = powers[:3] @ (w * ly)
         det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s2 * s3) + s2 * (s1 * s3 - s2 * s2)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        # Degenerate columns (flat or a ~0 curvature) give inf/NaN here; ``ok`` below rejects them.
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             a0 = (t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)) / det
             a1 = (s0 * (t1 * s4 - s3 * t2) - t0 * (s1 * s4 - s2 * s3) + s2 * (s1 * t2 - t1 * s2)) / det
             a2 = (s0 * (s2 * t2 - t1 * s3) - s1 * (s1 * t2 - t1 * s2) + t0 * (s1 * s3 - s2 * s2)) / det

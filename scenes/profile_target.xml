@@ -69,7 +69,8 @@
         <spectrum name="radiance" value="$ambient_radiance"/>
     </emitter>
 
-    <shape type="ply">
+    <!-- Shapes whose id contains "belt" stay put during a scan; the others ride the belt along +y. -->
+    <shape type="ply" id="belt">
         <string name="filename" value="meshes/profile_target_belt.ply"/>
         <boolean name="face_normals" value="true"/>
         <bsdf type="diffuse">
@@ -77,7 +78,7 @@
         </bsdf>
     </shape>
 
-    <shape type="ply">
+    <shape type="ply" id="prism">
         <string name="filename" value="meshes/profile_target_prism.ply"/>
         <boolean name="face_normals" value="true"/>
         <!-- Glossy paint: 70 % diffuse, 30 % aluminium GGX lobe (alpha 0.15). -->
@@ -94,7 +95,7 @@
         </bsdf>
     </shape>
 
-    <shape type="ply">
+    <shape type="ply" id="bump">
         <string name="filename" value="meshes/profile_target_bump.ply"/>
         <boolean name="face_normals" value="true"/>
         <bsdf type="diffuse">
