@@ -95,7 +95,10 @@ def _guard(func):
                 raise
             from bench.scene import one_line
 
-            _fail(f"internal error: {type(exc).__name__}: {one_line(str(exc))} (LASERBENCH_DEBUG=1 shows the traceback)", code=1)
+            _fail(
+                f"internal error: {type(exc).__name__}: {one_line(str(exc))} (LASERBENCH_DEBUG=1 shows the traceback)",
+                code=1,
+            )
 
     return wrapper
 
@@ -229,8 +232,17 @@ def experiment(
 def scan(
     scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
     frames: Annotated[int, typer.Option(help="Number of frames (profiles).")] = 200,
-    step: Annotated[float | None, typer.Option(help="Belt travel between frames, mm (default: the scene's).")] = None,
+    step: Annotated[
+        float | None, typer.Option(help="Belt travel between frames, mm (default: the scene's).")
+    ] = None,
     extractor: Annotated[str, typer.Option(help="Extractor for the profiles.")] = "gaussian",
+    threshold: Annotated[
+        float | None,
+        typer.Option(help="Peak strength threshold, counts above background (default: the extractor's)."),
+    ] = None,
+    start: Annotated[
+        float | None, typer.Option(help="Objects' y shift at frame 0, mm (default: centred).")
+    ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/scan"),
     spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
@@ -255,8 +267,18 @@ def scan(
     root = render_cache.cache_dir(cache)
     try:
         with _scan_progress(frames) as advance:
-            result = run_scan(source, frames=frames, step_mm=step, extractor=name, variant=variant, spp=spp,
-                              cache_root=root, progress=advance)
+            result = run_scan(
+                source,
+                frames=frames,
+                step_mm=step,
+                extractor=name,
+                threshold=threshold,
+                start_mm=start,
+                variant=variant,
+                spp=spp,
+                cache_root=root,
+                progress=advance,
+            )
     except ScanError as exc:
         raise UserError(str(exc)) from None
     write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
@@ -279,8 +301,13 @@ class _scan_progress:
         if _interactive():
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self._progress = Progress(TextColumn("scan"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                                      TimeRemainingColumn(), transient=True)
+            self._progress = Progress(
+                TextColumn("scan"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TimeRemainingColumn(),
+                transient=True,
+            )
             self._progress.__enter__()
             self._task = self._progress.add_task("scan", total=self.total)
         return self.advance
@@ -309,7 +336,9 @@ def _frame_getter(variant, cache_dir):
             try:
                 cache.store(key, frame, root=root)
             except OSError as exc:  # an unwritable cache costs speed, not results
-                typer.echo(f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True)
+                typer.echo(
+                    f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True
+                )
         return frame
 
     return get

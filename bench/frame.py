@@ -170,8 +170,18 @@ def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, b
 
 #: Sources whose changes change rendered frames or their truth: part of every cache key.
 _RENDER_SOURCES = (
-    "plugins/laser_sheet.py", "plugins/scheimpflug.py", "plugins/laser_split.py", "render.py", "truth.py",
-    "sensor.py", "camera_model.py", "frame.py", "scene.py", "geometry.py", "truthtable.py", "calibration.py",
+    "plugins/laser_sheet.py",
+    "plugins/scheimpflug.py",
+    "plugins/laser_split.py",
+    "render.py",
+    "truth.py",
+    "sensor.py",
+    "camera_model.py",
+    "frame.py",
+    "scene.py",
+    "geometry.py",
+    "truthtable.py",
+    "calibration.py",
 )
 
 

@@ -30,7 +30,7 @@ def render_radiance(
     spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
     band : (row0, row1) or None
         Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
-        laser cannot appear there) at ``background_spp``. The background's ambient Monte Carlo
+        laser cannot appear there) at ``background_spp`` (0: not at all, zeros). The background's ambient Monte Carlo
         noise is then higher than in a full render (visibility noise near occluders: at 1-4 spp
         cog read 13-23 % of shadowed columns as lines when searching whole columns), so a banded
         frame is only equivalent when extraction is restricted to the band (search ROI).
@@ -61,15 +61,15 @@ def render_radiance(
             ((0, row0), background_spp, seed + 7919, ambient_only),
             ((row1, H), background_spp, seed + 7927, ambient_only),
         ]
-        image = None
+        image = np.zeros((H, loaded.camera.width, 3), dtype=np.float32)
         for (a, b), n, s, integrator in parts:
-            if b <= a:
+            if b <= a or n == 0:
                 continue
             sensor = _band_sensor(loaded, (a, b))
             part = mi.render(loaded.scene, sensor=sensor, integrator=integrator, spp=n, seed=_opaque_seed(s))
             part = np.array(part, dtype=np.float32)
-            if image is None:
-                image = np.zeros((H,) + part.shape[1:], dtype=np.float32)
+            if image.shape[2] != part.shape[2]:
+                image = np.zeros((H, loaded.camera.width, part.shape[2]), dtype=np.float32)
             image[a:b] = part
     dr.sync_thread()
     seconds = time.perf_counter() - start

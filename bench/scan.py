@@ -34,8 +34,6 @@ from bench.rangeimage import RangeImage, compare
 #: -64 .. 960 mm are representable (an outlier below the belt is kept, not clipped).
 RESOLUTION_Z_MM = 1.0 / 64.0
 OFFSET_Z_MM = -64.0
-#: Gap (mm) between the objects' leading end and the laser sheet at the first frame.
-LEAD_IN_MM = 10.0
 
 
 @dataclasses.dataclass
@@ -88,6 +86,8 @@ def run_scan(
     frames: int,
     step_mm: float | None,
     extractor: str,
+    start_mm: float | None = None,
+    threshold: float | None = None,
     variant: str | None = None,
     spp: int | None = None,
     cache_root=None,
@@ -96,6 +96,13 @@ def run_scan(
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
+    ``threshold`` (counts above background) is passed to extractors that declare it: the frames
+    carry ambient-lit edges (a lit object top over its darker, occluded surroundings) that a
+    noise-level threshold reads as lines.
+    ``start_mm`` is the objects' shift along y at the first frame (default: the scan is centred on
+    them). Entering objects occlude the line partially (the sheet has a thickness): the extractors
+    then report the visible half of the line where the ray-cast truth (chief ray of the line
+    centre) says occluded, a real edge artefact of triangulation sensors.
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
     the benchmark to measure what the skips save.
     """
@@ -112,8 +119,14 @@ def run_scan(
     params, moving = _moving_shapes(loaded)
     if not moving:
         raise ScanError(f"{source.path}: no shape rides the belt (every shape id contains 'belt')")
-    y_max = max(v[:, 1].max() for v in moving.values())
-    start = -y_max - LEAD_IN_MM
+    if start_mm is None:
+        # Centre the scanned travel on the objects (their entry and exit need --start).
+        y_mid = (
+            min(v[:, 1].min() for v in moving.values()) + max(v[:, 1].max() for v in moving.values())
+        ) / 2
+        start = -y_mid - (frames - 1) * step / 2
+    else:
+        start = float(start_mm)
     band = None if full_frame else render.laser_band(loaded)
     row0, row1 = band or (0, loaded.camera.height)
     settings = render.sensor_settings(loaded)
@@ -123,6 +136,11 @@ def run_scan(
     truth_heights = np.full((frames, W), np.nan)
     t_render = t_truth = t_extract = 0.0
     hits = 0
+    from extractors import registry
+
+    extract_params = {}
+    if threshold is not None and registry.is_trusted(extractor):
+        extract_params["threshold"] = float(threshold)
     with ExtractorRunner([extractor]) as runner:
         for k in range(frames):
             shift = start + k * step
@@ -130,8 +148,14 @@ def run_scan(
             key = None
             frame = None
             if not full_frame:
-                key = frame_key(source, variant=variant, spp=loaded.spp, seed=seed, band=True,
-                                extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}"})
+                key = frame_key(
+                    source,
+                    variant=variant,
+                    spp=loaded.spp,
+                    seed=seed,
+                    band=True,
+                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}"},
+                )
                 frame = cache.load(key, root=cache_root)
                 hits += frame is not None
             if frame is None:
@@ -139,7 +163,8 @@ def run_scan(
                     params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
                 params.update()
                 t0 = time.perf_counter()
-                laser, ambient, _ = render.render_radiance(loaded, seed=seed, band=band, background_spp=1)
+                # Only the band is exposed and searched: rows outside it are not rendered at all.
+                laser, ambient, _ = render.render_radiance(loaded, seed=seed, band=band, background_spp=0)
                 t1 = time.perf_counter()
                 table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
                 t2 = time.perf_counter()
@@ -152,7 +177,9 @@ def run_scan(
                 if key is not None:
                     cache.store(key, frame, root=cache_root, compress=False)
             t3 = time.perf_counter()
-            outcome = runner.run(extractor, frame.frame, saturation_level=sensor.full_scale(settings))
+            outcome = runner.run(
+                extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
+            )
             t_extract += time.perf_counter() - t3
             if outcome.status == "ok":
                 rows = outcome.result.rows + row0
@@ -200,8 +227,10 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         "scene_hash": scene.scene_hash(source),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
-    imageio.write_json(out_dir / "scan_scores.json", {**result.scores, **extra, "timings": result.timings,
-                                                       "versions": versions()})
+    imageio.write_json(
+        out_dir / "scan_scores.json",
+        {**result.scores, **extra, "timings": result.timings, "versions": versions()},
+    )
     RangeImage.heights_to_exr(out_dir / "truth_range.exr", result.truth.astype(np.float32))
     result.range_image.write_exr(out_dir / "range.exr")
     result.range_image.write_ply(out_dir / "cloud.ply", invalid="drop")
