@@ -96,7 +96,8 @@ def _guard(func):
             from bench.scene import one_line
 
             _fail(
-                f"internal error: {type(exc).__name__}: {one_line(str(exc))} (LASERBENCH_DEBUG=1 shows the traceback)",
+                f"internal error: {type(exc).__name__}: {one_line(str(exc))} "
+                "(LASERBENCH_DEBUG=1 shows the traceback)",
                 code=1,
             )
 
@@ -284,8 +285,9 @@ def scan(
     write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
     s = result.scores
     typer.echo(
-        f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s ({result.timings['cache_hits']} cached); "
-        f"mean |err| {s['mean_abs_mm']:.3f} mm, false holes {s['false_holes']}, filled holes {s['filled_holes']} -> {out}",
+        f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
+        f"({result.timings['cache_hits']} cached); mean |err| {s['mean_abs_mm']:.3f} mm, "
+        f"false holes {s['false_holes']}, filled holes {s['filled_holes']} -> {out}",
         err=True,
     )
 

@@ -30,10 +30,10 @@ def render_radiance(
     spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
     band : (row0, row1) or None
         Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
-        laser cannot appear there) at ``background_spp`` (0: not at all, zeros). The background's ambient Monte Carlo
-        noise is then higher than in a full render (visibility noise near occluders: at 1-4 spp
-        cog read 13-23 % of shadowed columns as lines when searching whole columns), so a banded
-        frame is only equivalent when extraction is restricted to the band (search ROI).
+        laser cannot appear there) at ``background_spp`` (0: not at all, zeros). The background's
+        ambient Monte Carlo noise is then higher than in a full render (visibility noise near
+        occluders: at 1-4 spp cog read 13-23 % of shadowed columns as lines when searching whole
+        columns), so a banded frame is only equivalent when extraction is restricted to the band.
         None renders the full frame at ``spp``.
 
     Returns
