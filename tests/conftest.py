@@ -41,3 +41,16 @@ def profile_module():
     import profile_target
 
     return profile_target
+
+
+# --------------------------------------------------------------------------- Hypothesis profiles
+# ``ci``: deterministic (derandomize) and modest, for the default run; ``stress``: many more
+# examples, used by the ``@pytest.mark.stress`` property tests explicitly. ``HYPOTHESIS_PROFILE``
+# selects the profile of the tests that do not name one (default ``ci``).
+import os as _os  # noqa: E402
+
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+_hyp_settings.register_profile("ci", derandomize=True, max_examples=20, deadline=None, database=None)
+_hyp_settings.register_profile("stress", max_examples=300, deadline=None)
+_hyp_settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))
