@@ -23,6 +23,12 @@ app = typer.Typer(
 )
 
 
+def _register_groups() -> None:
+    from bench.perf_cli import perf_app
+
+    app.add_typer(perf_app, name="perf")
+
+
 class UserError(Exception):
     """A mistake in the user's input: printed as one line, exit code 2."""
 
@@ -383,6 +389,23 @@ def _print_summary(results: dict) -> None:
                 f("ms_per_frame", "{:.2f}"),
             )
     Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+@app.command()
+@_guard
+def report(
+    results: Annotated[Path, typer.Argument(help="Results folder written by `laserbench run`.")] = Path("results"),
+):
+    """Write RESULTS/report.html (self-contained) and RESULTS/report.md with figures."""
+    from bench.report import write_report
+
+    if not results.is_dir():
+        raise UserError(f"results folder not found: {results}")
+    paths = write_report(results)
+    typer.echo(f"report: {', '.join(str(p) for p in paths)}", err=True)
+
+
+_register_groups()
 
 
 def main() -> None:
