@@ -194,8 +194,17 @@ def run(
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     out = _output_dir(out)
     get_frame = _frame_getter(variant, cache)
+    from bench import cache as render_cache
+
     with Progress() as progress:
-        results = run_suite(sources, names, out, get_frame=get_frame, progress=progress)
+        results = run_suite(
+            sources,
+            names,
+            out,
+            get_frame=get_frame,
+            progress=progress,
+            cache_root=render_cache.cache_dir(cache),
+        )
     _print_summary(results)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
@@ -347,7 +356,7 @@ def _frame_getter(variant, cache_dir):
                 typer.echo(
                     f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True
                 )
-        return frame
+        return frame, key
 
     return get
 
@@ -394,7 +403,9 @@ def _print_summary(results: dict) -> None:
 @app.command()
 @_guard
 def report(
-    results: Annotated[Path, typer.Argument(help="Results folder written by `laserbench run`.")] = Path("results"),
+    results: Annotated[Path, typer.Argument(help="Results folder written by `laserbench run`.")] = Path(
+        "results"
+    ),
 ):
     """Write RESULTS/report.html (self-contained) and RESULTS/report.md with figures."""
     from bench.report import write_report

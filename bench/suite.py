@@ -67,27 +67,50 @@ def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPE
     return outcome, (1e3 * statistics.median(finite) if finite else math.nan)
 
 
-def score_frame(frame: Frame, names: Sequence[str], runner, scene_name: str, log_dir: Path | None = None):
+def score_frame(
+    frame: Frame,
+    names: Sequence[str],
+    runner,
+    scene_name: str,
+    log_dir: Path | None = None,
+    *,
+    frame_key: str | None = None,
+    cache_root: Path | None = None,
+):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
 
-    A failing plugin's log (traceback, captured output) goes to ``log_dir/<name>.log``.
+    ``runner`` may be a callable returning the runner, so it is only built when something runs.
+    With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
+    (``bench.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``.
     """
+    from bench import results_cache
+
     rows, outcomes = [], {}
     for name in names:
-        outcome, ms = extract_and_time(runner, name, frame)
-        outcomes[name] = {"status": outcome.status, "message": outcome.message}
-        line = outcome.result.rows if outcome.status == "ok" else None
+        key = results_cache.result_key(frame_key, name) if cache_root is not None else None
+        hit = results_cache.load(cache_root, key) if key else None
+        if hit is not None:
+            status, line, ms = hit
+            outcomes[name] = {"status": status, "message": "memoised result", "memoised": True}
+        else:
+            active = runner() if callable(runner) else runner
+            outcome, ms = extract_and_time(active, name, frame)
+            status = outcome.status
+            line = outcome.result.rows if status == "ok" else None
+            outcomes[name] = {"status": status, "message": outcome.message, "memoised": False}
+            if key:
+                results_cache.store(cache_root, key, status, line, ms)
+            if log_dir is not None and status != "ok" and outcome.log:
+                imageio.write_text(log_dir / f"{name}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,
             frame.calibration,
             scene=scene_name,
             extractor=name,
-            status=outcome.status,
+            status=status,
             ms_per_frame=ms,
         )
-        if log_dir is not None and outcome.status != "ok" and outcome.log:
-            imageio.write_text(log_dir / f"{name}.log", outcome.log)
     return rows, outcomes
 
 
@@ -121,25 +144,40 @@ def run_suite(
     *,
     get_frame: Callable,
     progress: Callable[[str], None] | None = None,
+    cache_root: Path | None = None,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
-    ``get_frame(source) -> Frame`` renders or reuses a frame (the CLI wires the cache in).
+    ``get_frame(source) -> (Frame, cache key or None)`` renders or reuses a frame (the CLI wires
+    the render cache in); with ``cache_root`` extractor results are memoised too.
     """
     from bench.frame import write_frame
     from bench.runner import ExtractorRunner
 
     results = {}
-    with ExtractorRunner(list(names)) as runner:
+    runner = None
+
+    def get_runner():
+        nonlocal runner
+        if runner is None:
+            runner = ExtractorRunner(list(names))
+        return runner
+
+    try:
         for source in scenes:
             if progress:
                 progress(f"{source.name}: frame")
-            frame = get_frame(source)
+            frame, key = get_frame(source)
             scene_dir = out / source.name
             write_frame(frame, scene_dir)
             if progress:
                 progress(f"{source.name}: extracting")
-            rows, outcomes = score_frame(frame, names, runner, source.name, log_dir=scene_dir)
+            rows, outcomes = score_frame(
+                frame, names, get_runner, source.name, log_dir=scene_dir, frame_key=key, cache_root=cache_root
+            )
             write_scene_scores(scene_dir, rows, frame, outcomes)
             results[source.name] = rows
+    finally:
+        if runner is not None:
+            runner.close()
     return results

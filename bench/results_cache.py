@@ -1,0 +1,97 @@
+"""Memoised extractor results: an unchanged extractor on an unchanged frame is not run again.
+
+Together with the render cache this makes a re-run of the main job after adding or changing one
+extractor cost only that extractor: the others' rows come from here, keyed by the frame's cache
+key, the extractor's name, its parameters and a hash of its code (every file of the built-in
+package, or the plugin's own module file plus its distribution version). Imports no plugin code.
+The timing stored with the rows is the one measured when they were computed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = 1
+
+
+def extractor_code_hash(name: str) -> str | None:
+    """Hash of the code behind an installed extractor, without importing it (None if unknown)."""
+    from extractors import registry
+
+    info = registry.available().get(name)
+    if info is None:
+        return None
+    module = info.value.split(":", 1)[0]
+    h = hashlib.sha256(f"{info.value}|{info.dist}".encode())
+    try:
+        if info.builtin:
+            root = Path(importlib.util.find_spec("extractors").origin).parent
+            files = sorted(root.glob("*.py"))
+        else:
+            spec = importlib.util.find_spec(module)
+            files = [Path(spec.origin)] if spec and spec.origin else []
+            from importlib.metadata import PackageNotFoundError, version
+
+            try:
+                h.update(version(info.dist).encode())
+            except (PackageNotFoundError, ValueError):
+                pass
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if not files:
+        return None
+    for path in files:
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def result_key(frame_key: str, name: str, params: dict | None = None) -> str | None:
+    code = extractor_code_hash(name)
+    if code is None or frame_key is None:
+        return None
+    blob = json.dumps(
+        {"f": FORMAT, "frame": frame_key, "name": name, "code": code, "params": params or {}}, sort_keys=True
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _path(root: Path, key: str) -> Path:
+    return Path(root) / "results" / f"{key}.npz"
+
+
+def load(root, key: str | None):
+    """(status, rows (W,) float64 or None, ms_per_frame) or None on a miss or a damaged entry."""
+    if key is None:
+        return None
+    path = _path(root, key)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if int(z["format"]) != FORMAT or str(z["key"]) != key:
+                return None
+            rows = z["rows"].astype(np.float64) if z["rows"].size else None
+            return str(z["status"]), rows, float(z["ms"])
+    except (OSError, KeyError, ValueError, EOFError, Exception):  # any damage is a miss
+        return None
+
+
+def store(root, key: str | None, status: str, rows, ms: float) -> None:
+    """Store an outcome (only successful ones are worth keeping; failures re-run next time)."""
+    if key is None or status != "ok":
+        return
+    path = _path(root, key)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, format=FORMAT, key=key, status=status, rows=np.asarray(rows, dtype=np.float64), ms=ms)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
