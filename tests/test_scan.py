@@ -1,0 +1,202 @@
+"""Scanning under motion: range image, truth, cache resume, skipped work, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bench import render, scene, sensor
+from bench.rangeimage import RangeImage, read_heights_exr
+from bench.scan import run_scan, write_scan
+
+
+@pytest.fixture(scope="module")
+def source():
+    return scene.resolve("profile_target")
+
+
+@pytest.fixture(scope="module")
+def short_scan(variant, source, tmp_path_factory):
+    root = tmp_path_factory.mktemp("cache")
+    result = run_scan(source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root)
+    out = tmp_path_factory.mktemp("scan")
+    write_scan(result, out, source=source, extractor="gaussian", step_mm=10.0)
+    return result, out, root
+
+
+def test_scan_writes_every_output(short_scan):
+    result, out, _ = short_scan
+    for name in ("range.png", "range.json", "range.exr", "truth_range.exr", "cloud.ply", "scan_scores.json"):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / "range.json").read_text())
+    for key in (
+        "resolution_x",
+        "resolution_y",
+        "resolution_z",
+        "offset_x",
+        "offset_y",
+        "offset_z",
+        "frames",
+        "step_mm",
+    ):
+        assert key in meta
+    image = RangeImage.read_png(out / "range.png")
+    assert image.raw.dtype == np.uint16 and image.raw.shape == (6, 640)
+    assert meta["resolution_y"] == 10.0
+
+
+def test_scan_heights_match_the_target_and_the_truth(short_scan):
+    result, out, _ = short_scan
+    image = RangeImage.read_png(out / "range.png")
+    truth = read_heights_exr(out / "truth_range.exr")
+    assert np.nanmax(truth) == pytest.approx(50.0, abs=0.05)
+    valid = image.valid
+    assert np.percentile(image.heights_mm[valid], 99.9) == pytest.approx(50.0, abs=0.3)
+    both = valid & np.isfinite(truth)
+    assert np.mean(np.abs(image.heights_mm[both] - truth[both])) < 0.2
+    # Holes: the laser shadow behind the prism, in every frame, and nowhere else to speak of.
+    holes = ~np.isfinite(truth)
+    assert 20 * 6 <= holes.sum() <= 60 * 6
+    assert (holes & valid).sum() <= 0.05 * holes.sum()
+    assert (~holes & ~valid).sum() <= 0.01 * (~holes).sum()
+
+
+def test_invalid_pixels_stay_invalid(short_scan):
+    """Raw 0 in the PNG, NaN in the EXR and no point in the cloud where nothing was measured."""
+    result, out, _ = short_scan
+    image = RangeImage.read_png(out / "range.png")
+    exr = read_heights_exr(out / "range.exr")
+    assert np.array_equal(~image.valid, np.isnan(exr))
+    assert np.array_equal(np.isnan(result.heights), ~image.valid)
+    head = (out / "cloud.ply").read_bytes()[:400].decode("latin-1")
+    count = int(next(line.split()[-1] for line in head.splitlines() if line.startswith("element vertex")))
+    assert count == int(image.valid.sum())
+
+
+def test_rerun_renders_nothing_and_gives_the_same_range_image(short_scan, source):
+    result, _, root = short_scan
+    again = run_scan(source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root)
+    assert again.timings["cache_hits"] == 6
+    assert again.timings["render_s"] == 0.0
+    assert np.array_equal(again.range_image.raw, result.range_image.raw)
+
+
+def test_corrupt_cached_frame_is_rendered_again(short_scan, source, tmp_path):
+    """A damaged entry is never used: it is detected, dropped and rendered afresh."""
+    _, _, root = short_scan
+    entries = sorted(p for p in root.iterdir() if p.is_dir() and len(p.name) == 64)
+    npz = entries[0] / "arrays.npz"
+    data = bytearray(npz.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    npz.write_bytes(bytes(data))
+    again = run_scan(source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root)
+    assert again.timings["cache_hits"] == 5
+
+
+def test_band_render_gives_the_same_lines_as_the_full_frame(variant, source, tmp_path):
+    """The band skip changes nothing beyond Monte Carlo noise (same seeds, same extractor)."""
+    band = run_scan(source, frames=3, step_mm=20.0, extractor="cog", cache_root=tmp_path)
+    full = run_scan(source, frames=3, step_mm=20.0, extractor="cog", full_frame=True)
+    # Both are noisy measurements (independent noise draws): compare each with the truth.
+    both = np.isfinite(band.heights) & np.isfinite(full.heights) & np.isfinite(band.truth)
+    assert both.sum() > 0.9 * np.isfinite(full.heights).sum()
+    err_band = band.heights[both] - band.truth[both]
+    err_full = full.heights[both] - full.truth[both]
+    assert np.mean(np.abs(err_band)) == pytest.approx(np.mean(np.abs(err_full)), rel=0.2)
+    sigma = np.std(err_full) * np.sqrt(2.0 / both.sum())
+    assert abs(err_band.mean() - err_full.mean()) < 4 * sigma
+    assert np.array_equal(np.isfinite(band.truth), np.isfinite(full.truth))
+    assert band.timings["band_rows"][1] - band.timings["band_rows"][0] < 0.3 * 480
+
+
+def test_frames_after_the_first_compile_nothing(variant, source, tmp_path):
+    """Moving meshes through traverse and an opaque seed per frame reuse the compiled kernels."""
+    import drjit as dr
+
+    run_scan(source, frames=1, step_mm=1.0, extractor="cog", cache_root=tmp_path / "a")
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()  # clear
+        run_scan(source, frames=3, step_mm=1.0, extractor="cog", cache_root=tmp_path / "b")
+        history = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    launched = [k for k in history if k.get("type", None) is not None or "hash" in k]
+    assert launched, "no kernel launches were recorded"
+    compiled = [k for k in launched if not k.get("cache_hit", True) and not k.get("cache_disk", False)]
+    assert not compiled, f"{len(compiled)} kernels compiled during the scan"
+
+
+def _laser_rows(loaded, integrator=None, seed=3):
+    import mitsuba as mi
+
+    image = np.array(mi.render(loaded.scene, integrator=integrator, spp=16, seed=dr_opaque(seed)))
+    return image[..., -2], image[..., -1]
+
+
+def dr_opaque(seed):
+    import drjit as dr
+    import mitsuba as mi
+
+    return dr.opaque(mi.UInt32, seed)
+
+
+def test_direct_lighting_skip_is_exact_for_a_scene_without_interreflections(variant, source):
+    """max_depth 1 (the scene's declaration) vs 3: the extracted belt-and-object lines agree."""
+    import mitsuba as mi
+
+    from extractors import registry
+
+    loaded = scene.load(source)
+    deep = mi.load_dict({"type": "laser_split", "max_depth": 3})
+    settings = render.sensor_settings(loaded)
+    cog = registry.load("cog")
+    rows = []
+    for integrator in (None, deep):
+        laser, ambient = _laser_rows(loaded, integrator)
+        counts = np.rint(sensor.expected_counts(laser, ambient, settings)).astype(np.uint8)
+        rows.append(cog.extract(counts, saturation_level=255).rows)
+    ok = np.isfinite(rows[0]) & np.isfinite(rows[1])
+    assert np.median(np.abs(rows[0][ok] - rows[1][ok])) < 0.03
+
+
+def test_scene_without_ambient_light_skips_the_ambient_pass(variant, profile_module):
+    import mitsuba as mi
+
+    d = profile_module.scene(spp=4)
+    d.pop("ambient")
+    sc = mi.load_dict(d)
+    image = np.array(mi.render(sc, spp=4, seed=dr_opaque(1)))
+    assert image[..., -1].max() == 0.0
+    assert image[..., -2].max() > 0.0
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--frames", "0"], ["--frames"]),
+        (["--frames", "-5"], ["--frames"]),
+        (["--step", "0"], ["--step"]),
+        (["--step", "-1.5"], ["--step"]),
+        (["--extractor", "nope"], ["nope", "cog"]),
+    ],
+)
+def test_bad_scan_input(tmp_path, args, words):
+    from tests.test_cli import assert_clean_failure, laserbench
+
+    rc, out, err = laserbench("scan", "profile_target", "--out", tmp_path / "o", *args)
+    assert_clean_failure(rc, out, err, *words)
+    assert not (tmp_path / "o" / "range.png").exists()
+
+
+def test_cache_key_changes_with_anything_that_changes_pixels(source):
+    from bench.frame import frame_key
+
+    base = frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=True)
+    assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=True) == base
+    assert frame_key(source, variant="llvm_ad_mono", spp=32, seed=1, band=True) != base
+    assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=2, band=True) != base
+    assert frame_key(source, variant="llvm_ad_rgb", spp=16, seed=1, band=True) != base
+    assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=False) != base
