@@ -83,16 +83,18 @@ def ensure_variant(requested: str | None = None) -> str:
     Raises ``BackendError`` (one line) when the variant is unknown or its backend cannot run.
     """
     variant = requested or default_variant()
+    backend = variant.split("_", 1)[0]
+    # Probe before Mitsuba is imported: importing it (after ``import bench``) already selects a
+    # variant, and a broken backend must be caught before anything can launch a kernel.
+    if backend in ("llvm", "cuda"):
+        ok, tail = probe_backend(backend)
+        if not ok:
+            raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{tail[-160:]}]")
     import mitsuba as mi
 
     if variant not in mi.variants():
         raise BackendError(f"unknown variant '{variant}'; available: {', '.join(mi.variants())}")
     if mi.variant() != variant:
-        backend = variant.split("_", 1)[0]
-        if backend in ("llvm", "cuda"):
-            ok, tail = probe_backend(backend)
-            if not ok:
-                raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{tail[-160:]}]")
         mi.set_variant(variant)
     from bench import plugins
 

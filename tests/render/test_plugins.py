@@ -234,3 +234,33 @@ def test_scene_loader_rejects_undeclared_parameters(variant):
     src = scene.resolve("profile_target")
     with pytest.raises(scene.SceneError, match="unknown scene parameter"):
         scene.load(src, exposure=3)
+
+
+@pytest.mark.parametrize("order", ["bench-first", "mitsuba-first"])
+def test_import_bench_registers_the_plugins_for_plain_mitsuba(order, tmp_path):
+    """After `import bench`, mitsuba.load_file loads a bench scene, in any variant set later."""
+    import subprocess
+    import sys
+
+    first, second = ("import bench", "import mitsuba as mi")
+    if order == "mitsuba-first":
+        first, second = second, first
+    code = "\n".join(
+        [
+            first,
+            second,
+            f"sc = mi.load_file({str(scene.SCENES_DIR / 'profile_target.xml')!r}, spp='1')",
+            "print(mi.variant(), type(sc.sensors()[0]).__name__)",
+            "mi.set_variant('llvm_ad_rgb')",
+            f"sc = mi.load_file({str(scene.SCENES_DIR / 'profile_target.xml')!r}, spp='1')",
+            "img = mi.render(sc, spp=1)",
+            "print(mi.variant(), type(sc.sensors()[0]).__name__, img.shape)",
+        ]
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.split("\n")
+    assert lines[0] == "llvm_ad_mono ScheimpflugSensor"
+    assert lines[1].startswith("llvm_ad_rgb ScheimpflugSensor (480, 640,")
