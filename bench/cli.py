@@ -416,6 +416,22 @@ def report(
     typer.echo(f"report: {', '.join(str(p) for p in paths)}", err=True)
 
 
+@app.command()
+@_guard
+def calibrate(
+    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="A step target scene (e.g. calibration_steps).")],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
+):
+    """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
+    from bench import scene as scenes
+    from bench.calibrate import calibrate_scene
+
+    source = scenes.resolve(scene_)
+    out = _output_dir(out)
+    result = calibrate_scene(source, out)
+    typer.echo(f"calibrate {source.name}: {result}", err=True)
+
+
 _register_groups()
 
 

@@ -45,7 +45,7 @@ def captured_fds():
 
 def args_for(case, path: Path, out: Path) -> list[str]:
     args = ["render", str(path), "--out", str(out)]
-    if case.suffix == ".xml":
+    if case.fast and case.suffix == ".xml":
         args += ["--spp", "1"]  # valid mutations render fast
     return args
 

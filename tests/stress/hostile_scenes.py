@@ -44,6 +44,9 @@ class HostileCase:
         ``fail`` or ``either``.
     needs_line : bool
         The error must mention the line (XML parse errors).
+    fast : bool
+        Render with ``--spp 1`` (XML only) so that valid mutations are quick; False for cases about
+        the scene's own spp, which the option would override.
     """
 
     id: str
@@ -51,6 +54,7 @@ class HostileCase:
     content: bytes
     expect: str = "fail"
     needs_line: bool = False
+    fast: bool = True
 
 
 def _tags(text: str) -> list[re.Match]:
@@ -84,7 +88,8 @@ def xml_cases(rng: random.Random) -> list[HostileCase]:
 
     def add(id_, content, expect="fail", needs_line=False):
         data = content.encode() if isinstance(content, str) else content
-        cases.append(HostileCase(id_, ".xml", data, expect, needs_line))
+        fast = not any(key in id_ for key in ("spp", "default-", "sampler"))
+        cases.append(HostileCase(id_, ".xml", data, expect, needs_line, fast))
 
     # 1. Truncated files: the document never closes.
     for cut in sorted(rng.sample(range(body_start + 5, len(text) - 12), 30)):
