@@ -54,10 +54,22 @@ def _figure(size: tuple[float, float] = _WIDE) -> Figure:
 
 
 def to_png(fig: Figure, dpi: int = DPI) -> bytes:
-    """Render a figure to PNG bytes (no metadata, so equal figures give equal bytes)."""
+    """Render a figure to an 8-bit palette PNG (no metadata, so equal figures give equal bytes).
+
+    The palette (256 colours, no dithering) keeps noisy camera views and dense line plots small
+    enough to commit and embed; plots use far fewer distinct colours than that.
+    """
+    from PIL import Image
+
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    return buf.getvalue()
+    buf.seek(0)
+    with Image.open(buf) as image:
+        rgb = image.convert("RGB")
+    small = rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    small.save(out, format="PNG", optimize=True)
+    return out.getvalue()
 
 
 def segment_spans(segments: np.ndarray, name: str) -> list[tuple[float, float]]:
@@ -192,6 +204,7 @@ def line_plot(
     logx: bool = False,
     ylim: tuple[float, float] | None = None,
     markers: bool = False,
+    facet_cols: int = 0,
     size: tuple[float, float] = _WIDE,
 ) -> Figure:
     """Series against x; NaN samples leave gaps (matplotlib breaks a line at NaN).
@@ -201,34 +214,65 @@ def line_plot(
     series : dict of label -> (x, y), each (N,) float
         One line per label.
     reference : (label, x, y) or None
-        Drawn first, thick and grey (e.g. the truth).
+        Drawn first, thick and grey (e.g. the truth), in every panel.
     spans : dict of str -> list of (x0, x1) or None
-        Shaded x ranges per label (e.g. saturated / shadowed columns).
+        Shaded x ranges per label (e.g. saturated / shadowed columns), in every panel.
     twin : (label, x, y) or None
-        A dashed line on a second y axis (e.g. saturated share).
+        A dashed line on a second y axis (e.g. saturated share); single-panel plots only.
     logx : bool
         Logarithmic x axis.
     ylim : (low, high) or None
         y range; None: automatic.
     markers : bool
         Mark each sample (for short sweeps).
+    facet_cols : int
+        0: every series in one panel. ``k > 0``: small multiples, one panel per series, ``k``
+        panels a row, shared axes (for many overlapping noisy series).
     """
-    fig = _figure(size)
-    ax = fig.add_subplot()
-    handles = _shade(ax, spans or {})
-    if reference is not None:
-        label, x, y = reference
-        ax.plot(x, y, color="0.6", lw=3.5, label=label, zorder=1)
-    for label, (x, y) in series.items():
-        ax.plot(x, y, lw=0.9, marker="o" if markers else None, ms=3, label=label, zorder=2)
-    if logx:
-        ax.set_xscale("log")
-    if ylim is not None:
-        ax.set_ylim(*ylim)
+    if facet_cols > 0 and twin is not None:
+        raise ValueError("line_plot: twin needs a single panel (facet_cols=0)")
+    n = max(len(series), 1)
+    if facet_cols > 0:
+        nrows = math.ceil(n / facet_cols)
+        fig = _figure((size[0], 1.9 * nrows + 0.8))
+        axes = fig.subplots(nrows, facet_cols, sharex=True, sharey=True, squeeze=False).ravel()
+        for ax in axes[n:]:
+            ax.set_visible(False)
+        panels = [(axes[i], {k: v}) for i, (k, v) in enumerate(series.items())]
+    else:
+        fig = _figure(size)
+        ax = fig.add_subplot()
+        panels = [(ax, dict(series))]
+    colours = [f"C{i % 10}" for i in range(n)]
+    handles: list[Patch] = []
+    k = 0
+    for ax, group in panels:
+        handles = _shade(ax, spans or {})
+        if reference is not None:
+            label, x, y = reference
+            ax.plot(x, y, color="0.6", lw=3.5, label=label, zorder=1)
+        for label, (x, y) in group.items():
+            ax.plot(x, y, lw=0.9, color=colours[k], marker="o" if markers else None, ms=3, label=label, zorder=2)
+            k += 1
+        if logx:
+            ax.set_xscale("log")
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        ax.grid(alpha=0.3)
+        if facet_cols > 0:
+            ax.set_title(next(iter(group)), fontsize=9, pad=2)
+            ax.tick_params(labelsize=8)
+    if facet_cols > 0:
+        fig.supxlabel(xlabel, fontsize=10)
+        fig.supylabel(ylabel, fontsize=10)
+        fig.suptitle(title, fontsize=10)
+        if handles:
+            fig.legend(handles=handles, fontsize=8, loc="outside lower right", ncols=len(handles))
+        return fig
+    ax = panels[0][0]
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
     lines, labels = ax.get_legend_handles_labels()
     if twin is not None:
         label, x, y = twin

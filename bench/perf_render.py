@@ -26,10 +26,25 @@ def _cog_rows(counts: np.ndarray, cols: np.ndarray) -> np.ndarray:
 
 
 def render_convergence(
-    name: str = "profile_target", spps=(1, 2, 4, 8, 16, 32), reference_spp: int = 256, noise_seeds: int = 20
-) -> dict:  # noqa: E501
-    """Measure MC row error and time per frame for each spp; returns a dict of rows and the floor."""
-    loaded = scene.load(scene.resolve(name))
+    name: str = "profile_target",
+    spps=(1, 2, 4, 8, 16, 32),
+    reference_spp: int = 256,
+    noise_seeds: int = 20,
+    *,
+    mc_seeds=(2, 3, 4),
+    loaded=None,
+) -> dict:
+    """Measure MC row error and time per frame for each spp; returns a dict of rows and the floor.
+
+    ``mc_seeds``: Monte Carlo seeds rendered per spp (errors pooled, time = median over them);
+    ``loaded``: an already loaded scene (``bench.scene.load``) to reuse instead of loading ``name``.
+    Each row also carries ``seconds_all`` (every timed render, s) for run-to-run spreads.
+    """
+    mc_seeds = tuple(int(s) for s in mc_seeds)
+    if not mc_seeds:
+        raise ValueError("render_convergence: mc_seeds is empty")
+    if loaded is None:
+        loaded = scene.load(scene.resolve(name))
     settings = render.sensor_settings(loaded)
     from bench import truth
 
@@ -47,7 +62,7 @@ def render_convergence(
     for spp in spps:
         render.render_radiance(loaded, spp=spp, seed=1)  # warm the kernel for this spp
         errs, times = [], []
-        for seed in (2, 3, 4):
+        for seed in mc_seeds:
             laser, amb, seconds = render.render_radiance(loaded, spp=spp, seed=seed)
             counts = np.rint(sensor.expected_counts(laser, amb, settings)).astype(np.uint8)
             errs.append(_cog_rows(counts, normal) - ref_rows)
@@ -62,6 +77,7 @@ def render_convergence(
                 "mc_sigma_px": float(1.4826 * np.median(np.abs(err))),
                 "outlier_share": float(np.mean(np.abs(err) > 0.5)),
                 "seconds": float(np.median(times)),
+                "seconds_all": [float(t) for t in times],
             }
         )
     return {

@@ -526,6 +526,7 @@ def _scene_section(doc: _Document, scene: SceneResults, lines: Mapping[str, Colu
                         title=f"{name}: error per column (gaps: no line or no valid truth)",
                         spans=spans,
                         ylim=(-lim, lim),
+                        facet_cols=3,
                     ),
                 )
             ]

@@ -26,8 +26,9 @@ from bench.truthtable import TruthTable
 
 #: A refined crossing must lie this close to the laser plane (mm) or it is an occlusion edge.
 PLANE_TOLERANCE_MM = 1e-4
-#: False-position iterations; the bracket is already one row wide.
-REFINE_ITERATIONS = 8
+#: False-position iterations; the bracket is already one row wide (4 already agree to 2e-5 px
+#: with a 0.37-row coarse step).
+REFINE_ITERATIONS = 5
 #: Fan rays per image column used to find camera-occluded lit points (the fan is wider than the
 #: image, so only part of them land in it; 4 left some columns without any).
 FAN_RAYS_PER_COLUMN = 16
