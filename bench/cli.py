@@ -184,6 +184,7 @@ def run(
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md at the end.")] = True,
 ):
     """The main job: render each scene, run every extractor, score, write tables, print a summary."""
     from bench import scene as scenes
@@ -208,6 +209,14 @@ def run(
     _print_summary(results)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
+    if report:
+        from bench.report import ReportError, write_report
+
+        try:
+            paths = write_report(out)
+            typer.echo(f"report: {paths[0]}", err=True)
+        except ReportError as exc:  # the tables stand on their own
+            typer.echo(f"laserbench: warning: no report: {exc}", err=True)
 
 
 @app.command()
@@ -408,18 +417,23 @@ def report(
     ),
 ):
     """Write RESULTS/report.html (self-contained) and RESULTS/report.md with figures."""
-    from bench.report import write_report
+    from bench.report import ReportError, write_report
 
     if not results.is_dir():
         raise UserError(f"results folder not found: {results}")
-    paths = write_report(results)
+    try:
+        paths = write_report(results)
+    except ReportError as exc:
+        raise UserError(str(exc)) from None
     typer.echo(f"report: {', '.join(str(p) for p in paths)}", err=True)
 
 
 @app.command()
 @_guard
 def calibrate(
-    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="A step target scene (e.g. calibration_steps).")],
+    scene_: Annotated[
+        str, typer.Argument(metavar="SCENE", help="A step target scene (e.g. calibration_steps).")
+    ],
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""

@@ -218,7 +218,10 @@ def row_crlb(params, noise: NoiseModel, rows=None, *, half_window: float = 8.0) 
 
 
 def gaussian_noise_limit(a: float, c: float, sigma_n: float) -> float:
-    """Dense-sampling bound for Gaussian noise of std ``sigma_n`` (counts): ``2 c sigma_n^2 / (sqrt(pi) a^2)``, px²."""
+    """Dense-sampling bound for Gaussian noise of std ``sigma_n`` (counts), px².
+
+    ``2 c sigma_n^2 / (sqrt(pi) a^2)`` for amplitude ``a`` (counts) and sigma ``c`` (px).
+    """
     return 2.0 * c * sigma_n**2 / (math.sqrt(math.pi) * a**2)
 
 

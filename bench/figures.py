@@ -202,6 +202,7 @@ def line_plot(
     spans: Mapping[str, Sequence[tuple[float, float]]] | None = None,
     twin: tuple[str, np.ndarray, np.ndarray] | None = None,
     logx: bool = False,
+    logy: bool = False,
     ylim: tuple[float, float] | None = None,
     markers: bool = False,
     facet_cols: int = 0,
@@ -219,8 +220,8 @@ def line_plot(
         Shaded x ranges per label (e.g. saturated / shadowed columns), in every panel.
     twin : (label, x, y) or None
         A dashed line on a second y axis (e.g. saturated share); single-panel plots only.
-    logx : bool
-        Logarithmic x axis.
+    logx, logy : bool
+        Logarithmic x / y axis.
     ylim : (low, high) or None
         y range; None: automatic.
     markers : bool
@@ -252,10 +253,15 @@ def line_plot(
             label, x, y = reference
             ax.plot(x, y, color="0.6", lw=3.5, label=label, zorder=1)
         for label, (x, y) in group.items():
-            ax.plot(x, y, lw=0.9, color=colours[k], marker="o" if markers else None, ms=3, label=label, zorder=2)
+            ax.plot(
+                x, y, lw=0.9, color=colours[k], marker="o" if markers else None, ms=3, label=label, zorder=2
+            )
             k += 1
         if logx:
             ax.set_xscale("log")
+        if logy:
+            ax.set_yscale("log")
+        _plain_log_labels(ax, x=logx, y=logy)
         if ylim is not None:
             ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
@@ -311,7 +317,7 @@ def grouped_bars(
     log : bool
         Logarithmic y axis.
     """
-    fig = _figure((max(6.0, 0.75 * len(categories) + 2.5), 3.6))
+    fig = _figure((max(7.5, 0.75 * len(categories) + 4.5), 3.6))
     ax = fig.add_subplot()
     n = max(len(groups), 1)
     width = 0.8 / n
@@ -323,10 +329,11 @@ def grouped_bars(
     ax.set_xticks(x, list(categories), rotation=30, ha="right", fontsize=8)
     if log:
         ax.set_yscale("log")
+        _plain_log_labels(ax, y=True)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return fig
 
 
@@ -377,14 +384,15 @@ def image_map(
         from matplotlib import colormaps
 
         colours = colormaps[cmap].copy()
-    colours.set_bad(invalid_colour)
+    colours = colours.with_extremes(bad=invalid_colour)
     f, w = v.shape
-    aspect = "equal"
+    ratio = f / w  # map height over width, in data units
     if extent is not None:
-        sx, sy = abs(extent[1] - extent[0]) / w, abs(extent[3] - extent[2]) / f
-        # A map that would end up a sliver is stretched instead: readability over true aspect.
-        aspect = "equal" if 0.1 < (sy * f) / (sx * w) < 3 else "auto"
-    fig = _figure((8.5, 4.6))
+        ratio = abs(extent[3] - extent[2]) / max(abs(extent[1] - extent[0]), 1e-12)
+    # A map that would end up a sliver is stretched instead: readability over true aspect.
+    aspect = "equal" if 0.1 < ratio < 3 else "auto"
+    shown = min(max(ratio, 0.25), 1.2)
+    fig = _figure((8.5, 6.6 * shown + 1.3))
     ax = fig.add_subplot()
     im = ax.imshow(
         np.ma.masked_invalid(v),
@@ -405,7 +413,8 @@ def image_map(
         rgba[m] = (*_rgb(colour), 1.0)
         ax.imshow(rgba, extent=extent, origin="upper", aspect=aspect, interpolation="nearest")
         handles.append(Patch(color=colour, label=f"{name} ({int(m.sum())} px)"))
-    fig.colorbar(im, ax=ax, label=label, shrink=0.9)
+    # An inset colour bar matches the map's height whatever its aspect.
+    fig.colorbar(im, cax=ax.inset_axes([1.02, 0.0, 0.025, 1.0]), label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
@@ -456,12 +465,24 @@ def pareto(
         ax.axhline(floor[1], color="#d62728", ls="--", lw=1.0, label=f"{floor[0]} = {floor[1]:.4f} px")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    _plain_log_labels(ax, x=True, y=True)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return fig
+
+
+def _plain_log_labels(ax, *, x: bool = False, y: bool = False) -> None:
+    """Decimal ticks at 1, 2, 5 per decade (0.05, 0.1, 0.2) on log axes instead of powers of ten."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    for on, axis in ((x, ax.xaxis), (y, ax.yaxis)):
+        if on:
+            axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_formatter(NullFormatter())
 
 
 def _positive(v) -> bool:

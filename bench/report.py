@@ -128,7 +128,9 @@ class SceneResults:
 def find_scenes(results_dir: Path) -> list[Path]:
     """Scene folders of a results folder (those holding ``scores.csv``), sorted by name."""
     return sorted(
-        p for p in Path(results_dir).iterdir() if p.is_dir() and p.name not in _NOT_SCENES and (p / "scores.csv").is_file()
+        p
+        for p in Path(results_dir).iterdir()
+        if p.is_dir() and p.name not in _NOT_SCENES and (p / "scores.csv").is_file()
     )
 
 
@@ -154,7 +156,9 @@ def load_scene(folder: Path) -> SceneResults:
     except (ValueError, KeyError, OSError) as exc:
         raise ReportError(f"{folder}: {exc}") from None
     if image.ndim != 2 or image.shape[1] != truth.width:
-        raise ReportError(f"{folder}: frame.png is {image.shape[1]} columns wide, truth.csv has {truth.width}")
+        raise ReportError(
+            f"{folder}: frame.png is {image.shape[1]} columns wide, truth.csv has {truth.width}"
+        )
     meta = _read_json(folder / "meta.json") if (folder / "meta.json").is_file() else {}
     provenance = _read_json(folder / "scores.json") if (folder / "scores.json").is_file() else {}
     if isinstance(provenance, dict):
@@ -208,7 +212,9 @@ def extract_columns(
 
     installed = registry.available()
     runnable = [n for n in names if n in installed]
-    out = {n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in installed}
+    out = {
+        n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in installed
+    }
     if runnable:
         own = runner is None
         runner = ExtractorRunner(runnable) if own else runner
@@ -277,7 +283,9 @@ def profile_data(
     out = {"col": cols, "truth": true_top_heights(truth)}
     for name, rows in lines.items():
         r = np.asarray(rows, dtype=np.float64)
-        out[name] = np.where(np.isfinite(r), np.asarray(calibration.height_mm(cols, r), dtype=np.float64), np.nan)
+        out[name] = np.where(
+            np.isfinite(r), np.asarray(calibration.height_mm(cols, r), dtype=np.float64), np.nan
+        )
     return out
 
 
@@ -335,7 +343,9 @@ def _best_key(column: str, value: float) -> float:
     return value
 
 
-def best_cells(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] = TABLE_COLUMNS) -> set[tuple[int, str]]:
+def best_cells(
+    rows: Sequence[Mapping[str, Any]], columns: Sequence[str] = TABLE_COLUMNS
+) -> set[tuple[int, str]]:
     """Cells holding the best value of their column within their segment.
 
     Best is the lowest value for errors, times and ``false_detect_rate``, the smallest magnitude
@@ -357,7 +367,9 @@ def best_cells(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] = TABLE
     best: set[tuple[int, str]] = set()
     segments = dict.fromkeys(r.get("segment", "") for r in rows)
     for segment in segments:
-        members = [i for i, r in enumerate(rows) if r.get("segment", "") == segment and r.get("status") == "ok"]
+        members = [
+            i for i, r in enumerate(rows) if r.get("segment", "") == segment and r.get("status") == "ok"
+        ]
         for column in judged:
             scored = []
             for i in members:
@@ -446,13 +458,19 @@ def _segment_table(scene: SceneResults) -> _Table:
     masks = scene.truth.segment_masks()
     spans = {name: figures.segment_spans(scene.truth.column_segments(), name) for name in masks}
     cells = [
-        [name, str(int(masks[name].sum())), ", ".join(f"{a + 0.5:.0f}-{b - 0.5:.0f}" for a, b in spans[name]) or "none"]
+        [
+            name,
+            str(int(masks[name].sum())),
+            ", ".join(f"{a + 0.5:.0f}-{b - 0.5:.0f}" for a, b in spans[name]) or "none",
+        ]
         for name in masks
     ]
     return _Table(["segment", "columns", "column runs"], cells, numeric={1})
 
 
-def _scene_section(doc: _Document, scene: SceneResults, lines: Mapping[str, ColumnLine], pareto_here: bool) -> None:
+def _scene_section(
+    doc: _Document, scene: SceneResults, lines: Mapping[str, ColumnLine], pareto_here: bool
+) -> None:
     name = scene.name
     truth = scene.truth
     segments = truth.column_segments()
@@ -485,7 +503,9 @@ def _scene_section(doc: _Document, scene: SceneResults, lines: Mapping[str, Colu
     items = []
     for kind, col in picks.items():
         if col is None:
-            doc.note(f"No {kind} column with a single valid crossing in {name}: that cross-section is left out.")
+            doc.note(
+                f"No {kind} column with a single valid crossing in {name}: that cross-section is left out."
+            )
             continue
         tr = true_rows[col][np.isfinite(true_rows[col])]
         centre = int(round(float(tr[0])))
@@ -555,7 +575,11 @@ def _scene_section(doc: _Document, scene: SceneResults, lines: Mapping[str, Colu
 
     names = scene.extractors
     by = {(r["extractor"], r["segment"]): r for r in scene.scores}
-    doc.heading(3, "Error by segment")
+    doc.heading(3, "Error and detection by segment")
+
+    def metric(n: str, segment: str, key: str) -> float:
+        return by.get((n, segment), {}).get(key, math.nan)
+
     doc.figure_row(
         [
             _figure(
@@ -563,11 +587,28 @@ def _scene_section(doc: _Document, scene: SceneResults, lines: Mapping[str, Colu
                 f"{name}: rms error by segment",
                 figures.grouped_bars(
                     names,
-                    {s: [by.get((n, s), {}).get("rms_px", math.nan) for n in names] for s in ("normal", "saturated")},
+                    {s: [metric(n, s, "rms_px") for n in names] for s in ("normal", "saturated")},
                     ylabel="rms error (px)",
                     title=f"{name}: rms error by segment (scores.csv)",
                 ),
-            )
+            ),
+            _figure(
+                f"{name}-segment-detection",
+                f"{name}: detection by segment",
+                figures.grouped_bars(
+                    names,
+                    {
+                        "valid rate, normal": [metric(n, "normal", "valid_rate") for n in names],
+                        "valid rate, saturated": [metric(n, "saturated", "valid_rate") for n in names],
+                        "false detections, shadowed": [
+                            metric(n, "shadowed", "false_detect_rate") for n in names
+                        ],
+                    },
+                    ylabel="share of the segment's columns",
+                    title=f"{name}: columns reported, by segment (scores.csv)",
+                ),
+                "Valid rate: truth-valid columns with a line; false detections: shadowed columns with one.",
+            ),
         ]
     )
     if pareto_here:
@@ -657,15 +698,31 @@ def _scan_section(doc: _Document, results_dir: Path) -> None:
                     )
                 )
             else:
-                doc.note(f"{label}: truth_range.exr is {truth.shape}, range.png {heights.shape}: no error map.")
+                doc.note(
+                    f"{label}: truth_range.exr is {truth.shape}, range.png {heights.shape}: no error map."
+                )
         else:
             doc.note(f"{label}: no truth_range.exr beside range.png: error map left out.")
         doc.figure_row(items)
         scores_path = folder / "scan_scores.json"
-        if scores_path.is_file():
-            s = _read_json(scores_path)
-            keys = ("mean_abs_mm", "bias_mm", "rms_mm", "coverage", "false_holes", "filled_holes", "true_holes")
-            doc.table(_Table(["metric", "value"], [[k, _plain(s.get(k))] for k in keys if k in s], numeric={1}))
+        try:
+            s = _read_json(scores_path) if scores_path.is_file() else None
+        except ReportError as exc:
+            doc.note(f"{exc}: scan scores left out.")
+            s = None
+        if isinstance(s, dict):
+            keys = (
+                "mean_abs_mm",
+                "bias_mm",
+                "rms_mm",
+                "coverage",
+                "false_holes",
+                "filled_holes",
+                "true_holes",
+            )
+            doc.table(
+                _Table(["metric", "value"], [[k, _plain(s.get(k))] for k in keys if k in s], numeric={1})
+            )
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -680,63 +737,72 @@ def _num(text: str | None) -> float:
         return math.nan
 
 
+def _repeatability_figure(name: str, rows: list[dict[str, str]]) -> _Figure:
+    names = list(dict.fromkeys(r["extractor"] for r in rows))
+    peaks = list(dict.fromkeys(r["peak"] for r in rows))
+    by = {(r["extractor"], r["peak"]): _num(r["std_px"]) for r in rows}
+    return _figure(
+        f"{name}-repeatability",
+        f"{name}: repeatability",
+        figures.grouped_bars(
+            names,
+            {f"peak {_num(p):g} counts": [by.get((n, p), math.nan) for n in names] for p in peaks},
+            ylabel="row std over seeds (px)",
+            title=f"{name}: repeatability on flat belt columns",
+        ),
+    )
+
+
+def _exposure_figure(name: str, rows: list[dict[str, str]]) -> _Figure:
+    series: dict[str, tuple[list, list]] = {}
+    sat: dict[float, float] = {}
+    for r in rows:
+        f = _num(r["exposure_factor"])
+        xs, ys = series.setdefault(r["extractor"], ([], []))
+        xs.append(f)
+        ys.append(_num(r["rms_px"]))
+        sat[f] = _num(r["saturated_fraction"])
+    fx = np.array(sorted(sat))
+    return _figure(
+        f"{name}-exposure",
+        f"{name}: exposure sweep",
+        figures.line_plot(
+            {n: (np.array(x), np.array(y)) for n, (x, y) in series.items()},
+            xlabel="exposure factor",
+            ylabel="rms error (px)",
+            title=f"{name}: error against exposure",
+            twin=("saturated share", fx, np.array([sat[f] for f in fx])),
+            logx=True,
+            logy=True,
+            markers=True,
+            size=(9.0, 4.0),
+        ),
+    )
+
+
+_EXPERIMENT_FIGURES = (("repeatability.csv", _repeatability_figure), ("exposure.csv", _exposure_figure))
+
+
 def _experiments_section(doc: _Document, results_dir: Path) -> None:
     doc.heading(2, "Experiments: repeatability and exposure")
     root = results_dir / "experiments"
     folders = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
     found = False
     for folder in folders:
-        name = folder.name
         items = []
-        rep = folder / "repeatability.csv"
-        if rep.is_file():
-            rows = _read_csv(rep)
-            names = list(dict.fromkeys(r["extractor"] for r in rows))
-            peaks = list(dict.fromkeys(r["peak"] for r in rows))
-            by = {(r["extractor"], r["peak"]): _num(r["std_px"]) for r in rows}
-            items.append(
-                _figure(
-                    f"{name}-repeatability",
-                    f"{name}: repeatability",
-                    figures.grouped_bars(
-                        names,
-                        {f"peak {_num(p):g} counts": [by.get((n, p), math.nan) for n in names] for p in peaks},
-                        ylabel="row std over seeds (px)",
-                        title=f"{name}: repeatability on flat belt columns",
-                    ),
+        for file_name, build in _EXPERIMENT_FIGURES:
+            path = folder / file_name
+            if not path.is_file():
+                continue
+            try:
+                items.append(build(folder.name, _read_csv(path)))
+            except (KeyError, ValueError, OSError) as exc:
+                doc.note(
+                    f"{path.relative_to(results_dir)} unreadable ({type(exc).__name__}: {exc}); left out."
                 )
-            )
-        exp = folder / "exposure.csv"
-        if exp.is_file():
-            rows = _read_csv(exp)
-            series: dict[str, tuple[list, list]] = {}
-            sat: dict[float, float] = {}
-            for r in rows:
-                f = _num(r["exposure_factor"])
-                xs, ys = series.setdefault(r["extractor"], ([], []))
-                xs.append(f)
-                ys.append(_num(r["rms_px"]))
-                sat[f] = _num(r["saturated_fraction"])
-            fx = np.array(sorted(sat))
-            items.append(
-                _figure(
-                    f"{name}-exposure",
-                    f"{name}: exposure sweep",
-                    figures.line_plot(
-                        {n: (np.array(x), np.array(y)) for n, (x, y) in series.items()},
-                        xlabel="exposure factor",
-                        ylabel="rms error (px)",
-                        title=f"{name}: error against exposure",
-                        twin=("saturated share", fx, np.array([sat[f] for f in fx])),
-                        logx=True,
-                        markers=True,
-                        size=(9.0, 4.0),
-                    ),
-                )
-            )
         if items:
             found = True
-            doc.heading(3, name)
+            doc.heading(3, folder.name)
             doc.figure_row(items)
     if not found:
         doc.note(
@@ -748,8 +814,13 @@ def _experiments_section(doc: _Document, results_dir: Path) -> None:
 def _perf_section(doc: _Document, results_dir: Path) -> None:
     path = results_dir / "perf" / "perf.json"
     doc.heading(2, "Time against error (perf)")
-    data = _read_json(path)
+    try:
+        data = _read_json(path)
+    except (ReportError, OSError) as exc:
+        doc.note(f"{exc}: Pareto plot left out.")
+        return
     entries = data.get("extractors", []) if isinstance(data, dict) else []
+    entries = [e for e in entries if isinstance(e, dict)] if isinstance(entries, list) else []
     if not entries:
         doc.note(f"{path.relative_to(results_dir)} lists no extractors: Pareto plot left out.")
         return
@@ -817,13 +888,31 @@ def _provenance_section(doc: _Document, scenes: Sequence[SceneResults], results_
     ]
     keys = sorted({k for s in scenes for k in (s.provenance.get("versions") or s.meta.get("versions") or {})})
     for k in keys:
-        fields.append((k, lambda s, k=k: (s.provenance.get("versions") or s.meta.get("versions") or {}).get(k)))
+        fields.append(
+            (k, lambda s, k=k: (s.provenance.get("versions") or s.meta.get("versions") or {}).get(k))
+        )
     cells = [[label] + [_plain(get(s)) for s in scenes] for label, get in fields]
     doc.table(_Table(["field"] + [s.name for s in scenes], cells))
+    for folder in _scan_dirs(results_dir):
+        p = folder / "scan_scores.json"
+        try:
+            data = _read_json(p) if p.is_file() else None
+        except ReportError:
+            data = None  # already noted in the scan section
+        if isinstance(data, dict):
+            keys = ("scene", "scene_hash", "extractor", "frames", "step_mm", "versions")
+            info = {k: data[k] for k in keys if k in data}
+            doc.text(
+                f"`{p.relative_to(results_dir).as_posix()}`: "
+                + "; ".join(f"{k}: {_plain(v)}" for k, v in info.items())
+            )
     for extra in ("perf/perf.json",):
         p = results_dir / extra
         if p.is_file():
-            data = _read_json(p)
+            try:
+                data = _read_json(p)
+            except ReportError:
+                data = None  # already noted in its own section
             if isinstance(data, dict):
                 info = {k: data[k] for k in ("machine", "versions", "commit", "device") if k in data}
                 if info:
@@ -839,10 +928,12 @@ def _provenance_section(doc: _Document, scenes: Sequence[SceneResults], results_
 # ---------------------------------------------------------------------------------- renderers
 
 _CSS = """
-body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:24px auto;max-width:1360px;color:#222;padding:0 16px}
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:24px auto;max-width:1360px;
+color:#222;padding:0 16px}
 h1{font-size:1.6em}h2{border-bottom:2px solid #ccc;padding-bottom:4px;margin-top:2em}h3{margin-top:1.4em}
 table{border-collapse:collapse;margin:8px 0 16px;font-size:13px}
-th,td{border:1px solid #ccc;padding:3px 7px}th{background:#f2f2f2}td.num{text-align:right;font-variant-numeric:tabular-nums}
+th,td{border:1px solid #ccc;padding:3px 7px}th{background:#f2f2f2}
+td.num{text-align:right;font-variant-numeric:tabular-nums}
 td.best{font-weight:bold;background:#d9f2d9}
 .figs{display:flex;flex-wrap:wrap;gap:16px;align-items:flex-start}
 figure{margin:0}figure img{max-width:100%;height:auto;border:1px solid #ddd;display:block}
@@ -878,7 +969,9 @@ def _render_html(doc: _Document, title: str) -> str:
             for i, row in enumerate(payload.cells):
                 tds = []
                 for j, cell in enumerate(row):
-                    cls = [c for c, on in (("num", j in payload.numeric), ("best", (i, j) in payload.best)) if on]
+                    cls = [
+                        c for c, on in (("num", j in payload.numeric), ("best", (i, j) in payload.best)) if on
+                    ]
                     attr = f' class="{" ".join(cls)}"' if cls else ""
                     tds.append(f"<td{attr}>{html.escape(cell)}</td>")
                 out.append("<tr>" + "".join(tds) + "</tr>")
@@ -913,11 +1006,14 @@ def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
         elif kind == "table":
             out.append("| " + " | ".join(payload.header) + " |")
             out.append(
-                "| " + " | ".join("---:" if j in payload.numeric else "---" for j in range(len(payload.header))) + " |"
+                "| "
+                + " | ".join("---:" if j in payload.numeric else "---" for j in range(len(payload.header)))
+                + " |"
             )
             for i, row in enumerate(payload.cells):
                 cells = [
-                    f"**{_md_cell(c)}**" if (i, j) in payload.best and c else _md_cell(c) for j, c in enumerate(row)
+                    f"**{_md_cell(c)}**" if (i, j) in payload.best and c else _md_cell(c)
+                    for j, c in enumerate(row)
                 ]
                 out.append("| " + " | ".join(cells) + " |")
             out.append("")
@@ -959,7 +1055,9 @@ def write_report(results_dir: str | Path) -> list[Path]:
         raise ReportError(f"results_dir {str(root)!r} is not a folder")
     scenes = [load_scene(p) for p in find_scenes(root)]
     if not scenes:
-        raise ReportError(f"results_dir {str(root)!r} holds no scene folder with scores.csv (run `laserbench run`)")
+        raise ReportError(
+            f"results_dir {str(root)!r} holds no scene folder with scores.csv (run `laserbench run`)"
+        )
     perf = (root / "perf" / "perf.json").is_file()
 
     installed = registry.available()
@@ -971,7 +1069,9 @@ def write_report(results_dir: str | Path) -> list[Path]:
     )
     with ExtractorRunner(names) as runner:
         for scene in scenes:
-            lines = extract_columns(scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner)
+            lines = extract_columns(
+                scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner
+            )
             _scene_section(doc, scene, lines, pareto_here=not perf)
     _scan_section(doc, root)
     _experiments_section(doc, root)

@@ -6,18 +6,19 @@ tilted (``tilt = 0`` instead of 3.22°). The laser sheet, inclined to the lens p
 focus only where it crosses the optical axis; the belt line (below the axis in the image) and the
 prism apex (above it) lie in front of / behind the focal plane and blur.
 
-Measured finding (CPU ``llvm_ad_mono``, 64 spp noise-free laser radiance, measured with
-``results/findings/measure_untilted.py``; scores from ``laserbench run`` at the default 16 spp,
-seed 0):
+Measured finding (CPU ``llvm_ad_mono``; ``results/findings/measure_untilted.py``; details in
+``results/findings/profile_target_untilted.md``). The optical axis meets the sheet ~150 mm above
+the belt, so the belt line lies 120 mm behind the focal plane:
 
-* line width: the per-column RMS width of the laser radiance (second moment within ±12 px of
-  the true row) on the belt is 1.28 px with the tilt and 1.40 px without (median; +9 %), and
-  grows toward the image edges where the sheet leaves the depth of field (at the apex, 130 mm
-  above the belt, 1.31 px vs 1.61 px). At F/4 the defocus blur (≈ 0.1 mm object-side circle
-  at ±30 mm depth) is small against the 1.2 mm laser waist, so the broadening is modest.
-* extraction error: the mean |error| of the symmetric estimators barely moves (cog, gaussian
-  within ±0.01 px in the ``normal`` segment): a symmetric defocus blur of a line widens it but
-  does not shift its centre. See ``results/findings/profile_target_untilted.md`` for the table.
+* line width (RMS second moment of the 64-spp noise-free laser radiance within ±12 px of the
+  true row): belt 1.621 px tilted vs 1.687 px untilted (+4 %, the same in every column), prism
+  apex 1.772 vs 1.803 px. That is the predicted F/4 blur disc (0.63 mm object-side, 1.7 px on the
+  sensor, +0.42 px RMS in quadrature); the 1.2 mm laser waist dominates. At F/1.4 the untilted
+  belt line is 2.02 px wide (+25 %), the tilted one still 1.62 px.
+* extraction error (default frame, ``bench.score``, ``normal`` segment, mean |error| tilted ->
+  untilted): cog 0.056 -> 0.060 px, gaussian 0.077 -> 0.079, steger 0.071 -> 0.074, parabola
+  0.208 -> 0.224, max 0.352 -> 0.425; biases stay below 0.01 px for the sub-pixel estimators (a
+  symmetric blur widens the line without moving its centre).
 
 The scene's contract: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``;
 ``tilt`` is still a parameter (default 0) so the two can be compared on the same code path.

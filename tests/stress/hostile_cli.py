@@ -1,8 +1,8 @@
 """Worker: run hostile scene cases through ``laserbench render`` in-process (typer's CliRunner).
 
-``python -m tests.stress.hostile_cli WORKDIR RESULTS.jsonl START STOP`` runs cases
-``START .. STOP-1`` of :func:`tests.stress.hostile_scenes.all_cases` and appends one JSON line
-per case. The line ``{"start": i}`` is written (and flushed) before case i runs, so when a case
+``python -m tests.stress.hostile_cli WORKDIR RESULTS.jsonl I,J,K...`` runs those cases of
+:func:`tests.stress.hostile_scenes.all_cases` in order and appends one JSON line per case.
+The line ``{"start": i}`` is written (and flushed) before case i runs, so when a case
 kills the whole process (a native abort) the parent knows which one and restarts after it.
 Writes to file descriptors 1 and 2 (Mitsuba's native log) are captured per case as well.
 """
@@ -78,11 +78,12 @@ def run_case(index: int, case, workdir: Path) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    workdir, results, start, stop = Path(argv[0]), Path(argv[1]), int(argv[2]), int(argv[3])
+    workdir, results = Path(argv[0]), Path(argv[1])
+    indices = [int(v) for v in argv[2].split(",") if v]
     workdir.mkdir(parents=True, exist_ok=True)
     cases = all_cases()
     with results.open("a") as f:
-        for i in range(start, min(stop, len(cases))):
+        for i in indices:
             f.write(json.dumps({"start": i}) + "\n")
             f.flush()
             f.write(json.dumps(run_case(i, cases[i], workdir)) + "\n")

@@ -121,10 +121,10 @@ def xml_cases(rng: random.Random) -> list[HostileCase]:
     # 3. Binary garbage, NUL bytes, invalid UTF-8.
     for i in range(8):
         add(f"garbage-random-{i}", bytes(rng.randrange(256) for _ in range(rng.randrange(1, 3000))))
-    for i in range(4):
+    for _ in range(4):
         pos = rng.randrange(body_start, len(text))
         add(f"garbage-nul@{pos}", text[:pos].encode() + b"\x00\x00" + text[pos:].encode(), needs_line=True)
-    for i in range(4):
+    for _ in range(4):
         m = rng.choice(_attributes(text))
         add(
             f"garbage-bad-utf8-in-{m.group(1)}@{m.start()}",
@@ -215,7 +215,8 @@ def xml_cases(rng: random.Random) -> list[HostileCase]:
     add("nested-scene", text.replace("<integrator", '<scene version="3.0.0"/><integrator', 1))
     add(
         "entity-bomb",
-        '<?xml version="1.0"?>\n<!DOCTYPE s [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;">]>\n'
+        '<?xml version="1.0"?>\n<!DOCTYPE s [<!ENTITY a "aaaaaaaaaa">'
+        '<!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;">]>\n'
         + text.split("?>", 1)[1].replace("<scene ", '<scene x="&b;" ', 1),
         "either",
     )
@@ -257,7 +258,9 @@ PY_SCENES = {
     "scene-returns-none": "DEFAULTS = {}\ndef scene(**p):\n    return None\n",
     "scene-returns-list": "DEFAULTS = {}\ndef scene(**p):\n    return [1, 2, 3]\n",
     "scene-without-sensor": "DEFAULTS = {}\ndef scene(**p):\n    return {'type': 'scene'}\n",
-    "scene-unknown-plugin": "DEFAULTS = {}\ndef scene(**p):\n    return {'type': 'scene', 's': {'type': 'bogus_plugin'}}\n",
+    "scene-unknown-plugin": (
+        "DEFAULTS = {}\ndef scene(**p):\n    return {'type': 'scene', 's': {'type': 'bogus_plugin'}}\n"
+    ),
     "scene-recursion": "DEFAULTS = {}\ndef scene(**p):\n    return scene(**p)\n",
     "defaults-not-dict": "DEFAULTS = 5\ndef scene(**p):\n    return {'type': 'scene'}\n",
     "binary-garbage": "\x00\x01\x02garbage\xff",

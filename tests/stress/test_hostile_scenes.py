@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 CASES = all_cases()
 INDEX = {c.id: i for i, c in enumerate(CASES)}
 #: Mitsuba's native log lines (e.g. a film warning before the error) go to stdout; not an error.
-MITSUBA_LOG = re.compile(r"^(\x1b\[\d+m)?\d{4}-\d\d-\d\d \d\d:\d\d:\d\d (WARN|INFO|DEBUG) ")
+MITSUBA_LOG = re.compile(r"^(\x1b\[\d+m)*(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d (WARN|INFO|DEBUG) .*)?$")
 
 KNOWN_BUGS = {
     "python-sys-exit-at-import": (
@@ -39,12 +39,8 @@ KNOWN_BUGS = {
         "ends laserbench with exit code 3 and no message (SystemExit is a BaseException)"
     ),
     "spp-zero": (
-        "<default name=\"spp\" value=\"0\"/> reaches Mitsuba's sampler with 0 samples: the process dies "
+        '<default name="spp" value="0"/> reaches Mitsuba\'s sampler with 0 samples: the process dies '
         "with SIGFPE (exit 136 from the shell), no message; bench.scene.load should reject spp <= 0"
-    ),
-    "sampler-count-negative": (
-        "sample_count=-4 is read as a huge unsigned count or 0 by Mitsuba: native crash or a runaway "
-        "render; bench.scene.load should reject a non-positive sampler count"
     ),
 }
 
@@ -58,14 +54,16 @@ def run_worker(indices: list[int], workdir: Path, timeout: float = 900) -> dict[
     env.pop("CI", None)
     log = workdir / "results.jsonl"
     while pending:
-        # Contiguous runs keep the worker count low; the worker is told the exact range.
-        start = pending[0]
-        stop = start + 1
-        while stop in pending:
-            stop += 1
         log.unlink(missing_ok=True)
         proc = subprocess.run(
-            [sys.executable, "-m", "tests.stress.hostile_cli", str(workdir), str(log), str(start), str(stop)],
+            [
+                sys.executable,
+                "-m",
+                "tests.stress.hostile_cli",
+                str(workdir),
+                str(log),
+                ",".join(map(str, pending)),
+            ],
             cwd=ROOT,
             env=env,
             capture_output=True,
@@ -152,15 +150,15 @@ def test_every_hostile_input_fails_cleanly_or_renders(tmp_path):
             assert rec["exit_code"] != 0 or rec["id"] in KNOWN_BUGS, rec["id"]
 
 
-#: Default-run sample: every family, deterministic.
-SAMPLE = sorted({i for i, c in enumerate(CASES) if c.id not in KNOWN_BUGS and i % 9 == 0})
+#: Default-run sample: every 6th malformed case (all families, deterministic, none renders).
+SAMPLE = [i for i, c in enumerate(CASES) if c.id not in KNOWN_BUGS and c.expect == "fail"][::6]
 
 
 def test_hostile_sample_in_process(tmp_path):
     results = run_worker(SAMPLE, tmp_path)
     counts, bad = summarise(results)
     assert not bad, _report(bad)
-    assert counts["failed"] >= 0.7 * len(SAMPLE), counts
+    assert counts["failed"] == len(SAMPLE), counts
 
 
 #: Real subprocesses (entry point, stderr as a user sees it): parse errors, wrong types, unknown

@@ -1,0 +1,155 @@
+"""Translucent block: subsurface scattering broadens and shifts the laser line.
+
+The profile target's laser and Scheimpflug camera (``profile_target.py``) look at a block of a
+milky plastic (20 mm tall, x = -60 .. 60 mm, 200 mm along y) on the matte belt. The block is a
+rough dielectric boundary (IOR 1.49, GGX alpha 0.3: a satin finish, so the surface glint stays below full scale) around a homogeneous, isotropically
+scattering medium (``sigma_t`` per mm, single-scattering ``albedo``). The block floats
+0.01 mm above the belt so its bottom face and the belt top are never coplanar.
+
+The bench's ``laser_split`` integrator does not trace media, and the laser is a delta light that
+only next-event estimation can reach; so this scene brings its own integrator,
+``laser_subsurface`` (registered when the scene is built): a path tracer with one homogeneous
+medium inside every transmissive surface. Inside, it samples free flights
+(``t = -ln(1-u)/sigma_t``) and isotropic scattering; at every surface hit (either side) it
+connects to the laser by next-event estimation through the surface BSDF, so light entering the
+block at the lit strip, scattering and leaving elsewhere is found from the camera side (a
+connection from a medium point to the laser would cross the refracting boundary, which NEE
+cannot do). Ambient light: paths escaping to the environment. No Russian roulette: a path stops
+after ``max_depth`` events (default 32; at albedo 0.9 the rest carries 0.9^32 ≈ 3 %).
+
+The ground truth is the surface line (where the laser plane meets the block top).
+
+Measured finding: see ``results/findings/translucent_block.md``.
+
+Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bench import geometry
+from bench.scene import load_module
+
+_BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
+
+DEFAULTS = {
+    **{k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"},
+    "spp": 64,
+    "sigma_t": 2.0,
+    "albedo": 0.9,
+    "max_depth": 32,
+}
+
+BLOCK = {"x_left": -60.0, "x_right": 60.0, "height": 20.0, "lift": 0.01, "length": 200.0}
+
+
+def block_section() -> np.ndarray:
+    """(4, 2) counter-clockwise x-z rectangle of the block (mm)."""
+    a, b, h, z0 = BLOCK["x_left"], BLOCK["x_right"], BLOCK["height"], BLOCK["lift"]
+    return np.array([[a, z0], [b, z0], [b, h], [a, h]])
+
+
+def meshes() -> dict:
+    return {"belt": geometry.belt(), "block": geometry.extrude_section(block_section(), BLOCK["length"])}
+
+
+def _integrator_class():
+    import drjit as dr
+    import mitsuba as mi
+
+    class LaserSubsurface(mi.SamplingIntegrator):
+        """Laser NEE at surfaces + free-flight random walk inside transmissive surfaces."""
+
+        def __init__(self, props):
+            mi.SamplingIntegrator.__init__(self, props)
+            self.max_depth = int(props.get("max_depth", 32))
+            self.sigma_t = float(props.get("sigma_t", 1.0))
+            self.albedo = float(props.get("albedo", 0.9))
+            if self.max_depth < 1 or self.sigma_t <= 0 or not 0 <= self.albedo <= 1:
+                raise ValueError("laser_subsurface: need max_depth >= 1, sigma_t > 0, 0 <= albedo <= 1")
+
+        def aov_names(self):
+            return ["laser", "ambient"]
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            from bench.plugins.laser_sheet import LaserSheet
+
+            lasers = [e for e in scene.emitters() if isinstance(e, LaserSheet)]
+            env = scene.environment()
+            ctx = mi.BSDFContext()
+            laser = mi.Spectrum(0.0)
+            ambient = mi.Spectrum(0.0)
+            throughput = mi.Spectrum(1.0)
+            inside = mi.Bool(False)
+            ray = mi.Ray3f(ray)
+            active = mi.Bool(active)
+            for _ in range(self.max_depth):
+                si = scene.ray_intersect(ray, active)
+                if env is not None:
+                    escaped = active & ~si.is_valid() & ~inside
+                    ambient += dr.select(escaped, throughput * env.eval(si, escaped), 0.0)
+                t_free = -dr.log(1 - sampler.next_1d(active)) / self.sigma_t
+                scatter = active & inside & (t_free < si.t)
+                surface = active & si.is_valid() & ~scatter
+                bsdf = si.bsdf(ray)
+                for emitter in lasers:
+                    ds, irradiance = emitter.sample_direction(si, sampler.next_2d(surface), surface)
+                    lit = surface & (irradiance[0] > 0)
+                    value = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
+                    visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
+                    laser += dr.select(visible, throughput * value * irradiance, 0.0)
+                bs, weight = bsdf.sample(ctx, si, sampler.next_1d(surface), sampler.next_2d(surface), surface)
+                d_scatter = mi.warp.square_to_uniform_sphere(sampler.next_2d(scatter))
+                refracted = surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)
+                surface_ray = si.spawn_ray(si.to_world(bs.wo))
+                medium_ray = mi.Ray3f(ray.o + ray.d * t_free, d_scatter)
+                ray = dr.select(scatter, medium_ray, surface_ray)
+                throughput = dr.select(scatter, throughput * self.albedo, throughput)
+                throughput = dr.select(surface, throughput * weight, throughput)
+                inside = dr.select(refracted, ~inside, inside)
+                active = scatter | (surface & (bs.pdf > 0))
+            return laser + ambient, mi.Bool(True), [laser[0], ambient[0]]
+
+    return LaserSubsurface
+
+
+def register_integrator() -> None:
+    """Register ``laser_subsurface`` for the current Mitsuba variant."""
+    import mitsuba as mi
+
+    cls = _integrator_class()
+    mi.register_integrator("laser_subsurface", lambda props: cls(props))
+
+
+def scene(**params) -> dict:
+    """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
+    unknown = set(params) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(
+            f"translucent_block: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+        )
+    p = {**DEFAULTS, **params}
+    register_integrator()
+    d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
+    d["integrator"] = {
+        "type": "laser_subsurface",
+        "max_depth": int(p["max_depth"]),
+        "sigma_t": float(p["sigma_t"]),
+        "albedo": float(p["albedo"]),
+    }
+    for key in ("belt", "prism", "bump"):
+        d.pop(key)
+    plastic = {
+        "type": "roughdielectric",
+        "distribution": "ggx",
+        "alpha": 0.3,
+        "int_ior": 1.49,
+        "ext_ior": 1.0,
+    }
+    meshes_ = meshes()
+    d["belt"] = _BASE._mitsuba_mesh("belt", meshes_["belt"], _BASE.MATERIALS["belt"])
+    d["block"] = _BASE._mitsuba_mesh("block", meshes_["block"], plastic)
+    return d

@@ -1,0 +1,168 @@
+"""Performance harness: perf.json schema on a tiny run, the Pareto front, and compare's rule."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from bench import perf
+
+TINY = perf.PerfParams(
+    repeats=3,
+    floor_repeats=5,
+    crlb_seeds=6,
+    crlb_columns=20,
+    spps=(1,),
+    reference_spp=4,
+    mc_seeds=(2,),
+    noise_seeds=2,
+    render_repeats=2,
+    scan_frames=3,
+    growth_repeats=2,
+    widths=(320, 640),
+    heights=(240, 480),
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("perf")
+    doc = perf.run_perf(
+        out,
+        quick=True,
+        scenes=("textbook_profile",),
+        extractors=("cog", "gaussian", "max"),
+        params=TINY,
+    )
+    return out, doc
+
+
+def test_perf_json_schema(tiny_run):
+    out, doc = tiny_run
+    on_disk = json.loads((out / "perf.json").read_text())
+    assert on_disk["extractors"] == doc["extractors"]
+    for key in ("machine", "commit", "versions", "parameters", "extractors", "render", "scan", "figures"):
+        assert key in on_disk, key
+    assert on_disk["parameters"]["crlb_seeds"] == TINY.crlb_seeds  # the work done is recorded
+    assert on_disk["versions"]["numpy"] == np.__version__
+    entries = {(e["name"], e["dtype"]): e for e in on_disk["extractors"]}
+    assert set(entries) == {(n, d) for n in ("cog", "gaussian", "max") for d in ("uint8", "uint16")}
+    for e in on_disk["extractors"]:
+        for key in ("ms_per_frame", "floor_ratio", "rms_normal_px", "rms_saturated_px", "crlb_ratio"):
+            assert key in e
+        assert e["ms_per_frame"] > 0 and e["floor_ratio"] > 0
+        assert e["floor_ratio"] == pytest.approx(e["ms_per_frame"] / e["floor_ms"])
+    cog = entries[("cog", "uint8")]
+    assert cog["target"] == 2.0 and cog["passed"] == (cog["floor_ratio"] <= 2.0)
+    # The textbook line is a pixel-integrated Gaussian: cog's noise is within a few x the bound, never below.
+    assert 1.0 <= cog["crlb_ratio"] <= 3.0
+    assert 0 < cog["rms_normal_px"] < 0.1 and cog["rms_saturated_px"] > 0
+    # `max` locks to pixel centres (no variance, all bias): not rated against the bound.
+    assert entries[("max", "uint8")]["crlb_ratio"] is None
+    assert entries[("cog", "uint16")]["crlb_ratio"] is None
+    # No Mitsuba scene: render and scan say so instead of pretending.
+    assert "skipped" in on_disk["render"] and "skipped" in on_disk["scan"]
+
+
+def test_crlb_section_matches_the_textbook_line(tiny_run):
+    _, doc = tiny_run
+    sec = doc["crlb"]["textbook_profile"]
+    # Fitted to the noise-free frame: amplitude 190 counts, sigma 2 px, background 30 counts.
+    assert sec["line_amplitude_counts"] == pytest.approx(190.0, rel=1e-4)
+    assert sec["line_sigma_px"] == pytest.approx(2.0, rel=1e-4)
+    assert sec["background_counts"] == pytest.approx(30.0, rel=1e-4)
+    assert sec["crlb_std_px"] >= sec["crlb_known_std_px"] > 0
+    assert sec["speckle_row_px"] > 0 and sec["speckle_depth_mm"] == pytest.approx(sec["speckle_row_px"] / 0.8)
+
+
+def test_report_and_plots_written(tiny_run):
+    out, doc = tiny_run
+    md = (out / "perf.md").read_text()
+    assert "| cog | uint8 |" in md and "significant" in md and "Cramér–Rao" in md
+    assert doc["plots"]
+    for name in doc["plots"]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
+    growth = doc["growth"]["width"]["cog"]
+    assert [p["size"] for p in growth["points"]] == [320, 640] and growth["slope"] is not None
+
+
+def test_pareto_front():
+    pts = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (0.5, 9.0), (2.0, 3.0), (math.nan, 0.1), (4.0, 1.0)]
+    front = perf.pareto_front(pts)
+    # (3, 4) is beaten by (2, 3); the duplicate (2, 3) points do not dominate each other; NaN never counts.
+    assert front == [3, 0, 1, 4, 6]
+
+
+def _fig(value, lo, hi, n=5, kind="time"):
+    return {"value": value, "min": lo, "max": hi, "n": n, "unit": "ms", "kind": kind}
+
+
+def test_compare_significance_rule():
+    old = {
+        "figures": {
+            "noise": _fig(10.0, 9.0, 11.0),
+            "faster": _fig(10.0, 9.5, 10.5),
+            "slower": _fig(10.0, 9.5, 10.5),
+            "once": _fig(10.0, 10.0, 10.0, n=1),
+            "error_same": _fig(0.02, 0.02, 0.02, n=1, kind="error"),
+            "error_moved": _fig(0.02, 0.02, 0.02, n=1, kind="error"),
+            "gone": _fig(1.0, 1.0, 1.0),
+        }
+    }
+    new = {
+        "figures": {
+            "noise": _fig(10.8, 10.2, 12.0),  # ranges overlap: noise
+            "faster": _fig(5.0, 4.8, 5.2),  # well apart: significant
+            "slower": _fig(11.0, 10.6, 11.4),  # just apart: significant
+            "once": _fig(20.0, 20.0, 20.0, n=1),  # timed once: not judged
+            "error_same": _fig(0.02, 0.02, 0.02, n=1, kind="error"),
+            "error_moved": _fig(0.021, 0.021, 0.021, n=1, kind="error"),
+            "new_only": _fig(1.0, 1.0, 1.0),
+        }
+    }
+    rows = {r["figure"]: r for r in perf.compare(old, new)}
+    assert rows["noise"]["significant"] is False
+    assert rows["noise"]["ratio_min"] < 1 < rows["noise"]["ratio_max"]
+    assert rows["faster"]["significant"] is True and rows["faster"]["ratio"] == pytest.approx(0.5)
+    assert rows["slower"]["significant"] is True and rows["slower"]["ratio_min"] > 1
+    assert rows["once"]["significant"] is None
+    assert rows["error_same"]["significant"] is False
+    assert rows["error_moved"]["significant"] is True
+    assert rows["gone"]["new"] is None and rows["new_only"]["old"] is None
+    text = perf.compare_markdown(perf.compare(old, new), only_significant=True)
+    assert "faster" in text and "| noise |" not in text and "3 of 8 figures" in text
+
+
+def test_compare_a_run_with_itself_finds_nothing(tiny_run):
+    _, doc = tiny_run
+    rows = perf.compare(doc, doc)
+    assert rows and not any(r["significant"] for r in rows)
+    assert all(r["ratio"] == pytest.approx(1.0) for r in rows if r["ratio"] is not None)
+
+
+def test_cli_compare(tiny_run, tmp_path):
+    from bench.cli import app
+
+    out, _ = tiny_run
+    runner = CliRunner()
+    res = runner.invoke(app, ["perf", "compare", str(out), str(out / "perf.json")])
+    assert res.exit_code == 0, res.output
+    assert "new/old" in res.output and "0 of" in res.output
+    res = runner.invoke(app, ["perf", "compare", str(tmp_path / "nope"), str(out)])
+    assert res.exit_code == 2
+    assert "neither a perf.json" in res.output and "Traceback" not in res.output
+    (tmp_path / "perf.json").write_text("{}")
+    res = runner.invoke(app, ["perf", "compare", str(tmp_path), str(out)])
+    assert res.exit_code == 2 and "no 'figures'" in res.output
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path):
+    with pytest.raises(ValueError, match="sections"):
+        perf.run_perf(tmp_path, sections=("nope",))
+    with pytest.raises(ValueError, match="frames"):
+        perf.run_perf(tmp_path, frames=1)
