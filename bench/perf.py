@@ -662,8 +662,16 @@ def measure_scan(source, frames: int) -> dict[str, Any]:
             cache_root=Path(tmp) / "c", progress=lambda k, n: stamps.append(time.perf_counter())
         )
         again, _, cached_seconds = timed(cache_root=Path(tmp) / "c")
-        naive, naive_err, naive_seconds = timed(cache_root=Path(tmp) / "n", full_frame=True)
+        naive_stamps: list[float] = []
+        naive, naive_err, naive_seconds = timed(
+            cache_root=Path(tmp) / "n",
+            full_frame=True,
+            progress=lambda k, n: naive_stamps.append(time.perf_counter()),
+        )
     per_frame = np.diff(np.asarray(stamps)) if len(stamps) > 1 else np.asarray([])
+    # Frames 2..N: the per-frame cost without the one-time scene load and range-image assembly.
+    steady = stamps[-1] - stamps[0] if len(stamps) > 1 else None
+    naive_steady = naive_stamps[-1] - naive_stamps[0] if len(naive_stamps) > 1 else None
 
     def score(res, key):
         return None if res is None else _num(res.scores.get(key))
@@ -678,6 +686,9 @@ def measure_scan(source, frames: int) -> dict[str, Any]:
         "naive_seconds": naive_seconds,
         "naive_frames_per_s": frames / naive_seconds,
         "speedup": naive_seconds / seconds,
+        "steady_seconds": steady,
+        "naive_steady_seconds": naive_steady,
+        "steady_speedup": naive_steady / steady if steady and naive_steady else None,
         "cached_seconds": cached_seconds,
         "cached_frames_per_s": frames / cached_seconds,
         "cache_hits": None if again is None else int(again.timings["cache_hits"]),
@@ -845,10 +856,14 @@ def run_perf(
     def done(name):
         timings[name] = time.perf_counter() - timings[name]
 
+    from extractors import registry
+
+    # Third-party plugins run only crash-isolated (runner); direct timing is for the built-ins.
+    direct = [n for n in names if registry.is_trusted(n)]
     throughput = []
     if "throughput" in sections:
         stage("throughput")
-        throughput = measure_throughput(names, params)
+        throughput = measure_throughput(direct, params)
         done("throughput")
 
     frames_by_scene: dict[str, Any] = {}
@@ -900,7 +915,7 @@ def run_perf(
 
     if "growth" in sections:
         stage("growth")
-        doc["growth"] = measure_growth([n for n in GROWTH_EXTRACTORS if n in names], params, scan)
+        doc["growth"] = measure_growth([n for n in GROWTH_EXTRACTORS if n in direct], params, scan)
         done("growth")
 
     doc["reference_scene"] = sources[0].name
@@ -1296,7 +1311,15 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
             ],
         ]
         lines.append(_table(["path", "s", "frames/s", "speed vs band", "mean abs mm", "coverage"], rows))
-        lines.append(f"\nThe band path is {s['speedup']:.2f} x faster than the naive path.\n")
+        lines.append(
+            f"\nThe band path is {s['speedup']:.2f} x faster than the naive path over whole calls, "
+            f"{_f(s.get('steady_speedup'), 2)} x per frame in steady state (frames 2..{s['frames']}: "
+            f"{_f(s.get('steady_seconds'), 2)} s against {_f(s.get('naive_steady_seconds'), 2)} s). "
+            f"Peak threshold {s['threshold_counts']:g} counts on both paths (the naive path searches whole "
+            "columns, where the default noise threshold reads ambient-lit shadow edges as lines).\n"
+        )
+        if any((s.get("errors") or {}).values()):
+            lines.append(f"Failures: {s['errors']}.\n")
     g = doc.get("growth", {})
     if g.get("width") or g.get("frames"):
         lines.append("## Cost growth\n")
@@ -1372,7 +1395,7 @@ def _write_plots(out: Path, doc: Mapping[str, Any]) -> list[str]:
         plt.close(fig)
         written.append("throughput.png")
     if doc.get("pareto"):
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
         for ax, seg in zip(axes, ("normal", "saturated"), strict=True):
             for (scene_name, sec), marker in zip(doc["pareto"].items(), "os^v", strict=False):
                 pts = [q for q in sec["points"] if q["ms_per_frame"] and q[f"rms_{seg}_px"]]
@@ -1445,7 +1468,7 @@ def _write_plots(out: Path, doc: Mapping[str, Any]) -> list[str]:
         written.append("render_convergence.png")
     g = doc.get("growth", {})
     if g.get("width") or g.get("frames"):
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
         for ax, axis in zip(axes[:2], ("width", "height"), strict=True):
             for name, series in g.get(axis, {}).items():
                 ax.loglog(
@@ -1454,6 +1477,10 @@ def _write_plots(out: Path, doc: Mapping[str, Any]) -> list[str]:
                     "o-",
                     label=f"{name} (slope {_f(series['slope'], 2)})",
                 )
+            sizes = [q["size"] for series in g.get(axis, {}).values() for q in series["points"]]
+            if sizes:
+                ax.minorticks_off()
+                ax.set_xticks(sorted(set(sizes)), [str(v) for v in sorted(set(sizes))])
             ax.set_xlabel(f"image {axis} (px)")
             ax.set_ylabel("ms per frame")
             ax.legend(fontsize=8)

@@ -2,9 +2,10 @@
 
 The profile target's laser and Scheimpflug camera (``profile_target.py``) look at a block of a
 milky plastic (20 mm tall, x = -60 .. 60 mm, 200 mm along y) on the matte belt. The block is a
-rough dielectric boundary (IOR 1.49, GGX alpha 0.3: a satin finish, so the surface glint stays below full scale) around a homogeneous, isotropically
-scattering medium (``sigma_t`` per mm, single-scattering ``albedo``). The block floats
-0.01 mm above the belt so its bottom face and the belt top are never coplanar.
+rough dielectric boundary (IOR 1.49, GGX alpha 0.3: a satin finish, so the surface glint stays
+below full scale) around a homogeneous, isotropically scattering medium (``sigma_t`` per mm,
+single-scattering ``albedo``). The block floats 0.01 mm above the belt so its bottom face and
+the belt top are never coplanar.
 
 The bench's ``laser_split`` integrator does not trace media, and the laser is a delta light that
 only next-event estimation can reach; so this scene brings its own integrator,
@@ -19,7 +20,13 @@ after ``max_depth`` events (default 32; at albedo 0.9 the rest carries 0.9^32 â‰
 
 The ground truth is the surface line (where the laser plane meets the block top).
 
-Measured finding: see ``results/findings/translucent_block.md``.
+Measured finding (``results/findings/measure_translucent.py``, CPU ``llvm_ad_mono``, 64 spp,
+seed 0, 231 block-top columns; ``results/findings/translucent_block.md``): at albedo 0.9 and
+sigma_t 2 /mm the line is 2.31 px RMS wide (opaque surfaces here: ~1.65 px) and its radiance
+centroid sits 0.14 px below the surface line; every extractor reads the surface low: cog and
+gaussian +0.19 px (-0.24 mm), steger +0.17, robust +0.15, max +0.26 px (-0.34 mm). At albedo
+0.5: width 1.75 px, cog +0.08 px (-0.10 mm), gaussian +0.14 px. A frame takes ~50 s on 2 cores
+(not for the default suite).
 
 Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
 """

@@ -166,3 +166,24 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
         perf.run_perf(tmp_path, sections=("nope",))
     with pytest.raises(ValueError, match="frames"):
         perf.run_perf(tmp_path, frames=1)
+
+
+@pytest.mark.slow
+def test_mitsuba_sections_on_a_tiny_run(tmp_path):
+    """Render and scan figures of the Mitsuba scene (slow: renders, two fresh processes, three scans)."""
+    doc = perf.run_perf(
+        tmp_path,
+        scenes=("profile_target",),
+        extractors=("cog",),
+        sections=("render", "scan", "growth"),
+        params=TINY,
+    )
+    r, s = doc["render"], doc["scan"]
+    assert r["band_rows"] and len(r["full_s"]) == TINY.render_repeats
+    assert [row["spp"] for row in r["convergence"]["rows"]] == list(TINY.spps)
+    assert r["cold_process"]["first_render_s"] > 0 and r["fresh_process"]["first_render_s"] > 0
+    assert s["frames"] == TINY.scan_frames and s["naive_seconds"] > s["seconds"] > 0
+    assert s["cache_hits"] == TINY.scan_frames
+    # Same extraction error on both paths (same frames, same seeds, same extractor and threshold).
+    assert s["mean_abs_mm"] == pytest.approx(s["naive_mean_abs_mm"], abs=0.02)
+    assert doc["growth"]["frames"]["slope"] is not None

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from bench import scene
-from bench.frame import render_frame
 from bench.scene import load_module
 from extractors import registry
 
@@ -56,9 +55,7 @@ def main() -> None:
     module = load_module(src.path)
     print(f"known burr heights {module.BURR_HEIGHTS_UM} um; spec: reject > {SPEC_LIMIT_UM} um")
     for label, overrides in VARIANTS.items():
-        from bench.frame import render_frame as rf
-
-        frame = rf(src) if not overrides else _frame(src, overrides)
+        frame = _frame(src, overrides)
         sat = int(np.unique(frame.truth.cols[frame.truth.saturated]).size)
         print(f"\n{label}: saturated columns {sat}")
         print(f"  truth      {np.round(burr_heights(frame, truth_heights(frame), module), 1)}")
@@ -72,20 +69,16 @@ def main() -> None:
 
 
 def _frame(src, overrides):
-    """A frame with scene-parameter overrides (the bench's loader takes them as keywords)."""
-    import bench.frame as bf
-    from bench import scene as sc
+    """A frame with scene-parameter overrides: ``render_frame`` takes only spp/seed, so the
+    loader it calls is wrapped for the duration."""
+    from bench.frame import render_frame
 
-    orig = sc.load
-
-    def load(source, **kw):
-        return orig(source, **{**kw, **overrides})
-
-    bf_scene_load, sc.load = sc.load, load
+    orig = scene.load
+    scene.load = lambda source, **kw: orig(source, **{**kw, **overrides})
     try:
-        return bf.render_frame(src)
+        return render_frame(src)
     finally:
-        sc.load = bf_scene_load
+        scene.load = orig
 
 
 if __name__ == "__main__":

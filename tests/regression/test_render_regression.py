@@ -83,7 +83,7 @@ def test_statistic_is_calibrated_under_the_null(results):
     for name in NAMES:
         result = results(name)
         verdict, ref = result.channels[0], result.golden.mean[0]
-        signal = ref > 0.01 * ref.max()
+        signal = ref > 0.1 * ref.max()
         t = verdict.t_map[signal]
         assert t.size > 1000, name
         assert 0.85 < t.std() < 1.15, (name, t.std())

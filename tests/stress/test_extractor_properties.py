@@ -58,14 +58,17 @@ FLOAT32_SCALE_PX = 2e-5
 #:   the crossing in one orientation only, so the column is NaN there. Where both find it, the
 #:   rows agree exactly (the operators are background-free and position-invariant).
 #:
-#: max, parabola and plateau_center return the tie's exact midpoint and flip exactly everywhere.
-#: Untied columns flip exactly for every extractor, with one more exception:
+#: max, parabola and plateau_center return the tie's exact midpoint and flip exactly on such
+#: runs (``"midpoint"``). Samples tied at the maximum that are *not* adjacent (noise on uint8) make
+#: every extractor start from the first of them, so the two orientations may work on different
+#: peaks: the column may be NaN in one orientation, and the rows stay within the tied samples'
+#: span + 1 px (checked for all). Untied columns flip exactly for every extractor, with one more exception:
 #:
-#: * blais_rioux (order 4) on integer frames, where its operator ``g(i0)`` is *exactly* 0 at the
-#:   integer peak: it accepts ``g(i0) <= 0 < g(i0 + 1)`` (right) or ``g(i0 - 1) <= 0 < g(i0)``
-#:   (left), so with ``g(i0) == 0`` only the right-hand test runs and the column is NaN when
-#:   ``g(i0 + 1) <= 0`` although the crossing is exactly at i0; mirrored, the other side is tested
-#:   and the line is found. Such columns may be NaN in one orientation only (``ZERO_OPERATOR``).
+#: * blais_rioux (order 4) on integer frames, where its operator ``g`` is *exactly* 0 at a row
+#:   next to the integer peak i0: it accepts ``g(i0) <= 0 < g(i0 + 1)`` or ``g(i0 - 1) <= 0 < g(i0)``
+#:   and the strict ``<`` rejects a crossing that lies exactly on a sample (e.g. ``g(i0) = -60,
+#:   g(i0 + 1) = 0``: NaN instead of i0 + 1), while the mirrored frame passes the non-strict side.
+#:   Such columns may be NaN in one orientation only (``ZERO_OPERATOR``).
 FLIP_ON_TIES = {
     "cog": "moves",
     "gaussian": "moves",
@@ -78,16 +81,19 @@ ZERO_OPERATOR = {"blais_rioux"}
 
 
 def zero_operator_at_peak(frame: np.ndarray, order: int = 4) -> np.ndarray:
-    """(W,) bool: the Blais-Rioux operator ``sum_k f(p - k) - f(p + k)`` is exactly 0 at the
-    column's (first) maximum p."""
+    """(W,) bool: the Blais-Rioux operator ``g(i) = sum_k f(i - k) - f(i + k)`` is exactly 0 at
+    one of the rows p - 1, p, p + 1 around the column's (first) maximum p."""
     f = frame.astype(np.float64)
     h = f.shape[0]
     p = f.argmax(axis=0)
     cols = np.arange(f.shape[1])
-    g = np.zeros(f.shape[1])
-    for k in range(1, order // 2 + 1):
-        g += f[np.clip(p - k, 0, h - 1), cols] - f[np.clip(p + k, 0, h - 1), cols]
-    return g == 0
+    zero = np.zeros(f.shape[1], dtype=bool)
+    for s in (-1, 0, 1):
+        g = np.zeros(f.shape[1])
+        for k in range(1, order // 2 + 1):
+            g += f[np.clip(p + s - k, 0, h - 1), cols] - f[np.clip(p + s + k, 0, h - 1), cols]
+        zero |= g == 0
+    return zero
 
 
 def rows_of(name: str, frame: np.ndarray) -> np.ndarray:
@@ -156,6 +162,16 @@ def check_scale(name: str, spec: LineSpec, factor: float) -> None:
     np.testing.assert_allclose(out, base, atol=EXACT_PX if exact else FLOAT32_SCALE_PX, rtol=0)
 
 
+def tie_runs(frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column: whether the samples equal to the maximum form one contiguous run, and the
+    distance (rows) between the first and the last of them."""
+    at_max = frame == frame.max(axis=0, keepdims=True)
+    rows = np.arange(frame.shape[0])[:, None]
+    first = np.where(at_max, rows, frame.shape[0]).min(axis=0)
+    last = np.where(at_max, rows, -1).max(axis=0)
+    return at_max.sum(axis=0) == last - first + 1, (last - first).astype(np.float64)
+
+
 def check_flip(name: str, spec: LineSpec) -> None:
     frame, _ = line_frame(spec)
     h = frame.shape[0]
@@ -163,21 +179,27 @@ def check_flip(name: str, spec: LineSpec) -> None:
     flipped = rows_of(name, np.ascontiguousarray(frame[::-1]))
     mirrored = h - 1 - base
     tied = tied_maximum(frame)
-    rule = FLIP_ON_TIES.get(name)
-    exact = ~tied if rule else np.ones(tied.shape, dtype=bool)
+    contiguous, span = tie_runs(frame)
+    rule = FLIP_ON_TIES.get(name, "midpoint")
+    exact = ~tied | (contiguous if rule == "midpoint" else False)
+    both = np.isfinite(base) & np.isfinite(flipped)
     if name in ZERO_OPERATOR:
-        zero = zero_operator_at_peak(frame) & ~tied
-        both = zero & np.isfinite(base) & np.isfinite(flipped)
-        np.testing.assert_allclose(flipped[both], mirrored[both], atol=EXACT_PX, rtol=0)
+        zero = zero_operator_at_peak(frame) & exact
+        np.testing.assert_allclose(flipped[zero & both], mirrored[zero & both], atol=EXACT_PX, rtol=0)
         exact &= ~zero
     assert np.array_equal(np.isnan(base[exact]), np.isnan(flipped[exact])), (base, flipped)
     np.testing.assert_allclose(flipped[exact], mirrored[exact], atol=EXACT_PX, rtol=0)
+    # Contiguous ties: a window one row off.
+    run = tied & contiguous & ~exact
     if rule == "moves":
-        assert np.array_equal(np.isnan(base[tied]), np.isnan(flipped[tied])), (base, flipped)
-        assert np.all(np.abs(flipped[tied] - mirrored[tied]) < 1.0), (flipped[tied], mirrored[tied])
+        assert np.array_equal(np.isnan(base[run]), np.isnan(flipped[run])), (base, flipped)
+        assert np.all(np.abs(flipped[run] - mirrored[run]) < 1.0), (flipped[run], mirrored[run])
     elif rule == "may_lose":
-        both = tied & np.isfinite(base) & np.isfinite(flipped)
-        np.testing.assert_allclose(flipped[both], mirrored[both], atol=EXACT_PX, rtol=0)
+        np.testing.assert_allclose(flipped[run & both], mirrored[run & both], atol=EXACT_PX, rtol=0)
+    # Separate samples tied at the maximum: the first one is taken, so the two orientations may
+    # work on different peaks; the rows stay within the tied samples' span (+ 1 px of estimator).
+    apart = tied & ~contiguous & both
+    assert np.all(np.abs(flipped[apart] - mirrored[apart]) <= span[apart] + 1.0), (flipped, mirrored)
 
 
 def check_any_finite_frame(name: str, frame: np.ndarray) -> None:
