@@ -450,7 +450,25 @@ _register_groups()
 
 
 def main() -> None:
-    app()
+    """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
+    # typer vendors click; its UsageError is the public BadParameter's base class.
+    usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+    try:
+        result = app(standalone_mode=False)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except usage_error as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `laserbench`: the help text
+            typer.echo(exc.format_message(), err=True)
+            sys.exit(2)
+        command = exc.ctx.command_path if exc.ctx else "laserbench"
+        message = " ".join(exc.format_message().split())
+        typer.echo(f"laserbench: error: {message} (see '{command} --help')", err=True)
+        sys.exit(2)
+    except typer.Abort:
+        typer.echo("laserbench: error: aborted", err=True)
+        sys.exit(130)
+    sys.exit(result if isinstance(result, int) else 0)
 
 
 if __name__ == "__main__":

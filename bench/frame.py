@@ -71,6 +71,12 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     t0 = time.perf_counter()
     loaded = scene.load(source, variant=variant, spp=spp, seed=seed)
     t_load = time.perf_counter() - t0
+    # Sensor electronics and calibration are checked before anything is rendered.
+    try:
+        settings = render.sensor_settings(loaded)
+        calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    except (ValueError, TypeError) as exc:
+        raise scene.SceneError(f"{source.path}: {exc}") from None
     if progress:
         progress("rendering")
     band = render.laser_band(loaded) if band else None
@@ -80,11 +86,9 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     t1 = time.perf_counter()
     table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
     t_truth = time.perf_counter() - t1
-    settings = render.sensor_settings(loaded)
     expected = sensor.expected_counts(laser, ambient, settings)
     table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
     counts = sensor.expose(laser, ambient, settings, seed=loaded.seed)
-    calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     import mitsuba as mi
 
     meta = {

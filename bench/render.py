@@ -159,7 +159,20 @@ def laser_plane_calibration(camera, laser_geometry: dict) -> Calibration:
     pts = np.stack([xs, ys, zs], -1).reshape(-1, 3)
     cols, rows = camera.project(pts)
     ok = np.isfinite(cols) & np.isfinite(rows)
-    return Calibration.fit(cols[ok], rows[ok], xs.ravel()[ok], zs.ravel()[ok])
+    if ok.sum() < 0.5 * ok.size:
+        raise ValueError("the laser sheet is mostly behind the camera: no image <-> sheet calibration")
+    # The sheet must image to a 2-D region, not a line (camera centre in the sheet's plane).
+    spread = np.linalg.svd(
+        np.column_stack([cols[ok], rows[ok]]) - [cols[ok].mean(), rows[ok].mean()], compute_uv=False
+    )
+    if spread[1] < 1e-3 * max(spread[0], 1e-12):
+        raise ValueError("the camera looks along the laser sheet: heights cannot be triangulated")
+    calibration = Calibration.fit(cols[ok], rows[ok], xs.ravel()[ok], zs.ravel()[ok])
+    back_x, back_z = calibration.to_plane(cols[ok], rows[ok])
+    residual = np.max(np.hypot(back_x - xs.ravel()[ok], back_z - zs.ravel()[ok]))
+    if not np.isfinite(residual) or residual > 1e-3:
+        raise ValueError(f"image <-> sheet homography is ill-conditioned (residual {residual:.3g} mm)")
+    return calibration
 
 
 def height_sensitivity(calibration: Calibration, col: float, row: float) -> float:

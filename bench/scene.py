@@ -90,7 +90,7 @@ def load_module(path: Path):
     sys.modules[name] = module
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:  # a broken scene file is the user's error, not ours
+    except (Exception, SystemExit) as exc:  # a broken scene file is the user's error, not ours
         raise SceneError(f"{path}: {type(exc).__name__}: {one_line(str(exc))}") from None
     return module
 
@@ -172,9 +172,11 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     from bench.plugins.scheimpflug import ScheimpflugSensor
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
+    _check_render_params(source, overrides)
     if source.kind == "xml":
         defaults = xml_defaults(source.path)
         _check_overrides(source, overrides, defaults)
+        _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
         try:
             scene = mi.load_file(str(source.path), **{k: str(v) for k, v in overrides.items()})
@@ -209,6 +211,21 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         lasers=lasers,
         max_depth=int(getattr(integrator, "max_depth", 1)),
     )
+
+
+def _check_render_params(source: SceneSource, params: dict) -> None:
+    """spp and seed must be usable before Mitsuba sees them (spp 0 crashes its sampler)."""
+    for name, minimum in (("spp", 1), ("seed", 0)):
+        if name not in params:
+            continue
+        try:
+            value = int(str(params[name]))
+        except ValueError:
+            raise SceneError(
+                f"{source.path}: parameter '{name}' must be an integer, got {params[name]!r}"
+            ) from None
+        if value < minimum:
+            raise SceneError(f"{source.path}: parameter '{name}' must be >= {minimum}, got {value}")
 
 
 def _check_overrides(source: SceneSource, overrides: dict, defaults: dict) -> None:

@@ -271,7 +271,10 @@ def apply_electrons(
         c = settings.speckle_contrast
         pattern = speckle_pattern(laser_e.shape, speckle_grain_px(settings), speckle_rng)
         mean_e = laser_e * (1.0 - c + c * pattern)  # mean 1, std c
-    electrons = shot_rng.poisson(mean_e + ambient_e).astype(np.float64)
+    # The well clips at full_well_e anyway; capping the Poisson mean far above it changes no
+    # output value and keeps absurd exposures from overflowing numpy's Poisson sampler.
+    mean_total = np.minimum(mean_e + ambient_e, 100.0 * settings.full_well_e)
+    electrons = shot_rng.poisson(mean_total).astype(np.float64)
     np.minimum(electrons, settings.full_well_e, out=electrons)
     if settings.read_noise_e > 0:
         electrons += read_rng.normal(0.0, settings.read_noise_e, size=electrons.shape)

@@ -44,6 +44,8 @@ def _rays(origins: np.ndarray, directions: np.ndarray):
 
 def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
     """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
+    if len(directions) == 0:  # Dr.Jit cannot trace an empty wavefront
+        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
     si = scene.ray_intersect(_rays(origins, directions))
     valid = si.is_valid().numpy().astype(bool)
     return valid, si.p.numpy().T.astype(np.float64), si.n.numpy().T.astype(np.float64)
@@ -75,6 +77,8 @@ def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarra
 
 def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """True where the segment origin -> target is blocked (ends shortened by a relative epsilon)."""
+    if len(targets) == 0:
+        return np.zeros(0, dtype=bool)
     import mitsuba as mi
 
     delta = targets - origins

@@ -66,6 +66,10 @@ class LaserSheet(mi.Emitter):
             )
         self.waist = _positive(props, "waist", 1.0)
         self.waist_distance = float(props.get("waist_distance", 400.0))
+        if not math.isfinite(self.waist_distance):
+            raise ValueError(
+                f"laser_sheet: parameter 'waist_distance' must be finite, got {self.waist_distance}"
+            )
         self.wavelength_nm = _positive(props, "wavelength", 660.0)
         dr.make_opaque(self.power)
         self.m_flags = mi.EmitterFlags.DeltaPosition

@@ -33,16 +33,7 @@ INDEX = {c.id: i for i, c in enumerate(CASES)}
 #: Mitsuba's native log lines (e.g. a film warning before the error) go to stdout; not an error.
 MITSUBA_LOG = re.compile(r"^(\x1b\[\d+m)*(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d (WARN|INFO|DEBUG) .*)?$")
 
-KNOWN_BUGS = {
-    "python-sys-exit-at-import": (
-        "bench/scene.load_module catches Exception only: a scene module calling sys.exit(3) at import "
-        "ends laserbench with exit code 3 and no message (SystemExit is a BaseException)"
-    ),
-    "spp-zero": (
-        '<default name="spp" value="0"/> reaches Mitsuba\'s sampler with 0 samples: the process dies '
-        "with SIGFPE (exit 136 from the shell), no message; bench.scene.load should reject spp <= 0"
-    ),
-}
+KNOWN_BUGS: dict[str, str] = {}  # the two found (sys.exit at import, spp 0) are fixed
 
 
 def run_worker(indices: list[int], workdir: Path, timeout: float = 900) -> dict[int, dict]:

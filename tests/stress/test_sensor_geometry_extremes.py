@@ -66,12 +66,6 @@ def test_huge_exposure_saturates_to_full_scale():
     assert np.all(sensor.expected_counts(np.full((2, 2), 1e-6), 0.0, s) == 65535)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bench/sensor.apply_electrons draws Poisson(mean) unclipped: numpy raises "
-    "'lam value too large' (no parameter named) once mean electrons exceed ~9e18; the mean could "
-    "be capped far above full well first since the well clips anyway",
-)
 def test_absurd_exposure_saturates_instead_of_raising():
     s = SensorSettings(exposure_time_us=1e30, bits=16, read_noise_e=0.0)
     frame = sensor.expose(np.full((4, 4), 1e-6), 0.0, s, seed=1)
@@ -238,12 +232,6 @@ def test_grazing_incidence_keeps_the_belt_line(mi, reference, deg):
     np.testing.assert_allclose(table.rows, reference[2].rows, atol=1e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bench/render.laser_plane_calibration at 89.9 deg grazing: most grid points of the plane "
-    "fall behind the camera, the fit silently returns a homography with a zero first row "
-    "(x = 0 everywhere, belt heights of -20 mm) instead of raising",
-)
 def test_grazing_calibration_is_right_or_refused(mi, reference):
     from bench import render
 
@@ -276,12 +264,6 @@ def test_camera_in_the_laser_plane_truth_is_sane(mi):
     _assert_sane(table)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bench/render.laser_plane_calibration with the camera centre in the laser plane: every "
-    "plane point images on one line, yet a homography is returned (zero first row, heights of "
-    "65 mm at the image centre); it should raise a clear ValueError",
-)
 def test_camera_in_the_laser_plane_cannot_triangulate(mi):
     from bench import render
 
@@ -297,20 +279,15 @@ sys.path.insert(0, {root!r})
 from bench.mitsuba_env import ensure_variant
 ensure_variant("llvm_ad_mono")
 import mitsuba as mi
+import tests.conftest  # registers the Hypothesis profiles this module uses at import
 from tests.stress.test_sensor_geometry_extremes import _scene, _truth
 _, _, table = _truth(mi, _scene(mi, (0, -300, 500), (0, 2000, 400), (0, 2000, 0), (0, 1, 0)))
 print(json.dumps(sorted(set(table.state.tolist()))))
 """
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bench/truth.compute_truth with no bracket in any column (laser out of view) calls "
-    "_refine -> _intersect on 0 rays: Dr.Jit aborts the whole process ('jit_var(r0): unknown "
-    "variable!'); laserbench render of such a scene dies without a message",
-)
 def test_laser_out_of_view_gives_no_target(tmp_path):
-    """Run in a child process: today the process aborts."""
+    """Run in a child process: an empty ray batch once aborted the whole process."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run(
         [sys.executable, "-c", OUT_OF_VIEW.format(root=str(ROOT))],
