@@ -81,7 +81,7 @@ def xml_defaults(path: Path) -> dict[str, str]:
 
 
 def load_module(path: Path):
-    """Import a scene module from its file path (its folder goes on sys.path for siblings)."""
+    """Import a scene module from its file path (as ``laserbench_scene_<stem>``)."""
     name = f"laserbench_scene_{path.stem}"
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
@@ -114,9 +114,12 @@ def scene_hash(source: SceneSource, params: dict[str, Any] | None = None) -> str
             mesh = source.path.parent / match.group(1).decode()
             if mesh.is_file():
                 h.update(mesh.read_bytes())
-    if source.kind == "python":
-        # Python scenes build meshes with the bench's geometry code: include it.
+    if source.kind in ("python", "analytic"):
+        # Python scenes build meshes with the bench's geometry code and may build on sibling
+        # scene modules (e.g. a variant of profile_target): include all of them.
         h.update((Path(__file__).parent / "geometry.py").read_bytes())
+        for sibling in sorted(source.path.parent.glob("*.py")):
+            h.update(sibling.name.encode() + sibling.read_bytes())
     h.update(json.dumps(params or {}, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
 

@@ -17,7 +17,15 @@ from bench import imageio, score
 from bench.frame import Frame, versions
 
 #: Scenes of the default suite (names under scenes/).
-DEFAULT_SUITE = ("profile_target", "textbook_profile")
+DEFAULT_SUITE = (
+    "profile_target",
+    "textbook_profile",
+    "profile_target_untilted",
+    "calibration_steps",
+    "electrode_burr",
+    "ghost_corner",
+    "translucent_block",
+)
 #: Timed repetitions per extractor and frame (median reported); the first call also warms caches.
 TIMING_REPEATS = 5
 
