@@ -210,13 +210,29 @@ def run(
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
-        from bench.report import ReportError, write_report
+        _write_report_if_changed(out)
 
-        try:
-            paths = write_report(out)
-            typer.echo(f"report: {paths[0]}", err=True)
-        except ReportError as exc:  # the tables stand on their own
-            typer.echo(f"laserbench: warning: no report: {exc}", err=True)
+
+def _write_report_if_changed(out: Path) -> None:
+    """Draw OUT/report.{html,md} unless its inputs are exactly those of the existing report."""
+    from bench import imageio
+    from bench.suite import report_inputs_digest
+
+    stamp = out / ".report-inputs.sha256"
+    digest = report_inputs_digest(out)
+    current = all((out / n).is_file() for n in ("report.html", "report.md"))
+    if current and stamp.is_file() and stamp.read_text().strip() == digest:
+        typer.echo(f"report: {out / 'report.html'} (inputs unchanged)", err=True)
+        return
+    from bench.report import ReportError, write_report
+
+    try:
+        paths = write_report(out)
+    except ReportError as exc:  # the tables stand on their own
+        typer.echo(f"laserbench: warning: no report: {exc}", err=True)
+        return
+    imageio.write_text(stamp, digest + "\n")
+    typer.echo(f"report: {paths[0]}", err=True)
 
 
 @app.command()

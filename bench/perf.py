@@ -54,8 +54,10 @@ __all__ = [
     "compare",
     "compare_markdown",
     "load_perf",
+    "parameter_differences",
     "pareto_front",
     "run_perf",
+    "summary_line",
 ]
 
 SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "growth")
@@ -1578,8 +1580,20 @@ def compare(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[dict[str, An
     return out
 
 
-def compare_markdown(rows: Sequence[Mapping[str, Any]], *, only_significant: bool = False) -> str:
-    """A Markdown table of :func:`compare` rows (significant changes marked, rule stated below)."""
+def parameter_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    """Names of the ``parameters`` (repeats, seeds, spp, frames, ...) that differ between two runs."""
+    a, b = old.get("parameters", {}) or {}, new.get("parameters", {}) or {}
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def compare_markdown(
+    rows: Sequence[Mapping[str, Any]], *, only_significant: bool = False, differing: Sequence[str] = ()
+) -> str:
+    """A Markdown table of :func:`compare` rows (significant changes marked, rule stated below).
+
+    ``differing``: parameter names that differ between the runs (see :func:`parameter_differences`);
+    named in a warning, because error figures of different seeds or spp differ without any change.
+    """
     body = []
     for r in rows:
         if only_significant and not r["significant"]:
@@ -1590,7 +1604,14 @@ def compare_markdown(rows: Sequence[Mapping[str, Any]], *, only_significant: boo
             [r["figure"], _f(r["old"], 4), _f(r["new"], 4), r["unit"] or "", _f(r["ratio"], 3), spread, mark]
         )
     n_sig = sum(1 for r in rows if r["significant"])
+    warning = ""
+    if differing:
+        warning = (
+            f"Warning: the runs used different parameters ({', '.join(differing)}); error figures are "
+            "only comparable between runs of the same parameters.\n\n"
+        )
     return (
-        _table(["figure", "old", "new", "unit", "new/old", "ratio range", "significant"], body)
+        warning
+        + _table(["figure", "old", "new", "unit", "new/old", "ratio range", "significant"], body)
         + f"\n{n_sig} of {len(rows)} figures changed significantly. {SIGNIFICANCE_RULE}\n"
     )

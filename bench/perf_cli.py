@@ -89,4 +89,9 @@ def compare(
         a, b = harness.load_perf(old), harness.load_perf(new)
     except ValueError as exc:
         _fail(str(exc))
-    typer.echo(harness.compare_markdown(harness.compare(a, b), only_significant=only_significant), nl=False)
+    text = harness.compare_markdown(
+        harness.compare(a, b),
+        only_significant=only_significant,
+        differing=harness.parameter_differences(a, b),
+    )
+    typer.echo(text, nl=False)

@@ -189,3 +189,22 @@ def run_suite(
         if runner is not None:
             runner.close()
     return results
+
+
+def report_inputs_digest(out: Path) -> str:
+    """Hash of everything the report reads (tables, frames, truth, experiments, perf, scan) and of
+    the report code, so an unchanged results folder does not have its report drawn again."""
+    import hashlib
+
+    h = hashlib.sha256()
+    code = Path(__file__).resolve().parent
+    for name in ("report.py", "figures.py"):
+        if (code / name).is_file():
+            h.update((code / name).read_bytes())
+    patterns = ("*/scores.csv", "*/frame.png", "*/truth.csv", "*/calibration.json", "experiments/**/*.csv",
+                "perf/perf.json", "scan/range.*", "scan/truth_range.exr", "scan/scan_scores.json")
+    for pattern in patterns:
+        for path in sorted(out.glob(pattern)):
+            h.update(str(path.relative_to(out)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()

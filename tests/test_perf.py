@@ -136,6 +136,11 @@ def test_compare_significance_rule():
     assert rows["gone"]["new"] is None and rows["new_only"]["old"] is None
     text = perf.compare_markdown(perf.compare(old, new), only_significant=True)
     assert "faster" in text and "| noise |" not in text and "3 of 8 figures" in text
+    assert "Warning" not in text
+    old["parameters"], new["parameters"] = {"repeats": 15, "spps": [1]}, {"repeats": 50, "spps": [1]}
+    assert perf.parameter_differences(old, new) == ["repeats"]
+    warned = perf.compare_markdown(perf.compare(old, new), differing=perf.parameter_differences(old, new))
+    assert warned.startswith("Warning: the runs used different parameters (repeats)")
 
 
 def test_compare_a_run_with_itself_finds_nothing(tiny_run):
