@@ -105,7 +105,7 @@ def _ambient_integrator(loaded):
     return loaded.__dict__["_ambient_integrator"]
 
 
-def laser_band(loaded, margin_px: int = 16) -> tuple[int, int] | None:
+def laser_band(loaded, margin_px: int = 10) -> tuple[int, int] | None:
     """Rows where the laser line, its glints and their blur can appear; None = render everything.
 
     The band is the image of (laser plane ∩ scene bounding box) — every lit surface point lies in

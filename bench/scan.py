@@ -141,7 +141,12 @@ def run_scan(
     extract_params = {}
     if threshold is not None and registry.is_trusted(extractor):
         extract_params["threshold"] = float(threshold)
-    with ExtractorRunner([extractor]) as runner:
+    from concurrent.futures import ThreadPoolExecutor
+
+    # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
+    writer = ThreadPoolExecutor(max_workers=1)
+    pending = []
+    with writer, ExtractorRunner([extractor]) as runner:
         for k in range(frames):
             shift = start + k * step
             seed = loaded.seed + k
@@ -175,7 +180,7 @@ def run_scan(
                 meta = {"scene": source.name, "scan_shift_mm": shift, "band_rows": [row0, row1], "seed": seed}
                 frame = Frame(counts, laser, ambient, table, calibration, settings, meta)
                 if key is not None:
-                    cache.store(key, frame, root=cache_root, compress=False)
+                    pending.append(writer.submit(cache.store, key, frame, root=cache_root, compress=False))
             t3 = time.perf_counter()
             outcome = runner.run(
                 extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
@@ -188,6 +193,14 @@ def run_scan(
             truth_heights[k] = _truth_profile(frame.truth, W)
             if progress:
                 progress(k + 1, frames)
+        for job in pending:
+            job.result()  # surface a failed cache write
+    # A height the range image cannot represent is out of the measuring range: invalid, like a
+    # real sensor reports it, never clipped to a fabricated value.
+    lo = OFFSET_Z_MM + RESOLUTION_Z_MM
+    hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
+    out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
+    heights[out_of_range] = np.nan
     # Image x of each column on the belt plane (the range image grid is the sensor's columns).
     x0, _ = calibration.to_plane(0.0, row1 - 1.0)
     x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
@@ -201,6 +214,7 @@ def run_scan(
         offset_y=0.0,
     )
     scores = compare(image, truth_heights)
+    scores["out_of_range"] = int(out_of_range.sum())
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,

@@ -201,8 +201,17 @@ def report_inputs_digest(out: Path) -> str:
     for name in ("report.py", "figures.py"):
         if (code / name).is_file():
             h.update((code / name).read_bytes())
-    patterns = ("*/scores.csv", "*/frame.png", "*/truth.csv", "*/calibration.json", "experiments/**/*.csv",
-                "perf/perf.json", "scan/range.*", "scan/truth_range.exr", "scan/scan_scores.json")
+    patterns = (
+        "*/scores.csv",
+        "*/frame.png",
+        "*/truth.csv",
+        "*/calibration.json",
+        "experiments/**/*.csv",
+        "perf/perf.json",
+        "scan/range.*",
+        "scan/truth_range.exr",
+        "scan/scan_scores.json",
+    )
     for pattern in patterns:
         for path in sorted(out.glob(pattern)):
             h.update(str(path.relative_to(out)).encode())
