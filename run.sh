@@ -2,7 +2,8 @@
 # laserbench: set everything up, then run the main job or the tests.
 #
 #   ./run.sh demo     set up, then `laserbench run` (the default suite -> results/)
-#   ./run.sh test     set up, then the default test suite (pytest)
+#   ./run.sh test     set up (plus Chromium for the report's browser check), then the default
+#                     test suite (pytest)
 #   ./run.sh setup    set up only
 #
 # Set-up (idempotent): the LLVM >= 16 runtime Dr.Jit's CPU backend needs (Debian's libllvm19,
@@ -74,6 +75,11 @@ shift || true
 case "$cmd" in
     setup) setup ;;
     demo) setup; exec .venv/bin/laserbench run --out results "$@" ;;
-    test) setup; exec .venv/bin/python -m pytest "$@" ;;
+    test)
+        setup
+        # The report's browser check needs a real headless Chromium (Debian's package).
+        command -v chromium >/dev/null || apt_install chromium ||
+            say "chromium not installed: the report's browser check will be skipped"
+        exec .venv/bin/python -m pytest "$@" ;;
     *) die "unknown command '$cmd' (use: demo, test, setup)" ;;
 esac
