@@ -1,7 +1,8 @@
 """laserbench: a physically based rendering test bench for laser-line extraction.
 
 ``import bench`` makes the bench's Mitsuba plugins (``laser_sheet``, ``scheimpflug``,
-``laser_split``) available for whichever variant is set, so a bench scene is plain Mitsuba XML::
+``laser_split``, ``laser_subsurface``) available for whichever variant is set, so a bench scene is
+plain Mitsuba XML::
 
     import bench
     import mitsuba as mi

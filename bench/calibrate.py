@@ -3,7 +3,8 @@
 Like HALCON's ``calibrate_sheet_of_light`` fed one disparity image of a calibration object, the
 image <-> laser-plane homography is fitted to the extracted laser line on a target of known
 geometry. The target (e.g. ``scenes/calibration_steps.py``) declares its treads as
-``CALIBRATION_TARGET = ((x_left_mm, x_right_mm, height_mm), ...)``.
+``CALIBRATION_TARGET = ((x_left_mm, x_right_mm, height_mm), ...)``; an XML target
+(``calibration_steps.xml``) takes them from the Python scene of the same name beside it.
 
 Pairing (the choice made here): every image column whose extracted row (gaussian extractor) lies
 on a tread gets that tread's *known height*. Which tread a column sees, and the point's x along
@@ -44,16 +45,27 @@ class CalibrationError(ValueError):
 
 
 def target_treads(source) -> np.ndarray:
-    """(K, 3) float64 treads (x_left, x_right, height) in mm declared by a Python scene."""
+    """(K, 3) float64 treads (x_left, x_right, height) in mm declared by a scene's Python module.
+
+    An XML scene cannot carry Python constants: its ``CALIBRATION_TARGET`` is read from the
+    Python scene of the same name beside it (``calibration_steps.xml`` -> ``calibration_steps.py``).
+    """
     from bench.scene import load_module
 
-    if source.kind != "python":
+    path = Path(source.path)
+    if source.kind == "xml":
+        path = path.with_suffix(".py")
+        if not path.is_file():
+            raise CalibrationError(
+                f"{source.path}: a calibration target needs CALIBRATION_TARGET in {path.name} beside it"
+            )
+    elif source.kind != "python":
         raise CalibrationError(
             f"{source.path}: a calibration target must be a Python scene with CALIBRATION_TARGET"
         )
-    treads = getattr(load_module(source.path), "CALIBRATION_TARGET", None)
+    treads = getattr(load_module(path), "CALIBRATION_TARGET", None)
     if treads is None:
-        raise CalibrationError(f"{source.path}: the scene declares no CALIBRATION_TARGET")
+        raise CalibrationError(f"{path}: the scene declares no CALIBRATION_TARGET")
     treads = np.asarray(treads, dtype=np.float64)
     if treads.ndim != 2 or treads.shape[1] != 3 or not np.isfinite(treads).all():
         raise CalibrationError(f"{source.path}: CALIBRATION_TARGET must be rows of (x_left, x_right, height)")

@@ -182,7 +182,11 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
         try:
-            scene = mi.load_file(str(source.path), **{k: str(v) for k, v in overrides.items()})
+            # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
+            # meshes that share a material, and scans move shapes by id.
+            scene = mi.load_file(
+                str(source.path), optimize=False, **{k: str(v) for k, v in overrides.items()}
+            )
         except Exception as exc:
             raise SceneError(one_line(str(exc))) from None
     elif source.kind == "python":

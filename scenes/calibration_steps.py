@@ -16,6 +16,8 @@ the extractor's per-column noise, ~0.09 px), and agrees with the camera model's 
 extrapolation to 255 mm above the belt).
 
 Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
+``calibration_steps.xml`` is the same scene in Mitsuba XML, which ``laserbench run calibration_steps``
+loads (a name resolves to the XML first); ``write_meshes()`` exports its meshes.
 """
 
 from __future__ import annotations
@@ -59,6 +61,18 @@ def meshes() -> dict:
     for i, (a, b, h) in enumerate(STEPS[1:-1], start=1):
         out[f"step{i}"] = geometry.extrude_section(block_section(a, b, h), BLOCK_LENGTH_MM)
     return out
+
+
+def write_meshes(folder=None) -> list:
+    """Export the meshes as binary PLY for ``calibration_steps.xml`` (run after changing geometry)."""
+    folder = Path(folder or Path(__file__).parent / "meshes")
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for mesh_name, tm in meshes().items():
+        path = folder / f"calibration_steps_{mesh_name}.ply"
+        tm.export(path, encoding="binary")
+        paths.append(path)
+    return paths
 
 
 def scene(**params) -> dict:

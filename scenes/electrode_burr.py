@@ -30,11 +30,14 @@ columns. Quartering the power cuts clipped columns to 12 (foil line at ~45 count
 weight (polarizer-like, diffuse kept) to 9; heights stay within ±2.7 µm either way.
 
 Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
+``electrode_burr.xml`` is the same scene in Mitsuba XML, which ``laserbench run electrode_burr``
+loads (a name resolves to the XML first); ``write_meshes()`` exports its meshes.
 """
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -107,6 +110,18 @@ def meshes() -> dict:
     return out
 
 
+def write_meshes(folder=None) -> list:
+    """Export the meshes as binary PLY for ``electrode_burr.xml`` (run after changing geometry)."""
+    folder = Path(folder or Path(__file__).parent / "meshes")
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for mesh_name, tm in meshes().items():
+        path = folder / f"electrode_burr_{mesh_name}.ply"
+        tm.export(path, encoding="binary")
+        paths.append(path)
+    return paths
+
+
 def laser_to_world() -> np.ndarray:
     """4x4 laser frame (emit along local +z, sheet normal local y): from +y at 30°, turned in x."""
     slant, yaw = math.radians(LASER_SLANT_DEG), math.radians(LASER_YAW_DEG)
@@ -146,20 +161,24 @@ def _mitsuba_mesh(name: str, tm, bsdf: dict):
 def foil_bsdf(gloss_weight: float, gloss_alpha: float, specular_weight: float) -> dict:
     """Weak diffuse base + copper GGX lobe; ``specular_weight`` scales the lobe only.
 
-    A blend is a mixture, (1 - w)·diffuse(ρ) + w·gloss: scaling w alone would raise the diffuse
-    share, so the albedo is rescaled to keep the diffuse term (1 - w)·ρ as made.
+    (1 - g)·diffuse(ρ) + g·[(1 - s)·black + s·copper]: a blend inside a blend, so the diffuse term
+    stays as made while ``specular_weight`` s scales the copper lobe, and every weight is a plain
+    parameter (the XML scene writes the same nesting with ``$gloss_weight``/``$specular_weight``).
     """
-    w = float(gloss_weight) * float(specular_weight)
-    albedo = (1 - float(gloss_weight)) * FOIL_ALBEDO / (1 - w)
     return {
         "type": "blendbsdf",
-        "weight": w,
-        "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": albedo}},
-        "gloss": {
-            "type": "roughconductor",
-            "material": "Cu",
-            "distribution": "ggx",
-            "alpha": float(gloss_alpha),
+        "weight": float(gloss_weight),
+        "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": FOIL_ALBEDO}},
+        "specular": {
+            "type": "blendbsdf",
+            "weight": float(specular_weight),
+            "suppressed": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.0}},
+            "gloss": {
+                "type": "roughconductor",
+                "material": "Cu",
+                "distribution": "ggx",
+                "alpha": float(gloss_alpha),
+            },
         },
     }
 
@@ -210,7 +229,7 @@ def scene(**params) -> dict:
         },
         "laser": {
             "type": "laser_sheet",
-            "to_world": mi.ScalarTransform4f(lw),
+            "to_world": mi.ScalarTransform4d(lw),  # float64: the truth needs nm here
             "power": float(p["laser_power"]),
             "fan_angle": 6.0,
             "waist": 0.03,

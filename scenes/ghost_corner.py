@@ -4,7 +4,7 @@ The profile target's laser and Scheimpflug camera (``profile_target.py``) look a
 machined into a glossy metal block on the belt: two blocks whose inner flanks (45°, from
 x = -40 to 0 and 0 to +40 mm, groove bottom at z = 10 mm, rim at z = 50 mm) face each other.
 The paint is a blend of a diffuse base (albedo 0.5) and a GGX aluminium lobe (weight
-``gloss_weight``, alpha ``gloss_alpha`` = 0.08). A 90° corner is a 2-D retro-reflector: laser
+``gloss_weight``, alpha ``gloss_alpha`` = 0.05). A 90° corner is a 2-D retro-reflector: laser
 light mirrored by one flank lands on the other, a little off the laser plane (the flanks'
 normals are not in the slanted sheet), and its diffuse part shows there as a second line a few
 rows from the true one. The integrator follows one interreflection (``laser_split``,
@@ -24,6 +24,8 @@ picks a faint ambient reflection ~255 rows above the line in ~30 % of columns at
 threshold (steger: 7.9 %). Full-frame render ~11 s (not cheap enough for the default suite).
 
 Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
+``ghost_corner.xml`` is the same scene in Mitsuba XML, which ``laserbench run ghost_corner``
+loads (a name resolves to the XML first); ``write_meshes()`` exports its meshes.
 """
 
 from __future__ import annotations
@@ -66,6 +68,18 @@ def meshes() -> dict:
     for name, sec in flank_sections().items():
         out[name] = geometry.extrude_section(sec, BLOCK_LENGTH_MM)
     return out
+
+
+def write_meshes(folder=None) -> list:
+    """Export the meshes as binary PLY for ``ghost_corner.xml`` (run after changing geometry)."""
+    folder = Path(folder or Path(__file__).parent / "meshes")
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for mesh_name, tm in meshes().items():
+        path = folder / f"ghost_corner_{mesh_name}.ply"
+        tm.export(path, encoding="binary")
+        paths.append(path)
+    return paths
 
 
 def scene(**params) -> dict:

@@ -22,6 +22,9 @@ the belt, so the belt line lies 120 mm behind the focal plane:
 
 The scene's contract: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``;
 ``tilt`` is still a parameter (default 0) so the two can be compared on the same code path.
+``profile_target_untilted.xml`` is the same scene in Mitsuba XML, which
+``laserbench run profile_target_untilted`` loads (a name resolves to the XML first); it shares
+profile_target's meshes.
 """
 
 from __future__ import annotations

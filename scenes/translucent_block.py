@@ -9,7 +9,8 @@ the belt top are never coplanar.
 
 The bench's ``laser_split`` integrator does not trace media, and the laser is a delta light that
 only next-event estimation can reach; so this scene brings its own integrator,
-``laser_subsurface`` (registered when the scene is built): a path tracer with one homogeneous
+``laser_subsurface`` (``bench/plugins/laser_subsurface.py``, registered with the bench's other
+plugins, so ``translucent_block.xml`` loads too): a path tracer with one homogeneous
 medium inside every transmissive surface. Inside, it samples free flights
 (``t = -ln(1-u)/sigma_t``) and isotropic scattering; at every surface hit (either side) it
 connects to the laser by next-event estimation through the surface BSDF, so light entering the
@@ -29,6 +30,8 @@ gaussian +0.19 px (-0.24 mm), steger +0.17, robust +0.15, max +0.26 px (-0.34 mm
 (not for the default suite).
 
 Contract of Python scenes: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
+``translucent_block.xml`` is the same scene in Mitsuba XML, which ``laserbench run translucent_block``
+loads (a name resolves to the XML first); ``write_meshes()`` exports its meshes.
 """
 
 from __future__ import annotations
@@ -60,75 +63,20 @@ def block_section() -> np.ndarray:
 
 
 def meshes() -> dict:
+    """trimesh meshes: belt and block."""
     return {"belt": geometry.belt(), "block": geometry.extrude_section(block_section(), BLOCK["length"])}
 
 
-def _integrator_class():
-    import drjit as dr
-    import mitsuba as mi
-
-    class LaserSubsurface(mi.SamplingIntegrator):
-        """Laser NEE at surfaces + free-flight random walk inside transmissive surfaces."""
-
-        def __init__(self, props):
-            mi.SamplingIntegrator.__init__(self, props)
-            self.max_depth = int(props.get("max_depth", 32))
-            self.sigma_t = float(props.get("sigma_t", 1.0))
-            self.albedo = float(props.get("albedo", 0.9))
-            if self.max_depth < 1 or self.sigma_t <= 0 or not 0 <= self.albedo <= 1:
-                raise ValueError("laser_subsurface: need max_depth >= 1, sigma_t > 0, 0 <= albedo <= 1")
-
-        def aov_names(self):
-            return ["laser", "ambient"]
-
-        def sample(self, scene, sampler, ray, medium=None, active=True):
-            from bench.plugins.laser_sheet import LaserSheet
-
-            lasers = [e for e in scene.emitters() if isinstance(e, LaserSheet)]
-            env = scene.environment()
-            ctx = mi.BSDFContext()
-            laser = mi.Spectrum(0.0)
-            ambient = mi.Spectrum(0.0)
-            throughput = mi.Spectrum(1.0)
-            inside = mi.Bool(False)
-            ray = mi.Ray3f(ray)
-            active = mi.Bool(active)
-            for _ in range(self.max_depth):
-                si = scene.ray_intersect(ray, active)
-                if env is not None:
-                    escaped = active & ~si.is_valid() & ~inside
-                    ambient += dr.select(escaped, throughput * env.eval(si, escaped), 0.0)
-                t_free = -dr.log(1 - sampler.next_1d(active)) / self.sigma_t
-                scatter = active & inside & (t_free < si.t)
-                surface = active & si.is_valid() & ~scatter
-                bsdf = si.bsdf(ray)
-                for emitter in lasers:
-                    ds, irradiance = emitter.sample_direction(si, sampler.next_2d(surface), surface)
-                    lit = surface & (irradiance[0] > 0)
-                    value = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
-                    visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
-                    laser += dr.select(visible, throughput * value * irradiance, 0.0)
-                bs, weight = bsdf.sample(ctx, si, sampler.next_1d(surface), sampler.next_2d(surface), surface)
-                d_scatter = mi.warp.square_to_uniform_sphere(sampler.next_2d(scatter))
-                refracted = surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)
-                surface_ray = si.spawn_ray(si.to_world(bs.wo))
-                medium_ray = mi.Ray3f(ray.o + ray.d * t_free, d_scatter)
-                ray = dr.select(scatter, medium_ray, surface_ray)
-                throughput = dr.select(scatter, throughput * self.albedo, throughput)
-                throughput = dr.select(surface, throughput * weight, throughput)
-                inside = dr.select(refracted, ~inside, inside)
-                active = scatter | (surface & (bs.pdf > 0))
-            return laser + ambient, mi.Bool(True), [laser[0], ambient[0]]
-
-    return LaserSubsurface
-
-
-def register_integrator() -> None:
-    """Register ``laser_subsurface`` for the current Mitsuba variant."""
-    import mitsuba as mi
-
-    cls = _integrator_class()
-    mi.register_integrator("laser_subsurface", lambda props: cls(props))
+def write_meshes(folder=None) -> list:
+    """Export the meshes as binary PLY for ``translucent_block.xml`` (run after changing geometry)."""
+    folder = Path(folder or Path(__file__).parent / "meshes")
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for mesh_name, tm in meshes().items():
+        path = folder / f"translucent_block_{mesh_name}.ply"
+        tm.export(path, encoding="binary")
+        paths.append(path)
+    return paths
 
 
 def scene(**params) -> dict:
@@ -139,7 +87,9 @@ def scene(**params) -> dict:
             f"translucent_block: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}"
         )
     p = {**DEFAULTS, **params}
-    register_integrator()
+    from bench import plugins
+
+    plugins.register()  # laser_subsurface (bench/plugins/laser_subsurface.py)
     d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
     d["integrator"] = {
         "type": "laser_subsurface",

@@ -92,7 +92,9 @@ def test_pair_columns_excludes_edges_and_pairs_known_heights(variant):
     cols, rows, _ = _valid(truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0]))
     line = np.full(loaded.camera.width, np.nan)
     line[cols] = rows  # (a column with two crossings keeps the last: a riser, excluded anyway)
-    treads = np.asarray(scene.load_module(loaded.source.path).CALIBRATION_TARGET)
+    from bench.calibrate import target_treads
+
+    treads = target_treads(loaded.source)  # the XML scene's treads come from its .py
     pc, pr, px, ph, k = pair_columns(loaded.camera, line, treads)
     t = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
     true_h = {int(c): hh for c, hh in zip(*_valid(t)[::2], strict=True)}
@@ -130,7 +132,7 @@ def test_ghost_corner_shows_a_second_line_only_with_interreflections(variant):
 # --------------------------------------------------------------------------------- electrode_burr
 def test_electrode_burr_truth_has_the_burr_heights_and_saturates(variant):
     frame = render_frame(scene.resolve("electrode_burr"), spp=4)
-    module = scene.load_module(scene.resolve("electrode_burr").path)
+    module = scene.load_module(scene.SCENES_DIR / "electrode_burr.py")
     cols, rows, h = _valid(frame.truth)
     x, _ = frame.calibration.to_plane(cols, rows)
     for i, known_um in enumerate(module.BURR_HEIGHTS_UM):
@@ -148,8 +150,9 @@ def test_electrode_burr_specular_weight_suppresses_the_glints(variant):
     bright, _ = _laser("electrode_burr", 4)
     dim, _ = _laser("electrode_burr", 4, specular_weight=0.1)
     assert dim.max() < 0.2 * bright.max()
+    # The range check is the Python scene's (XML has no place for it).
     with pytest.raises(scene.SceneError, match="specular_weight"):
-        scene.load(scene.resolve("electrode_burr"), specular_weight=2.0)
+        scene.load(scene.resolve(scene.SCENES_DIR / "electrode_burr.py"), specular_weight=2.0)
 
 
 # ------------------------------------------------------------------------------ translucent_block

@@ -6,7 +6,8 @@ _registered: set[str] = set()
 
 
 def register(force: bool = False) -> str:
-    """Register ``laser_sheet``, ``scheimpflug`` and ``laser_split`` for the current variant.
+    """Register ``laser_sheet``, ``scheimpflug``, ``laser_split`` and ``laser_subsurface`` for the
+    current variant.
 
     Sets the default variant first when none is set. Returns the variant. Idempotent per variant.
     """
@@ -22,9 +23,9 @@ def register(force: bool = False) -> str:
     # The modules bind to the variant's classes at import: reload them for each new variant.
     import importlib
 
-    from bench.plugins import laser_sheet, laser_split, scheimpflug
+    from bench.plugins import laser_sheet, laser_split, laser_subsurface, scheimpflug
 
-    for module in (laser_sheet, scheimpflug, laser_split):
+    for module in (laser_sheet, scheimpflug, laser_split, laser_subsurface):
         if variant not in _registered and _registered:
             importlib.reload(module)
         module.register()

@@ -52,7 +52,7 @@ def truth_heights(frame) -> np.ndarray:
 
 def main() -> None:
     src = scene.resolve("electrode_burr")
-    module = load_module(src.path)
+    module = load_module(scene.SCENES_DIR / "electrode_burr.py")
     print(f"known burr heights {module.BURR_HEIGHTS_UM} um; spec: reject > {SPEC_LIMIT_UM} um")
     for label, overrides in VARIANTS.items():
         frame = _frame(src, overrides)
