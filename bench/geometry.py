@@ -92,3 +92,20 @@ def profile_height(section_xz: np.ndarray, x) -> np.ndarray:
     zs = np.concatenate([[0.0], top[order, 1], [0.0]])
     x = np.asarray(x, dtype=np.float64)
     return np.where((x >= xs[0]) & (x <= xs[-1]), np.interp(x, xs, zs), np.nan)
+
+
+def export_meshes(meshes: dict, prefix: str, folder) -> list:
+    """Write ``{name: Trimesh}`` as binary PLY ``folder/<prefix>_<name>.ply`` for a scene's XML form.
+
+    Returns the written paths. Scenes call this from their ``write_meshes()`` after a geometry change.
+    """
+    from pathlib import Path
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, mesh in meshes.items():
+        path = folder / f"{prefix}_{name}.ply"
+        mesh.export(path, encoding="binary")
+        paths.append(path)
+    return paths

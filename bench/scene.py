@@ -252,3 +252,11 @@ def _number(value):
             except ValueError:
                 pass
     return value
+
+
+def merged_params(scene_name: str, defaults: dict, params: dict) -> dict:
+    """A Python scene's effective parameters; an undeclared name is a one-line ValueError."""
+    unknown = set(params) - set(defaults)
+    if unknown:
+        raise ValueError(f"{scene_name}: unknown parameter(s) {sorted(unknown)}; known: {sorted(defaults)}")
+    return {**defaults, **params}

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import geometry
-from bench.scene import load_module
+from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
@@ -65,23 +65,12 @@ def meshes() -> dict:
 
 def write_meshes(folder=None) -> list:
     """Export the meshes as binary PLY for ``calibration_steps.xml`` (run after changing geometry)."""
-    folder = Path(folder or Path(__file__).parent / "meshes")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for mesh_name, tm in meshes().items():
-        path = folder / f"calibration_steps_{mesh_name}.ply"
-        tm.export(path, encoding="binary")
-        paths.append(path)
-    return paths
+    return geometry.export_meshes(meshes(), "calibration_steps", folder or Path(__file__).parent / "meshes")
 
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(
-            f"calibration_steps: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}"
-        )
+    merged_params("calibration_steps", DEFAULTS, params)
     d = _BASE.scene(**{**DEFAULTS, **params})
     for key in ("belt", "prism", "bump"):
         d.pop(key)

@@ -43,6 +43,7 @@ import numpy as np
 
 from bench import geometry
 from bench.camera_model import look_at, scheimpflug_setup
+from bench.scene import merged_params
 
 DEFAULTS = {
     "spp": 16,
@@ -112,14 +113,7 @@ def meshes() -> dict:
 
 def write_meshes(folder=None) -> list:
     """Export the meshes as binary PLY for ``electrode_burr.xml`` (run after changing geometry)."""
-    folder = Path(folder or Path(__file__).parent / "meshes")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for mesh_name, tm in meshes().items():
-        path = folder / f"electrode_burr_{mesh_name}.ply"
-        tm.export(path, encoding="binary")
-        paths.append(path)
-    return paths
+    return geometry.export_meshes(meshes(), "electrode_burr", folder or Path(__file__).parent / "meshes")
 
 
 def laser_to_world() -> np.ndarray:
@@ -185,10 +179,7 @@ def foil_bsdf(gloss_weight: float, gloss_alpha: float, specular_weight: float) -
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"electrode_burr: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}")
-    p = {**DEFAULTS, **params}
+    p = merged_params("electrode_burr", DEFAULTS, params)
     if not 0 <= float(p["specular_weight"]) <= 1:
         raise ValueError(f"electrode_burr: 'specular_weight' must be in [0, 1], got {p['specular_weight']}")
     import mitsuba as mi

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import geometry
-from bench.scene import load_module
+from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
@@ -72,22 +72,12 @@ def meshes() -> dict:
 
 def write_meshes(folder=None) -> list:
     """Export the meshes as binary PLY for ``ghost_corner.xml`` (run after changing geometry)."""
-    folder = Path(folder or Path(__file__).parent / "meshes")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for mesh_name, tm in meshes().items():
-        path = folder / f"ghost_corner_{mesh_name}.ply"
-        tm.export(path, encoding="binary")
-        paths.append(path)
-    return paths
+    return geometry.export_meshes(meshes(), "ghost_corner", folder or Path(__file__).parent / "meshes")
 
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"ghost_corner: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}")
-    p = {**DEFAULTS, **params}
+    p = merged_params("ghost_corner", DEFAULTS, params)
     d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
     d["integrator"] = {"type": "laser_split", "max_depth": int(p["max_depth"])}
     for key in ("belt", "prism", "bump"):

@@ -17,10 +17,12 @@ and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
 from bench import geometry
+from bench.scene import merged_params
 
 DEFAULTS = {
     "spp": 16,
@@ -110,10 +112,7 @@ MATERIALS = {
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"profile_target: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}")
-    p = {**DEFAULTS, **params}
+    p = merged_params("profile_target", DEFAULTS, params)
     import mitsuba as mi
 
     tw = camera_to_world()
@@ -173,13 +172,4 @@ def _focus_and_tilt(to_world: np.ndarray) -> tuple[float, float]:
 
 def write_meshes(folder=None) -> list:
     """Export the meshes as binary PLY for ``profile_target.xml`` (run after changing geometry)."""
-    from pathlib import Path
-
-    folder = Path(folder or Path(__file__).parent / "meshes")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, tm in meshes().items():
-        path = folder / f"profile_target_{name}.ply"
-        tm.export(path, encoding="binary")
-        paths.append(path)
-    return paths
+    return geometry.export_meshes(meshes(), "profile_target", folder or Path(__file__).parent / "meshes")

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.scene import load_module
+from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
@@ -40,9 +40,5 @@ DEFAULTS = {**_BASE.DEFAULTS, "tilt": 0.0}
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(
-            f"profile_target_untilted: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}"
-        )
+    merged_params("profile_target_untilted", DEFAULTS, params)
     return _BASE.scene(**{**DEFAULTS, **params})

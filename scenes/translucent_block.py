@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import geometry
-from bench.scene import load_module
+from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
@@ -69,24 +69,12 @@ def meshes() -> dict:
 
 def write_meshes(folder=None) -> list:
     """Export the meshes as binary PLY for ``translucent_block.xml`` (run after changing geometry)."""
-    folder = Path(folder or Path(__file__).parent / "meshes")
-    folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for mesh_name, tm in meshes().items():
-        path = folder / f"translucent_block_{mesh_name}.ply"
-        tm.export(path, encoding="binary")
-        paths.append(path)
-    return paths
+    return geometry.export_meshes(meshes(), "translucent_block", folder or Path(__file__).parent / "meshes")
 
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(
-            f"translucent_block: unknown parameter(s) {sorted(unknown)}; known: {sorted(DEFAULTS)}"
-        )
-    p = {**DEFAULTS, **params}
+    p = merged_params("translucent_block", DEFAULTS, params)
     from bench import plugins
 
     plugins.register()  # laser_subsurface (bench/plugins/laser_subsurface.py)
