@@ -43,7 +43,7 @@ have_llvm16() {
 
 setup() {
     have_llvm16 || {
-        say "installing the LLVM 19 runtime for Dr.Jit (libllvm19)"
+        is_root && say "installing the LLVM 19 runtime for Dr.Jit (libllvm19)"
         apt_install libllvm19 || die "Dr.Jit needs libLLVM >= 16: run 'sudo apt-get install -y libllvm19' (or set DRJIT_LIBLLVM_PATH)"
         have_llvm16 || die "libllvm19 installed but not found by ldconfig; set DRJIT_LIBLLVM_PATH to libLLVM-19.so"
     }
