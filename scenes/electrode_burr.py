@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from bench import geometry, scene_parts
 from bench.camera_model import look_at, scheimpflug_setup
 from bench.scene import merged_params
 
@@ -138,20 +138,6 @@ def camera_to_world() -> np.ndarray:
     return look_at(position, target, (0.0, 0.0, 1.0))
 
 
-def _mitsuba_mesh(name: str, tm, bsdf: dict):
-    import mitsuba as mi
-
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    props["face_normals"] = True
-    mesh = mi.Mesh(name, len(tm.vertices), len(tm.faces), props=props, has_vertex_normals=False)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.asarray(tm.vertices, dtype=np.float32).ravel())
-    params["faces"] = mi.UInt32(np.asarray(tm.faces, dtype=np.uint32).ravel())
-    params.update()
-    return mesh
-
-
 def foil_bsdf(gloss_weight: float, gloss_alpha: float, specular_weight: float) -> dict:
     """Weak diffuse base + copper GGX lobe; ``specular_weight`` scales the lobe only.
 
@@ -182,7 +168,6 @@ def scene(**params) -> dict:
     p = merged_params("electrode_burr", DEFAULTS, params)
     if not 0 <= float(p["specular_weight"]) <= 1:
         raise ValueError(f"electrode_burr: 'specular_weight' must be in [0, 1], got {p['specular_weight']}")
-    import mitsuba as mi
 
     tw = camera_to_world()
     lw = laser_to_world()
@@ -190,46 +175,18 @@ def scene(**params) -> dict:
     foil = foil_bsdf(p["gloss_weight"], p["gloss_alpha"], p["specular_weight"])
     belt = {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.2}}
     shapes = {
-        name: _mitsuba_mesh(name, tm, belt if name == "belt" else foil) for name, tm in meshes().items()
+        name: scene_parts.mitsuba_mesh(name, tm, belt if name == "belt" else foil)
+        for name, tm in meshes().items()
     }
     return {
         "type": "scene",
         "integrator": {"type": "laser_split", "max_depth": 1},
-        "sensor": {
-            "type": "scheimpflug",
-            "to_world": mi.ScalarTransform4f(tw),
-            "focal_length": FOCAL_LENGTH_MM,
-            "f_number": float(p["f_number"]),
-            "focus_distance": focus,
-            "tilt": tilt,
-            "pixel_pitch": 6.0,
-            "exposure_time_us": float(p["exposure_time_us"]),
-            "quantum_efficiency": 0.6,
-            "full_well_e": 10000.0,
-            "read_noise_e": 5.0,
-            "bits": 8,
-            "speckle_contrast": float(p["speckle_contrast"]),
-            "film": {
-                "type": "hdrfilm",
-                "width": 640,
-                "height": 480,
-                "pixel_format": "luminance",
-                "rfilter": {"type": "box"},
-            },
-            "sampler": {"type": "multijitter", "sample_count": int(p["spp"]), "seed": int(p["seed"])},
-        },
-        "laser": {
-            "type": "laser_sheet",
-            "to_world": mi.ScalarTransform4d(lw),  # float64: the truth needs nm here
-            "power": float(p["laser_power"]),
-            "fan_angle": 6.0,
-            "waist": 0.03,
-            "waist_distance": LASER_DISTANCE_MM,
-            "wavelength": 660.0,
-        },
-        "ambient": {
-            "type": "constant",
-            "radiance": {"type": "spectrum", "value": float(p["ambient_radiance"])},
-        },
+        "sensor": scene_parts.scheimpflug_sensor(
+            tw, focal_length=FOCAL_LENGTH_MM, focus_distance=focus, tilt=tilt, params=p
+        ),
+        "laser": scene_parts.laser_sheet(
+            lw, power=p["laser_power"], fan_angle=6.0, waist=0.03, waist_distance=LASER_DISTANCE_MM
+        ),
+        "ambient": scene_parts.constant_ambient(p["ambient_radiance"]),
         **shapes,
     }

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from bench import geometry, scene_parts
 from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
@@ -94,5 +94,5 @@ def scene(**params) -> dict:
         },
     }
     for name, tm in meshes().items():
-        d[name] = _BASE._mitsuba_mesh(name, tm, _BASE.MATERIALS["belt"] if name == "belt" else paint)
+        d[name] = scene_parts.mitsuba_mesh(name, tm, _BASE.MATERIALS["belt"] if name == "belt" else paint)
     return d

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from bench import geometry, scene_parts
 from bench.scene import merged_params
 
 DEFAULTS = {
@@ -83,20 +83,6 @@ def meshes() -> dict:
     }
 
 
-def _mitsuba_mesh(name: str, tm, bsdf: dict):
-    import mitsuba as mi
-
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    props["face_normals"] = True
-    mesh = mi.Mesh(name, len(tm.vertices), len(tm.faces), props=props, has_vertex_normals=False)
-    params = mi.traverse(mesh)
-    params["vertex_positions"] = mi.Float(np.asarray(tm.vertices, dtype=np.float32).ravel())
-    params["faces"] = mi.UInt32(np.asarray(tm.faces, dtype=np.uint32).ravel())
-    params.update()
-    return mesh
-
-
 MATERIALS = {
     "belt": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
     "prism": {
@@ -113,51 +99,21 @@ MATERIALS = {
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
     p = merged_params("profile_target", DEFAULTS, params)
-    import mitsuba as mi
 
     tw = camera_to_world()
     focus, scheimpflug_tilt = _focus_and_tilt(tw)
     tilt = scheimpflug_tilt if p["tilt"] is None else float(p["tilt"])
-    shapes = {name: _mitsuba_mesh(name, tm, MATERIALS[name]) for name, tm in meshes().items()}
+    shapes = {name: scene_parts.mitsuba_mesh(name, tm, MATERIALS[name]) for name, tm in meshes().items()}
     return {
         "type": "scene",
         "integrator": {"type": "laser_split", "max_depth": 1},
-        "sensor": {
-            "type": "scheimpflug",
-            "to_world": mi.ScalarTransform4f(tw),
-            "focal_length": 8.0,
-            "f_number": float(p["f_number"]),
-            "focus_distance": focus,
-            "tilt": tilt,
-            "pixel_pitch": 6.0,
-            "exposure_time_us": float(p["exposure_time_us"]),
-            "quantum_efficiency": 0.6,
-            "full_well_e": 10000.0,
-            "read_noise_e": 5.0,
-            "bits": 8,
-            "speckle_contrast": float(p["speckle_contrast"]),
-            "film": {
-                "type": "hdrfilm",
-                "width": 640,
-                "height": 480,
-                "pixel_format": "luminance",
-                "rfilter": {"type": "box"},
-            },
-            "sampler": {"type": "multijitter", "sample_count": int(p["spp"]), "seed": int(p["seed"])},
-        },
-        "laser": {
-            "type": "laser_sheet",
-            "to_world": mi.ScalarTransform4f(laser_to_world()),
-            "power": float(p["laser_power"]),
-            "fan_angle": 60.0,
-            "waist": 1.2,
-            "waist_distance": 450.0,
-            "wavelength": 660.0,
-        },
-        "ambient": {
-            "type": "constant",
-            "radiance": {"type": "spectrum", "value": float(p["ambient_radiance"])},
-        },
+        "sensor": scene_parts.scheimpflug_sensor(
+            tw, focal_length=8.0, focus_distance=focus, tilt=tilt, params=p
+        ),
+        "laser": scene_parts.laser_sheet(
+            laser_to_world(), power=p["laser_power"], fan_angle=60.0, waist=1.2, waist_distance=450.0
+        ),
+        "ambient": scene_parts.constant_ambient(p["ambient_radiance"]),
         **shapes,
     }
 

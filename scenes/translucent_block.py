@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from bench import geometry, scene_parts
 from bench.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
@@ -95,6 +95,6 @@ def scene(**params) -> dict:
         "ext_ior": 1.0,
     }
     meshes_ = meshes()
-    d["belt"] = _BASE._mitsuba_mesh("belt", meshes_["belt"], _BASE.MATERIALS["belt"])
-    d["block"] = _BASE._mitsuba_mesh("block", meshes_["block"], plastic)
+    d["belt"] = scene_parts.mitsuba_mesh("belt", meshes_["belt"], _BASE.MATERIALS["belt"])
+    d["block"] = scene_parts.mitsuba_mesh("block", meshes_["block"], plastic)
     return d

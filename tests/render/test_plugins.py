@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bench import camera_model, geometry, scene
+from bench import camera_model, geometry, scene, scene_parts
 
 W, H, PITCH_UM, F_MM = 160, 120, 6.0, 8.0
 CAMERA_HEIGHT = 600.0
@@ -153,7 +153,7 @@ def test_crop_window_renders_the_same_pixels(mi):
 def _ramp_scene(mi, profile_module, tilt: float, focus: float, f_number: float) -> dict:
     """Profile-target camera and laser over a ramp rising 0 -> 300 mm across the image."""
     ramp = geometry.extrude_section(np.array([[-130.0, 0.0], [130.0, 0.0], [130.0, 300.0]]), 200.0)
-    mesh = profile_module._mitsuba_mesh("ramp", ramp, {"type": "diffuse", "reflectance": 0.5})
+    mesh = scene_parts.mitsuba_mesh("ramp", ramp, {"type": "diffuse", "reflectance": 0.5})
     d = profile_module.scene(f_number=f_number, tilt=tilt, speckle_contrast=0.0)
     for key in ("prism", "bump", "belt", "ambient"):
         d.pop(key)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry
+from bench import geometry, scene_parts
 
 DEFAULTS = {
     "spp": 16,
@@ -77,5 +77,5 @@ def scene(**params) -> dict:
             "alpha": float(p["gloss_alpha"]),
         },
     }
-    d["wedge"] = base._mitsuba_mesh("wedge", wedge, bsdf)
+    d["wedge"] = scene_parts.mitsuba_mesh("wedge", wedge, bsdf)
     return d
