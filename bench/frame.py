@@ -12,6 +12,7 @@ Output folder (every file written to a temporary name, then renamed):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import platform
 import time
 from pathlib import Path
@@ -46,17 +47,23 @@ class Frame:
     meta: dict
 
 
-def versions() -> dict:
-    """Versions of the packages that shape a result."""
+@functools.cache
+def _installed_versions() -> tuple:
+    # importlib.metadata scans site-packages (~1.6 ms); scans ask once per frame.
     from importlib.metadata import PackageNotFoundError, version
 
-    out = {"python": platform.python_version()}
+    out = [("python", platform.python_version())]
     for name in ("laserbench", "mitsuba", "drjit", "numpy", "trimesh"):
         try:
-            out[name] = version(name)
+            out.append((name, version(name)))
         except PackageNotFoundError:
-            out[name] = None
-    return out
+            out.append((name, None))
+    return tuple(out)
+
+
+def versions() -> dict:
+    """Versions of the packages that shape a result (looked up once per process)."""
+    return dict(_installed_versions())
 
 
 def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
@@ -189,8 +196,12 @@ _RENDER_SOURCES = (
 )
 
 
+@functools.cache
 def render_code_hash() -> str:
-    """Hash of the bench code that produces frames (so an edited plugin never hits a stale frame)."""
+    """Hash of the bench code that produces frames (so an edited plugin never hits a stale frame).
+
+    Computed once per process: the sources do not change while a command runs.
+    """
     import hashlib
 
     h = hashlib.sha256()

@@ -39,15 +39,9 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
     def aov_names(self):
         return ["laser", "ambient"]
 
-    @staticmethod
-    def _is_laser(emitter) -> bool:
-        from bench.plugins.laser_sheet import LaserSheet
-
-        return isinstance(emitter, LaserSheet)
-
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        lasers = [e for e in scene.emitters() if self._is_laser(e)] if self.gather_laser else []
-        has_ambient = self.gather_ambient and any(not self._is_laser(e) for e in scene.emitters())
+        lasers = laser_lights(scene) if self.gather_laser else []
+        has_ambient = self.gather_ambient and len(scene.emitters()) > len(laser_lights(scene))
         ctx = mi.BSDFContext()
         laser = mi.Spectrum(0.0)
         ambient = mi.Spectrum(0.0)
@@ -64,13 +58,7 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
         active &= si.is_valid()
         for depth in range(self.max_depth):
             bsdf = si.bsdf(ray)
-            for emitter in lasers:
-                ds, irradiance = emitter.sample_direction(si, sampler.next_2d(active), active)
-                lit = active & (irradiance[0] > 0)
-                wo = si.to_local(ds.d)
-                value = bsdf.eval(ctx, si, wo, lit)
-                visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
-                laser += dr.select(visible, throughput * value * irradiance, 0.0)
+            laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active)
             if not has_ambient and depth + 1 == self.max_depth:
                 break
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
@@ -92,6 +80,27 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
             si = si_next
         total = laser + ambient
         return total, mi.Bool(True), [laser[0], ambient[0]]
+
+
+def laser_lights(scene) -> list:
+    """The scene's ``laser_sheet`` emitters."""
+    from bench.plugins.laser_sheet import LaserSheet
+
+    return [e for e in scene.emitters() if isinstance(e, LaserSheet)]
+
+
+def laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active):
+    """Laser light reflected at ``si`` toward the path: irradiance × BSDF × visibility, summed
+    over the lasers (a delta light: next-event estimation is the only way to reach it)."""
+    ctx = mi.BSDFContext()
+    total = mi.Spectrum(0.0)
+    for emitter in lasers:
+        ds, irradiance = emitter.sample_direction(si, sampler.next_2d(active), active)
+        lit = active & (irradiance[0] > 0)
+        value = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
+        visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
+        total += dr.select(visible, throughput * value * irradiance, 0.0)
+    return total
 
 
 def register() -> None:

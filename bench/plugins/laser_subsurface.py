@@ -45,9 +45,9 @@ class LaserSubsurfaceIntegrator(mi.SamplingIntegrator):
         return ["laser", "ambient"]
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        from bench.plugins.laser_sheet import LaserSheet
+        from bench.plugins.laser_split import laser_lights, laser_next_event
 
-        lasers = [e for e in scene.emitters() if isinstance(e, LaserSheet)]
+        lasers = laser_lights(scene)
         env = scene.environment()
         ctx = mi.BSDFContext()
         laser = mi.Spectrum(0.0)
@@ -65,12 +65,7 @@ class LaserSubsurfaceIntegrator(mi.SamplingIntegrator):
             scatter = active & inside & (t_free < si.t)
             surface = active & si.is_valid() & ~scatter
             bsdf = si.bsdf(ray)
-            for emitter in lasers:
-                ds, irradiance = emitter.sample_direction(si, sampler.next_2d(surface), surface)
-                lit = surface & (irradiance[0] > 0)
-                value = bsdf.eval(ctx, si, si.to_local(ds.d), lit)
-                visible = lit & ~scene.ray_test(si.spawn_ray_to(ds.p), lit)
-                laser += dr.select(visible, throughput * value * irradiance, 0.0)
+            laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, surface)
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(surface), sampler.next_2d(surface), surface)
             d_scatter = mi.warp.square_to_uniform_sphere(sampler.next_2d(scatter))
             refracted = surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Transmission)
