@@ -79,10 +79,9 @@ def render_radiance(
 
 def _band_sensor(loaded, band):
     """The scene camera restricted to ``band`` rows, cached on the loaded scene."""
-    cache = loaded.__dict__.setdefault("_band_sensors", {})
-    if band not in cache:
-        cache[band] = loaded.scene.sensors()[0].band_sensor(*band)
-    return cache[band]
+    if band not in loaded.band_sensors:
+        loaded.band_sensors[band] = loaded.scene.sensors()[0].band_sensor(*band)
+    return loaded.band_sensors[band]
 
 
 def _opaque_seed(seed: int):
@@ -98,11 +97,11 @@ def _ambient_integrator(loaded):
     """A ``laser_split`` that skips laser next-event estimation (rows outside the laser band)."""
     import mitsuba as mi
 
-    if "_ambient_integrator" not in loaded.__dict__:
-        loaded.__dict__["_ambient_integrator"] = mi.load_dict(
+    if loaded.ambient_integrator is None:
+        loaded.ambient_integrator = mi.load_dict(
             {"type": "laser_split", "max_depth": loaded.max_depth, "laser": False}
         )
-    return loaded.__dict__["_ambient_integrator"]
+    return loaded.ambient_integrator
 
 
 def laser_band(loaded, margin_px: int = 10) -> tuple[int, int] | None:

@@ -141,6 +141,9 @@ class LoadedScene:
         Float64 geometry of every ``laser_sheet`` (see ``LaserSheet.geometry``).
     max_depth : int
         Integrator depth (1 = direct lighting only).
+    band_sensors, ambient_integrator :
+        Derived Mitsuba objects built on first use by ``bench.render`` (kept so repeated frames
+        reuse them).
     """
 
     source: SceneSource
@@ -150,6 +153,8 @@ class LoadedScene:
     electronics: dict
     lasers: list
     max_depth: int
+    band_sensors: dict = dataclasses.field(default_factory=dict)
+    ambient_integrator: Any = None
 
     @property
     def spp(self) -> int:
