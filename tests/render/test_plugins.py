@@ -264,3 +264,45 @@ def test_import_bench_registers_the_plugins_for_plain_mitsuba(order, tmp_path):
     lines = out.stdout.split("\n")
     assert lines[0] == "llvm_ad_mono ScheimpflugSensor"
     assert lines[1].startswith("llvm_ad_rgb ScheimpflugSensor (480, 640,")
+
+
+@pytest.mark.parametrize("max_depth", [1, 2])
+def test_visibility_shortcut_gives_the_same_pixels(mi, max_depth):
+    """Ending the last ambient bounce with ``ray_test`` (environment-only ambient) reproduces the
+    full-intersection estimate pixel for pixel, laser and ambient AOVs, with an occluder casting
+    ambient shadows and a glossy floor."""
+    T = mi.ScalarTransform4f
+    frames = []
+    for shortcut in (True, False):
+        d = flat_scene(mi, down_camera(mi, spp=8))
+        d["integrator"] = {"type": "laser_split", "max_depth": max_depth, "visibility_shortcut": shortcut}
+        d["plane"]["bsdf"] = {"type": "roughplastic", "alpha": 0.2}
+        d["ambient"] = {"type": "constant", "radiance": 0.3}
+        d["block"] = {"type": "cube", "to_world": T().translate([10, 5, 10]).scale(8)}
+        frames.append(np.array(mi.render(mi.load_dict(d), spp=8, seed=3)))
+    assert frames[0][..., -1].std() > 0  # ambient shadows and the glossy lobe vary
+    np.testing.assert_array_equal(frames[0], frames[1])
+
+
+def test_area_lights_still_reach_the_ambient(mi):
+    """With an emissive shape in the scene the shortcut is off: an area light facing the camera
+    shows up in the ambient AOV at its radiance, and lights the floor around it."""
+    T = mi.ScalarTransform4f
+    d = flat_scene(mi, down_camera(mi, spp=4))
+    d["lamp"] = {
+        "type": "rectangle",
+        "to_world": T().translate([0, 0, 50]).scale(20),
+        "emitter": {"type": "area", "radiance": 1.0},
+    }
+    # Out of view: reaches the floor only through a sampled bounce.
+    d["bulb"] = {
+        "type": "sphere",
+        "center": [150, 0, 60],
+        "radius": 40,
+        "emitter": {"type": "area", "radiance": 1.0},
+    }
+    img = np.array(mi.render(mi.load_dict(d), spp=4, seed=1))
+    ambient = img[..., -1]
+    assert ambient.max() == pytest.approx(1.0, rel=1e-3)
+    floor = ambient < 0.5
+    assert (ambient[floor] > 0).mean() > 0.1
