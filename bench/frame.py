@@ -126,15 +126,53 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     return Frame(counts, laser, ambient, table, calibration, settings, meta)
 
 
-def write_frame(frame: Frame, out_dir: str | Path) -> Path:
-    """Write a frame's files into ``out_dir`` (created if needed); returns the folder."""
+#: Files :func:`write_frame` writes, and the record of what it last wrote (frame key + digests).
+FRAME_FILES = ("radiance.exr", "truth.csv", "calibration.json", "frame.png", "meta.json")
+WRITTEN_RECORD = ".frame_written.json"
+
+
+def _digests(out: Path) -> dict[str, str] | None:
+    import hashlib
+
+    found = {}
+    for name in FRAME_FILES:
+        try:
+            found[name] = hashlib.sha256((out / name).read_bytes()).hexdigest()
+        except OSError:
+            return None
+    return found
+
+
+def _already_written(out: Path, key: str) -> bool:
+    """True when ``out`` holds exactly the files of the frame with cache key ``key``."""
+    import json
+
+    try:
+        record = json.loads((out / WRITTEN_RECORD).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
+
+
+def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) -> Path:
+    """Write a frame's files into ``out_dir`` (created if needed); returns the folder.
+
+    With the frame's cache ``key``, a folder that already holds this frame's files, byte for byte
+    (checked by digest, so an edited or damaged file is rewritten), is left as it is: a re-run
+    from the cache writes nothing it does not have to.
+    """
     out = Path(out_dir)
+    if key is not None and _already_written(out, key):
+        return out
     out.mkdir(parents=True, exist_ok=True)
+    (out / WRITTEN_RECORD).unlink(missing_ok=True)  # stale until every file is rewritten
     imageio.write_exr(out / "radiance.exr", {"laser": frame.laser, "ambient": frame.ambient})
     frame.truth.write(out / "truth.csv")
     imageio.write_json(out / "calibration.json", frame.calibration.to_json())
     imageio.write_png(out / "frame.png", frame.frame)
     imageio.write_json(out / "meta.json", frame.meta)
+    if key is not None:
+        imageio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
     return out
 
 

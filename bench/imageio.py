@@ -69,6 +69,8 @@ def _write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
 
 # --------------------------------------------------------------------------------------------- PNG
 
+PNG_COMPRESS_LEVEL = 3
+
 
 def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
     """Write a grayscale frame as PNG (true 16-bit for uint16).
@@ -93,7 +95,9 @@ def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
     if arr.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png: array dtype must be uint8 or uint16, got {arr.dtype}")
     image = Image.fromarray(np.ascontiguousarray(arr))  # mode "L" or "I;16"
-    return _atomic_write(path, lambda tmp: image.save(tmp, format="PNG"))
+    # zlib level 3: a third of the default level's (6) time for files ~15 % larger; frames are
+    # written on every run, also when the render came from the cache.
+    return _atomic_write(path, lambda tmp: image.save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL))
 
 
 def read_png(path: str | os.PathLike) -> np.ndarray:

@@ -177,7 +177,7 @@ def run_suite(
                 progress(f"{source.name}: frame")
             frame, key = get_frame(source)
             scene_dir = out / source.name
-            write_frame(frame, scene_dir)
+            write_frame(frame, scene_dir, key=key)
             if progress:
                 progress(f"{source.name}: extracting")
             rows, outcomes = score_frame(

@@ -61,9 +61,16 @@ def _entry_points() -> list[importlib.metadata.EntryPoint]:
     return list(importlib.metadata.entry_points(group=GROUP))
 
 
-def _dist_name(ep: importlib.metadata.EntryPoint) -> str:
+def _dist_name(ep: importlib.metadata.EntryPoint, known: dict[str, str]) -> str:
+    """Name of the distribution that declares ``ep`` ("" if unknown). ``known`` memoises names
+    by metadata location: each read parses the distribution's METADATA file (~1 ms)."""
     dist = getattr(ep, "dist", None)
-    return dist.metadata["Name"] if dist is not None and dist.metadata["Name"] else ""
+    if dist is None:
+        return ""
+    where = str(getattr(dist, "_path", id(dist)))
+    if where not in known:
+        known[where] = dist.metadata["Name"] or ""
+    return known[where]
 
 
 def _is_builtin(value: str, dist: str) -> bool:
@@ -89,8 +96,9 @@ def _by_name() -> dict[str, importlib.metadata.EntryPoint]:
 def available() -> dict[str, EntryPointInfo]:
     """Installed extractors by name, sorted, without importing any of them."""
     out = {}
+    known: dict[str, str] = {}
     for name, ep in sorted(_by_name().items()):
-        dist = _dist_name(ep)
+        dist = _dist_name(ep, known)
         out[name] = EntryPointInfo(name=name, value=ep.value, dist=dist, builtin=_is_builtin(ep.value, dist))
     return out
 

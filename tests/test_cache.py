@@ -277,3 +277,24 @@ def test_concurrent_stores_from_processes(tmp_path, frame):
     assert [p.exitcode for p in procs] == [0, 0, 0]
     assert entries(tmp_path) == [KEY]
     assert_same_frame(frame, cache.load(KEY, root=tmp_path))
+
+
+# ------------------------------------------------------------------------- writing frame folders
+
+
+def test_write_frame_skips_an_identical_folder_and_repairs_a_damaged_one(tmp_path):
+    from bench.frame import FRAME_FILES, WRITTEN_RECORD, write_frame
+
+    f = analytic_frame(resolve("textbook_profile"))
+    out = write_frame(f, tmp_path / "scene", key=KEY)
+    first = {n: (out / n).read_bytes() for n in FRAME_FILES}
+    stamps = {n: (out / n).stat().st_mtime_ns for n in FRAME_FILES}
+    write_frame(f, out, key=KEY)
+    assert {n: (out / n).stat().st_mtime_ns for n in FRAME_FILES} == stamps  # nothing rewritten
+    (out / "frame.png").write_bytes(b"damaged")
+    (out / "truth.csv").unlink()
+    write_frame(f, out, key=KEY)
+    assert {n: (out / n).read_bytes() for n in FRAME_FILES} == first
+    other = cache.cache_key("63dc26b1531af559", {"spp": 8}, {"numpy": "2.4"}, 1)
+    write_frame(f, out, key=other)  # another frame: written again, under its own key
+    assert json.loads((out / WRITTEN_RECORD).read_text())["key"] == other
