@@ -13,6 +13,10 @@ Each crossing is then ``valid`` if the laser reaches it (inside the fan, shadow 
 side (fan rays, then a visibility ray to the lens centre) and reported as ``camera_occluded`` in
 columns with no valid crossing. Columns with neither are ``no_target``.
 
+Validity is judged over the pixel's width, not at its centre alone: a column next to a valid one
+whose centre is shadowed or occluded is sampled across its width, and is valid if part of it sees
+the lit line (the pixel records that light and extractors report it; see :func:`_edge_columns`).
+
 Heights are world z of the crossing point (the belt top is z = 0 in every bench scene), mm.
 """
 
@@ -32,6 +36,9 @@ REFINE_ITERATIONS = 5
 #: Fan rays per image column used to find camera-occluded lit points (the fan is wider than the
 #: image, so only part of them land in it; 4 left some columns without any).
 FAN_RAYS_PER_COLUMN = 16
+#: Positions across a pixel's width at which a shadow or occlusion edge column is judged (the
+#: smallest lit share it resolves is ~1/16 of the pixel, ~6 % of a line's light).
+FOOTPRINT_SAMPLES = 8
 
 
 def _rays(origins: np.ndarray, directions: np.ndarray):
@@ -150,6 +157,7 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
 
     seen_valid = set(int(c) for c in cols_k[lit])
     entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
+    entries = _edge_columns(scene, camera, plane, entries, W)
     have = {e[0] for e in entries}
     entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
     entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
@@ -219,6 +227,70 @@ def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):
         r0 = np.where(left, row, r0)
         last_side = np.where(left, 1, -1)
     return row, point, dist
+
+
+def _edge_columns(scene, camera, plane: LaserPlane, entries: list, W: int) -> list:
+    """Columns a shadow or occlusion edge runs through, judged over the pixel's width.
+
+    A column whose centre sees no lit line but which borders a column that does is sampled at
+    :data:`FOOTPRINT_SAMPLES` positions across its width. Where any of them sees the lit line the
+    pixel does record laser light (a real sensor sees it, and extractors report it), so the column
+    gets a ``valid`` crossing at the mean row and height of the lit samples, replacing the
+    centre's hidden crossing of the same line (within one row).
+    """
+    valid_rows: dict[int, list[float]] = {}
+    hidden: dict[int, list[int]] = {}
+    for i, (c, r, _, st) in enumerate(entries):
+        if st == "valid":
+            valid_rows.setdefault(c, []).append(r)
+        elif st in ("laser_shadow", "camera_occluded"):
+            hidden.setdefault(c, []).append(i)
+    # Candidate columns with the row window their line can take: the neighbours' lit rows.
+    windows = {}
+    for c in {n + d for n in valid_rows for d in (-1, 1)} - set(valid_rows) - {-1, W}:
+        near = valid_rows.get(c - 1, []) + valid_rows.get(c + 1, [])
+        near += [entries[i][1] for i in hidden.get(c, []) if math.isfinite(entries[i][1])]
+        windows[c] = (math.floor(min(near)) - 2.0, math.ceil(max(near)) + 2.0)
+    if not windows:
+        return entries
+    offsets = (np.arange(FOOTPRINT_SAMPLES) + 0.5) / FOOTPRINT_SAMPLES - 0.5
+    sub_cols, row_grid, owner = [], [], []
+    for c, (lo, hi) in sorted(windows.items()):
+        rows = np.arange(lo, hi + 1e-9, 1.0)
+        for u in offsets:
+            sub_cols.append(np.full(rows.size, c + u))
+            row_grid.append(rows)
+            owner.append(np.full(rows.size, c))
+    sub_cols, row_grid, owner = map(np.concatenate, (sub_cols, row_grid, owner))
+    origin = camera.to_world[:3, 3]
+    _, d = camera.chief_rays(sub_cols, row_grid)
+    hit, p, _ = _intersect(scene, origin, d)
+    s = np.where(hit, plane.signed_distance(p), np.nan)
+    # Brackets within one sub-column (consecutive samples of the same sub-column and owner).
+    same = (sub_cols[:-1] == sub_cols[1:]) & (owner[:-1] == owner[1:])
+    bracket = same & ((np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0))
+    i = np.nonzero(bracket)[0]
+    if not i.size:
+        return entries
+    row, point, dist = _refine(
+        scene, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1]
+    )
+    ok = np.abs(dist) < PLANE_TOLERANCE_MM
+    lit = np.zeros(i.size, dtype=bool)
+    lit[ok] = plane.inside_fan(point[ok]) & ~_occluded(
+        scene, point[ok], np.broadcast_to(plane.origin, point[ok].shape)
+    )
+    drop = set()
+    added = []
+    for c in np.unique(owner[i][lit]):
+        sel = np.nonzero(lit & (owner[i] == c))[0]
+        sel = sel[np.argsort(row[sel])]
+        # One crossing per line: lit samples more than a row apart belong to different lines.
+        for group in np.split(sel, np.nonzero(np.diff(row[sel]) > 1.0)[0] + 1):
+            r, h = float(row[group].mean()), float(point[group, 2].mean())
+            added.append((int(c), r, h, "valid"))
+            drop |= {k for k in hidden.get(int(c), []) if abs(entries[k][1] - r) <= 1.0}
+    return [e for k, e in enumerate(entries) if k not in drop] + added
 
 
 def _camera_occluded(scene, camera, plane: LaserPlane, W: int, H: int, seen_valid: set) -> list:

@@ -8,6 +8,8 @@ States
 ------
 valid
     The laser lights the surface and the camera sees it; ``row`` and ``height_mm`` are finite.
+    Judged over the pixel's width: at a shadow or occlusion edge a column whose centre is hidden
+    but part of whose width sees the lit line is valid, at the lit part's mean row and height.
 laser_shadow
     The surface is under the laser plane but another part blocks the laser (row may be given).
 camera_occluded

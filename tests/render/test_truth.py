@@ -150,3 +150,29 @@ def test_no_diffuse_column_clips_without_a_glint(frame):
     cols, rows, h = _valid(frame.truth)
     sat = np.isin(cols, frame.truth.cols[frame.truth.saturated])
     assert np.all(h[sat] > 40)
+
+
+def test_truth_validity_follows_the_laser_light_in_each_pixel(frame, loaded, monkeypatch):
+    """A column is valid exactly when its pixels record laser light: at the laser-shadow edge the
+    pixel's centre is shadowed but part of its width is lit (the frame shows ~15 % of a line
+    there), so the truth calls it valid at the lit part's row; fully shadowed columns see no laser
+    light at all. Judged at the centre alone, that edge column would be a shadow."""
+    t = frame.truth
+    seg = t.column_segments()
+    rows = np.nanmax(t.valid_crossings()[0], axis=1)
+    peak = frame.laser.max(axis=0)
+    belt = np.median(peak[(seg == "normal") & (np.abs(rows - 360) < 2)])
+    shadowed = np.nonzero(seg == "shadowed")[0]
+    assert shadowed.size >= 20
+    assert peak[shadowed].max() < 1e-3 * belt
+    monkeypatch.setattr(truth, "FOOTPRINT_SAMPLES", 1)  # the pixel centre alone
+    centre_only = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0]).column_segments()
+    partial = np.nonzero((seg == "normal") & (centre_only == "shadowed"))[0]
+    assert partial.size >= 1
+    # Nothing else changes (frame.truth also carries saturation flags, hence "shadowed" only).
+    assert set(np.nonzero((seg == "shadowed") != (centre_only == "shadowed"))[0]) == set(partial)
+    for c in partial:
+        assert 0.02 * belt < peak[c] < 0.9 * belt  # a partly lit pixel
+        # The lit part continues the line of its lit neighbours (linear extrapolation).
+        step = 1 if seg[c + 1] == "normal" else -1
+        assert abs(rows[c] - (2 * rows[c + step] - rows[c + 2 * step])) < 0.25
