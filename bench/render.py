@@ -104,18 +104,21 @@ def _ambient_integrator(loaded):
     return loaded.ambient_integrator
 
 
-def laser_band(loaded, margin_px: int = 10) -> tuple[int, int] | None:
+def laser_band(loaded, margin_px: int = 10, sweeps: dict | None = None) -> tuple[int, int] | None:
     """Rows where the laser line, its glints and their blur can appear; None = render everything.
 
-    The band is the image of (laser plane ∩ scene bounding box) — every lit surface point lies in
-    it — widened by ``margin_px`` for the line's own width, defocus and speckle. A scene that
-    renders interreflections (``max_depth`` > 1) can show ghost lines anywhere: no band.
+    The band is the image of the laser plane's sections with the scene's visible surfaces (every
+    lit point lies on one; see ``truth._row_band``), over the whole travel of the shapes in
+    ``sweeps`` (shape id -> (y0, y1) mm of a scan), widened by ``margin_px`` for the line's own
+    width, defocus and speckle (on the bench scenes less than 1e-7 of the laser light falls more
+    than 10 rows from its true row). A scene that renders interreflections or subsurface
+    scattering (``max_depth`` > 1) can show light anywhere: no band.
     """
     if loaded.max_depth > 1:
         return None
     from bench.truth import LaserPlane, _row_band
 
-    lo, hi = _row_band(loaded.scene, loaded.camera, LaserPlane(loaded.lasers[0]))
+    lo, hi = _row_band(loaded.scene, loaded.camera, LaserPlane(loaded.lasers[0]), sweeps)
     H = loaded.camera.height
     row0, row1 = max(int(np.floor(lo)) - margin_px, 0), min(int(np.ceil(hi)) + margin_px + 1, H)
     return None if row1 - row0 >= 0.8 * H else (row0, row1)

@@ -127,7 +127,9 @@ def run_scan(
         start = -y_mid - (frames - 1) * step / 2
     else:
         start = float(start_mm)
-    band = None if full_frame else render.laser_band(loaded)
+    travel = (start, start + (frames - 1) * step)
+    sweeps = {name.split(".")[0]: travel for name in moving}
+    band = None if full_frame else render.laser_band(loaded, sweeps=sweeps)
     row0, row1 = band or (0, loaded.camera.height)
     settings = render.sensor_settings(loaded)
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])

@@ -171,33 +171,84 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     )
 
 
-def _row_band(scene, camera, plane: LaserPlane) -> tuple[float, float]:
-    """Rows that can show the laser plane: the image of (laser plane ∩ scene bounding box).
+def _one_sided(shape) -> bool:
+    """True when the shape's BSDF reflects on its front side only (no ``twosided`` wrapper)."""
+    import mitsuba as mi
 
-    Every surface point on the plane lies in that convex polygon, so its image lies within the
-    projected vertices' row range; only those rows are ray cast (plus a 2-row margin).
+    bsdf = shape.bsdf()
+    return bsdf is not None and not mi.has_flag(bsdf.flags(), mi.BSDFFlags.BackSide)
+
+
+def _surface_polytopes(scene, sweeps: dict[str, tuple[float, float]], eye: np.ndarray) -> list[np.ndarray]:
+    """Convex pieces covering every surface the camera at ``eye`` can see lit: (N, k, 3) float64
+    point sets, one per triangle of a mesh (k = 3) or the bounding box of any other shape (k = 8).
+    Triangles of one-sided surfaces that face away from the camera reflect nothing toward it and
+    are left out (the underside of the belt). A shape listed in ``sweeps`` (id -> (y0, y1) mm) is
+    swept along +y over that travel: each piece then holds its points at both ends (the convex
+    hull of the two contains every position in between)."""
+    pieces = []
+    for shape in scene.shapes():
+        if hasattr(shape, "faces_buffer") and shape.face_count() > 0:
+            v = np.array(shape.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
+            f = np.array(shape.faces_buffer(), dtype=np.int64).reshape(-1, 3)
+            pts = v[f]
+            if _one_sided(shape):
+                normal = np.cross(pts[:, 1] - pts[:, 0], pts[:, 2] - pts[:, 0])
+                # Facing is the same all over a flat triangle, and a y-sweep keeps its normal;
+                # test both ends of the sweep.
+                y0, y1 = sweeps.get(shape.id(), (0.0, 0.0))
+                facing = [
+                    np.einsum("ij,ij->i", normal, eye - (pts[:, 0] + [0.0, y, 0.0])) > 0 for y in (y0, y1)
+                ]
+                pts = pts[facing[0] | facing[1]]
+        else:
+            box = shape.bbox()
+            lo, hi = np.array(box.min, dtype=np.float64), np.array(box.max, dtype=np.float64)
+            pts = np.array(
+                [[[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]]
+            )
+        if shape.id() in sweeps:
+            y0, y1 = sweeps[shape.id()]
+            pts = np.concatenate([pts + [0.0, y0, 0.0], pts + [0.0, y1, 0.0]], axis=1)
+        pieces.append(pts)
+    return pieces
+
+
+def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> tuple[float, float]:
+    """Rows that can show the laser plane: the image of its sections with the scene's surfaces.
+
+    Every lit surface point lies on the plane inside one of the convex pieces of
+    :func:`_surface_polytopes`; the plane's section of a piece is the convex hull of the points
+    where it crosses the segments between the piece's points, so its image lies within their
+    projected rows. Pieces whose section projects entirely left or right of the image are left
+    out. Returns (first row, last row), continuous, with a 2-row margin; the full height if part
+    of a section lies behind the lens.
     """
-    box = scene.bbox()
-    lo, hi = np.array(box.min, dtype=np.float64), np.array(box.max, dtype=np.float64)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    dist = plane.signed_distance(corners)
-    points = []
-    for i in range(8):
-        for j in range(i + 1, 8):
-            if (
-                np.count_nonzero(corners[i] != corners[j]) == 1
-                and dist[i] * dist[j] <= 0
-                and dist[i] != dist[j]
-            ):
-                t = dist[i] / (dist[i] - dist[j])
-                points.append(corners[i] + t * (corners[j] - corners[i]))
     full = (-0.5, camera.height - 0.5)
-    if not points:
+    lo, hi = math.inf, -math.inf
+    for pts in _surface_polytopes(scene, sweeps or {}, camera.to_world[:3, 3]):
+        if not len(pts):
+            continue
+        dist = plane.signed_distance(pts)  # (N, k)
+        i, j = np.triu_indices(pts.shape[1], k=1)
+        di, dj = dist[:, i], dist[:, j]
+        crosses = (di * dj <= 0) & (di != dj)
+        if not crosses.any():
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(crosses, di / (di - dj), np.nan)
+        points = pts[:, i] + t[..., None] * (pts[:, j] - pts[:, i])  # (N, pairs, 3), NaN if none
+        cols, rows = camera.project(points)
+        if np.isnan(rows[crosses]).any():  # part of a section is behind the lens
+            return full
+        left = np.where(crosses, cols, -np.inf).max(axis=1) < -0.5
+        right = np.where(crosses, cols, np.inf).min(axis=1) > camera.width - 0.5
+        seen = crosses & ~(left | right)[:, None]
+        if seen.any():
+            lo, hi = min(lo, float(rows[seen].min())), max(hi, float(rows[seen].max()))
+    if lo > hi:
         return full
-    _, rows = camera.project(np.array(points))
-    if not np.isfinite(rows).all():  # part of the polygon is behind the lens
-        return full
-    return max(full[0], float(np.floor(rows.min())) - 2.0), min(full[1], float(np.ceil(rows.max())) + 2.0)
+    return max(full[0], math.floor(lo) - 2.0), min(full[1], math.ceil(hi) + 2.0)
 
 
 def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):

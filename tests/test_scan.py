@@ -111,6 +111,34 @@ def test_band_render_gives_the_same_lines_as_the_full_frame(variant, source, tmp
     assert band.timings["band_rows"][1] - band.timings["band_rows"][0] < 0.3 * 480
 
 
+def test_band_holds_every_true_line_of_the_scan(variant, source):
+    """The band from the laser plane's sections with the visible surfaces, swept over the scan
+    travel, contains every frame's true rows with the margin to spare, yet leaves out the belt's
+    underside and everything else no laser light can reach."""
+    import mitsuba as mi
+
+    from bench import truth
+    from bench.scan import _moving_shapes
+
+    loaded = scene.load(source)
+    params, moving = _moving_shapes(loaded)
+    travel = (-120.0, 40.0)
+    band = render.laser_band(loaded, sweeps={k.split(".")[0]: travel for k in moving})
+    still = render.laser_band(loaded)
+    lo, hi = np.inf, -np.inf
+    for shift in np.linspace(*travel, 9):
+        for name, v0 in moving.items():
+            params[name] = mi.Float((v0 + [0.0, shift, 0.0]).astype(np.float32).ravel())
+        params.update()
+        table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+        rows = table.rows[np.isfinite(table.rows)]
+        lo, hi = min(lo, rows.min()), max(hi, rows.max())
+    assert band[0] <= lo - 10 and hi + 10 < band[1]
+    assert band[0] <= still[0] and still[1] <= band[1]
+    # Belt top at row ~360: its 10 mm underside (rows ~367) is not in the band.
+    assert band[1] - hi < 10 + 4
+
+
 def test_frames_after_the_first_compile_nothing(variant, source, tmp_path):
     """Moving meshes through traverse and an opaque seed per frame reuse the compiled kernels."""
     import drjit as dr
