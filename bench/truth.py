@@ -53,9 +53,12 @@ def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
     """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
     if len(directions) == 0:  # Dr.Jit cannot trace an empty wavefront
         return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
+    import drjit as dr
+
     si = scene.ray_intersect(_rays(origins, directions))
-    valid = si.is_valid().numpy().astype(bool)
-    return valid, si.p.numpy().T.astype(np.float64), si.n.numpy().T.astype(np.float64)
+    valid, p, n = si.is_valid(), si.p, si.n
+    dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
+    return valid.numpy().astype(bool), p.numpy().T.astype(np.float64), n.numpy().T.astype(np.float64)
 
 
 def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarray:
@@ -79,7 +82,9 @@ def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarra
     si = scene.ray_intersect(ray)
     n = mi.Vector3f(*map(float, plane.normal))
     dist = dr.dot(si.p - mi.Point3f(*map(float, plane.origin)), n)
-    return np.where(si.is_valid().numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
+    valid = si.is_valid()
+    dr.eval(valid, dist)
+    return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
 
 
 def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
