@@ -201,6 +201,50 @@ def test_scene_without_ambient_light_skips_the_ambient_pass(variant, profile_mod
     assert image[..., -2].max() > 0.0
 
 
+def test_pinhole_skip_gives_the_same_lines_as_a_vanishing_aperture(variant, profile_module):
+    """f_number 0 traces one ray through the lens centre and draws no aperture sample; a thin
+    lens whose aperture is 1/10000 of the focal length draws one per ray. The extracted lines
+    agree within Monte Carlo noise (the two paths use their random numbers differently)."""
+    import mitsuba as mi
+
+    from extractors import registry
+
+    cog = registry.load("cog")
+    rows, needs_aperture = [], []
+    for f_number in (0.0, 1e4):
+        sc = mi.load_dict(profile_module.scene(f_number=f_number, speckle_contrast=0.0))
+        needs_aperture.append(sc.sensors()[0].needs_aperture_sample())
+        laser = np.array(mi.render(sc, spp=16, seed=dr_opaque(5)))[..., -2]
+        counts = np.rint(laser / laser.max() * 250).astype(np.uint8)
+        rows.append(cog.extract(counts, saturation_level=255).rows)
+    assert needs_aperture == [False, True]
+    ok = np.isfinite(rows[0]) & np.isfinite(rows[1])
+    assert ok.sum() > 500
+    diff = rows[0][ok] - rows[1][ok]
+    assert np.median(np.abs(diff)) < 0.03
+    assert abs(diff.mean()) < 4 * diff.std() / np.sqrt(ok.sum())
+
+
+def test_no_speckle_pass_when_the_contrast_is_zero(monkeypatch):
+    """Contrast 0 skips the speckle pattern (an FFT per frame) and reads out exactly what the
+    speckle pass would give at a contrast too small to change any value."""
+    import dataclasses
+
+    rng = np.random.default_rng(0)
+    laser = rng.uniform(0, 4000, (60, 80)) * (rng.uniform(size=(60, 80)) > 0.7)
+    settings = dataclasses.replace(
+        sensor.SensorSettings(), speckle_contrast=1e-300, f_number=4.0, magnification=0.02
+    )
+    with_pass = sensor.apply_electrons(laser, 50.0, settings, seed=3)
+
+    def no_pattern(*args, **kwargs):
+        raise AssertionError("the speckle pattern was computed at contrast 0")
+
+    monkeypatch.setattr(sensor, "speckle_pattern", no_pattern)
+    skipped = sensor.apply_electrons(laser, 50.0, dataclasses.replace(settings, speckle_contrast=0.0), seed=3)
+    np.testing.assert_array_equal(skipped, with_pass)
+
+
 @pytest.mark.parametrize(
     ("args", "words"),
     [
