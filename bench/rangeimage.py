@@ -457,3 +457,43 @@ def compare(measured: RangeImage | np.ndarray, truth_heights: np.ndarray) -> dic
         "false_hole_rate": _ratio(false_holes, n_truth),
         "filled_hole_rate": _ratio(filled_holes, true_holes),
     }
+
+
+#: Window of the robust top estimate: frames x columns.
+TOP_WINDOW = (5, 5)
+#: A window needs this many valid pixels for its median to count (a lone reading is no top).
+TOP_MIN_VALID = 13
+
+
+def top_height(measured: np.ndarray, region: np.ndarray) -> float:
+    """An object's height as a user reads it from a range image: the highest 5 x 5 median.
+
+    A single pixel's maximum rides on the noise (the 99.9th percentile of a flat top at 0.13 mm
+    rms noise reads ~0.3 mm high); the median of a frames x columns window does not, and invalid
+    pixels are left out of it (never filled in).
+
+    Parameters
+    ----------
+    measured : (F, W) float, mm, NaN invalid
+    region : (F, W) bool
+        Pixels of the object; a window counts when its centre lies in the region and it holds at
+        least :data:`TOP_MIN_VALID` valid pixels.
+
+    Returns
+    -------
+    float, mm; NaN when no window qualifies.
+    """
+    m = _check_heights(measured, "top_height", "measured")
+    region = np.asarray(region, dtype=bool)
+    if region.shape != m.shape:
+        raise ValueError(f"top_height: region shape {region.shape} differs from measured shape {m.shape}")
+    hf, hw = TOP_WINDOW[0] // 2, TOP_WINDOW[1] // 2
+    padded = np.pad(m, ((hf, hf), (hw, hw)), constant_values=np.nan)
+    rows, cols = np.nonzero(region)
+    if rows.size == 0:
+        return math.nan
+    windows = np.lib.stride_tricks.sliding_window_view(padded, TOP_WINDOW)[rows, cols].reshape(rows.size, -1)
+    enough = np.isfinite(windows).sum(axis=1) >= TOP_MIN_VALID
+    if not enough.any():
+        return math.nan
+    return float(np.nanmedian(windows[enough], axis=1).max())

@@ -28,7 +28,7 @@ import numpy as np
 
 from bench import cache, imageio, sensor
 from bench.frame import Frame, frame_key, versions
-from bench.rangeimage import RangeImage, compare
+from bench.rangeimage import RangeImage, compare, top_height
 
 #: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
 #: -64 .. 960 mm are representable (an outlier below the belt is kept, not clipped).
@@ -77,6 +77,30 @@ def _truth_profile(table, width: int) -> np.ndarray:
     out = np.full(width, np.nan)
     valid = table.state == "valid"
     np.fmax.at(out, table.cols[valid], table.height_mm[valid])
+    return out
+
+
+#: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
+OBJECT_MIN_HEIGHT_MM = 1.0
+
+
+def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict) -> dict:
+    """Per riding shape: its top read from the range image (``rangeimage.top_height``) against
+    the true top, over the pixels whose truth lies on it (above the belt, within its x extent)."""
+    x = image.x_mm[None, :]
+    out = {}
+    for key, vertices in moving.items():
+        x0, x1 = vertices[:, 0].min() - 5.0, vertices[:, 0].max() + 5.0
+        region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1)
+        if not region.any():
+            continue
+        measured = top_height(image.heights_mm, region)
+        true_top = float(truth[region].max())
+        out[key.split(".")[0]] = {
+            "top_mm": measured,
+            "truth_top_mm": true_top,
+            "error_mm": measured - true_top,
+        }
     return out
 
 
@@ -217,6 +241,7 @@ def run_scan(
     )
     scores = compare(image, truth_heights)
     scores["out_of_range"] = int(out_of_range.sum())
+    scores["objects"] = _object_tops(image, truth_heights, moving)
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,

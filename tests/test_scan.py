@@ -63,6 +63,32 @@ def test_scan_heights_match_the_target_and_the_truth(short_scan):
     assert (~holes & ~valid).sum() <= 0.01 * (~holes).sum()
 
 
+def test_object_tops_read_from_the_range_image(short_scan):
+    """The prism (50 mm) and the bump (30 mm) as a user reads them off the range image: the
+    highest 5 x 5 median, within 0.2 mm; a single pixel's maximum rides on the noise."""
+    result, out, _ = short_scan
+    objects = json.loads((out / "scan_scores.json").read_text())["objects"]
+    assert set(objects) == {"prism", "bump"}
+    assert objects["prism"]["top_mm"] == pytest.approx(50.0, abs=0.2)
+    assert objects["bump"]["top_mm"] == pytest.approx(30.0, abs=0.2)
+    for o in objects.values():
+        assert o["error_mm"] == pytest.approx(o["top_mm"] - o["truth_top_mm"])
+
+
+def test_top_height_ignores_lone_readings_and_invalid_pixels():
+    from bench.rangeimage import top_height
+
+    flat = np.full((9, 9), 10.0)
+    flat[4, 4] = 99.0  # a lone outlier
+    flat[0:3, :] = np.nan  # a hole
+    region = np.ones_like(flat, dtype=bool)
+    assert top_height(flat, region) == 10.0
+    assert np.isnan(top_height(np.full((9, 9), np.nan), region))
+    assert np.isnan(top_height(flat, np.zeros_like(region)))
+    with pytest.raises(ValueError, match="region shape"):
+        top_height(flat, region[:3])
+
+
 def test_invalid_pixels_stay_invalid(short_scan):
     """Raw 0 in the PNG, NaN in the EXR and no point in the cloud where nothing was measured."""
     result, out, _ = short_scan
