@@ -298,3 +298,61 @@ def test_cache_key_changes_with_anything_that_changes_pixels(source):
     assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=2, band=True) != base
     assert frame_key(source, variant="llvm_ad_rgb", spp=16, seed=1, band=True) != base
     assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=False) != base
+
+
+SCAN_OUTPUTS = ("range.png", "range.json", "range.exr", "truth_range.exr", "cloud.ply", "scan_scores.json")
+
+
+def test_ctrl_c_mid_scan_leaves_no_outputs_and_the_rerun_resumes(tmp_path):
+    """SIGINT while frames are being cached: exit 130 with one line, no output file (whole or
+    partial) in the output folder, every cache entry complete; the same command again takes the
+    cached frames and renders only the rest."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from bench import cache
+    from tests.test_cli import ROOT, assert_clean_failure, laserbench
+
+    out, root = tmp_path / "scan", tmp_path / "cache"
+    args = ["scan", "profile_target", "--frames", "24", "--step", "1", "--out", out, "--cache", root]
+    env = {k: v for k, v in os.environ.items() if k != "CI"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.cli", *map(str, args)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+
+    def entries():  # published entries (a write in progress lives under a temporary name)
+        return [
+            p
+            for p in root.glob("*")
+            if cache._KEY_RE.fullmatch(p.name) and (p / cache.MANIFEST_NAME).is_file()
+        ]
+
+    deadline = time.monotonic() + 240
+    while len(entries()) < 4 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the scan ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert_clean_failure(proc.returncode, "", stderr, "interrupted")
+    assert "Traceback" not in stdout
+    leftovers = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert leftovers == [], leftovers  # nothing written, not even a temporary file
+    cached = entries()
+    assert 4 <= len(cached) < 24
+    for entry in cached:
+        assert cache.load(entry.name, root=root) is not None  # complete and verified
+
+    rc, _, err = laserbench(*args)
+    assert rc == 0, err
+    for name in SCAN_OUTPUTS:
+        assert (out / name).is_file(), name
+    assert json.loads((out / "scan_scores.json").read_text())["timings"]["cache_hits"] >= len(cached)
