@@ -335,6 +335,20 @@ def scan(
         + f" -> {out}",
         err=True,
     )
+    probe = s.get("interreflection")
+    if probe and probe["declared_depth"] == 1 and not probe["negligible"]:
+        typer.echo(
+            f"warning: {source.name} renders direct light only (max_depth 1); a depth-{probe['compared'][1]} "
+            f"probe finds interreflected laser light of up to {probe['max_counts']:.0f} counts in "
+            f"{probe['pixels_over']} px, which this scan leaves out",
+            err=True,
+        )
+    elif probe and probe["depth"] < probe["declared_depth"]:
+        typer.echo(
+            f"note: {source.name}'s bounces beyond the first add < 0.5 counts anywhere: scanned with "
+            "direct light only, in the laser band",
+            err=True,
+        )
 
 
 class _scan_progress:

@@ -22,6 +22,7 @@ def render_radiance(
     seed: int | None = None,
     band: tuple[int, int] | None = None,
     background_spp: int = 1,
+    integrator=None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Render one frame of a loaded scene.
 
@@ -35,6 +36,9 @@ def render_radiance(
         occluders: at 1-4 spp cog read 13-23 % of shadowed columns as lines when searching whole
         columns), so a banded frame is only equivalent when extraction is restricted to the band.
         None renders the full frame at ``spp``.
+    integrator : mitsuba.Integrator, optional
+        Renders the frame (or the band) instead of the scene's own, e.g. a shallower
+        ``laser_split`` when the scene's bounces were measured to add nothing.
 
     Returns
     -------
@@ -51,13 +55,14 @@ def render_radiance(
         raise ValueError(f"spp must be > 0, got {spp}")
     start = time.perf_counter()
     if band is None or _band_sensor(loaded, band) is None:
-        image = np.array(mi.render(loaded.scene, spp=spp, seed=_opaque_seed(seed)), dtype=np.float32)
+        image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=_opaque_seed(seed))
+        image = np.array(image, dtype=np.float32)
     else:
         row0, row1 = band
         H = loaded.camera.height
         ambient_only = _ambient_integrator(loaded)
         parts = [
-            ((row0, row1), spp, seed, loaded.scene.integrator()),
+            ((row0, row1), spp, seed, integrator or loaded.scene.integrator()),
             ((0, row0), background_spp, seed + 7919, ambient_only),
             ((row1, H), background_spp, seed + 7927, ambient_only),
         ]
@@ -104,7 +109,9 @@ def _ambient_integrator(loaded):
     return loaded.ambient_integrator
 
 
-def laser_band(loaded, margin_px: int = 10, sweeps: dict | None = None) -> tuple[int, int] | None:
+def laser_band(
+    loaded, margin_px: int = 10, sweeps: dict | None = None, max_depth: int | None = None
+) -> tuple[int, int] | None:
     """Rows where the laser line, its glints and their blur can appear; None = render everything.
 
     The band is the image of the laser plane's sections with the scene's visible surfaces (every
@@ -112,9 +119,10 @@ def laser_band(loaded, margin_px: int = 10, sweeps: dict | None = None) -> tuple
     ``sweeps`` (shape id -> (y0, y1) mm of a scan), widened by ``margin_px`` for the line's own
     width, defocus and speckle (on the bench scenes less than 1e-7 of the laser light falls more
     than 10 rows from its true row). A scene that renders interreflections or subsurface
-    scattering (``max_depth`` > 1) can show light anywhere: no band.
+    scattering (``max_depth`` > 1; ``max_depth`` overrides the scene's) can show light anywhere:
+    no band.
     """
-    if loaded.max_depth > 1:
+    if (loaded.max_depth if max_depth is None else max_depth) > 1:
         return None
     from bench.truth import LaserPlane, _row_band
 

@@ -134,7 +134,7 @@ def run_scan(
         raise ScanError(f"--frames must be > 0, got {frames}")
     if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
         raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
-    from bench import render, scene, truth
+    from bench import interreflection, render, scene, truth
     from bench.runner import ExtractorRunner
 
     t_start = time.perf_counter()
@@ -153,7 +153,17 @@ def run_scan(
         start = float(start_mm)
     travel = (start, start + (frames - 1) * step)
     sweeps = {name.split(".")[0]: travel for name in moving}
-    band = None if full_frame else render.laser_band(loaded, sweeps=sweeps)
+    # The direct-lighting skip, measured: bounces that add nothing a pixel records are dropped.
+    probe = (
+        None if full_frame else interreflection.probe(loaded, source, variant=variant, cache_root=cache_root)
+    )
+    depth = loaded.max_depth if probe is None else probe["depth"]
+    integrator = None
+    if depth < loaded.max_depth:
+        import mitsuba as mi
+
+        integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
+    band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
     row0, row1 = band or (0, loaded.camera.height)
     settings = render.sensor_settings(loaded)
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
@@ -185,7 +195,7 @@ def run_scan(
                     spp=loaded.spp,
                     seed=seed,
                     band=True,
-                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}"},
+                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
                 )
                 frame = cache.load(key, root=cache_root)
                 hits += frame is not None
@@ -195,7 +205,9 @@ def run_scan(
                 params.update()
                 t0 = time.perf_counter()
                 # Only the band is exposed and searched: rows outside it are not rendered at all.
-                laser, ambient, _ = render.render_radiance(loaded, seed=seed, band=band, background_spp=0)
+                laser, ambient, _ = render.render_radiance(
+                    loaded, seed=seed, band=band, background_spp=0, integrator=integrator
+                )
                 t1 = time.perf_counter()
                 table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
                 t2 = time.perf_counter()
@@ -242,6 +254,7 @@ def run_scan(
     scores = compare(image, truth_heights)
     scores["out_of_range"] = int(out_of_range.sum())
     scores["objects"] = _object_tops(image, truth_heights, moving)
+    scores["interreflection"] = probe
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,

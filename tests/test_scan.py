@@ -197,8 +197,9 @@ def dr_opaque(seed):
     return dr.opaque(mi.UInt32, seed)
 
 
-def test_direct_lighting_skip_is_exact_for_a_scene_without_interreflections(variant, source):
-    """max_depth 1 (the scene's declaration) vs 3: the extracted belt-and-object lines agree."""
+def test_bounces_the_profile_target_leaves_out_barely_move_its_median_line(variant, source):
+    """max_depth 1 (the scene's declaration) vs 3: the glossy prism's reflections of the line
+    (see tests/test_interreflection.py) move some columns, the median line by < 0.03 px."""
     import mitsuba as mi
 
     from extractors import registry

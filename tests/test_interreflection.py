@@ -1,0 +1,141 @@
+"""The direct-lighting skip, measured: the interreflection probe and what scans do with it."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from bench import interreflection, render, scene
+
+BELT_ONLY = textwrap.dedent(
+    '''
+    """The profile target's belt alone (a flat matte plane cannot light itself), declaring
+    three bounces it does not need."""
+    import sys
+
+    sys.path.insert(0, {scenes!r})
+    import profile_target
+
+    DEFAULTS = dict(profile_target.DEFAULTS)
+
+
+    def scene(**params):
+        d = profile_target.scene(**params)
+        for name in ("prism", "bump"):
+            d.pop(name)
+        d["integrator"]["max_depth"] = 3
+        return d
+    '''
+)
+
+
+@pytest.fixture(scope="module")
+def belt_only(variant, tmp_path_factory):
+    from tests.conftest import SCENES
+
+    path = tmp_path_factory.mktemp("scenes") / "belt_only.py"
+    path.write_text(BELT_ONLY.format(scenes=str(SCENES)))
+    return scene.resolve(str(path))
+
+
+def test_a_flat_belt_needs_no_bounces_and_dropping_them_changes_no_pixel(belt_only):
+    import mitsuba as mi
+
+    loaded = scene.load(belt_only)
+    assert loaded.max_depth == 3
+    found = interreflection.measure(loaded)
+    assert found["compared"] == [1, 3]
+    assert found["max_counts"] == 0.0 and found["pixels_over"] == 0
+    assert found["negligible"] and found["depth"] == 1
+    # The skip is exact: the same seed gives the same laser and ambient light at depth 1 and 3.
+    frames = [
+        np.array(
+            mi.render(
+                loaded.scene,
+                integrator=mi.load_dict({"type": "laser_split", "max_depth": depth}),
+                spp=8,
+                seed=render._opaque_seed(2),
+            )
+        )
+        for depth in (1, 3)
+    ]
+    assert frames[0][..., -2].max() > 0
+    np.testing.assert_array_equal(frames[0], frames[1])
+
+
+def test_the_glossy_prism_reflects_the_line_that_direct_lighting_leaves_out(variant):
+    loaded = scene.load(scene.resolve("profile_target"))
+    found = interreflection.measure(loaded)
+    assert found["declared_depth"] == 1 and found["compared"] == [1, interreflection.PROBE_DEPTH]
+    assert found["max_counts"] > 5 and found["pixels_over"] > 100
+    assert not found["negligible"] and found["depth"] == 1  # the declaration stands, with a warning
+
+
+def test_the_ghost_corner_keeps_its_second_bounce(variant):
+    loaded = scene.load(scene.resolve("ghost_corner"))
+    found = interreflection.measure(loaded)
+    assert found["compared"] == [1, 2]
+    assert found["max_counts"] > 20 and found["depth"] == 2
+
+
+def test_probe_results_are_cached_and_a_damaged_entry_is_measured_again(variant, tmp_path, monkeypatch):
+    source = scene.resolve("profile_target")
+    loaded = scene.load(source)
+    calls = []
+    real = interreflection.measure
+
+    def counting(loaded):
+        calls.append(1)
+        return real(loaded)
+
+    monkeypatch.setattr(interreflection, "measure", counting)
+    first = interreflection.probe(loaded, source, cache_root=tmp_path)
+    assert interreflection.probe(loaded, source, cache_root=tmp_path) == first
+    assert len(calls) == 1
+    (entry,) = (tmp_path / "probes").glob("*.json")
+    entry.write_text("{broken")
+    assert interreflection.probe(loaded, source, cache_root=tmp_path) == first
+    assert len(calls) == 2
+    assert json.loads(entry.read_text()) == first
+
+
+def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypatch):
+    """ghost_corner declares 2 bounces, so it scans the full frame; told by the probe that they
+    add nothing, the scan renders direct light in the laser band instead."""
+    from bench.scan import run_scan
+
+    source = scene.resolve("ghost_corner")
+    kept = run_scan(source, frames=2, step_mm=5.0, extractor="cog", cache_root=tmp_path / "a")
+    assert kept.scores["interreflection"]["depth"] == 2
+    assert kept.timings["band_rows"] == [0, 480]
+
+    def empty(loaded, source, **kw):
+        return {
+            "declared_depth": 2,
+            "compared": [1, 2],
+            "max_counts": 0.0,
+            "pixels_over": 0,
+            "negligible": True,
+            "depth": 1,
+        }
+
+    monkeypatch.setattr(interreflection, "probe", empty)
+    dropped = run_scan(source, frames=2, step_mm=5.0, extractor="cog", cache_root=tmp_path / "b")
+    rows = dropped.timings["band_rows"]
+    assert rows[1] - rows[0] < 0.3 * 480
+
+
+def test_the_scan_cli_warns_about_light_the_scene_leaves_out(tmp_path):
+    from tests.test_cli import laserbench
+
+    rc, _, err = laserbench(
+        "scan", "profile_target", "--frames", "2", "--out", tmp_path / "s", "--cache", tmp_path / "c"
+    )
+    assert rc == 0, err
+    warning = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert len(warning) == 1 and "max_depth 1" in warning[0] and "interreflected" in warning[0]
+    scores = json.loads((tmp_path / "s" / "scan_scores.json").read_text())
+    assert scores["interreflection"]["negligible"] is False
