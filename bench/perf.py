@@ -20,6 +20,9 @@ render
 scan
     Frames per second of :func:`bench.scan.run_scan` (band, per-frame cache) against the naive
     path (``full_frame=True``), with both paths' height errors.
+main_job
+    ``laserbench run`` of the Mitsuba scene in fresh processes: cold (new render cache) then warm
+    (everything cached), and the ratio.
 growth
     Time against image width, height and number of scan frames, with log-log slopes.
 
@@ -61,7 +64,7 @@ __all__ = [
     "summary_line",
 ]
 
-SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "growth")
+SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "main_job", "growth")
 #: Extractors whose cost growth is measured (the ones with speed targets).
 GROWTH_EXTRACTORS = ("cog", "gaussian", "steger")
 #: Extractor used by the scan measurement.
@@ -713,6 +716,35 @@ def measure_scan(source, frames: int) -> dict[str, Any]:
     }
 
 
+# ------------------------------------------------------------------------------------- main job
+
+
+def measure_main_job(scene_name: str, extractor: str = "cog") -> dict[str, Any]:
+    """``laserbench run SCENE --extractors EXTRACTOR`` twice, each in a fresh process, with one new
+    render cache: cold (render, truth, extraction, report) then warm (all of it from the caches).
+    The Dr.Jit kernel cache on disk is left as it is (warm on a used machine)."""
+    root = Path(__file__).resolve().parent.parent
+    seconds = []
+    with tempfile.TemporaryDirectory(prefix="laserbench-perf-run-") as tmp:
+        env = {**os.environ, "LASERBENCH_CACHE": str(Path(tmp) / "cache"), "CI": "1"}
+        command = [sys.executable, "-m", "bench.cli", "run", scene_name, "--out", str(Path(tmp) / "out")]
+        command += ["--extractors", extractor]
+        for _ in range(2):
+            t0 = time.perf_counter()
+            proc = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=root)
+            seconds.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+                return {"scene": scene_name, "extractor": extractor, "error": tail[-300:]}
+    return {
+        "scene": scene_name,
+        "extractor": extractor,
+        "cold_s": seconds[0],
+        "warm_s": seconds[1],
+        "speedup": seconds[0] / seconds[1],
+    }
+
+
 # --------------------------------------------------------------------------------------- growth
 
 
@@ -919,6 +951,14 @@ def run_perf(
             doc["scan"] = scan
             done("scan")
 
+    if "main_job" in sections:
+        if mitsuba_scene is None:
+            doc["main_job"] = {"skipped": "no Mitsuba scene among the scenes"}
+        else:
+            stage("main_job")
+            doc["main_job"] = measure_main_job(mitsuba_scene.name)
+            done("main_job")
+
     if "growth" in sections:
         stage("growth")
         doc["growth"] = measure_growth([n for n in GROWTH_EXTRACTORS if n in direct], params, scan)
@@ -1017,6 +1057,10 @@ def _figures(doc, throughput) -> dict[str, dict[str, Any]]:
         fig["scan/ms_per_frame"] = _figure([1e3 * x for x in s.get("_per_frame_s", [])], "ms")
         fig["scan/mean_abs_mm"] = _figure([s["mean_abs_mm"]], "mm", "error")
         fig["scan/naive_mean_abs_mm"] = _figure([s["naive_mean_abs_mm"]], "mm", "error")
+    m = doc.get("main_job", {})
+    if "speedup" in m:
+        fig["main_job/cold_s"] = _figure([m["cold_s"]], "s")
+        fig["main_job/warm_s"] = _figure([m["warm_s"]], "s")
     for axis in ("width", "height"):
         for name, g in doc.get("growth", {}).get(axis, {}).items():
             for p in g["points"]:
@@ -1326,6 +1370,18 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
         )
         if any((s.get("errors") or {}).values()):
             lines.append(f"Failures: {s['errors']}.\n")
+    m = doc.get("main_job", {})
+    if "speedup" in m or "error" in m:
+        lines.append(f"## Main job: {m['scene']}\n")
+        if "error" in m:
+            lines.append(f"Failed: {m['error']}\n")
+        else:
+            lines.append(
+                f"`laserbench run {m['scene']} --extractors {m['extractor']}` in a fresh process, twice with "
+                f"one new render cache: cold {m['cold_s']:.2f} s (render, truth, extraction, report), warm "
+                f"{m['warm_s']:.2f} s (everything from the caches, no Mitsuba import): "
+                f"{m['speedup']:.1f} x.\n"
+            )
     g = doc.get("growth", {})
     if g.get("width") or g.get("frames"):
         lines.append("## Cost growth\n")
@@ -1515,6 +1571,9 @@ def summary_line(doc: Mapping[str, Any], out: str | os.PathLike) -> str:
     scan = doc.get("scan", {})
     if "speedup" in scan:
         parts.append(f"scan {scan['speedup']:.1f}x naive")
+    main_job = doc.get("main_job", {})
+    if "speedup" in main_job:
+        parts.append(f"warm run {main_job['speedup']:.1f}x cold")
     return f"{Path(out) / 'perf.md'}: " + ("; ".join(parts) or "written")
 
 

@@ -192,3 +192,11 @@ def test_mitsuba_sections_on_a_tiny_run(tmp_path):
     # Same extraction error on both paths (same frames, same seeds, same extractor and threshold).
     assert s["mean_abs_mm"] == pytest.approx(s["naive_mean_abs_mm"], abs=0.02)
     assert doc["growth"]["frames"]["slope"] is not None
+
+
+def test_main_job_cold_then_warm(tmp_path):
+    """Both runs timed in fresh processes; the warm one takes everything from the caches."""
+    m = perf.measure_main_job("textbook_profile")
+    assert "error" not in m, m
+    assert m["cold_s"] > m["warm_s"] > 0
+    assert m["speedup"] == pytest.approx(m["cold_s"] / m["warm_s"])
