@@ -7,7 +7,14 @@ from typing import Any
 import numpy as np
 
 from extractors.base import ExtractorInputError, Parameter
-from extractors.columns import COMMON_PARAMETERS, Band, ColumnExtractor
+from extractors.columns import (
+    COMMON_PARAMETERS,
+    PEAK_SEARCH_PX,
+    Band,
+    ColumnExtractor,
+    nearest_falling_crossing,
+    peak_search_px,
+)
 
 
 def derivative_operator(vals: np.ndarray, centre_index: int, order: int, shifts: tuple[int, ...]) -> list:
@@ -27,8 +34,8 @@ class BlaisRioux(ColumnExtractor):
     """Zero crossing of the Blais-Rioux finite-difference operator.
 
     The operator of order ``n`` (4 or 8) is ``g(i) = sum_{k=1}^{n/2} (f(i - k) - f(i + k))``:
-    negative before the peak, positive after. With ``g(i0) <= 0 < g(i0 + 1)`` next to the integer
-    peak, the centre is the linear zero crossing::
+    negative before the peak, positive after. With ``g(i0) <= 0 < g(i0 + 1)`` the crossing nearest
+    the integer peak (within ``PEAK_SEARCH_PX`` rows), the centre is the linear zero crossing::
 
         r = i0 + g(i0) / (g(i0) - g(i0 + 1))
 
@@ -66,18 +73,16 @@ class BlaisRioux(ColumnExtractor):
             raise ExtractorInputError(f"blais_rioux: order must be 4 or 8, got {params['order']!r}")
 
     def reach(self, params: dict[str, Any]) -> int:
-        return params["order"] // 2 + 1
+        return params["order"] // 2 + 1 + PEAK_SEARCH_PX
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
         order = params["order"]
-        gm, g0, gp = derivative_operator(band.values, band.reach, order, (-1, 0, 1))
-        reach = order // 2 + 1
-        complete = band.window(reach)[1].all(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            right = g0 / (g0 - gp)  # crossing in [0, 1]
-            left = -1.0 + gm / (gm - g0)  # crossing in [-1, 0]
-        off = np.where(g0 <= 0, right, left)
-        ok_right = (g0 <= 0) & (gp > 0)
-        ok_left = (g0 > 0) & (gm <= 0)
-        off = np.where((ok_right | ok_left) & complete, off, np.nan)
-        return {"offset": off}
+        shifts = np.arange(-PEAK_SEARCH_PX - 1, PEAK_SEARCH_PX + 2)
+        g = np.stack(derivative_operator(band.values, band.reach, order, tuple(shifts)))
+        half = order // 2
+        for j, s in enumerate(shifts):  # the operator would reach outside the search region
+            g[j] = np.where(
+                band.valid[band.reach + s - half : band.reach + s + half + 1].all(axis=0), g[j], np.nan
+            )
+        # g rises through zero at the peak: g(s) <= 0 < g(s + 1) is a falling crossing of -g.
+        return {"offset": nearest_falling_crossing(-g, shifts, peak_search_px(band))}

@@ -194,6 +194,47 @@ def local_background(
     return bg
 
 
+#: Rows around the column's raw maximum searched for the line's sub-pixel centre by the
+#: zero-crossing and Newton extractors: on a broad, noisy line the brightest sample can sit a few
+#: rows off the smoothed profile's peak (sigma 4 px at SNR ~20: 2-3 rows).
+PEAK_SEARCH_PX = 3
+
+
+def peak_search_px(band: Band) -> np.ndarray:
+    """(W,) rows the sub-pixel search may move from each column's maximum: ``PEAK_SEARCH_PX``,
+    but 1 on a clipped peak (a flat plateau has no derivative to follow: its extent is the
+    clip-aware extractors' business, and these keep rejecting it)."""
+    return np.where(band.peak_value >= band.saturation, 1.0, float(PEAK_SEARCH_PX))
+
+
+def nearest_falling_crossing(d: np.ndarray, shifts: np.ndarray, search_px) -> np.ndarray:
+    """Sub-pixel position of the falling zero crossing nearest the raw maximum.
+
+    Parameters
+    ----------
+    d : (S, W) float
+        A derivative-like operator sampled at row offsets ``shifts`` from each column's maximum;
+        NaN where the operator's window leaves the search region.
+    shifts : (S,) int
+        Consecutive row offsets (px).
+    search_px : (W,) or scalar float
+        Largest accepted distance from the maximum (px).
+
+    Returns
+    -------
+    (W,) float64
+        Offset (px) of the crossing ``d(s) >= 0 > d(s + 1)`` nearest 0, interpolated linearly
+        between the two samples; NaN where none lies within ``search_px``.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        at = np.asarray(shifts, dtype=np.float64)[:-1, None] + d[:-1] / (d[:-1] - d[1:])
+    crossing = (d[:-1] >= 0) & (d[1:] < 0) & (np.abs(at) <= search_px)
+    distance = np.where(crossing, np.abs(at), np.inf)
+    nearest = distance.argmin(axis=0)
+    cols = np.arange(d.shape[1])
+    return np.where(np.isfinite(distance[nearest, cols]), at[nearest, cols], np.nan)
+
+
 def plateau_runs(sub: np.ndarray, centre: np.ndarray, peak_value: np.ndarray, max_run: int) -> np.ndarray:
     """Length of the run of samples equal to the peak value starting at ``centre`` (1 if none)."""
     h = sub.shape[0]

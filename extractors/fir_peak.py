@@ -7,7 +7,14 @@ from typing import Any
 import numpy as np
 
 from extractors.base import ExtractorInputError, Parameter
-from extractors.columns import COMMON_PARAMETERS, Band, ColumnExtractor
+from extractors.columns import (
+    COMMON_PARAMETERS,
+    PEAK_SEARCH_PX,
+    Band,
+    ColumnExtractor,
+    nearest_falling_crossing,
+    peak_search_px,
+)
 
 
 def derivative_filter(cutoff: float, taps: int) -> np.ndarray:
@@ -29,7 +36,8 @@ class FirPeak(ColumnExtractor):
 
     ``d(i) = sum_j h_j f(i + j)`` with ``h`` a windowed-sinc low-pass (cutoff ``cutoff``
     cycles/px, ``2 taps + 1`` taps) followed by a central difference. With ``d(i0) >= 0 > d(i0+1)``
-    next to the integer peak::
+    the crossing nearest the integer peak (within ``PEAK_SEARCH_PX`` rows: the brightest sample
+    of a broad, noisy line can sit a few rows off the filtered peak)::
 
         r = i0 + d(i0) / (d(i0) - d(i0 + 1))
 
@@ -74,23 +82,19 @@ class FirPeak(ColumnExtractor):
             raise ExtractorInputError(f"fir_peak: taps must be an integer >= 1, got {params['taps']!r}")
 
     def reach(self, params: dict[str, Any]) -> int:
-        return params["taps"] + 2
+        return params["taps"] + 2 + PEAK_SEARCH_PX
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
         taps = params["taps"]
         h = derivative_filter(float(params["cutoff"]), taps)
         half = taps + 1  # h covers offsets -half .. half
         y = band.values - band.background[None, :]
-        d = []
-        for s in (-1, 0, 1):
-            i = band.reach + s
-            d.append(h @ y[i - half : i + half + 1])
-        dm, d0, dp = d
-        with np.errstate(invalid="ignore", divide="ignore"):
-            right = d0 / (d0 - dp)
-            left = -1.0 + dm / (dm - d0)
-        ok_right = (d0 >= 0) & (dp < 0)
-        ok_left = (d0 < 0) & (dm >= 0)
-        off = np.where(d0 >= 0, right, left)
-        complete = band.window(half + 1)[1].all(axis=0)
-        return {"offset": np.where((ok_right | ok_left) & complete, off, np.nan)}
+        # The filtered derivative's falling zero crossing (a maximum of the low-passed profile)
+        # nearest the raw maximum.
+        shifts = np.arange(-PEAK_SEARCH_PX - 1, PEAK_SEARCH_PX + 2)
+        d = np.stack([h @ y[band.reach + s - half : band.reach + s + half + 1] for s in shifts])
+        for j, s in enumerate(shifts):  # the filter would reach outside the search region
+            d[j] = np.where(
+                band.valid[band.reach + s - half : band.reach + s + half + 1].all(axis=0), d[j], np.nan
+            )
+        return {"offset": nearest_falling_crossing(d, shifts, peak_search_px(band))}

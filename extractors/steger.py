@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from extractors.base import ExtractorInputError, Parameter
-from extractors.columns import COMMON_PARAMETERS, Band, ColumnExtractor
+from extractors.columns import COMMON_PARAMETERS, PEAK_SEARCH_PX, Band, ColumnExtractor
 
 #: Newton steps on r'(x) = 0; three bring the Taylor step's ~delta^3 / sigma^2 bias below 1e-6 px.
 NEWTON_STEPS = 3
@@ -29,7 +29,9 @@ class Steger(ColumnExtractor):
     (``y`` background-subtracted samples around the integer peak). A line point satisfies Steger's
     1-D condition ``r'(x) = 0``, ``r''(x) < 0``; his Taylor step ``t = -r'(x)/r''(x)`` is iterated
     (Newton) with the continuous kernel, removing the ``t^3 / sigma^2`` bias a single step leaves on a
-    Gaussian profile. For a Gaussian line profile of std ``w`` the smoothed profile has std
+    Gaussian profile; it starts at the integer peak and may move up to ``PEAK_SEARCH_PX`` rows (the
+    brightest sample of a broad, noisy line can sit a few rows off the smoothed peak). For a
+    Gaussian line profile of std ``w`` the smoothed profile has std
     ``sqrt(w^2 + sigma^2)``, so at the line point ``-r / r'' = w^2 + sigma^2`` gives the width.
 
     2-D (Hessian) test: at the integer peak the Hessian ``[[r_rr, r_rc], [r_rc, r_cc]]`` of the
@@ -76,7 +78,8 @@ class Steger(ColumnExtractor):
             raise ExtractorInputError(f"steger: sigma must be in [0.3, 20] px, got {params['sigma']!r}")
 
     def reach(self, params: dict[str, Any]) -> int:
-        return int(np.ceil(4.0 * float(params["sigma"]))) + 2
+        # The Newton search may move PEAK_SEARCH_PX from the maximum; its kernels need 4 sigma more.
+        return int(np.ceil(4.0 * float(params["sigma"]))) + 2 + PEAK_SEARCH_PX
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
         sigma = float(params["sigma"])
@@ -89,13 +92,13 @@ class Steger(ColumnExtractor):
             r2 = (y * g2).sum(axis=0)
             with np.errstate(invalid="ignore", divide="ignore"):
                 x = x - np.where(r2 < 0, r1 / r2, np.nan)
-            x = np.clip(x, -1.5, 1.5)
+            x = np.clip(x, -PEAK_SEARCH_PX - 0.5, PEAK_SEARCH_PX + 0.5)
         g0, _, g2 = gaussian_derivatives(x[None, :] - k, sigma)
         r0 = (y * g0).sum(axis=0)
         r2 = (y * g2).sum(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             width = np.sqrt(np.maximum(-r0 / r2 - sigma * sigma, 0.0))
-        ok = (r2 < 0) & (np.abs(x) <= 1.0)
+        ok = (r2 < 0) & (np.abs(x) <= PEAK_SEARCH_PX)
         if params["hessian_check"]:
             ok &= self.hessian_line_test(band, params)
         return {"offset": np.where(ok, x, np.nan), "width": np.where(ok, width, np.nan)}

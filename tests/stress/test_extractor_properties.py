@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -62,13 +62,9 @@ FLOAT32_SCALE_PX = 2e-5
 #: runs (``"midpoint"``). Samples tied at the maximum that are *not* adjacent (noise on uint8) make
 #: every extractor start from the first of them, so the two orientations may work on different
 #: peaks: the column may be NaN in one orientation, and the rows stay within the tied samples'
-#: span + 1 px (checked for all). Untied columns flip exactly for every extractor, with one more exception:
-#:
-#: * blais_rioux (order 4) on integer frames, where its operator ``g`` is *exactly* 0 at a row
-#:   next to the integer peak i0: it accepts ``g(i0) <= 0 < g(i0 + 1)`` or ``g(i0 - 1) <= 0 < g(i0)``
-#:   and the strict ``<`` rejects a crossing that lies exactly on a sample (e.g. ``g(i0) = -60,
-#:   g(i0 + 1) = 0``: NaN instead of i0 + 1), while the mirrored frame passes the non-strict side.
-#:   Such columns may be NaN in one orientation only (``ZERO_OPERATOR``).
+#: span + 1 px (checked for all). Untied columns flip exactly for every extractor. (blais_rioux
+#: once lost columns whose operator is exactly 0 on a sample next to the peak in one orientation
+#: only; it now takes the crossing nearest the peak from a wider search, which finds it in both.)
 FLIP_ON_TIES = {
     "cog": "moves",
     "gaussian": "moves",
@@ -77,7 +73,6 @@ FLIP_ON_TIES = {
     "fir_peak": "may_lose",
     "steger": "may_lose",
 }
-ZERO_OPERATOR = {"blais_rioux"}
 
 
 def zero_operator_at_peak(frame: np.ndarray, order: int = 4) -> np.ndarray:
@@ -183,10 +178,6 @@ def check_flip(name: str, spec: LineSpec) -> None:
     rule = FLIP_ON_TIES.get(name, "midpoint")
     exact = ~tied | (contiguous if rule == "midpoint" else False)
     both = np.isfinite(base) & np.isfinite(flipped)
-    if name in ZERO_OPERATOR:
-        zero = zero_operator_at_peak(frame) & exact
-        np.testing.assert_allclose(flipped[zero & both], mirrored[zero & both], atol=EXACT_PX, rtol=0)
-        exact &= ~zero
     assert np.array_equal(np.isnan(base[exact]), np.isnan(flipped[exact])), (base, flipped)
     np.testing.assert_allclose(flipped[exact], mirrored[exact], atol=EXACT_PX, rtol=0)
     # Contiguous ties: a window one row off.
@@ -228,9 +219,16 @@ HC = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.differing_e
 # --------------------------------------------------------------------- default run (ci profile)
 
 
+#: Found by the stress run: a broad (sigma 4), noisy line whose raw maximum sits a few rows off
+#: the smoothed peak; fir_peak once looked for its zero crossing next to the maximum only and lost
+#: 21 % of the columns.
+BROAD_NOISY_LINE = LineSpec(104, 19, 60.875, 0.0, 4.0, 0.5, 0.0, 0.0234375, "uint16", 113)
+
+
 @pytest.mark.parametrize("name", NAMES)
 @settings(suppress_health_check=HC)
 @given(spec=line_specs(), k=shifts)
+@example(spec=BROAD_NOISY_LINE, k=0)
 def test_shift(name, spec, k):
     check_shift(name, spec, k)
 
@@ -305,12 +303,13 @@ def test_any_finite_frame_stress(name, frame):
     check_any_finite_frame(name, frame)
 
 
-def test_blais_rioux_zero_operator_asymmetry_is_real():
-    """The documented blais_rioux case: operator exactly 0 at the peak, NaN in one orientation."""
+def test_blais_rioux_flips_exactly_where_its_operator_is_zero_on_a_sample():
+    """The case that used to be NaN in one orientation only: the operator is exactly 0 on a
+    sample next to the peak; both orientations now find the crossing, mirrored exactly."""
     spec = LineSpec(87, 16, 48.0, 0.0, 3.0, 0.5, 0.0, 0.0234375, "uint8", 0)
     frame, _ = line_frame(spec)
+    assert zero_operator_at_peak(frame).any()
     base = rows_of("blais_rioux", frame)
     flipped = rows_of("blais_rioux", np.ascontiguousarray(frame[::-1]))
-    odd = np.isnan(base) != np.isnan(flipped)
-    assert odd.any()
-    assert np.all(zero_operator_at_peak(frame)[odd] | tied_maximum(frame)[odd])
+    assert np.isfinite(base).all() and np.isfinite(flipped).all()
+    np.testing.assert_allclose(flipped, frame.shape[0] - 1 - base, atol=EXACT_PX, rtol=0)
