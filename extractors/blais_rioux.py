@@ -12,6 +12,7 @@ from extractors.columns import (
     PEAK_SEARCH_PX,
     Band,
     ColumnExtractor,
+    drop_incomplete,
     nearest_falling_crossing,
     peak_search_px,
 )
@@ -52,7 +53,7 @@ class BlaisRioux(ColumnExtractor):
     Returns
     -------
     LineResult
-        ``rows`` : (W,) float64 px, NaN where no line or no sign change next to the peak;
+        ``rows`` : (W,) float64 px, NaN where no line or no sign change near the peak;
         ``width`` is None.
 
     References
@@ -79,10 +80,6 @@ class BlaisRioux(ColumnExtractor):
         order = params["order"]
         shifts = np.arange(-PEAK_SEARCH_PX - 1, PEAK_SEARCH_PX + 2)
         g = np.stack(derivative_operator(band.values, band.reach, order, tuple(shifts)))
-        half = order // 2
-        for j, s in enumerate(shifts):  # the operator would reach outside the search region
-            g[j] = np.where(
-                band.valid[band.reach + s - half : band.reach + s + half + 1].all(axis=0), g[j], np.nan
-            )
+        g = drop_incomplete(g, band, shifts, order // 2)  # the operator must stay inside the region
         # g rises through zero at the peak: g(s) <= 0 < g(s + 1) is a falling crossing of -g.
         return {"offset": nearest_falling_crossing(-g, shifts, peak_search_px(band))}

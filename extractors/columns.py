@@ -207,6 +207,16 @@ def peak_search_px(band: Band) -> np.ndarray:
     return np.where(band.peak_value >= band.saturation, 1.0, float(PEAK_SEARCH_PX))
 
 
+def drop_incomplete(d: np.ndarray, band: Band, shifts: np.ndarray, half: int) -> np.ndarray:
+    """``d`` (S, W) with NaN where the operator of half-width ``half`` (rows), centred at offset
+    ``shifts[j]`` from the maximum, would read rows outside the search region."""
+    out = np.array(d, dtype=np.float64)
+    for j, s in enumerate(shifts):
+        rows = slice(band.reach + s - half, band.reach + s + half + 1)
+        out[j] = np.where(band.valid[rows].all(axis=0), out[j], np.nan)
+    return out
+
+
 def nearest_falling_crossing(d: np.ndarray, shifts: np.ndarray, search_px) -> np.ndarray:
     """Sub-pixel position of the falling zero crossing nearest the raw maximum.
 

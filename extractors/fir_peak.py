@@ -12,6 +12,7 @@ from extractors.columns import (
     PEAK_SEARCH_PX,
     Band,
     ColumnExtractor,
+    drop_incomplete,
     nearest_falling_crossing,
     peak_search_px,
 )
@@ -93,8 +94,5 @@ class FirPeak(ColumnExtractor):
         # nearest the raw maximum.
         shifts = np.arange(-PEAK_SEARCH_PX - 1, PEAK_SEARCH_PX + 2)
         d = np.stack([h @ y[band.reach + s - half : band.reach + s + half + 1] for s in shifts])
-        for j, s in enumerate(shifts):  # the filter would reach outside the search region
-            d[j] = np.where(
-                band.valid[band.reach + s - half : band.reach + s + half + 1].all(axis=0), d[j], np.nan
-            )
+        d = drop_incomplete(d, band, shifts, half)  # the filter must stay inside the search region
         return {"offset": nearest_falling_crossing(d, shifts, peak_search_px(band))}
