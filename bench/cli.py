@@ -68,14 +68,12 @@ class Progress:
 
 def _output_dir(path: Path) -> Path:
     """Create ``path`` and check it is writable (one-line error otherwise)."""
+    from bench import imageio
+
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".laserbench-write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise UserError(f"output directory {str(path)!r} is not writable: {exc.strerror or exc}") from None
-    return path
+        return imageio.writable_dir(path)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _guard(func):

@@ -262,6 +262,19 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
 
 
+def writable_dir(path: str | os.PathLike) -> Path:
+    """Create the directory ``path`` and prove it writable; ValueError with one line otherwise."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".laserbench-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"output directory {str(path)!r} is not writable: {exc.strerror or exc}") from None
+    return path
+
+
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
     """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
     text = json.dumps(_jsonable(obj), indent=indent, allow_nan=False) + "\n"

@@ -18,11 +18,11 @@ The result is cached as JSON beside the render cache, keyed like a frame.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from bench import imageio
 
 #: Bounces of the reference render when a scene declares direct lighting only.
 PROBE_DEPTH = 3
@@ -55,13 +55,6 @@ def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_S
     return sensor.expected_counts(extra, 0.0, render.sensor_settings(loaded))
 
 
-def _box3(image: np.ndarray) -> np.ndarray:
-    """3 x 3 mean (edges padded by reflection)."""
-    padded = np.pad(image, 1, mode="reflect")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, (3, 3))
-    return windows.mean(axis=(-1, -2))
-
-
 def measure(loaded) -> dict:
     """Probe a loaded ``laser_split`` scene (see the module docstring).
 
@@ -75,7 +68,9 @@ def measure(loaded) -> dict:
     """
     declared = int(loaded.max_depth)
     shallow, deep = (declared, PROBE_DEPTH) if declared == 1 else (1, declared)
-    smooth = _box3(indirect_laser_counts(loaded, shallow, deep))
+    from scipy.ndimage import uniform_filter
+
+    smooth = uniform_filter(indirect_laser_counts(loaded, shallow, deep), size=3, mode="mirror")
     negligible = bool(smooth.max() < NEGLIGIBLE_COUNTS)
     return {
         "format": FORMAT,
@@ -113,10 +108,7 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
     result = measure(loaded)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".probe-")
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f)
-        os.replace(tmp, path)
+        imageio.write_json(path, result)
     except OSError:
         pass  # an unwritable cache only costs the probe next time
     return result

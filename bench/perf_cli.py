@@ -50,13 +50,12 @@ def perf(
         return
     if frames is not None and frames < 3:
         _fail(f"--frames must be >= 3, got {frames}")
+    from bench import imageio
+
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".laserbench-write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        _fail(f"output directory {str(out)!r} is not writable: {exc.strerror or exc}")
+        imageio.writable_dir(out)
+    except ValueError as exc:
+        _fail(str(exc))
     names = None
     if extractors is not None:
         from extractors import registry

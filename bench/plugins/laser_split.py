@@ -98,8 +98,8 @@ class LaserSplitIntegrator(mi.SamplingIntegrator):
 
 def _environment_only(scene) -> bool:
     """True when every ambient emitter is the environment (no area light on a shape)."""
-    env = scene.environment()
-    return all(e is env or _is_laser(e) for e in scene.emitters())
+    ambient = len(scene.emitters()) - len(laser_lights(scene))
+    return ambient == (scene.environment() is not None)
 
 
 def _environment_radiance(scene, ray, active):
@@ -111,12 +111,6 @@ def _environment_radiance(scene, ray, active):
     si.wi = -ray.d
     si.p = ray.o
     return env.eval(si, active)
-
-
-def _is_laser(emitter) -> bool:
-    from bench.plugins.laser_sheet import LaserSheet
-
-    return isinstance(emitter, LaserSheet)
 
 
 def laser_lights(scene) -> list:
