@@ -31,7 +31,7 @@ def _attach(mitsuba) -> None:
 
     def set_variant(*args, **kwargs):
         result = original(*args, **kwargs)
-        from bench import plugins
+        from bench.render import plugins
 
         plugins.register()
         return result
@@ -39,7 +39,7 @@ def _attach(mitsuba) -> None:
     set_variant._laserbench = True
     set_variant.__doc__ = original.__doc__
     mitsuba.set_variant = set_variant
-    from bench import plugins
+    from bench.render import plugins
 
     plugins.register()
 

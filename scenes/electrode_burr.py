@@ -17,7 +17,7 @@ into saturation there.
 ``specular_weight`` scales the copper lobe (1 = as made; < 1 mimics a polarizer suppressing the
 specular component, cross-polarised viewing); ``laser_power`` lowers the glint with the line.
 
-Measured finding (``results/findings/measure_burr.py``, CPU ``llvm_ad_mono``, 16 spp, seed 0;
+Measured finding (``tools/findings/measure_burr.py``, CPU ``llvm_ad_mono``, 16 spp, seed 0;
 ``results/findings/electrode_burr.md``): 101 of 628 line columns clip (glints up to ~1000× full
 well on the burr flanks), yet burr heights come out right: cog 19.9/40.8/58.8/80.8 µm and the
 clip-aware gaussian 20.5/40.3/58.6/80.9 µm for the true 20/40/60/80 µm (truth 19.9/39.9/60.0/80.0);
@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry, scene_parts
-from bench.camera_model import look_at, scheimpflug_setup
-from bench.scene import merged_params
+from bench.model.camera_model import look_at, scheimpflug_setup
+from bench.render import geometry, scene_parts
+from bench.render.scene import merged_params
 
 DEFAULTS = {
     "spp": 16,

@@ -10,10 +10,10 @@ normals are not in the slanted sheet), and its diffuse part shows there as a sec
 rows from the true one. The integrator follows one interreflection (``laser_split``,
 ``max_depth`` 2).
 
-The ground truth (``bench.truth``) is the direct line only: the ghost is not in ``truth.csv``;
+The ground truth (``bench.render.truth``) is the direct line only: the ghost is not in ``truth.csv``;
 an extractor that reports it scores as an error in those columns.
 
-Measured finding (``results/findings/measure_ghost.py``, CPU ``llvm_ad_mono``, 64 spp, seed 0;
+Measured finding (``tools/findings/measure_ghost.py``, CPU ``llvm_ad_mono``, 64 spp, seed 0;
 details in ``results/findings/ghost_corner.md``): the ghost is a broad, noisy band below the
 direct V; 192 of 594 flank columns (32 %) have a second radiance peak (>= 30 % of the direct
 one, > 3 px away). Under ``brightest`` the extractors report the ghost (> 3 px from the true row)
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry, scene_parts
-from bench.scene import load_module, merged_params
+from bench.render import geometry, scene_parts
+from bench.render.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 

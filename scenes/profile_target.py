@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry, scene_parts
-from bench.scene import merged_params
+from bench.render import geometry, scene_parts
+from bench.render.scene import merged_params
 
 DEFAULTS = {
     "spp": 16,
@@ -63,7 +63,7 @@ def camera_to_world(
     focal_length: float = 8.0, pixel_pitch_um: float = 6.0, belt_row: float = 360.0
 ) -> np.ndarray:
     """4x4 camera frame: the belt line (x axis) is imaged near ``belt_row``."""
-    from bench.camera_model import image_distance, look_at
+    from bench.model.camera_model import image_distance, look_at
 
     view = math.radians(CAMERA_VIEW_DEG)
     position = CAMERA_DISTANCE * np.array([0.0, -math.sin(view), math.cos(view)])
@@ -120,7 +120,7 @@ def scene(**params) -> dict:
 
 def _focus_and_tilt(to_world: np.ndarray) -> tuple[float, float]:
     """Axial distance to the laser sheet (mm) and the Scheimpflug tilt (deg) that focuses it."""
-    from bench.camera_model import scheimpflug_setup
+    from bench.model.camera_model import scheimpflug_setup
 
     m = laser_to_world()
     return scheimpflug_setup(to_world, 8.0, m[:3, 3], m[:3, 1])

@@ -6,7 +6,7 @@ tilted (``tilt = 0`` instead of 3.22°). The laser sheet, inclined to the lens p
 focus only where it crosses the optical axis; the belt line (below the axis in the image) and the
 prism apex (above it) lie in front of / behind the focal plane and blur.
 
-Measured finding (CPU ``llvm_ad_mono``; ``results/findings/measure_untilted.py``; details in
+Measured finding (CPU ``llvm_ad_mono``; ``tools/findings/measure_untilted.py``; details in
 ``results/findings/profile_target_untilted.md``). The optical axis meets the sheet ~150 mm above
 the belt, so the belt line lies 120 mm behind the focal plane:
 
@@ -15,7 +15,7 @@ the belt, so the belt line lies 120 mm behind the focal plane:
   apex 1.772 vs 1.803 px. That is the predicted F/4 blur disc (0.63 mm object-side, 1.7 px on the
   sensor, +0.42 px RMS in quadrature); the 1.2 mm laser waist dominates. At F/1.4 the untilted
   belt line is 2.02 px wide (+25 %), the tilted one still 1.62 px.
-* extraction error (default frame, ``bench.score``, ``normal`` segment, mean |error| tilted ->
+* extraction error (default frame, ``bench.pipeline.score``, ``normal`` segment, mean |error| tilted ->
   untilted): cog 0.056 -> 0.060 px, gaussian 0.077 -> 0.079, steger 0.071 -> 0.074, parabola
   0.208 -> 0.224, max 0.352 -> 0.425; biases stay below 0.01 px for the sub-pixel estimators (a
   symmetric blur widens the line without moving its centre).
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from bench.scene import load_module, merged_params
+from bench.render.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 

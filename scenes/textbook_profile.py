@@ -14,11 +14,11 @@ The frame, 640 x 480 px, 8-bit:
   counts), far above full scale, so the line is a clipped plateau several rows tall;
 * a laser shadow: 37 columns (256..292) on the prism's lower-right slope carry no line;
 * multiplicative speckle on the laser component, Poisson shot noise, read noise and 8-bit
-  clipping, all through :func:`bench.sensor.apply_electrons` (the sensor model of the Mitsuba path).
+  clipping, all through :func:`bench.model.sensor.apply_electrons` (the sensor model of the Mitsuba path).
 
 Intensities are set in counts and converted to expected electrons with the sensor gain; the
 ``radiance.exr`` written by :func:`write_outputs` holds the matching radiance in W/(mm^2 sr) (via
-:func:`bench.sensor.electrons_per_radiance`) so the frame can be re-exposed like a rendered one.
+:func:`bench.model.sensor.electrons_per_radiance`) so the frame can be re-exposed like a rendered one.
 The true row of a column is the analytic profile at the column centre (no averaging across the
 pixel's column extent).
 """
@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
-from bench.calibration import Calibration
 from bench.imageio import write_exr, write_json, write_png
-from bench.sensor import (
+from bench.model.calibration import Calibration
+from bench.model.sensor import (
     SensorSettings,
     apply_electrons,
     electrons_per_radiance,
@@ -43,7 +43,7 @@ from bench.sensor import (
     full_scale,
     gain_counts_per_e,
 )
-from bench.truthtable import TruthTable
+from bench.model.truthtable import TruthTable
 
 __all__ = [
     "SCENE_KIND",

@@ -9,7 +9,7 @@ the belt top are never coplanar.
 
 The bench's ``laser_split`` integrator does not trace media, and the laser is a delta light that
 only next-event estimation can reach; so this scene brings its own integrator,
-``laser_subsurface`` (``bench/plugins/laser_subsurface.py``, registered with the bench's other
+``laser_subsurface`` (``bench/render/plugins/laser_subsurface.py``, registered with the bench's other
 plugins, so ``translucent_block.xml`` loads too): a path tracer with one homogeneous
 medium inside every transmissive surface. Inside, it samples free flights
 (``t = -ln(1-u)/sigma_t``) and isotropic scattering; at every surface hit (either side) it
@@ -21,7 +21,7 @@ after ``max_depth`` events (default 32; at albedo 0.9 the rest carries 0.9^32 â‰
 
 The ground truth is the surface line (where the laser plane meets the block top).
 
-Measured finding (``results/findings/measure_translucent.py``, CPU ``llvm_ad_mono``, 64 spp,
+Measured finding (``tools/findings/measure_translucent.py``, CPU ``llvm_ad_mono``, 64 spp,
 seed 0, 231 block-top columns; ``results/findings/translucent_block.md``): at albedo 0.9 and
 sigma_t 2 /mm the line is 2.31 px RMS wide (opaque surfaces here: ~1.65 px) and its radiance
 centroid sits 0.14 px below the surface line; every extractor reads the surface low: cog and
@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry, scene_parts
-from bench.scene import load_module, merged_params
+from bench.render import geometry, scene_parts
+from bench.render.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
@@ -75,9 +75,9 @@ def write_meshes(folder=None) -> list:
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
     p = merged_params("translucent_block", DEFAULTS, params)
-    from bench import plugins
+    from bench.render import plugins
 
-    plugins.register()  # laser_subsurface (bench/plugins/laser_subsurface.py)
+    plugins.register()  # laser_subsurface (bench/render/plugins/laser_subsurface.py)
     d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
     d["integrator"] = {
         "type": "laser_subsurface",

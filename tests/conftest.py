@@ -18,7 +18,7 @@ SCENES = ROOT / "scenes"
 @pytest.fixture(scope="session")
 def variant():
     """Set the default CPU variant (probing the backend first) and register the plugins."""
-    from bench.mitsuba_env import DEFAULT_CPU_VARIANT, ensure_variant
+    from bench.render.mitsuba_env import DEFAULT_CPU_VARIANT, ensure_variant
 
     return ensure_variant(DEFAULT_CPU_VARIANT)
 

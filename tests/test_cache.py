@@ -1,4 +1,4 @@
-"""Tests of bench.cache: keys, exact round trip, corruption handling, concurrency, warm path."""
+"""Tests of bench.pipeline.cache: keys, exact round trip, corruption handling, concurrency, warm path."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import cache
-from bench.frame import Frame, analytic_frame
-from bench.scene import resolve
+from bench.pipeline import cache
+from bench.pipeline.frame import Frame, analytic_frame
+from bench.render.scene import resolve
 
 ROOT = Path(__file__).resolve().parent.parent
 KEY = cache.cache_key("63dc26b1531af559", {"spp": 64, "variant": "scalar_rgb"}, {"numpy": "2.4"}, 0)
@@ -244,7 +244,7 @@ def test_cache_hit_in_fresh_process_imports_no_mitsuba(tmp_path, frame):
     ).hexdigest()
     script = (
         "import hashlib, sys\n"
-        "from bench import cache\n"
+        "from bench.pipeline import cache\n"
         f"f = cache.load({KEY!r}, root={str(tmp_path)!r})\n"
         "assert f is not None, 'miss'\n"
         "print(hashlib.sha256(f.frame.tobytes() + f.laser.tobytes() + f.ambient.tobytes()).hexdigest())\n"
@@ -283,7 +283,7 @@ def test_concurrent_stores_from_processes(tmp_path, frame):
 
 
 def test_write_frame_skips_an_identical_folder_and_repairs_a_damaged_one(tmp_path):
-    from bench.frame import FRAME_FILES, WRITTEN_RECORD, write_frame
+    from bench.pipeline.frame import FRAME_FILES, WRITTEN_RECORD, write_frame
 
     f = analytic_frame(resolve("textbook_profile"))
     out = write_frame(f, tmp_path / "scene", key=KEY)

@@ -109,7 +109,7 @@ def test_unwritable_output_directory(tmp_path):
 
 def test_undeclared_scene_parameter_is_refused(tmp_path):
     """A name the scene does not declare with <default> is an error, not silently ignored."""
-    from bench import scene
+    from bench.render import scene
 
     with pytest.raises(scene.SceneError, match="declares"):
         scene.load(scene.resolve("profile_target"), exposure_us=3)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from bench import crlb, sensor
+from bench.model import crlb, sensor
 
 
 def test_jacobian_matches_finite_differences():

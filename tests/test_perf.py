@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from bench import perf
+from bench.harness import perf
 
 TINY = perf.PerfParams(
     repeats=3,
@@ -151,7 +151,7 @@ def test_compare_a_run_with_itself_finds_nothing(tiny_run):
 
 
 def test_cli_compare(tiny_run, tmp_path):
-    from bench.cli import app
+    from bench.cli.app import app
 
     out, _ = tiny_run
     runner = CliRunner()

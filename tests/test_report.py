@@ -1,4 +1,4 @@
-"""Tests of the comparison report (bench.report, bench.figures) on a tiny textbook results folder."""
+"""Tests of the comparison report (bench.reporting: report, figures) on a tiny textbook results folder."""
 
 from __future__ import annotations
 
@@ -14,14 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import figures, imageio, report, scene
-from bench.calibration import Calibration
-from bench.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
-from bench.frame import analytic_frame, write_frame
-from bench.rangeimage import RangeImage
-from bench.runner import ExtractorRunner
-from bench.suite import score_frame, write_scene_scores
-from bench.truthtable import TruthTable
+from bench import imageio
+from bench.model.calibration import Calibration
+from bench.model.truthtable import TruthTable
+from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
+from bench.pipeline.frame import analytic_frame, write_frame
+from bench.pipeline.rangeimage import RangeImage
+from bench.pipeline.runner import ExtractorRunner
+from bench.pipeline.suite import score_frame, write_scene_scores
+from bench.render import scene
+from bench.reporting import figures, report
 
 ROOT = Path(__file__).resolve().parent.parent
 NAMES = ["cog", "gaussian", "max"]
@@ -341,7 +343,7 @@ def test_pareto_front_keeps_only_non_dominated_points():
 def test_report_renders_in_headless_chromium(full, tmp_path):
     shot = tmp_path / "shot.png"
     done = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "check_report_browser.py"), str(full / "report.html"),
+        [sys.executable, str(ROOT / "tools" / "check_report_browser.py"), str(full / "report.html"),
          "--screenshot", str(shot), "--min-images", str(len(FULL_FIGURES))],
         capture_output=True, text=True, timeout=240,
     )  # fmt: skip
@@ -359,7 +361,7 @@ def test_browser_check_fails_on_a_broken_image(tmp_path):
         '<!DOCTYPE html><html><body><h1>x</h1><img alt="bad" src="data:image/png;base64,AAAA"></body></html>'
     )
     done = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "check_report_browser.py"), str(page)],
+        [sys.executable, str(ROOT / "tools" / "check_report_browser.py"), str(page)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 1

@@ -1,4 +1,4 @@
-"""Tests of bench.truthtable (ground truth file, segments) and bench.score (per-segment metrics)."""
+"""Tests of bench.model.truthtable (truth file, segments) and bench.pipeline.score (per-segment metrics)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from bench.calibration import Calibration
-from bench.score import (
+from bench.model.calibration import Calibration
+from bench.model.truthtable import HEADER, TruthTable
+from bench.pipeline.score import (
     SCORE_COLUMNS,
     read_scores,
     score_line,
@@ -18,7 +19,6 @@ from bench.score import (
     write_scores,
     write_scores_json,
 )
-from bench.truthtable import HEADER, TruthTable
 
 CAL = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=100.0, px_per_mm=2.0)  # h = (100 - row) / 2
 

@@ -1,4 +1,4 @@
-"""Tests of the sensor model (bench.sensor): noise statistics, ADC, speckle, seeds, validation."""
+"""Tests of the sensor model (bench.model.sensor): noise statistics, ADC, speckle, seeds, validation."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from bench import sensor
-from bench.sensor import SensorSettings
+from bench.model import sensor
+from bench.model.sensor import SensorSettings
 
 # Unit gain, no read noise, deep well: counts == electrons, so noise statistics read directly.
 UNIT = SensorSettings(full_well_e=60_000, read_noise_e=0.0, gain_counts_per_e=1.0, bits=16)

@@ -1,4 +1,4 @@
-"""Rendered-image regression against the stored goldens (``bench/regression.py``).
+"""Rendered-image regression against the stored goldens (``bench/harness/regression.py``).
 
 Per case: a per-pixel Welch test (Šidák-corrected, pass fraction) of a few low-spp passes against
 the golden's reference mean, and the cheaper gate on what is scored, the rows ``cog`` and
@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from bench import regression as reg
+from bench.harness import regression as reg
 
 pytestmark = pytest.mark.regression
 NAMES = list(reg.CASES)
@@ -131,7 +131,7 @@ def test_laser_power_two_percent_fails(goldens, profile_case):
 
 def test_laser_shift_moves_the_ray_cast_truth_by_the_same_amount(profile_case):
     """The mutation's world shift is right: ground truth on the belt moves by 0.1 px."""
-    from bench import truth
+    from bench.render import truth
 
     case, loaded = profile_case
     shift_mm = reg.laser_shift_for_rows(loaded.camera, loaded.lasers[0], 0.1)
@@ -164,7 +164,7 @@ def test_sidak_and_welch_match_their_definitions():
 
 
 def test_golden_round_trip_and_regeneration_entry_point(tmp_path):
-    """Save/load keeps every array, and ``python -m bench.regression regenerate`` writes a golden
+    """Save/load keeps every array, and ``python -m bench.harness.regression regenerate`` writes a golden
     (the analytic case with few seeds, to stay fast)."""
     import dataclasses
 

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bench import camera_model, geometry, scene, scene_parts
+from bench.model import camera_model
+from bench.render import geometry, scene, scene_parts
 
 W, H, PITCH_UM, F_MM = 160, 120, 6.0, 8.0
 CAMERA_HEIGHT = 600.0

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from bench import render, scene, truth
-from bench.frame import render_frame
+from bench.pipeline.frame import render_frame
+from bench.render import radiance as render
+from bench.render import scene, truth
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +100,7 @@ def test_noise_free_line_centre_agrees_with_truth_on_the_belt(variant, profile_m
 
 
 def test_default_exposure_puts_the_belt_near_220_over_30(frame):
-    from bench import sensor
+    from bench.model import sensor
 
     expected = sensor.expected_counts(frame.laser, frame.ambient, frame.settings)
     cols, rows, h = _valid(frame.truth)

@@ -1,10 +1,10 @@
 """Numerical extremes of the sensor model and ground truth on degenerate geometry.
 
-Sensor (``bench.sensor``): exposure 0 and non-finite are clear ValueErrors naming the parameter;
+Sensor (``bench.model.sensor``): exposure 0 and non-finite are clear ValueErrors naming the parameter;
 huge exposures saturate instead of overflowing; only 8/10/12/16 bits exist; zero read noise is
 exact. A Hypothesis property covers the valid settings space.
 
-Truth (``bench.truth.compute_truth``) on small Mitsuba scenes: a facet lying in the laser plane,
+Truth (``bench.render.truth.compute_truth``) on small Mitsuba scenes: a facet lying in the laser plane,
 grazing incidence, a sheet containing the scan direction, the camera inside the laser plane, and
 a laser out of view. No crash, no silent garbage; where the bench still gives garbage or dies the
 test is a strict xfail naming the defect (reported to the lead, files not owned by this suite).
@@ -24,8 +24,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench import sensor
-from bench.sensor import SensorSettings
+from bench.model import sensor
+from bench.model.sensor import SensorSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -134,7 +134,7 @@ W, H = 64, 48
 
 def _scene(mi, camera_origin, laser_origin, laser_target, laser_up, shapes=None, camera_up=(0, 1, 0)):
     """A 64x48 Scheimpflug camera looking at the origin, one laser sheet, a 600 mm plane z = 0."""
-    from bench.camera_model import look_at
+    from bench.model.camera_model import look_at
 
     T = mi.ScalarTransform4f
     objects = {"plane": {"type": "rectangle", "to_world": T().scale(300), "bsdf": {"type": "diffuse"}}}
@@ -163,7 +163,7 @@ def _scene(mi, camera_origin, laser_origin, laser_target, laser_up, shapes=None,
 
 
 def _truth(mi, scene):
-    from bench import truth
+    from bench.render import truth
 
     cam = scene.sensors()[0].camera_model()
     geometry = [e.geometry() for e in scene.emitters()][0]
@@ -192,7 +192,7 @@ def reference(variant):
 
 
 def test_reference_geometry(reference):
-    from bench import render
+    from bench.render import radiance as render
 
     cam, geometry, table = reference
     _assert_sane(table)
@@ -233,7 +233,7 @@ def test_grazing_incidence_keeps_the_belt_line(mi, reference, deg):
 
 
 def test_grazing_calibration_is_right_or_refused(mi, reference):
-    from bench import render
+    from bench.render import radiance as render
 
     a = math.radians(89.9)
     origin = (0, -400 * math.sin(a), 400 * math.cos(a))
@@ -250,7 +250,7 @@ def test_grazing_calibration_is_right_or_refused(mi, reference):
 def test_sheet_containing_the_scan_direction(mi):
     """A sheet with normal along x images as a near-vertical line: truth finds few columns, stays
     sane, and calibration refuses with a clear error."""
-    from bench import render
+    from bench.render import radiance as render
 
     cam, geometry, table = _truth(mi, _scene(mi, _side_camera(), (30, 0, 400), (30, 0, 0), (1, 0, 0)))
     _assert_sane(table)
@@ -265,7 +265,7 @@ def test_camera_in_the_laser_plane_truth_is_sane(mi):
 
 
 def test_camera_in_the_laser_plane_cannot_triangulate(mi):
-    from bench import render
+    from bench.render import radiance as render
 
     cam, geometry, _ = _truth(mi, _scene(mi, (100, 0, 500), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
     with pytest.raises(ValueError):
@@ -276,7 +276,7 @@ OUT_OF_VIEW = """
 import json, sys
 import numpy as np
 sys.path.insert(0, {root!r})
-from bench.mitsuba_env import ensure_variant
+from bench.render.mitsuba_env import ensure_variant
 ensure_variant("llvm_ad_mono")
 import mitsuba as mi
 import tests.conftest  # registers the Hypothesis profiles this module uses at import

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import geometry, scene_parts
+from bench.render import geometry, scene_parts
 
 DEFAULTS = {
     "spp": 16,

@@ -1,0 +1,2 @@
+"""Harness layer: performance measurements (split by what they measure) and rendered-image
+regression statistics with their goldens. Imports the pipeline layer and below."""

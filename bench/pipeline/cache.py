@@ -1,0 +1,444 @@
+"""Content-addressed render cache: a frame rendered once is never rendered again.
+
+The key (:func:`cache_key`) hashes everything that changes pixels: the scene's content hash, the
+render parameters, the package versions and the seed. Re-running the main job after adding or
+changing an extractor therefore finds every frame here, and the warm path imports neither
+Mitsuba nor Dr.Jit (nothing to compile): only numpy, the bench's file readers and dataclasses.
+
+Directory
+---------
+``cache_dir()``: an explicit directory (the CLI's ``--cache DIR``), else ``$LASERBENCH_CACHE``,
+else ``$XDG_CACHE_HOME/laserbench``, else ``~/.cache/laserbench``.
+
+Entry layout (one frame per entry, a folder named by the 64-hex key)::
+
+    KEY/arrays.npz      frame (counts), laser, ambient (radiance) -- zip-deflated npz
+    KEY/truth.csv       the truth table (bench.model.truthtable format)
+    KEY/manifest.json   format, key, sha256 + size of both files, array dtypes/shapes,
+                        calibration, sensor settings, meta; plus a sha256 of itself
+
+An entry is built in ``KEY.tmp-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
+see a complete entry or none. Two writers of one key both build privately; the second rename
+fails on the existing folder and, if that entry verifies, the second writer keeps it (same key,
+same content). :func:`load` verifies every checksum before use; a missing file, truncated or
+flipped byte, unparsable JSON or an older format is a miss, and the entry is renamed aside and
+deleted so the next :func:`store` can write it afresh.
+
+Compression: ``np.savez_compressed``. Measured on 640x480 8-bit frames (2 CPU cores): a Mitsuba
+``profile_target`` frame is 0.69 MB compressed vs 2.80 MB plain, load + verify 16 ms vs 9 ms, store
+118 ms vs 19 ms; a textbook frame 0.15 vs 2.79 MB. A 4x smaller cache for ~7 ms per warm frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import re
+import shutil
+import tempfile
+import time
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench import imageio
+from bench.model.calibration import Calibration
+from bench.model.sensor import SensorSettings
+from bench.model.truthtable import TruthTable
+from bench.pipeline.frame import Frame
+
+__all__ = ["ENV_VAR", "FORMAT", "cache_dir", "cache_key", "entry_path", "load", "store"]
+
+#: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
+FORMAT = 1
+ENV_VAR = "LASERBENCH_CACHE"
+ARRAYS = ("frame", "laser", "ambient")
+NPZ_NAME = "arrays.npz"
+TRUTH_NAME = "truth.csv"
+MANIFEST_NAME = "manifest.json"
+#: Unfinished entries of crashed writers older than this are swept by :func:`store`.
+STALE_TMP_S = 3600.0
+
+_KEY_RE = re.compile(r"^[0-9a-f]{64}$")
+_log = logging.getLogger("laserbench.cache")
+
+
+class _CorruptEntry(Exception):
+    """An entry exists but cannot be trusted (message: why)."""
+
+
+# ----------------------------------------------------------------------------- directory and key
+
+
+def cache_dir(explicit: str | os.PathLike | None = None) -> Path:
+    """The cache directory (not created here).
+
+    Parameters
+    ----------
+    explicit : str or PathLike, optional
+        Wins when given (the CLI's ``--cache DIR``); ``~`` is expanded.
+
+    Returns
+    -------
+    Path
+        ``explicit``, else ``$LASERBENCH_CACHE``, else ``$XDG_CACHE_HOME/laserbench`` (an
+        absolute XDG path only, as the XDG spec asks), else ``~/.cache/laserbench``.
+    """
+    if explicit is not None:
+        if str(explicit) == "":
+            raise ValueError("cache_dir: explicit must be a directory path, got ''")
+        return Path(explicit).expanduser()
+    env = os.environ.get(ENV_VAR, "")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "laserbench"
+    return Path.home() / ".cache" / "laserbench"
+
+
+def _plain(obj: Any, where: str) -> Any:
+    """JSON-plain copy for hashing: numpy scalars to Python, tuples to lists; NaN/inf rejected."""
+    if obj is None or isinstance(obj, str | bool):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        if not math.isfinite(float(obj)):
+            raise ValueError(f"{where} is {float(obj)!r}; a cache key needs finite numbers")
+        return float(obj)
+    if isinstance(obj, Mapping):
+        out = {}
+        for k, v in obj.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{where} has a non-string key {k!r}")
+            out[k] = _plain(v, f"{where}[{k!r}]")
+        return out
+    if isinstance(obj, list | tuple):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise ValueError(f"{where} holds a {type(obj).__name__}, which has no canonical JSON form")
+
+
+def _canonical(obj: Any) -> bytes:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+def cache_key(scene_hash: str, params: Mapping, versions: Mapping, seed: int | None) -> str:
+    """sha256 (64 hex) of a canonical JSON of everything that changes a frame's pixels.
+
+    Parameters
+    ----------
+    scene_hash : str
+        Content hash of the scene (``bench.render.scene.scene_hash``).
+    params : dict
+        Render parameters: spp, variant, band/crop settings, overrides... Values are hashed as
+        JSON text, so ``64`` and ``64.0`` give different keys (a spurious miss, never a wrong
+        hit); tuples and lists are the same.
+    versions : dict
+        Package versions (``bench.pipeline.frame.versions()``).
+    seed : int or None
+        Noise seed.
+    """
+    if not isinstance(scene_hash, str) or not scene_hash:
+        raise ValueError(f"cache_key: scene_hash must be a non-empty string, got {scene_hash!r}")
+    for name, value in (("params", params), ("versions", versions)):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"cache_key: {name} must be a dict, got {type(value).__name__}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer)):
+        raise ValueError(f"cache_key: seed must be an int or None, got {seed!r}")
+    document = {
+        "format": FORMAT,
+        "scene_hash": scene_hash,
+        "params": _plain(params, "cache_key: params"),
+        "versions": _plain(versions, "cache_key: versions"),
+        "seed": None if seed is None else int(seed),
+    }
+    return hashlib.sha256(_canonical(document)).hexdigest()
+
+
+def _check_key(key: Any, what: str) -> str:
+    # Keys become folder names: only accept what cache_key makes (no path tricks).
+    if not isinstance(key, str) or not _KEY_RE.match(key):
+        raise ValueError(f"{what}: key must be 64 lowercase hex digits from cache_key(), got {key!r}")
+    return key
+
+
+def entry_path(key: str, root: str | os.PathLike | None = None) -> Path:
+    """Folder of the entry for ``key`` under :func:`cache_dir` ``(root)`` (may not exist)."""
+    return cache_dir(root) / _check_key(key, "entry_path")
+
+
+# ------------------------------------------------------------------------------------ meta codec
+# Frame.meta must come back equal, but JSON has no tuples and no NaN/inf: tag them.
+
+_TAGS = ("__tuple__", "__float__", "__dict__")
+
+
+def _encode(obj: Any, where: str) -> Any:
+    if obj is None or isinstance(obj, str | bool):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        return v if math.isfinite(v) else {"__float__": repr(v)}
+    if isinstance(obj, tuple):
+        return {"__tuple__": [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]}
+    if isinstance(obj, list):
+        return [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, Mapping):
+        out = {}
+        for k, v in obj.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{where} has a non-string key {k!r}")
+            out[k] = _encode(v, f"{where}[{k!r}]")
+        # A user dict that looks like a tag is wrapped so it decodes as a dict.
+        return {"__dict__": out} if len(out) == 1 and next(iter(out)) in _TAGS else out
+    raise ValueError(
+        f"{where} holds a {type(obj).__name__}; meta must be JSON-like (dict/list/tuple/str/number)"
+    )
+
+
+def _decode(obj: Any) -> Any:
+    if isinstance(obj, list):
+        return [_decode(v) for v in obj]
+    if isinstance(obj, dict):
+        if len(obj) == 1:
+            ((tag, value),) = obj.items()
+            if tag == "__tuple__":
+                return tuple(_decode(v) for v in value)
+            if tag == "__float__":
+                return float(value)
+            if tag == "__dict__":
+                return {k: _decode(v) for k, v in value.items()}
+        return {k: _decode(v) for k, v in obj.items()}
+    return obj
+
+
+# ----------------------------------------------------------------------------------------- store
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _check_frame(frame: Any) -> None:
+    if not isinstance(frame, Frame):
+        raise ValueError(
+            f"cache.store: frame must be a bench.pipeline.frame.Frame, got {type(frame).__name__}"
+        )
+    for name in ARRAYS:
+        arr = getattr(frame, name)
+        if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "uif" or arr.ndim != 2:
+            raise ValueError(f"cache.store: frame.{name} must be a 2-D numeric ndarray")
+    if not isinstance(frame.settings, SensorSettings):
+        raise ValueError("cache.store: frame.settings must be a SensorSettings")
+    if not isinstance(frame.calibration, Calibration) or not isinstance(frame.truth, TruthTable):
+        raise ValueError("cache.store: frame.calibration / frame.truth have the wrong type")
+
+
+def _sweep_stale(root: Path, key: str) -> None:
+    """Remove unfinished entries of crashed writers of ``key`` (older than STALE_TMP_S)."""
+    now = time.time()
+    for tmp in root.glob(f"{key}.tmp-*"):
+        try:
+            if now - tmp.stat().st_mtime > STALE_TMP_S:
+                shutil.rmtree(tmp, ignore_errors=True)
+        except FileNotFoundError:
+            pass
+
+
+def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True) -> Path:
+    """Store one frame under ``key``; returns the entry folder.
+
+    Parameters
+    ----------
+    key : str
+        From :func:`cache_key`.
+    frame : Frame
+        Arrays (any 2-D numeric dtype, stored bit-exactly), truth, calibration, settings and a
+        JSON-like ``meta`` (dicts with str keys, lists, tuples, str, bool, int, float incl.
+        NaN/inf, None; numpy scalars come back as Python numbers).
+    root : str or PathLike, optional
+        Cache directory (see :func:`cache_dir`); created if needed.
+    compress : bool
+        Deflate the arrays (4x smaller, ~100 ms per full frame); scans store band-sized frames
+        uncompressed so caching stays a small part of the per-frame time.
+
+    Notes
+    -----
+    If a valid entry for ``key`` already exists (another writer won), it is kept.
+    """
+    _check_key(key, "cache.store")
+    _check_frame(frame)
+    body = {
+        "format": FORMAT,
+        "key": key,
+        "arrays": {
+            n: {"dtype": getattr(frame, n).dtype.str, "shape": list(getattr(frame, n).shape)} for n in ARRAYS
+        },
+        "calibration": frame.calibration.to_json(),
+        "settings": _encode(dataclasses.asdict(frame.settings), "cache.store: frame.settings"),
+        "meta": _encode(frame.meta, "cache.store: frame.meta"),
+    }
+    buffer = io.BytesIO()
+    (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS})
+    npz = buffer.getvalue()
+
+    directory = cache_dir(root)
+    directory.mkdir(parents=True, exist_ok=True)
+    final = directory / key
+    tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-"))
+    try:
+        imageio._write_bytes_atomic(tmp / NPZ_NAME, npz)
+        frame.truth.write(tmp / TRUTH_NAME)
+        truth_bytes = (tmp / TRUTH_NAME).read_bytes()
+        body["files"] = {
+            NPZ_NAME: {"sha256": _sha256(npz), "bytes": len(npz)},
+            TRUTH_NAME: {"sha256": _sha256(truth_bytes), "bytes": len(truth_bytes)},
+        }
+        imageio.write_json(tmp / MANIFEST_NAME, {"body": body, "body_sha256": _sha256(_canonical(body))})
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a shared cache wants the umask
+        _publish(tmp, final, key)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already when the rename succeeded
+    _sweep_stale(directory, key)
+    return final
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _publish(tmp: Path, final: Path, key: str) -> None:
+    """Rename the finished ``tmp`` folder onto ``final``; an existing valid entry wins."""
+    for _ in range(3):
+        try:
+            os.replace(tmp, final)  # atomic; refuses a non-empty target folder
+            return
+        except OSError:
+            if not final.exists():
+                continue  # it vanished (quarantined by a reader): try again
+        try:
+            _read_entry(final, key)
+            return  # a concurrent writer stored the same key first: keep theirs
+        except _CorruptEntry as why:
+            _quarantine(final, None, why)
+    raise OSError(f"cache.store: could not publish entry {final} (it keeps reappearing)")
+
+
+def _quarantine(entry: Path, identity: tuple[int, int] | None, why: Exception) -> None:
+    """Rename a bad entry aside (atomic, so no reader sees it half-deleted), then delete it."""
+    try:
+        if identity is not None:
+            st = entry.stat()
+            if (st.st_dev, st.st_ino) != identity:
+                return  # replaced by a new entry since we read it: not ours to discard
+        aside = Path(tempfile.mkdtemp(dir=entry.parent, prefix=f"{entry.name}.bad-"))
+        os.replace(entry, aside / "entry")
+    except OSError:
+        return  # someone else moved it first
+    _log.warning("cache: discarded corrupt entry %s (%s)", entry.name[:12], why)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------------------------ load
+
+
+def _read_verified(entry: Path, name: str, files: Mapping) -> bytes:
+    try:
+        expected = files[name]
+        data = (entry / name).read_bytes()
+    except (OSError, KeyError, TypeError, AttributeError) as exc:
+        raise _CorruptEntry(f"{name} unreadable: {type(exc).__name__}") from None
+    if not isinstance(expected, Mapping) or len(data) != expected.get("bytes"):
+        raise _CorruptEntry(f"{name} has {len(data)} bytes, manifest says otherwise")
+    if _sha256(data) != expected.get("sha256"):
+        raise _CorruptEntry(f"{name} checksum mismatch")
+    return data
+
+
+def _read_entry(entry: Path, key: str) -> Frame:
+    """Read and verify one entry; raises _CorruptEntry on anything amiss."""
+    try:
+        document = json.loads((entry / MANIFEST_NAME).read_text(encoding="utf-8"))
+        body = document["body"]
+        if _sha256(_canonical(body)) != document["body_sha256"]:
+            raise _CorruptEntry("manifest checksum mismatch")
+    except _CorruptEntry:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise _CorruptEntry(f"manifest unreadable: {type(exc).__name__}") from None
+    try:
+        if body["format"] != FORMAT:
+            raise _CorruptEntry(f"format {body['format']!r}, expected {FORMAT}")
+        if body["key"] != key:
+            raise _CorruptEntry("manifest names another key")
+        npz = _read_verified(entry, NPZ_NAME, body["files"])
+        _read_verified(entry, TRUTH_NAME, body["files"])
+        with np.load(io.BytesIO(npz), allow_pickle=False) as archive:
+            if sorted(archive.files) != sorted(ARRAYS):
+                raise _CorruptEntry(f"npz holds {sorted(archive.files)}")
+            arrays = {n: archive[n] for n in ARRAYS}
+        for n, spec in body["arrays"].items():
+            if arrays[n].dtype.str != spec["dtype"] or list(arrays[n].shape) != spec["shape"]:
+                raise _CorruptEntry(
+                    f"array {n} is {arrays[n].dtype}{arrays[n].shape}, manifest says otherwise"
+                )
+        truth = TruthTable.read(entry / TRUTH_NAME)
+        calibration = Calibration.from_json(body["calibration"])
+        settings = SensorSettings(**_decode(body["settings"]))
+        meta = _decode(body["meta"])
+    except _CorruptEntry:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile, EOFError) as exc:
+        raise _CorruptEntry(f"{type(exc).__name__}: {exc}") from None
+    return Frame(arrays["frame"], arrays["laser"], arrays["ambient"], truth, calibration, settings, meta)
+
+
+def load(key: str, *, root: str | os.PathLike | None = None) -> Frame | None:
+    """The cached frame for ``key``, or None on a miss.
+
+    A corrupt or partial entry (checksum mismatch, truncated or missing file, unparsable JSON,
+    older :data:`FORMAT`) is a miss: it is discarded (logged as a warning on
+    ``laserbench.cache``) and never returned.
+
+    Parameters
+    ----------
+    key : str
+        From :func:`cache_key`.
+    root : str or PathLike, optional
+        Cache directory (see :func:`cache_dir`).
+
+    Returns
+    -------
+    Frame or None
+        Arrays bit-exact, truth/calibration/settings/meta equal to what was stored.
+    """
+    _check_key(key, "cache.load")
+    entry = cache_dir(root) / key
+    try:
+        st = entry.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    try:
+        return _read_entry(entry, key)
+    except _CorruptEntry as why:
+        _quarantine(entry, (st.st_dev, st.st_ino), why)
+        return None

@@ -1,0 +1,273 @@
+"""One frame end to end: render radiance, cast ground truth, expose the sensor, write the files.
+
+Output folder (every file written to a temporary name, then renamed):
+
+``frame.png``       sensor counts, 8- or 16-bit grayscale
+``radiance.exr``    float32 channels ``laser`` and ``ambient``, W/(mm² sr)
+``truth.csv``       ``col,row,height_mm,state,saturated``, one line per crossing
+``calibration.json`` image <-> laser-plane homography
+``meta.json``       scene, hash, variant, versions, spp, seed, timings
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bench import imageio
+from bench.model import sensor
+from bench.model.calibration import Calibration
+from bench.model.truthtable import TruthTable
+
+
+@dataclasses.dataclass
+class Frame:
+    """A rendered frame with its ground truth.
+
+    Attributes
+    ----------
+    frame : (H, W) uint8 or uint16 counts
+    laser, ambient : (H, W) float32 radiance, W/(mm² sr)
+    truth : TruthTable
+    calibration : Calibration
+    settings : bench.model.sensor.SensorSettings
+    meta : dict
+    """
+
+    frame: np.ndarray
+    laser: np.ndarray
+    ambient: np.ndarray
+    truth: TruthTable
+    calibration: Calibration
+    settings: sensor.SensorSettings
+    meta: dict
+
+
+@functools.cache
+def _installed_versions() -> tuple:
+    # importlib.metadata scans site-packages (~1.6 ms); scans ask once per frame.
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = [("python", platform.python_version())]
+    for name in ("laserbench", "mitsuba", "drjit", "numpy", "trimesh"):
+        try:
+            out.append((name, version(name)))
+        except PackageNotFoundError:
+            out.append((name, None))
+    return tuple(out)
+
+
+def versions() -> dict:
+    """Versions of the packages that shape a result (looked up once per process)."""
+    return dict(_installed_versions())
+
+
+def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
+    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
+
+    The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
+    laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
+    for callers that then search only those rows (scans pass them as the extractors' ROI).
+    """
+    from bench.render import radiance as render
+    from bench.render import scene, truth
+
+    t0 = time.perf_counter()
+    loaded = scene.load(source, variant=variant, spp=spp, seed=seed)
+    t_load = time.perf_counter() - t0
+    # Sensor electronics and calibration are checked before anything is rendered.
+    try:
+        settings = render.sensor_settings(loaded)
+        calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    except (ValueError, TypeError) as exc:
+        raise scene.SceneError(f"{source.path}: {exc}") from None
+    if progress:
+        progress("rendering")
+    band = render.laser_band(loaded) if band else None
+    laser, ambient, t_render = render.render_radiance(loaded, band=band)
+    if progress:
+        progress("ground truth")
+    t1 = time.perf_counter()
+    table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+    t_truth = time.perf_counter() - t1
+    expected = sensor.expected_counts(laser, ambient, settings)
+    table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
+    counts = sensor.expose(laser, ambient, settings, seed=loaded.seed)
+    import mitsuba as mi
+
+    meta = {
+        "scene": source.name,
+        "scene_file": str(source.path),
+        "scene_hash": scene.scene_hash(source, {"spp": loaded.spp, "seed": loaded.seed}),
+        "kind": source.kind,
+        "variant": mi.variant(),
+        "spp": loaded.spp,
+        "seed": loaded.seed,
+        "band_rows": list(band) if band else None,
+        "params": loaded.params,
+        "width": int(counts.shape[1]),
+        "height": int(counts.shape[0]),
+        "bits": settings.bits,
+        "full_scale": sensor.full_scale(settings),
+        "sensor": dataclasses.asdict(settings),
+        "camera": {
+            "focal_length_mm": loaded.camera.focal_length,
+            "f_number": loaded.camera.f_number,
+            "focus_distance_mm": loaded.camera.focus_distance,
+            "tilt_deg": loaded.camera.tilt_deg,
+            "pixel_pitch_um": loaded.camera.pixel_pitch_um,
+        },
+        "versions": versions(),
+        "timings_s": {"load": t_load, "render": t_render, "truth": t_truth},
+    }
+    return Frame(counts, laser, ambient, table, calibration, settings, meta)
+
+
+#: Files :func:`write_frame` writes, and the record of what it last wrote (frame key + digests).
+FRAME_FILES = ("radiance.exr", "truth.csv", "calibration.json", "frame.png", "meta.json")
+WRITTEN_RECORD = ".frame_written.json"
+
+
+def _digests(out: Path) -> dict[str, str] | None:
+    import hashlib
+
+    found = {}
+    for name in FRAME_FILES:
+        try:
+            found[name] = hashlib.sha256((out / name).read_bytes()).hexdigest()
+        except OSError:
+            return None
+    return found
+
+
+def _already_written(out: Path, key: str) -> bool:
+    """True when ``out`` holds exactly the files of the frame with cache key ``key``."""
+    import json
+
+    try:
+        record = json.loads((out / WRITTEN_RECORD).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
+
+
+def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) -> Path:
+    """Write a frame's files into ``out_dir`` (created if needed); returns the folder.
+
+    With the frame's cache ``key``, a folder that already holds this frame's files, byte for byte
+    (checked by digest, so an edited or damaged file is rewritten), is left as it is: a re-run
+    from the cache writes nothing it does not have to.
+    """
+    out = Path(out_dir)
+    if key is not None and _already_written(out, key):
+        return out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / WRITTEN_RECORD).unlink(missing_ok=True)  # stale until every file is rewritten
+    imageio.write_exr(out / "radiance.exr", {"laser": frame.laser, "ambient": frame.ambient})
+    frame.truth.write(out / "truth.csv")
+    imageio.write_json(out / "calibration.json", frame.calibration.to_json())
+    imageio.write_png(out / "frame.png", frame.frame)
+    imageio.write_json(out / "meta.json", frame.meta)
+    if key is not None:
+        imageio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
+    return out
+
+
+def analytic_frame(source, *, seed=None) -> Frame:
+    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`."""
+    from bench.render.scene import load_module
+
+    module = load_module(source.path)
+    t0 = time.perf_counter()
+    tf = module.render(seed=0 if seed is None else int(seed))
+    seconds = time.perf_counter() - t0
+    k = sensor.electrons_per_radiance(tf.settings)
+    meta = dict(tf.meta)
+    meta.update(
+        {
+            "scene": source.name,
+            "scene_file": str(source.path),
+            "kind": "analytic",
+            "variant": None,
+            "spp": None,
+            "seed": 0 if seed is None else int(seed),
+            "width": int(tf.frame.shape[1]),
+            "height": int(tf.frame.shape[0]),
+            "bits": tf.settings.bits,
+            "full_scale": sensor.full_scale(tf.settings),
+            "versions": versions(),
+            "timings_s": {"render": seconds},
+        }
+    )
+    from bench.render.scene import scene_hash
+
+    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"]})
+    laser = (tf.laser_e / k).astype(np.float32)
+    ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
+    return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
+
+
+def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
+    """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
+    if source.kind == "analytic":
+        return analytic_frame(source, seed=seed)
+    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, band=band)
+
+
+#: Packages of the bench whose every module can change a rendered frame or its truth. Whole layers,
+#: not a list of files, so a module added to one of them is covered the day it is added.
+RENDER_LAYERS = ("model", "render")
+
+
+def render_code_files() -> list[Path]:
+    """The source files behind every frame: the model and render layers (plugins included), the
+    leaf helpers at the package root, and this frame builder. Sorted, so the hash is stable."""
+    bench_root = Path(__file__).resolve().parents[1]
+    files = [p for layer in RENDER_LAYERS for p in (bench_root / layer).rglob("*.py")]
+    files += list(bench_root.glob("*.py")) + [Path(__file__).resolve()]
+    return sorted(set(files))
+
+
+@functools.cache
+def render_code_hash() -> str:
+    """Hash of the bench code that produces frames (so an edited plugin never hits a stale frame).
+
+    Computed once per process: the sources do not change while a command runs.
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    bench_root = Path(__file__).resolve().parents[1]
+    for path in render_code_files():
+        h.update(path.relative_to(bench_root).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None) -> str:
+    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba."""
+    from bench.pipeline import cache
+    from bench.render import scene
+
+    if source.kind == "xml":
+        params = dict(scene.xml_defaults(source.path))
+    elif source.kind == "python":
+        params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
+    else:
+        params = {}
+    for name, value in (("spp", spp), ("seed", seed)):
+        if value is not None:
+            params[name] = value
+    if source.kind != "analytic":
+        from bench.render.mitsuba_env import default_variant
+
+        params["variant"] = variant or default_variant()
+        params["band"] = bool(band)
+    params.update(extra or {})
+    vers = {**versions(), "render_code": render_code_hash()}
+    seed_value = int(params.get("seed", 0))
+    return cache.cache_key(scene.scene_hash(source), {k: str(v) for k, v in params.items()}, vers, seed_value)

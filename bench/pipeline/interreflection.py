@@ -1,0 +1,115 @@
+"""How much laser light a scene's declared bounce depth leaves out: the direct-lighting skip, measured.
+
+A ``laser_split`` scene declares ``max_depth`` (1 = direct lighting only). Whether that is a safe
+skip is a property of the scene, not of the declaration: glossy or concave targets reflect the
+line onto other surfaces. :func:`probe` renders the laser AOV twice with the same seed, at the
+declared depth and at :data:`PROBE_DEPTH` (or at depth 1 and the declared depth when more is
+declared). The two renders share every random number of the shallower paths, so their difference
+is the interreflected laser light alone, without the direct light's Monte Carlo noise. In counts
+of a noise-free exposure, smoothed over 3 x 3 pixels (the probe's own noise), it tells:
+
+* a scene declaring direct lighting whether it leaves visible light out (a warning in scans);
+* a scene declaring more bounces whether they add anything a pixel can record; if not, scans
+  render it with direct lighting only (and in the laser band).
+
+The result is cached as JSON beside the render cache, keyed like a frame.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bench import imageio
+
+#: Bounces of the reference render when a scene declares direct lighting only.
+PROBE_DEPTH = 3
+#: The probe's samples per pixel and seed (its own noise is smoothed out, see NEGLIGIBLE_COUNTS).
+PROBE_SPP = 8
+PROBE_SEED = 7
+#: Interreflected light below this (counts, 3 x 3 mean, noise-free) changes no read value
+#: beyond the ADC's rounding: the bounces are a skip that changes nothing.
+NEGLIGIBLE_COUNTS = 0.5
+FORMAT = 1
+
+
+def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_SPP, seed: int = PROBE_SEED):
+    """Laser light that bounces ``shallow+1 .. deep`` add, per pixel.
+
+    Returns
+    -------
+    (H, W) float64, counts of a noise-free exposure (>= 0 up to float rounding).
+    """
+    import mitsuba as mi
+
+    from bench.model import sensor
+    from bench.render import radiance as render
+
+    laser = []
+    for depth in (shallow, deep):
+        integrator = mi.load_dict({"type": "laser_split", "max_depth": int(depth)})
+        image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=render._opaque_seed(seed))
+        laser.append(np.array(image, dtype=np.float64)[..., -2])
+    extra = np.maximum(laser[1] - laser[0], 0.0)
+    return sensor.expected_counts(extra, 0.0, render.sensor_settings(loaded))
+
+
+def measure(loaded) -> dict:
+    """Probe a loaded ``laser_split`` scene (see the module docstring).
+
+    Returns
+    -------
+    dict
+        ``declared_depth``, ``compared`` ([shallow, deep] depths), ``max_counts`` (largest 3 x 3
+        mean of the interreflected light, counts), ``pixels_over`` (pixels above
+        :data:`NEGLIGIBLE_COUNTS`), ``negligible`` (bool) and ``depth`` (the depth a scan renders:
+        1 when the declared bounces are negligible, else the declared depth).
+    """
+    declared = int(loaded.max_depth)
+    shallow, deep = (declared, PROBE_DEPTH) if declared == 1 else (1, declared)
+    from scipy.ndimage import uniform_filter
+
+    smooth = uniform_filter(indirect_laser_counts(loaded, shallow, deep), size=3, mode="mirror")
+    negligible = bool(smooth.max() < NEGLIGIBLE_COUNTS)
+    return {
+        "format": FORMAT,
+        "declared_depth": declared,
+        "compared": [shallow, deep],
+        "max_counts": float(smooth.max()),
+        "pixels_over": int((smooth >= NEGLIGIBLE_COUNTS).sum()),
+        "negligible": negligible,
+        "depth": 1 if negligible else declared,
+    }
+
+
+def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
+    """:func:`measure`, cached under the render cache; None for scenes whose integrator is not
+    ``laser_split`` (their light transport is their own, e.g. subsurface random walks)."""
+    if type(loaded.scene.integrator()).__name__ != "LaserSplitIntegrator":
+        return None
+    from bench.pipeline import cache
+    from bench.pipeline.frame import frame_key
+
+    key = frame_key(
+        source,
+        variant=variant,
+        spp=PROBE_SPP,
+        seed=PROBE_SEED,
+        extra={"probe": "interreflection", "format": FORMAT, "probe_depth": PROBE_DEPTH},
+    )
+    path = Path(cache.cache_dir(cache_root)) / "probes" / f"{key}.json"
+    try:
+        found = json.loads(path.read_text())
+        if isinstance(found, dict) and found.get("format") == FORMAT and "depth" in found:
+            return found
+    except (OSError, ValueError):
+        pass  # missing or damaged: measure again
+    result = measure(loaded)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        imageio.write_json(path, result)
+    except OSError:
+        pass  # an unwritable cache only costs the probe next time
+    return result

@@ -1,0 +1,295 @@
+"""Scanning under motion: one profile per frame while the belt carries the objects along +y.
+
+Every shape whose id does not contain ``belt`` rides the belt: between frames its vertices move
+by the scan step through ``mitsuba.traverse`` (no reload, no recompile; the seed is an opaque
+value, so a new seed per frame compiles nothing either). Each frame is rendered only in the band
+of rows where the laser can appear (``render.laser_band``; a scene with interreflections renders
+in full), exposed, extracted inside that band, converted to heights through the calibration and
+stacked into a range image; the ray-cast truth of the same frame gives the truth range image.
+
+Frames are cached (band-sized, uncompressed) under the render cache, keyed by everything that
+changes their pixels, so an interrupted scan resumes where it stopped and a re-run with another
+extractor renders nothing. Outputs are written only at the end, each atomically.
+
+Outputs in ``out_dir``: ``range.png`` + ``range.json`` (uint16 raw, resolutions/offsets, 0 =
+invalid), ``range.exr`` (float32 heights, NaN invalid), ``truth_range.exr``, ``cloud.ply``
+(valid points only), ``scan_scores.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from bench import imageio
+from bench.model import sensor
+from bench.pipeline import cache
+from bench.pipeline.frame import Frame, frame_key, versions
+from bench.pipeline.rangeimage import RangeImage, compare, top_height
+
+#: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
+#: -64 .. 960 mm are representable (an outlier below the belt is kept, not clipped).
+RESOLUTION_Z_MM = 1.0 / 64.0
+OFFSET_Z_MM = -64.0
+
+
+@dataclasses.dataclass
+class ScanResult:
+    """A finished scan.
+
+    Attributes
+    ----------
+    heights : (F, W) float64, mm, NaN where the extractor reported no line
+    truth : (F, W) float64, mm, NaN where the truth has no valid crossing
+    range_image : RangeImage
+    scores : dict (see ``bench.pipeline.rangeimage.compare``)
+    timings : dict of seconds (render, truth, extract, total) and cache hits
+    """
+
+    heights: np.ndarray
+    truth: np.ndarray
+    range_image: RangeImage
+    scores: dict
+    timings: dict
+
+
+class ScanError(ValueError):
+    """Bad scan input (one line)."""
+
+
+def _moving_shapes(loaded):
+    """{traverse key: (N, 3) float64 initial vertex positions} of the shapes riding the belt."""
+    import mitsuba as mi
+
+    params = mi.traverse(loaded.scene)
+    moving = {}
+    for key in params.keys():
+        if key.endswith(".vertex_positions") and "belt" not in key.split(".")[0]:
+            moving[key] = np.array(params[key], dtype=np.float64).reshape(-1, 3)
+    return params, moving
+
+
+def _truth_profile(table, width: int) -> np.ndarray:
+    """(W,) true height per column: the highest valid crossing, NaN where none."""
+    out = np.full(width, np.nan)
+    valid = table.state == "valid"
+    np.fmax.at(out, table.cols[valid], table.height_mm[valid])
+    return out
+
+
+#: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
+OBJECT_MIN_HEIGHT_MM = 1.0
+
+
+def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict) -> dict:
+    """Per riding shape: its top read from the range image (``rangeimage.top_height``) against
+    the true top, over the pixels whose truth lies on it (above the belt, within its x extent)."""
+    x = image.x_mm[None, :]
+    out = {}
+    for key, vertices in moving.items():
+        x0, x1 = vertices[:, 0].min() - 5.0, vertices[:, 0].max() + 5.0
+        region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1)
+        if not region.any():
+            continue
+        measured = top_height(image.heights_mm, region)
+        true_top = float(truth[region].max())
+        out[key.split(".")[0]] = {
+            "top_mm": measured,
+            "truth_top_mm": true_top,
+            "error_mm": measured - true_top,
+        }
+    return out
+
+
+def run_scan(
+    source,
+    *,
+    frames: int,
+    step_mm: float | None,
+    extractor: str,
+    start_mm: float | None = None,
+    threshold: float | None = None,
+    variant: str | None = None,
+    spp: int | None = None,
+    cache_root=None,
+    full_frame: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScanResult:
+    """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
+
+    ``threshold`` (counts above background) is passed to extractors that declare it: the frames
+    carry ambient-lit edges (a lit object top over its darker, occluded surroundings) that a
+    noise-level threshold reads as lines.
+    ``start_mm`` is the objects' shift along y at the first frame (default: the scan is centred on
+    them). Entering objects occlude the line partially (the sheet has a thickness): the extractors
+    then report the visible half of the line where the ray-cast truth (chief ray of the line
+    centre) says occluded, a real edge artefact of triangulation sensors.
+    ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
+    the benchmark to measure what the skips save.
+    """
+    if frames <= 0:
+        raise ScanError(f"--frames must be > 0, got {frames}")
+    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
+        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    from bench.pipeline import interreflection
+    from bench.pipeline.runner import ExtractorRunner
+    from bench.render import radiance as render
+    from bench.render import scene, truth
+
+    t_start = time.perf_counter()
+    loaded = scene.load(source, variant=variant, spp=spp)
+    step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
+    params, moving = _moving_shapes(loaded)
+    if not moving:
+        raise ScanError(f"{source.path}: no shape rides the belt (every shape id contains 'belt')")
+    if start_mm is None:
+        # Centre the scanned travel on the objects (their entry and exit need --start).
+        y_mid = (
+            min(v[:, 1].min() for v in moving.values()) + max(v[:, 1].max() for v in moving.values())
+        ) / 2
+        start = -y_mid - (frames - 1) * step / 2
+    else:
+        start = float(start_mm)
+    travel = (start, start + (frames - 1) * step)
+    sweeps = {name.split(".")[0]: travel for name in moving}
+    # The direct-lighting skip, measured: bounces that add nothing a pixel records are dropped.
+    probe = (
+        None if full_frame else interreflection.probe(loaded, source, variant=variant, cache_root=cache_root)
+    )
+    depth = loaded.max_depth if probe is None else probe["depth"]
+    integrator = None
+    if depth < loaded.max_depth:
+        import mitsuba as mi
+
+        integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
+    band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
+    row0, row1 = band or (0, loaded.camera.height)
+    settings = render.sensor_settings(loaded)
+    calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    W = loaded.camera.width
+    heights = np.full((frames, W), np.nan)
+    truth_heights = np.full((frames, W), np.nan)
+    t_render = t_truth = t_extract = 0.0
+    hits = 0
+    from extractors import registry
+
+    extract_params = {}
+    if threshold is not None and registry.is_trusted(extractor):
+        extract_params["threshold"] = float(threshold)
+    from concurrent.futures import ThreadPoolExecutor
+
+    # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
+    writer = ThreadPoolExecutor(max_workers=1)
+    pending = []
+    with writer, ExtractorRunner([extractor]) as runner:
+        for k in range(frames):
+            shift = start + k * step
+            seed = loaded.seed + k
+            key = None
+            frame = None
+            if not full_frame:
+                key = frame_key(
+                    source,
+                    variant=variant,
+                    spp=loaded.spp,
+                    seed=seed,
+                    band=True,
+                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
+                )
+                frame = cache.load(key, root=cache_root)
+                hits += frame is not None
+            if frame is None:
+                for name, v0 in moving.items():
+                    params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
+                params.update()
+                t0 = time.perf_counter()
+                # Only the band is exposed and searched: rows outside it are not rendered at all.
+                laser, ambient, _ = render.render_radiance(
+                    loaded, seed=seed, band=band, background_spp=0, integrator=integrator
+                )
+                t1 = time.perf_counter()
+                table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+                t2 = time.perf_counter()
+                laser, ambient = laser[row0:row1], ambient[row0:row1]
+                counts = sensor.expose(laser, ambient, settings, seed=seed)
+                t_render += t1 - t0
+                t_truth += t2 - t1
+                meta = {"scene": source.name, "scan_shift_mm": shift, "band_rows": [row0, row1], "seed": seed}
+                frame = Frame(counts, laser, ambient, table, calibration, settings, meta)
+                if key is not None:
+                    pending.append(writer.submit(cache.store, key, frame, root=cache_root, compress=False))
+            t3 = time.perf_counter()
+            outcome = runner.run(
+                extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
+            )
+            t_extract += time.perf_counter() - t3
+            if outcome.status == "ok":
+                rows = outcome.result.rows + row0
+                cols = np.arange(W, dtype=np.float64)
+                heights[k] = calibration.height_mm(cols, rows)
+            truth_heights[k] = _truth_profile(frame.truth, W)
+            if progress:
+                progress(k + 1, frames)
+        for job in pending:
+            job.result()  # surface a failed cache write
+    # A height the range image cannot represent is out of the measuring range: invalid, like a
+    # real sensor reports it, never clipped to a fabricated value.
+    lo = OFFSET_Z_MM + RESOLUTION_Z_MM
+    hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
+    out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
+    heights[out_of_range] = np.nan
+    # Image x of each column on the belt plane (the range image grid is the sensor's columns).
+    x0, _ = calibration.to_plane(0.0, row1 - 1.0)
+    x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
+    image = RangeImage.from_heights(
+        heights,
+        resolution_z=RESOLUTION_Z_MM,
+        offset_z=OFFSET_Z_MM,
+        resolution_x=float((x1 - x0) / (W - 1)),
+        offset_x=float(x0),
+        resolution_y=step,
+        offset_y=0.0,
+    )
+    scores = compare(image, truth_heights)
+    scores["out_of_range"] = int(out_of_range.sum())
+    scores["objects"] = _object_tops(image, truth_heights, moving)
+    scores["interreflection"] = probe
+    timings = {
+        "total_s": time.perf_counter() - t_start,
+        "render_s": t_render,
+        "truth_s": t_truth,
+        "extract_s": t_extract,
+        "cache_hits": hits,
+        "frames": frames,
+        "band_rows": [row0, row1],
+        "full_frame": full_frame,
+    }
+    return ScanResult(heights, truth_heights, image, scores, timings)
+
+
+def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
+    """Write every scan output into ``out_dir`` (each file atomically)."""
+    from bench.render import scene
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    extra = {
+        "frames": int(result.heights.shape[0]),
+        "step_mm": step_mm,
+        "extractor": extractor,
+        "scene": source.name,
+        "scene_hash": scene.scene_hash(source),
+        "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
+    }
+    imageio.write_json(
+        out_dir / "scan_scores.json",
+        {**result.scores, **extra, "timings": result.timings, "versions": versions()},
+    )
+    RangeImage.heights_to_exr(out_dir / "truth_range.exr", result.truth.astype(np.float32))
+    result.range_image.write_exr(out_dir / "range.exr")
+    result.range_image.write_ply(out_dir / "cloud.ply", invalid="drop")
+    result.range_image.write_png(out_dir / "range.png", out_dir / "range.json", extra=extra)

@@ -1,0 +1,220 @@
+"""The main job: every extractor on every scene of the suite, scored per segment.
+
+For each scene: render (or reuse) a frame, run each extractor through the crash-isolating
+:class:`bench.pipeline.runner.ExtractorRunner`, score the rows against the ground truth and write
+``OUT/<scene>/scores.csv``, ``scores.json`` and ``scores.md`` next to the frame's own files.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import statistics
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from bench import imageio
+from bench.pipeline import score
+from bench.pipeline.frame import Frame, versions
+
+#: Scenes of the default suite (names under scenes/).
+DEFAULT_SUITE = (
+    "profile_target",
+    "textbook_profile",
+    "profile_target_untilted",
+    "calibration_steps",
+    "electrode_burr",
+    "ghost_corner",
+    "translucent_block",
+)
+#: Timed repetitions per extractor and frame (median reported); the first call also warms caches.
+TIMING_REPEATS = 5
+
+
+def machine() -> dict:
+    """Where a result was measured."""
+    import os
+
+    return {
+        "node": platform.node(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": os.cpu_count(),
+        "system": f"{platform.system()} {platform.release()}",
+    }
+
+
+def git_commit() -> str | None:
+    """Commit of the working tree, if it is a git checkout."""
+    import subprocess
+
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            cwd=Path(__file__).resolve().parents[2],
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS):
+    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms)."""
+    level = frame.meta.get("full_scale")
+    outcome = runner.run(name, frame.frame, saturation_level=level)
+    times = [outcome.seconds]
+    if outcome.status == "ok":
+        for _ in range(repeats - 1):
+            again = runner.run(name, frame.frame, saturation_level=level)
+            if again.status != "ok":
+                break
+            times.append(again.seconds)
+    finite = [t for t in times if math.isfinite(t)]
+    return outcome, (1e3 * statistics.median(finite) if finite else math.nan)
+
+
+def score_frame(
+    frame: Frame,
+    names: Sequence[str],
+    runner,
+    scene_name: str,
+    log_dir: Path | None = None,
+    *,
+    frame_key: str | None = None,
+    cache_root: Path | None = None,
+):
+    """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
+
+    ``runner`` may be a callable returning the runner, so it is only built when something runs.
+    With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
+    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``.
+    """
+    from bench.pipeline import results_cache
+
+    rows, outcomes = [], {}
+    for name in names:
+        key = results_cache.result_key(frame_key, name) if cache_root is not None else None
+        hit = results_cache.load(cache_root, key) if key else None
+        if hit is not None:
+            status, line, ms = hit
+            outcomes[name] = {"status": status, "message": "memoised result", "memoised": True}
+        else:
+            active = runner() if callable(runner) else runner
+            outcome, ms = extract_and_time(active, name, frame)
+            status = outcome.status
+            line = outcome.result.rows if status == "ok" else None
+            outcomes[name] = {"status": status, "message": outcome.message, "memoised": False}
+            if key:
+                results_cache.store(cache_root, key, status, line, ms)
+            if log_dir is not None and status != "ok" and outcome.log:
+                imageio.write_text(log_dir / f"{name}.log", outcome.log)
+        rows += score.score_line(
+            frame.truth,
+            line,
+            frame.calibration,
+            scene=scene_name,
+            extractor=name,
+            status=status,
+            ms_per_frame=ms,
+        )
+    return rows, outcomes
+
+
+def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: dict | None = None) -> None:
+    """``scores.csv``, ``scores.json`` (with provenance) and ``scores.md`` for one scene."""
+    score.write_scores(out_dir / "scores.csv", rows)
+    imageio.write_json(
+        out_dir / "scores.json",
+        {
+            "scene": frame.meta.get("scene"),
+            "scene_hash": frame.meta.get("scene_hash"),
+            "seed": frame.meta.get("seed"),
+            "spp": frame.meta.get("spp"),
+            "variant": frame.meta.get("variant"),
+            "machine": machine(),
+            "commit": git_commit(),
+            "versions": versions(),
+            "outcomes": outcomes or {},
+            "rows": rows,
+        },
+    )
+    imageio.write_text(
+        out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n"
+    )
+
+
+def run_suite(
+    scenes: Sequence,
+    names: Sequence[str],
+    out: Path,
+    *,
+    get_frame: Callable,
+    progress: Callable[[str], None] | None = None,
+    cache_root: Path | None = None,
+) -> dict[str, list[dict]]:
+    """Run the main job; returns score rows per scene name.
+
+    ``get_frame(source) -> (Frame, cache key or None)`` renders or reuses a frame (the CLI wires
+    the render cache in); with ``cache_root`` extractor results are memoised too.
+    """
+    from bench.pipeline.frame import write_frame
+    from bench.pipeline.runner import ExtractorRunner
+
+    results = {}
+    runner = None
+
+    def get_runner():
+        nonlocal runner
+        if runner is None:
+            runner = ExtractorRunner(list(names))
+        return runner
+
+    try:
+        for source in scenes:
+            if progress:
+                progress(f"{source.name}: frame")
+            frame, key = get_frame(source)
+            scene_dir = out / source.name
+            write_frame(frame, scene_dir, key=key)
+            if progress:
+                progress(f"{source.name}: extracting")
+            rows, outcomes = score_frame(
+                frame, names, get_runner, source.name, log_dir=scene_dir, frame_key=key, cache_root=cache_root
+            )
+            write_scene_scores(scene_dir, rows, frame, outcomes)
+            results[source.name] = rows
+    finally:
+        if runner is not None:
+            runner.close()
+    return results
+
+
+def report_inputs_digest(out: Path) -> str:
+    """Hash of everything the report reads (tables, frames, truth, experiments, perf, scan) and of
+    the report code, so an unchanged results folder does not have its report drawn again."""
+    import hashlib
+
+    h = hashlib.sha256()
+    code = Path(__file__).resolve().parent
+    for name in ("report.py", "figures.py"):
+        if (code / name).is_file():
+            h.update((code / name).read_bytes())
+    patterns = (
+        "*/scores.csv",
+        "*/frame.png",
+        "*/truth.csv",
+        "*/calibration.json",
+        "experiments/**/*.csv",
+        "perf/perf.json",
+        "scan/range.*",
+        "scan/truth_range.exr",
+        "scan/scan_scores.json",
+    )
+    for pattern in patterns:
+        for path in sorted(out.glob(pattern)):
+            h.update(str(path.relative_to(out)).encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()

@@ -1,0 +1,102 @@
+"""Choosing the Mitsuba variant and checking the Dr.Jit backend before first use.
+
+A Dr.Jit LLVM backend linked against an old libLLVM (< 16, e.g. Debian 12's default 15) aborts the
+whole process at the first kernel, so the backend is probed in a child process first and a bad
+one becomes a one-line fix instead of a crash. Variant precedence: ``--variant`` option, then the
+``LASERBENCH_VARIANT`` environment variable, then ``cuda_ad_mono`` when a GPU works, else
+``llvm_ad_mono`` (the laser is monochromatic; a scene that needs colour asks for ``*_rgb``).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+
+DEFAULT_CPU_VARIANT = "llvm_ad_mono"
+DEFAULT_GPU_VARIANT = "cuda_ad_mono"
+ENV_VAR = "LASERBENCH_VARIANT"
+
+LLVM_FIX = (
+    "Dr.Jit's LLVM backend needs libLLVM >= 16: install it with 'apt-get install -y libllvm19' "
+    "(or point DRJIT_LIBLLVM_PATH at a libLLVM.so of version >= 16)"
+)
+CUDA_FIX = "the CUDA backend is unavailable (no NVIDIA GPU/driver); use an llvm_ad_* variant"
+
+
+class BackendError(RuntimeError):
+    """The requested Dr.Jit backend cannot run on this machine (message is a one-line fix)."""
+
+
+_PROBE = """
+import sys
+import drjit as dr
+backend = sys.argv[1]
+if backend == "cuda":
+    from drjit.cuda import Float
+else:
+    from drjit.llvm import Float
+x = dr.arange(Float, 16)
+# fminimum/fmaximum are what an old libLLVM cannot select.
+y = dr.minimum(x, 3.0) + dr.maximum(x, 2.0)
+print(dr.sum(y))
+"""
+
+
+@functools.cache
+def probe_backend(backend: str) -> tuple[bool, str]:
+    """Run a tiny kernel for ``backend`` ('llvm' or 'cuda') in a child process.
+
+    Returns (ok, last line of the child's error output). Cached per process.
+    """
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _PROBE, backend], capture_output=True, text=True, timeout=120
+        )
+    except subprocess.TimeoutExpired:
+        return False, "the backend probe timed out"
+    tail = (proc.stderr.strip().splitlines() or [""])[-1]
+    return proc.returncode == 0, tail
+
+
+def gpu_available() -> bool:
+    """True when a CUDA device answers (checked cheaply via nvidia-smi, then a probe)."""
+    from shutil import which
+
+    if which("nvidia-smi") is None and not os.path.exists("/dev/nvidiactl"):
+        return False
+    return probe_backend("cuda")[0]
+
+
+def default_variant() -> str:
+    """The variant to use when the user gives none (environment variable, GPU, CPU)."""
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return env
+    return DEFAULT_GPU_VARIANT if gpu_available() else DEFAULT_CPU_VARIANT
+
+
+def ensure_variant(requested: str | None = None) -> str:
+    """Probe the backend, set the Mitsuba variant and register the bench's plugins.
+
+    Raises ``BackendError`` (one line) when the variant is unknown or its backend cannot run.
+    """
+    variant = requested or default_variant()
+    backend = variant.split("_", 1)[0]
+    # Probe before Mitsuba is imported: importing it (after ``import bench``) already selects a
+    # variant, and a broken backend must be caught before anything can launch a kernel.
+    if backend in ("llvm", "cuda"):
+        ok, tail = probe_backend(backend)
+        if not ok:
+            raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{tail[-160:]}]")
+    import mitsuba as mi
+
+    if variant not in mi.variants():
+        raise BackendError(f"unknown variant '{variant}'; available: {', '.join(mi.variants())}")
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+    from bench.render import plugins
+
+    plugins.register()
+    return variant

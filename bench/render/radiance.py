@@ -1,0 +1,193 @@
+"""Rendering radiance with Mitsuba: laser and ambient components of one frame.
+
+The ``laser_split`` integrator writes two AOVs after the film's own channel(s); this module
+returns them as float32 (H, W) maps in W/(mm²·sr). Dr.Jit launches kernels asynchronously, so
+timings synchronise first.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from bench.model.calibration import Calibration
+from bench.model.sensor import SensorSettings
+
+
+def render_radiance(
+    loaded,
+    *,
+    spp: int | None = None,
+    seed: int | None = None,
+    band: tuple[int, int] | None = None,
+    background_spp: int = 1,
+    integrator=None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Render one frame of a loaded scene.
+
+    Parameters
+    ----------
+    spp, seed : samples per pixel and Monte Carlo seed (default: the scene's).
+    band : (row0, row1) or None
+        Render rows [row0, row1) at ``spp`` and the rest of the frame (ambient light only, the
+        laser cannot appear there) at ``background_spp`` (0: not at all, zeros). The background's
+        ambient Monte Carlo noise is then higher than in a full render (visibility noise near
+        occluders: at 1-4 spp cog read 13-23 % of shadowed columns as lines when searching whole
+        columns), so a banded frame is only equivalent when extraction is restricted to the band.
+        None renders the full frame at ``spp``.
+    integrator : mitsuba.Integrator, optional
+        Renders the frame (or the band) instead of the scene's own, e.g. a shallower
+        ``laser_split`` when the scene's bounces were measured to add nothing.
+
+    Returns
+    -------
+    laser, ambient : (H, W) float32, W/(mm² sr)
+    seconds : float
+        Wall time of the render (kernel compile included on a cold cache).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    spp = loaded.spp if spp is None else int(spp)
+    seed = loaded.seed if seed is None else int(seed)
+    if spp <= 0:
+        raise ValueError(f"spp must be > 0, got {spp}")
+    start = time.perf_counter()
+    if band is None or _band_sensor(loaded, band) is None:
+        image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=_opaque_seed(seed))
+        image = np.array(image, dtype=np.float32)
+    else:
+        row0, row1 = band
+        H = loaded.camera.height
+        ambient_only = _ambient_integrator(loaded)
+        parts = [
+            ((row0, row1), spp, seed, integrator or loaded.scene.integrator()),
+            ((0, row0), background_spp, seed + 7919, ambient_only),
+            ((row1, H), background_spp, seed + 7927, ambient_only),
+        ]
+        image = np.zeros((H, loaded.camera.width, 3), dtype=np.float32)
+        for (a, b), n, s, integrator in parts:
+            if b <= a or n == 0:
+                continue
+            sensor = _band_sensor(loaded, (a, b))
+            part = mi.render(loaded.scene, sensor=sensor, integrator=integrator, spp=n, seed=_opaque_seed(s))
+            part = np.array(part, dtype=np.float32)
+            if image.shape[2] != part.shape[2]:
+                image = np.zeros((H, loaded.camera.width, part.shape[2]), dtype=np.float32)
+            image[a:b] = part
+    dr.sync_thread()
+    seconds = time.perf_counter() - start
+    # AOVs come last: (..., laser, ambient).
+    return image[..., -2].copy(), image[..., -1].copy(), seconds
+
+
+def _band_sensor(loaded, band):
+    """The scene camera restricted to ``band`` rows, cached on the loaded scene."""
+    if band not in loaded.band_sensors:
+        loaded.band_sensors[band] = loaded.scene.sensors()[0].band_sensor(*band)
+    return loaded.band_sensors[band]
+
+
+def _opaque_seed(seed: int):
+    """The seed as an opaque Dr.Jit value: a Python int would be baked into the kernel, and every
+    new seed (every scan frame) would recompile it."""
+    import drjit as dr
+    import mitsuba as mi
+
+    return dr.opaque(mi.UInt32, seed)
+
+
+def _ambient_integrator(loaded):
+    """A ``laser_split`` that skips laser next-event estimation (rows outside the laser band)."""
+    import mitsuba as mi
+
+    if loaded.ambient_integrator is None:
+        loaded.ambient_integrator = mi.load_dict(
+            {"type": "laser_split", "max_depth": loaded.max_depth, "laser": False}
+        )
+    return loaded.ambient_integrator
+
+
+def laser_band(
+    loaded, margin_px: int = 10, sweeps: dict | None = None, max_depth: int | None = None
+) -> tuple[int, int] | None:
+    """Rows where the laser line, its glints and their blur can appear; None = render everything.
+
+    The band is the image of the laser plane's sections with the scene's visible surfaces (every
+    lit point lies on one; see ``truth._row_band``), over the whole travel of the shapes in
+    ``sweeps`` (shape id -> (y0, y1) mm of a scan), widened by ``margin_px`` for the line's own
+    width, defocus and speckle (on the bench scenes less than 1e-7 of the laser light falls more
+    than 10 rows from its true row). A scene that renders interreflections or subsurface
+    scattering (``max_depth`` > 1; ``max_depth`` overrides the scene's) can show light anywhere:
+    no band.
+    """
+    if (loaded.max_depth if max_depth is None else max_depth) > 1:
+        return None
+    from bench.render.truth import LaserPlane, _row_band
+
+    lo, hi = _row_band(loaded.scene, loaded.camera, LaserPlane(loaded.lasers[0]), sweeps)
+    H = loaded.camera.height
+    row0, row1 = max(int(np.floor(lo)) - margin_px, 0), min(int(np.ceil(hi)) + margin_px + 1, H)
+    return None if row1 - row0 >= 0.8 * H else (row0, row1)
+
+
+def sensor_settings(loaded) -> SensorSettings:
+    """The scene's sensor electronics as :class:`bench.model.sensor.SensorSettings`."""
+    e = loaded.electronics
+    cam = loaded.camera
+    f_number = cam.f_number if cam.f_number > 0 else e["radiometric_f_number"]
+    return SensorSettings(
+        exposure_time_us=e["exposure_time_us"],
+        quantum_efficiency=e["quantum_efficiency"],
+        pixel_pitch_um=cam.pixel_pitch_um,
+        f_number=f_number,
+        wavelength_nm=loaded.lasers[0]["wavelength_nm"],
+        full_well_e=e["full_well_e"],
+        read_noise_e=e["read_noise_e"],
+        gain_counts_per_e=e["gain_counts_per_e"] or None,
+        black_level_counts=e["black_level_counts"],
+        bits=int(e["bits"]),
+        speckle_contrast=e["speckle_contrast"],
+        magnification=cam.magnification,
+        seed=loaded.seed,
+    )
+
+
+def laser_plane_calibration(camera, laser_geometry: dict) -> Calibration:
+    """Image <-> laser-plane homography from the camera model (exact for chief rays).
+
+    The plane coordinates are world x and height z above the belt (mm). Fitted on a grid of
+    plane points projected through the float64 camera model.
+    """
+    m = np.asarray(laser_geometry["to_world"], dtype=np.float64)
+    origin, normal = m[:3, 3], m[:3, 1] / np.linalg.norm(m[:3, 1])
+    if abs(normal[1]) < 1e-9:
+        raise ValueError("the laser sheet contains the scan direction: heights cannot be triangulated")
+    xs, zs = np.meshgrid(np.linspace(-150, 150, 7), np.linspace(-20, 150, 7))
+    ys = (normal @ origin - normal[0] * xs - normal[2] * zs) / normal[1]
+    pts = np.stack([xs, ys, zs], -1).reshape(-1, 3)
+    cols, rows = camera.project(pts)
+    ok = np.isfinite(cols) & np.isfinite(rows)
+    if ok.sum() < 0.5 * ok.size:
+        raise ValueError("the laser sheet is mostly behind the camera: no image <-> sheet calibration")
+    # The sheet must image to a 2-D region, not a line (camera centre in the sheet's plane).
+    spread = np.linalg.svd(
+        np.column_stack([cols[ok], rows[ok]]) - [cols[ok].mean(), rows[ok].mean()], compute_uv=False
+    )
+    if spread[1] < 1e-3 * max(spread[0], 1e-12):
+        raise ValueError("the camera looks along the laser sheet: heights cannot be triangulated")
+    calibration = Calibration.fit(cols[ok], rows[ok], xs.ravel()[ok], zs.ravel()[ok])
+    back_x, back_z = calibration.to_plane(cols[ok], rows[ok])
+    residual = np.max(np.hypot(back_x - xs.ravel()[ok], back_z - zs.ravel()[ok]))
+    if not np.isfinite(residual) or residual > 1e-3:
+        raise ValueError(f"image <-> sheet homography is ill-conditioned (residual {residual:.3g} mm)")
+    return calibration
+
+
+def height_sensitivity(calibration: Calibration, col: float, row: float) -> float:
+    """d(row)/d(height) in px/mm at an image point (negative: higher is up in the image)."""
+    x, h = calibration.to_plane(col, row)
+    _, r1 = calibration.to_image(x, h + 0.5)
+    _, r0 = calibration.to_image(x, h - 0.5)
+    return float(r1 - r0)
