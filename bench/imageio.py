@@ -240,7 +240,7 @@ def write_csv_rows(
     return _write_bytes_atomic(path, buf.getvalue().encode("utf-8"))
 
 
-def _jsonable(obj: Any) -> Any:
+def to_jsonable(obj: Any) -> Any:
     """Plain-JSON view of ``obj``: numpy to Python, non-finite floats to null, paths to str."""
     if obj is None or isinstance(obj, str | bool):
         return obj
@@ -252,11 +252,11 @@ def _jsonable(obj: Any) -> Any:
         v = float(obj)
         return v if math.isfinite(v) else None
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return to_jsonable(obj.tolist())
     if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
+        return [to_jsonable(v) for v in obj]
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
@@ -277,7 +277,7 @@ def writable_dir(path: str | os.PathLike) -> Path:
 
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
     """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
-    text = json.dumps(_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+    text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
     return _write_bytes_atomic(path, text.encode("utf-8"))
 
 

@@ -123,9 +123,12 @@ def render(
     variant: Annotated[
         str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")
     ] = None,
+    cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
-    from bench.pipeline.frame import produce_frame, write_frame
+    from bench.pipeline import cache as render_cache
+    from bench.pipeline import cached_frames
+    from bench.pipeline.frame import write_frame
     from bench.render import scene as scenes
 
     _positive("--spp", spp)
@@ -135,7 +138,15 @@ def render(
     out = _output_dir(out)
     with Progress() as progress:
         progress(f"loading {source.name}")
-        frame = produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)
+        frame, _, _ = cached_frames.scene_frame(
+            source,
+            root=render_cache.cache_dir(cache),
+            spp=spp,
+            seed=seed,
+            variant=variant,
+            progress=progress,
+            warn=_warn,
+        )
         progress("writing")
         write_frame(frame, out)
     t = frame.meta.get("timings_s", {})
@@ -213,24 +224,15 @@ def run(
 
 def _write_report_if_changed(out: Path) -> None:
     """Draw OUT/report.{html,md} unless its inputs are exactly those of the existing report."""
-    from bench import imageio
-    from bench.pipeline.suite import report_inputs_digest
-
-    stamp = out / ".report-inputs.sha256"
-    digest = report_inputs_digest(out)
-    current = all((out / n).is_file() for n in ("report.html", "report.md"))
-    if current and stamp.is_file() and stamp.read_text().strip() == digest:
-        typer.echo(f"report: {out / 'report.html'} (inputs unchanged)", err=True)
-        return
-    from bench.reporting.report import ReportError, write_report
+    from bench.reporting.freshness import write_report_if_changed
+    from bench.reporting.report import ReportError
 
     try:
-        paths = write_report(out)
+        state, path = write_report_if_changed(out)
     except ReportError as exc:  # the tables stand on their own
         typer.echo(f"laserbench: warning: no report: {exc}", err=True)
         return
-    imageio.write_text(stamp, digest + "\n")
-    typer.echo(f"report: {paths[0]}", err=True)
+    typer.echo(f"report: {path}" + (" (inputs unchanged)" if state == "unchanged" else ""), err=True)
 
 
 @app.command()
@@ -317,6 +319,7 @@ def scan(
                 spp=spp,
                 cache_root=root,
                 progress=advance,
+                warn=_warn,
             )
     except ScanError as exc:
         raise UserError(str(exc)) from None
@@ -380,24 +383,18 @@ class _scan_progress:
             self._progress.__exit__(*exc)
 
 
+def _warn(message: str) -> None:
+    typer.echo(f"laserbench: warning: {message}", err=True)
+
+
 def _frame_getter(variant, cache_dir):
-    """Frames from the render cache when present (no Mitsuba import), else rendered and stored."""
-    from bench.pipeline import cache
-    from bench.pipeline.frame import frame_key, produce_frame
+    """``source -> (frame, content key)`` through the render cache (no Mitsuba import on a hit)."""
+    from bench.pipeline import cache, cached_frames
 
     root = cache.cache_dir(cache_dir)
 
     def get(source):
-        key = frame_key(source, variant=variant)
-        frame = cache.load(key, root=root)
-        if frame is None:
-            frame = produce_frame(source, variant=variant)
-            try:
-                cache.store(key, frame, root=root)
-            except OSError as exc:  # an unwritable cache costs speed, not results
-                typer.echo(
-                    f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True
-                )
+        frame, key, _ = cached_frames.scene_frame(source, root=root, variant=variant, warn=_warn)
         return frame, key
 
     return get

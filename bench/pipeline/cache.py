@@ -55,7 +55,7 @@ from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
 from bench.pipeline.frame import Frame
 
-__all__ = ["ENV_VAR", "FORMAT", "cache_dir", "cache_key", "entry_path", "load", "store"]
+__all__ = ["ENV_VAR", "FORMAT", "cache_dir", "cache_key", "discard", "entry_path", "load", "store"]
 
 #: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
 FORMAT = 1
@@ -355,6 +355,21 @@ def _quarantine(entry: Path, identity: tuple[int, int] | None, why: Exception) -
     except OSError:
         return  # someone else moved it first
     _log.warning("cache: discarded corrupt entry %s (%s)", entry.name[:12], why)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def discard(key: str, *, root: str | os.PathLike | None = None) -> None:
+    """Remove the entry for ``key`` if there is one (its scene inputs changed: stale, not corrupt).
+
+    Renamed aside first, so a concurrent reader sees the whole entry or none."""
+    entry = cache_dir(root) / _check_key(key, "cache.discard")
+    if not entry.exists():
+        return
+    try:
+        aside = Path(tempfile.mkdtemp(dir=entry.parent, prefix=f"{entry.name}.stale-"))
+        os.replace(entry, aside / "entry")
+    except OSError:
+        return  # gone already, or an unwritable cache: the caller renders anyway
     shutil.rmtree(aside, ignore_errors=True)
 
 

@@ -102,8 +102,9 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
 
     meta = {
         "scene": source.name,
-        "scene_file": str(source.path),
-        "scene_hash": scene.scene_hash(source, {"spp": loaded.spp, "seed": loaded.seed}),
+        "scene_file": source.path.name,
+        "scene_hash": scene.scene_hash(source, {"spp": loaded.spp, "seed": loaded.seed}, loaded.inputs),
+        "inputs": loaded.inputs,
         "kind": source.kind,
         "variant": mi.variant(),
         "spp": loaded.spp,
@@ -137,7 +138,7 @@ def _digests(out: Path) -> dict[str, str] | None:
     import hashlib
 
     found = {}
-    for name in FRAME_FILES:
+    for name in FRAME_FILES[:-1]:  # meta.json is compared by content (it says hit or miss)
         try:
             found[name] = hashlib.sha256((out / name).read_bytes()).hexdigest()
         except OSError:
@@ -156,6 +157,17 @@ def _already_written(out: Path, key: str) -> bool:
     return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
 
 
+def _write_meta_if_changed(path: Path, meta: dict) -> None:
+    import json
+
+    try:
+        if json.loads(path.read_text()) == json.loads(json.dumps(imageio.to_jsonable(meta))):
+            return
+    except (OSError, ValueError):
+        pass
+    imageio.write_json(path, meta)
+
+
 def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) -> Path:
     """Write a frame's files into ``out_dir`` (created if needed); returns the folder.
 
@@ -165,6 +177,7 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     """
     out = Path(out_dir)
     if key is not None and _already_written(out, key):
+        _write_meta_if_changed(out / "meta.json", frame.meta)
         return out
     out.mkdir(parents=True, exist_ok=True)
     (out / WRITTEN_RECORD).unlink(missing_ok=True)  # stale until every file is rewritten
@@ -180,18 +193,22 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
 
 def analytic_frame(source, *, seed=None) -> Frame:
     """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`."""
-    from bench.render.scene import load_module
+    from bench.render import scene_inputs
+    from bench.render.scene import inputs_manifest, load_module
 
-    module = load_module(source.path)
     t0 = time.perf_counter()
-    tf = module.render(seed=0 if seed is None else int(seed))
+    with scene_inputs.recording() as opened:
+        module = load_module(source.path)
+        tf = module.render(seed=0 if seed is None else int(seed))
+    inputs = inputs_manifest(source, opened)
     seconds = time.perf_counter() - t0
     k = sensor.electrons_per_radiance(tf.settings)
     meta = dict(tf.meta)
     meta.update(
         {
             "scene": source.name,
-            "scene_file": str(source.path),
+            "scene_file": source.path.name,
+            "inputs": inputs,
             "kind": "analytic",
             "variant": None,
             "spp": None,
@@ -206,7 +223,7 @@ def analytic_frame(source, *, seed=None) -> Frame:
     )
     from bench.render.scene import scene_hash
 
-    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"]})
+    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"]}, inputs)
     laser = (tf.laser_e / k).astype(np.float32)
     ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)

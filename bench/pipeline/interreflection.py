@@ -91,13 +91,20 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         return None
     from bench.pipeline import cache
     from bench.pipeline.frame import frame_key
+    from bench.render import scene_inputs
 
     key = frame_key(
         source,
         variant=variant,
         spp=PROBE_SPP,
         seed=PROBE_SEED,
-        extra={"probe": "interreflection", "format": FORMAT, "probe_depth": PROBE_DEPTH},
+        extra={
+            "probe": "interreflection",
+            "format": FORMAT,
+            "probe_depth": PROBE_DEPTH,
+            # The key starts from the scene file; the files it read decide what the probe sees.
+            "inputs": scene_inputs.manifest_digest(loaded.inputs),
+        },
     )
     path = Path(cache.cache_dir(cache_root)) / "probes" / f"{key}.json"
     try:

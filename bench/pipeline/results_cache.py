@@ -2,13 +2,17 @@
 
 Together with the render cache this makes a re-run of the main job after adding or changing one
 extractor cost only that extractor: the others' rows come from here, keyed by the frame's cache
-key, the extractor's name, its parameters and a hash of its code (every file of the built-in
-package, or the plugin's own module file plus its distribution version). Imports no plugin code.
+key (which covers the scene's inputs), the extractor's name, its parameters and a hash of its code:
+for a built-in, its own module and the modules of the ``extractors`` package it imports,
+transitively (read from the source with ``ast``, so editing ``cog.py`` re-runs ``cog`` and what
+builds on it, not every built-in); for a plugin, its module file plus its distribution version.
+Imports no plugin code.
 The timing stored with the rows is the one measured when they were computed.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
 import json
@@ -19,6 +23,42 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = 1
+
+
+def _imported_names(tree: ast.AST, package: str) -> set[str]:
+    """Absolute module names an AST imports (relative imports resolved against ``package``)."""
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{parent}.{base}" if base else parent
+            names.add(base)
+            names.update(f"{base}.{a.name}" for a in node.names)
+    return names
+
+
+def builtin_closure(module: str) -> list[Path]:
+    """Source files of ``module`` (e.g. ``extractors.cog``) and of every module of the
+    ``extractors`` package it imports, transitively, package ``__init__`` included. Sorted."""
+    root = Path(importlib.util.find_spec("extractors").origin).parent
+    todo, seen, files = [module, "extractors"], set(), set()
+    while todo:
+        name = todo.pop()
+        if name in seen or not (name == "extractors" or name.startswith("extractors.")):
+            continue
+        seen.add(name)
+        rel = name.split(".")[1:]
+        path = root.joinpath(*rel).with_suffix(".py") if rel else root / "__init__.py"
+        if not path.is_file():
+            continue  # a name imported from a module, not a module
+        files.add(path)
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        todo.extend(_imported_names(ast.parse(path.read_bytes()), package))
+    return sorted(files)
 
 
 def extractor_code_hash(name: str) -> str | None:
@@ -32,8 +72,7 @@ def extractor_code_hash(name: str) -> str | None:
     h = hashlib.sha256(f"{info.value}|{info.dist}".encode())
     try:
         if info.builtin:
-            root = Path(importlib.util.find_spec("extractors").origin).parent
-            files = sorted(root.glob("*.py"))
+            files = builtin_closure(module)
         else:
             spec = importlib.util.find_spec(module)
             files = [Path(spec.origin)] if spec and spec.origin else []

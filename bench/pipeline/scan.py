@@ -28,7 +28,7 @@ import numpy as np
 
 from bench import imageio
 from bench.model import sensor
-from bench.pipeline import cache
+from bench.pipeline import cache, cached_frames
 from bench.pipeline.frame import Frame, frame_key, versions
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
@@ -119,6 +119,7 @@ def run_scan(
     cache_root=None,
     full_frame: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
@@ -190,20 +191,9 @@ def run_scan(
         for k in range(frames):
             shift = start + k * step
             seed = loaded.seed + k
-            key = None
-            frame = None
-            if not full_frame:
-                key = frame_key(
-                    source,
-                    variant=variant,
-                    spp=loaded.spp,
-                    seed=seed,
-                    band=True,
-                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
-                )
-                frame = cache.load(key, root=cache_root)
-                hits += frame is not None
-            if frame is None:
+
+            def build(k=k, shift=shift, seed=seed):
+                nonlocal t_render, t_truth
                 for name, v0 in moving.items():
                     params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
                 params.update()
@@ -219,10 +209,39 @@ def run_scan(
                 counts = sensor.expose(laser, ambient, settings, seed=seed)
                 t_render += t1 - t0
                 t_truth += t2 - t1
-                meta = {"scene": source.name, "scan_shift_mm": shift, "band_rows": [row0, row1], "seed": seed}
-                frame = Frame(counts, laser, ambient, table, calibration, settings, meta)
-                if key is not None:
-                    pending.append(writer.submit(cache.store, key, frame, root=cache_root, compress=False))
+                meta = {
+                    "scene": source.name,
+                    "scan_shift_mm": shift,
+                    "band_rows": [row0, row1],
+                    "seed": seed,
+                    "inputs": loaded.inputs,
+                }
+                return Frame(counts, laser, ambient, table, calibration, settings, meta)
+
+            if full_frame:
+                frame = build()
+            else:
+                key = frame_key(
+                    source,
+                    variant=variant,
+                    spp=loaded.spp,
+                    seed=seed,
+                    band=True,
+                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
+                )
+
+                def store_async(fn, *args, **kwargs):
+                    pending.append(writer.submit(fn, *args, **kwargs))
+
+                frame, _, hit = cached_frames.obtain(
+                    source.path,
+                    key,
+                    build,
+                    root=cache.cache_dir(cache_root),
+                    warn=warn,
+                    store_async=store_async,
+                )
+                hits += hit
             t3 = time.perf_counter()
             outcome = runner.run(
                 extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
@@ -236,7 +255,10 @@ def run_scan(
             if progress:
                 progress(k + 1, frames)
         for job in pending:
-            job.result()  # surface a failed cache write
+            try:
+                job.result()
+            except OSError as exc:  # an unwritable cache costs speed, not results
+                cached_frames.warn_unwritable(cache.cache_dir(cache_root), exc, warn)
     # A height the range image cannot represent is out of the measuring range: invalid, like a
     # real sensor reports it, never clipped to a fabricated value.
     lo = OFFSET_Z_MM + RESOLUTION_Z_MM
@@ -259,6 +281,7 @@ def run_scan(
     scores["out_of_range"] = int(out_of_range.sum())
     scores["objects"] = _object_tops(image, truth_heights, moving)
     scores["interreflection"] = probe
+    scores["scene_inputs"] = loaded.inputs
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
@@ -282,7 +305,7 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         "step_mm": step_mm,
         "extractor": extractor,
         "scene": source.name,
-        "scene_hash": scene.scene_hash(source),
+        "scene_hash": scene.scene_hash(source, inputs=result.scores.get("scene_inputs")),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
     imageio.write_json(

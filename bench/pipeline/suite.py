@@ -100,13 +100,23 @@ def score_frame(
         hit = results_cache.load(cache_root, key) if key else None
         if hit is not None:
             status, line, ms = hit
-            outcomes[name] = {"status": status, "message": "memoised result", "memoised": True}
+            outcomes[name] = {
+                "status": status,
+                "message": "memoised result",
+                "memoised": True,
+                "result_cache": "hit",
+            }
         else:
             active = runner() if callable(runner) else runner
             outcome, ms = extract_and_time(active, name, frame)
             status = outcome.status
             line = outcome.result.rows if status == "ok" else None
-            outcomes[name] = {"status": status, "message": outcome.message, "memoised": False}
+            outcomes[name] = {
+                "status": status,
+                "message": outcome.message,
+                "memoised": False,
+                "result_cache": "miss",
+            }
             if key:
                 results_cache.store(cache_root, key, status, line, ms)
             if log_dir is not None and status != "ok" and outcome.log:
@@ -190,31 +200,3 @@ def run_suite(
         if runner is not None:
             runner.close()
     return results
-
-
-def report_inputs_digest(out: Path) -> str:
-    """Hash of everything the report reads (tables, frames, truth, experiments, perf, scan) and of
-    the report code, so an unchanged results folder does not have its report drawn again."""
-    import hashlib
-
-    h = hashlib.sha256()
-    code = Path(__file__).resolve().parent
-    for name in ("report.py", "figures.py"):
-        if (code / name).is_file():
-            h.update((code / name).read_bytes())
-    patterns = (
-        "*/scores.csv",
-        "*/frame.png",
-        "*/truth.csv",
-        "*/calibration.json",
-        "experiments/**/*.csv",
-        "perf/perf.json",
-        "scan/range.*",
-        "scan/truth_range.exr",
-        "scan/scan_scores.json",
-    )
-    for pattern in patterns:
-        for path in sorted(out.glob(pattern)):
-            h.update(str(path.relative_to(out)).encode())
-            h.update(path.read_bytes())
-    return h.hexdigest()

@@ -10,17 +10,37 @@ Loading errors become :class:`SceneError` with one line that keeps Mitsuba's fil
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib.util
 import json
+import os
 import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
+#: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
+SCENE_PATH_ENV = "LASERBENCH_SCENE_PATH"
+
+
+def _builtin_scenes_dir() -> Path:
+    """The bench's own ``scenes/`` folder: package data of the ``scenes`` package, so it is found in
+    a checkout, an editable install and a plain ``pip install`` alike."""
+    import importlib.resources
+
+    return Path(str(importlib.resources.files("scenes")))
+
+
+SCENES_DIR = _builtin_scenes_dir()
+
+
+def scene_search_path() -> list[Path]:
+    """Folders searched for a scene given by name: ``$LASERBENCH_SCENE_PATH``, then the bench's own."""
+    extra = [Path(p) for p in os.environ.get(SCENE_PATH_ENV, "").split(os.pathsep) if p]
+    return [*extra, SCENES_DIR]
 
 
 class SceneError(ValueError):
@@ -51,7 +71,8 @@ def resolve(spec: str | Path) -> SceneSource:
     spec_str = str(spec)
     candidates = [Path(spec_str)]
     if not spec_str.endswith((".xml", ".py")):
-        candidates = [SCENES_DIR / f"{spec_str}.xml", SCENES_DIR / f"{spec_str}.py", Path(spec_str)]
+        candidates = [d / f"{spec_str}{ext}" for d in scene_search_path() for ext in (".xml", ".py")]
+        candidates.append(Path(spec_str))
     for path in candidates:
         if path.is_file():
             path = path.resolve()
@@ -63,7 +84,7 @@ def resolve(spec: str | Path) -> SceneSource:
     if spec_str.endswith((".xml", ".py")):
         raise SceneError(f"scene file not found: {spec_str}")
     known = sorted(
-        {p.stem for p in SCENES_DIR.glob("*.xml")} | {p.stem for p in SCENES_DIR.glob("*.py")} - {"__init__"}
+        {p.stem for d in scene_search_path() for p in [*d.glob("*.xml"), *d.glob("*.py")]} - {"__init__"}
     )
     raise SceneError(f"unknown scene '{spec_str}'; available: {', '.join(known)}")
 
@@ -80,18 +101,35 @@ def xml_defaults(path: Path) -> dict[str, str]:
     return {d.get("name"): d.get("value") for d in root.iter("default") if d.get("name")}
 
 
+def _module_name(path: Path) -> str:
+    return f"laserbench_scene_{Path(path).stem}"
+
+
 def load_module(path: Path):
-    """Import a scene module from its file path (as ``laserbench_scene_<stem>``)."""
-    name = f"laserbench_scene_{path.stem}"
+    """Import a scene module from its file path (as ``laserbench_scene_<stem>``).
+
+    The scene's folder is on ``sys.path`` while it runs, so a scene can import helper modules
+    that sit beside it (they become scene inputs, see ``bench.render.scene_inputs``).
+    """
+    path = Path(path)
+    name = _module_name(path)
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
         raise SceneError(f"{path}: cannot import as a Python scene")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
+    folder = str(path.resolve().parent)
+    added = folder not in sys.path
+    if added:
+        sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
     except (Exception, SystemExit) as exc:  # a broken scene file is the user's error, not ours
         raise SceneError(f"{path}: {type(exc).__name__}: {one_line(str(exc))}") from None
+    finally:
+        if added:
+            with contextlib.suppress(ValueError):
+                sys.path.remove(folder)
     return module
 
 
@@ -105,23 +143,39 @@ def one_line(message: str) -> str:
     return "; ".join(p for p in parts if p and not p.startswith("^"))
 
 
-def scene_hash(source: SceneSource, params: dict[str, Any] | None = None) -> str:
-    """Content hash of a scene: its file, the mesh files it references, and the parameters."""
+def scene_hash(source: SceneSource, params: dict[str, Any] | None = None, inputs: dict | None = None) -> str:
+    """Content hash of a scene and its parameters.
+
+    With ``inputs`` (the manifest recorded while loading, ``bench.render.scene_inputs``) it covers
+    every file the scene read and nothing else; without, the scene file alone (the key a cache
+    lookup starts from before anything is loaded; the entry's manifest is then checked).
+    """
+    from bench.render import scene_inputs
+
     h = hashlib.sha256()
-    h.update(source.path.read_bytes())
-    if source.kind == "xml":
-        for match in re.finditer(rb'name="filename"\s+value="([^"]+)"', source.path.read_bytes()):
-            mesh = source.path.parent / match.group(1).decode()
-            if mesh.is_file():
-                h.update(mesh.read_bytes())
-    if source.kind in ("python", "analytic"):
-        # Python scenes build meshes with the bench's geometry code and may build on sibling
-        # scene modules (e.g. a variant of profile_target): include all of them.
-        h.update((Path(__file__).parent / "geometry.py").read_bytes())
-        for sibling in sorted(source.path.parent.glob("*.py")):
-            h.update(sibling.name.encode() + sibling.read_bytes())
+    if inputs:
+        h.update(scene_inputs.manifest_digest(inputs).encode())
+    else:
+        h.update(source.path.read_bytes())
     h.update(json.dumps(params or {}, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
+
+
+def inputs_manifest(source: SceneSource, opened: set[str], scene_dict: dict | None = None) -> dict:
+    """The manifest of every file ``source`` read while loading (see ``bench.render.scene_inputs``):
+    the files opened inside ``scene_inputs.recording()``, an XML scene's includes and ``filename``
+    properties, the user modules the scene module reaches, a Python dict's ``filename`` entries."""
+    from bench.render import scene_inputs
+
+    files = set(opened)
+    if source.kind == "xml":
+        files |= scene_inputs.xml_files(source.path)
+    module = sys.modules.get(_module_name(source.path))
+    if module is not None and source.kind != "xml":
+        files |= scene_inputs.module_files(module)
+    if scene_dict is not None:
+        files |= scene_inputs.dict_filenames(scene_dict)
+    return scene_inputs.manifest(source.path, files)
 
 
 @dataclasses.dataclass
@@ -141,6 +195,8 @@ class LoadedScene:
         Float64 geometry of every ``laser_sheet`` (see ``LaserSheet.geometry``).
     max_depth : int
         Integrator depth (1 = direct lighting only).
+    inputs : dict
+        Every file the scene read while loading, ``{path relative to the scene: sha256}``.
     band_sensors, ambient_integrator :
         Derived Mitsuba objects built on first use by ``bench.render.radiance`` (kept so repeated frames
         reuse them).
@@ -153,6 +209,7 @@ class LoadedScene:
     electronics: dict
     lasers: list
     max_depth: int
+    inputs: dict = dataclasses.field(default_factory=dict)
     band_sensors: dict = dataclasses.field(default_factory=dict)
     ambient_integrator: Any = None
 
@@ -174,13 +231,41 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     from bench.render.mitsuba_env import ensure_variant
 
     ensure_variant(variant)
-    import mitsuba as mi
-
+    from bench.render import scene_inputs
     from bench.render.plugins.laser_sheet import LaserSheet
     from bench.render.plugins.scheimpflug import ScheimpflugSensor
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
     _check_render_params(source, overrides)
+    with scene_inputs.recording() as opened:
+        scene, params, scene_dict = _load_mitsuba_scene(source, overrides)
+    inputs = inputs_manifest(source, opened, scene_dict)
+    params.setdefault("spp", scene.sensors()[0].sampler().sample_count())
+    params.setdefault("seed", 0)
+    sensors = [s for s in scene.sensors() if isinstance(s, ScheimpflugSensor)]
+    if not sensors:
+        raise SceneError(f"{source.path}: the scene needs a 'scheimpflug' sensor")
+    lasers = [e.geometry() for e in scene.emitters() if isinstance(e, LaserSheet)]
+    if not lasers:
+        raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
+    integrator = scene.integrator()
+    return LoadedScene(
+        source=source,
+        scene=scene,
+        params={k: _number(v) for k, v in params.items()},
+        camera=sensors[0].camera_model(),
+        electronics=dict(sensors[0].electronics),
+        lasers=lasers,
+        max_depth=int(getattr(integrator, "max_depth", 1)),
+        inputs=inputs,
+    )
+
+
+def _load_mitsuba_scene(source: SceneSource, overrides: dict):
+    """``(mitsuba scene, parameters, the Python scene's dict or None)``; SceneError on failure."""
+    import mitsuba as mi
+
+    scene_dict = None
     if source.kind == "xml":
         defaults = xml_defaults(source.path)
         _check_overrides(source, overrides, defaults)
@@ -200,29 +285,13 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
         try:
-            scene = mi.load_dict(module.scene(**overrides))
+            scene_dict = module.scene(**overrides)
+            scene = mi.load_dict(scene_dict)
         except Exception as exc:
             raise SceneError(f"{source.path}: {one_line(str(exc))}") from None
     else:
         raise SceneError(f"{source.path}: an analytic scene has no Mitsuba form")
-    params.setdefault("spp", scene.sensors()[0].sampler().sample_count())
-    params.setdefault("seed", 0)
-    sensors = [s for s in scene.sensors() if isinstance(s, ScheimpflugSensor)]
-    if not sensors:
-        raise SceneError(f"{source.path}: the scene needs a 'scheimpflug' sensor")
-    lasers = [e.geometry() for e in scene.emitters() if isinstance(e, LaserSheet)]
-    if not lasers:
-        raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
-    integrator = scene.integrator()
-    return LoadedScene(
-        source=source,
-        scene=scene,
-        params={k: _number(v) for k, v in params.items()},
-        camera=sensors[0].camera_model(),
-        electronics=dict(sensors[0].electronics),
-        lasers=lasers,
-        max_depth=int(getattr(integrator, "max_depth", 1)),
-    )
+    return scene, params, scene_dict
 
 
 def _check_render_params(source: SceneSource, params: dict) -> None:

@@ -1,0 +1,119 @@
+"""The one cache-or-render function: a frame from the render cache when it is fresh, else built.
+
+Every command that needs a frame (``render``, ``run``, ``scan``, the calibration fit) goes through
+:func:`obtain`, so the freshness rule lives in one place:
+
+1. The cache key (``bench.pipeline.frame.frame_key``) is computed before anything is loaded, from
+   the scene file, the parameters, the package versions, the render-code hash and the seed.
+2. A cached entry carries the manifest of every file the scene read when it was rendered
+   (``meta["inputs"]``, see ``bench.render.scene_inputs``). If any of them changed (an edited STL,
+   a helper module, an XML include), the entry is stale: it is discarded and the frame rebuilt.
+3. The frame's *content key* -- the cache key plus the manifest's digest -- identifies what the
+   extractors see; memoised extractor results are keyed by it.
+
+``meta["cache"]`` says ``"hit"`` or ``"miss"``. An unwritable cache costs speed, not results: the
+frame is still returned, with one warning per cache folder and process.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from bench.pipeline import cache
+from bench.pipeline.frame import Frame
+from bench.render import scene_inputs
+
+_warned: set[str] = set()
+
+
+def content_key(key: str, inputs: dict | None) -> str:
+    """The cache key joined with the digest of the scene's input manifest (64 hex)."""
+    digest = scene_inputs.manifest_digest(inputs) if inputs else ""
+    return hashlib.sha256(f"{key}|{digest}".encode()).hexdigest()
+
+
+def warn_unwritable(root: Path, exc: OSError, warn: Callable[[str], None] | None) -> None:
+    """One warning per cache folder and process (a scan would otherwise warn every frame)."""
+    if str(root) in _warned:
+        return
+    _warned.add(str(root))
+    message = f"render cache {root} not writable ({exc.strerror or exc}); going on uncached"
+    if warn is not None:
+        warn(message)
+
+
+def obtain(
+    scene_file: Path,
+    key: str,
+    build: Callable[[], Frame],
+    *,
+    root: str | os.PathLike | None,
+    warn: Callable[[str], None] | None = None,
+    store_async: Callable | None = None,
+) -> tuple[Frame, str, bool]:
+    """``(frame, content key, hit)``: the fresh cached frame for ``key``, else ``build()`` stored.
+
+    Parameters
+    ----------
+    scene_file : Path
+        The scene's file; the manifest's paths are relative to its folder.
+    key : str
+        From ``frame_key``.
+    build : callable
+        Makes the frame on a miss (``produce_frame`` or a scan's per-frame builder).
+    root : path or None
+        Cache folder; None disables the cache (always built).
+    warn : callable, optional
+        Receives a one-line warning when the cache cannot be written.
+    store_async : callable, optional
+        ``store_async(fn, *args, **kwargs)`` runs the store elsewhere (a scan overlaps it with
+        the next render); default: stored before returning.
+    """
+    frame = None
+    if root is not None:
+        try:
+            frame = cache.load(key, root=root)
+        except OSError:
+            frame = None  # an unreadable cache folder is a miss
+        if frame is not None and not scene_inputs.manifest_is_current(scene_file, frame.meta.get("inputs")):
+            cache.discard(key, root=root)
+            frame = None
+    hit = frame is not None
+    if frame is None:
+        frame = build()
+        if root is not None:
+            try:
+                if store_async is not None:
+                    store_async(cache.store, key, frame, root=root, compress=False)
+                else:
+                    cache.store(key, frame, root=root)
+            except OSError as exc:
+                warn_unwritable(Path(root), exc, warn)
+    frame.meta["cache"] = "hit" if hit else "miss"
+    return frame, content_key(key, frame.meta.get("inputs")), hit
+
+
+def scene_frame(
+    source,
+    *,
+    root: str | os.PathLike | None,
+    variant: str | None = None,
+    spp: int | None = None,
+    seed: int | None = None,
+    progress: Callable[[str], None] | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> tuple[Frame, str, bool]:
+    """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key, hit)``."""
+    from bench.pipeline.frame import frame_key, produce_frame
+
+    key = frame_key(source, variant=variant, spp=spp, seed=seed)
+    return obtain(
+        source.path,
+        key,
+        lambda: produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress),
+        root=root,
+        warn=warn,
+    )
