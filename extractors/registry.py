@@ -103,6 +103,12 @@ def available() -> dict[str, EntryPointInfo]:
     return out
 
 
+def builtin_names() -> list[str]:
+    """Names of the bench's own extractors, sorted (what the built-in contract tests cover; a
+    third-party plugin installed beside them is tested through the plugin contract only)."""
+    return [name for name, info in available().items() if info.builtin]
+
+
 def _unknown(name: str, installed: dict[str, Any]) -> UnknownExtractorError:
     names = ", ".join(sorted(installed)) or "(none)"
     return UnknownExtractorError(f"unknown extractor {name!r}; installed: {names}")

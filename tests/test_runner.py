@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.pipeline.runner import STATUSES, CallOutcome, ExtractorRunner, probe_image
+from bench.model.line_frames import probe_frame as probe_image
+from bench.pipeline.runner import STATUSES, CallOutcome, ExtractorRunner
 from extractors.base import ExtractorInputError, LineResult
 from tests.hostile_plugins import BIG_WIDTH, PLUGINS, load, trust_good_only
 from tests.hostile_plugins.good import centroid_rows

@@ -25,8 +25,10 @@ app = typer.Typer(
 
 def _register_groups() -> None:
     from bench.cli.perf import perf_app
+    from bench.cli.regression import regression_app
 
     app.add_typer(perf_app, name="perf")
+    app.add_typer(regression_app, name="regression")
 
 
 class UserError(Exception):
@@ -198,8 +200,10 @@ def run(
     """The main job: render each scene, run every extractor, score, write tables, print a summary."""
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
-    from extractors import registry
+    from extractors import accelerator_notice, registry
 
+    if accelerator_notice():
+        typer.echo(f"laserbench: note: {accelerator_notice()}", err=True)
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     out = _output_dir(out)

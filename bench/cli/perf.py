@@ -73,6 +73,23 @@ def perf(
     typer.echo(harness.summary_line(doc, out))
 
 
+@perf_app.command("extractors")
+def extractors_speed(
+    names: Annotated[str | None, typer.Option(help="Comma-separated extractors (default: all).")] = None,
+    repeats: Annotated[int, typer.Option(help="Timed calls per extractor.")] = 50,
+):
+    """Time every extractor on the 640 x 480 synthetic frame against one memory pass."""
+    from bench.harness import extractor_speed
+    from extractors import registry
+
+    chosen = registry.resolve_list(names) if names else None
+    try:
+        rows = extractor_speed.measure(chosen, repeats=repeats)
+    except ValueError as exc:
+        _fail(str(exc))
+    typer.echo(extractor_speed.format_table(rows))
+
+
 @perf_app.command("compare")
 def compare(
     old: Annotated[Path, typer.Argument(help="Old perf.json (or a folder holding one).")],

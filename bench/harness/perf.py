@@ -3,7 +3,7 @@
 :func:`run_perf` measures, in one run (so every ratio compares figures taken side by side):
 
 throughput
-    ms per 640 x 480 frame of each extractor on the synthetic frame of :mod:`extractors.speed`
+    ms per 640 x 480 frame of each extractor on the synthetic frame of :mod:`bench.harness.extractor_speed`
     (uint8, and the same frame as 12-bit data in uint16), and ``floor_ratio``: that time over one
     memory pass ``frame.sum(axis=0)`` over the same frame, timed right before it.
 pareto
@@ -226,7 +226,7 @@ def _slope(sizes: Sequence[float], seconds: Sequence[float]) -> float | None:
 
 def _test_frames() -> dict[str, tuple[np.ndarray, int]]:
     """The speed test's frame as uint8 and as 12-bit data in uint16, with their saturation levels."""
-    from extractors import speed
+    from bench.harness import extractor_speed as speed
 
     base = speed.synthetic_frame()
     return {"uint8": (base, 255), "uint16": (base.astype(np.uint16) * 16, 4095)}
@@ -245,7 +245,8 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
         ``passed`` (None without a target), ``profiles_per_s``, ``valid_columns``, and the
         samples ``_ms`` / ``_floor_ms`` (lists, ms).
     """
-    from extractors import registry, speed
+    from bench.harness import extractor_speed as speed
+    from extractors import registry
 
     out = []
     for dtype, (frame, level) in _test_frames().items():
@@ -753,7 +754,7 @@ def measure_main_job(scene_name: str, extractor: str = "cog") -> dict[str, Any]:
 
 def _sized_frame(height: int, width: int) -> np.ndarray:
     """The speed test's frame widened by tiling columns, or heightened by background rows / cropped."""
-    from extractors import speed
+    from bench.harness import extractor_speed as speed
 
     base = speed.synthetic_frame()
     H, W = base.shape
@@ -1126,9 +1127,9 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
         ref = doc.get("reference_scene")
         lines.append("## Extractor throughput and error\n")
         lines.append(
-            "Time per 640 x 480 frame on the synthetic frame of `extractors/speed.py` (uint8; uint16 holds "
-            "the "
-            "same frame x 16 as 12-bit data), median of the repeats, extractor called directly. `x floor` = "
+            "Time per 640 x 480 frame on the synthetic frame of `bench/model/line_frames.py` "
+            "(uint8; uint16 holds the same frame x 16 as 12-bit data), median of the repeats, extractor "
+            "called directly. `x floor` = "
             "that time over one memory pass `frame.sum(axis=0)` over the same frame, timed just before. "
             f"Errors and efficiency are on `{ref}` (uint8 rows): RMS of extracted minus true row on the "
             "normal "

@@ -30,11 +30,12 @@ mean and variance per pixel over many seeds, tested the same way over a few othe
 
 Regenerate (after an intended change of the scenes, plugins or sensor model)::
 
-    python -m bench.harness.regression regenerate [NAME ...]
+    laserbench regression regenerate [NAME ...]
     LASERBENCH_REGEN_GOLDENS=1 pytest -m regression
 
-``python -m bench.harness.regression check`` and ``sensitivity`` print the verdicts and the measured
-sensitivity to a 0.1 px laser shift and a 2 % power change.
+``laserbench regression check`` and ``sensitivity`` print the verdicts and the measured
+sensitivity to a 0.1 px laser shift and a 2 % power change. Goldens live in
+``$LASERBENCH_GOLDENS`` when set, else in the checkout's ``tests/data/goldens``.
 """
 
 from __future__ import annotations
@@ -44,14 +45,16 @@ import datetime
 import hashlib
 import json
 import math
-import sys
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-GOLDEN_DIR = ROOT / "tests" / "data" / "goldens"
+#: Where goldens are read and written: ``$LASERBENCH_GOLDENS``, else the checkout's test data.
+GOLDENS_ENV = "LASERBENCH_GOLDENS"
+GOLDEN_DIR = Path(os.environ.get(GOLDENS_ENV) or ROOT / "tests" / "data" / "goldens")
 REGEN_ENV = "LASERBENCH_REGEN_GOLDENS"
 CHANNELS = ("laser", "ambient")
 GOLDEN_FORMAT = 1
@@ -934,48 +937,3 @@ def sensitivity(name: str = "profile_target", shift_px: float = 0.1, power: floa
     ):
         out[label] = check_render_case(case, golden, seeds, **mutation)
     return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(
-        prog="python -m bench.harness.regression", description=__doc__.splitlines()[0]
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-    regen = sub.add_parser("regenerate", help="render and store the goldens")
-    regen.add_argument("names", nargs="*", help=f"cases (default: all of {', '.join(CASES)})")
-    regen.add_argument("--dir", default=None, help="golden folder (default: tests/data/goldens)")
-    chk = sub.add_parser("check", help="check cases against the stored goldens")
-    chk.add_argument("names", nargs="*")
-    chk.add_argument("--diagnostics", default="out/regression", help="folder for failure images")
-    sens = sub.add_parser("sensitivity", help="verdicts for another seed, a 0.1 px shift, +2 %% power")
-    sens.add_argument("name", nargs="?", default="profile_target")
-    args = parser.parse_args(argv)
-
-    def say(msg):
-        print(msg, file=sys.stderr)
-
-    if args.command == "regenerate":
-        for path in regenerate(args.names, args.dir, progress=say):
-            say(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
-        return 0
-    from bench.render.mitsuba_env import DEFAULT_CPU_VARIANT, ensure_variant
-
-    ensure_variant(DEFAULT_CPU_VARIANT)
-    if args.command == "check":
-        bad = 0
-        for name in args.names or CASES:
-            result = check(name)
-            if not result.passed:
-                write_diagnostics(result, Path(args.diagnostics) / name)
-                bad += 1
-            print(("PASS " if result.passed else "FAIL ") + result.summary())
-        return 1 if bad else 0
-    for label, result in sensitivity(args.name).items():
-        print(f"{label}: {'PASS' if result.passed else 'FAIL'} {result.summary()}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

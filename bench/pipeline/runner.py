@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.model import line_frames
 from extractors.base import Extractor, FunctionExtractor, LineResult, check_image
 
 STATUSES = ("ok", "failed", "crashed", "timeout", "oom", "invalid_output")
@@ -181,20 +182,6 @@ def _call_extractor(
     if result is None:
         return "invalid_output", None, seconds, reason, ""
     return "ok", result, seconds, "", ""
-
-
-def probe_image() -> np.ndarray:
-    """Tiny synthetic frame used to probe plugins: (16, 32) uint8, Gaussian line near row 7.3.
-
-    Returns
-    -------
-    image : (16, 32) uint8
-        Line centre varies slowly across columns, sigma 1.5 px, peak ~200 counts on background 5.
-    """
-    rows = np.arange(16, dtype=np.float64)[:, None]
-    centre = 7.3 + 0.02 * np.arange(32, dtype=np.float64)[None, :]
-    frame = 5.0 + 195.0 * np.exp(-0.5 * ((rows - centre) / 1.5) ** 2)
-    return np.rint(frame).astype(np.uint8)
 
 
 # --------------------------------------------------------------------------- message framing
@@ -559,8 +546,8 @@ class ExtractorRunner:
         Address space in MiB a call may add to the worker's footprint after loading the plugin
         (``RLIMIT_AS`` = that footprint + ``memory_mb``); None for no limit.
     probe : bool
-        Probe every isolated plugin on :func:`probe_image` at start-up and quarantine the ones
-        that crash, hang or run out of memory.
+        Probe every isolated plugin on ``bench.model.line_frames.probe_frame`` at start-up and
+        quarantine the ones that crash, hang or run out of memory.
     max_strikes : int
         Consecutive timeouts/ooms on real frames after which a plugin is quarantined (a crash
         quarantines at once).
@@ -772,7 +759,7 @@ class ExtractorRunner:
 
     def _probe(self, names: list[str]) -> None:
         """Run the probe frame through all live workers in parallel; quarantine hard failures."""
-        frame = probe_image()
+        frame = line_frames.probe_frame()
         pending = []
         for name in names:
             if name in self.quarantined:

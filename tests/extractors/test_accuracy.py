@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line, phases
 from extractors import registry
-from tests.extractors.lines import gaussian_line, phases
 
 SIGMAS = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
 

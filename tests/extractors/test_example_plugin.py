@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line, phases
 from extractors import registry
 from extractors.base import Extractor, FunctionExtractor, LineResult
-from tests.extractors.lines import gaussian_line, phases
 
 ROOT = Path(__file__).resolve().parents[2] / "examples" / "laserbench-example-plugin"
 

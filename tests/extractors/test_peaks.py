@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line
 from extractors import columns, kernels, peaks, registry
-from tests.extractors.lines import gaussian_line
 
 W = 80
 LINE, ABOVE, BELOW = 30.25, 10.4, 60.6
@@ -95,7 +95,7 @@ def test_band_kernel_matches_numpy(dtype):
     np.testing.assert_array_equal(run_fast, run_slow)
 
 
-@pytest.mark.parametrize("name", sorted(registry.available()))
+@pytest.mark.parametrize("name", registry.builtin_names())
 def test_numpy_fallback_gives_identical_results(name, monkeypatch):
     image = np.clip(np.rint(glint_image(noise=2.0)), 0, 255).astype(np.uint8)
     image[40:44, 30:34] = 255  # a clipped blob, to exercise the plateau path

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line, phases
 from extractors import registry
-from tests.extractors.lines import gaussian_line, phases
 
 SAT = 255.0
 
@@ -71,5 +71,5 @@ def test_saturation_level_default_is_dtype_max():
 def test_unsaturated_line_not_flagged():
     centre = phases(11, 50.0)
     image = np.rint(gaussian_line(centre, 2.0, height=100, amplitude=200.0)).astype(np.uint8)
-    for name in registry.available():
+    for name in registry.builtin_names():
         assert not registry.load(name).extract(image).saturated.any(), name

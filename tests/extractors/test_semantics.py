@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line
 from extractors import registry
 from extractors.base import ExtractorInputError, LineResult
-from tests.extractors.lines import gaussian_line
 
-BUILTINS = sorted(registry.available())
+BUILTINS = registry.builtin_names()
 
 
 def line_with_gap(noise: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -164,7 +164,7 @@ def test_sidak_and_welch_match_their_definitions():
 
 
 def test_golden_round_trip_and_regeneration_entry_point(tmp_path):
-    """Save/load keeps every array, and ``python -m bench.harness.regression regenerate`` writes a golden
+    """Save/load keeps every array, and ``laserbench regression regenerate`` writes a golden
     (the analytic case with few seeds, to stay fast)."""
     import dataclasses
 

@@ -23,17 +23,17 @@ import warnings
 import numpy as np
 import pytest
 
+from bench.model.line_frames import gaussian_line
 from extractors import registry
 from extractors.base import ExtractorInputError
-from tests.stress.synthetic import gaussian_profile
 
-NAMES = list(registry.available())
+NAMES = registry.builtin_names()
 SUBPIXEL = ("blais_rioux", "cog", "fir_peak", "gaussian", "parabola", "plateau_center", "robust", "steger")
 
 
 def line(h, w, centre, sigma, amp, bg, dtype, clip=None) -> np.ndarray:
     """Pixel-integrated Gaussian line at ``centre`` in every column (rounded for integer dtypes)."""
-    img = bg + amp * gaussian_profile(np.arange(h), np.full(w, float(centre)), sigma)
+    img = gaussian_line(np.full(w, float(centre)), sigma, height=h, amplitude=amp, background=bg)
     if clip is not None:
         img = np.minimum(img, clip)
     if np.dtype(dtype).kind in "ui":

@@ -29,10 +29,10 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from bench.model.line_frames import DTYPES, LineSpec, line_frame, shift_rows
 from extractors import registry
-from tests.stress.synthetic import DTYPES, LineSpec, line_frame, shift_rows
 
-NAMES = list(registry.available())
+NAMES = registry.builtin_names()
 EXTRACTORS = {name: registry.load(name) for name in NAMES}
 #: Largest row shift tried, px.
 MAX_SHIFT = 6

@@ -8,7 +8,7 @@ in ``--out``; XML parse errors keep the line number. Mutations that may still be
 The bulk (``tests/stress/hostile_scenes.py``, ~280 cases) runs in-process through typer's
 CliRunner inside a worker process (``tests/stress/hostile_cli.py``): a native crash (Dr.Jit abort,
 SIGFPE) kills only the worker, which is restarted after the crashing case. The default run takes a
-deterministic sample in-process and a few real ``python -m bench.cli.app`` subprocesses.
+deterministic sample in-process and a few real ``python -m bench.cli`` subprocesses.
 
 ``KNOWN_BUGS`` lists inputs that currently break the rule, with the defect, in files this suite
 does not own (reported to the lead); they are checked as strict xfails so that a fix is noticed.

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from extractors import registry, speed
+from bench.harness import extractor_speed as speed
+from bench.model import line_frames
+from extractors import registry
 
 
 def test_measure_table():
@@ -25,8 +27,7 @@ def test_measure_table():
 def test_synthetic_frame_is_recovered():
     frame = speed.synthetic_frame()
     assert frame.shape == (speed.HEIGHT, speed.WIDTH) and frame.dtype == np.uint8
-    cols = np.arange(speed.WIDTH)
-    truth = speed.HEIGHT / 2 + 40.0 * np.sin(cols / 90.0) + 0.37
+    truth = line_frames.speed_centres()
     rows = registry.load("gaussian").extract(frame).rows
     # Noise 3 counts on a 190-count line: the fit scatters by ~0.02 px.
     assert np.abs(rows - truth).max() < 0.1

@@ -1,6 +1,6 @@
 """Extractor speed on a realistic 640 x 480 uint8 frame, relative to one memory pass.
 
-``python -m extractors.speed`` prints the table. The reference pass is ``frame.sum(axis=0)``
+``laserbench perf extractors`` prints the table. The reference pass is ``frame.sum(axis=0)``
 measured in the same run, so ratios are comparable across machines.
 """
 
@@ -11,27 +11,14 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from bench.model import line_frames
 from extractors import registry
 
-#: Frame geometry and line model of the speed test.
-HEIGHT, WIDTH = 480, 640
-LINE_SIGMA = 2.0  # px
-LINE_PEAK = 220.0  # counts
-BACKGROUND = 30.0  # counts
-NOISE_SIGMA = 3.0  # counts
+#: Frame geometry of the speed test (the frame itself: ``bench.model.line_frames.speed_frame``).
+HEIGHT, WIDTH = line_frames.SPEED_HEIGHT, line_frames.SPEED_WIDTH
 #: Targets (x the memory pass) from the design brief.
 TARGETS = {"cog": 2.0, "gaussian": 4.0, "steger": 40.0}
-
-
-def synthetic_frame(seed: int = 0) -> np.ndarray:
-    """(480, 640) uint8: a gently curved Gaussian line (sigma 2 px, peak 220) on 30 counts + noise."""
-    rng = np.random.default_rng(seed)
-    cols = np.arange(WIDTH)
-    centre = HEIGHT / 2 + 40.0 * np.sin(cols / 90.0) + 0.37
-    r = np.arange(HEIGHT)[:, None]
-    line = (LINE_PEAK - BACKGROUND) * np.exp(-0.5 * ((r - centre[None, :]) / LINE_SIGMA) ** 2)
-    frame = BACKGROUND + line + rng.normal(0.0, NOISE_SIGMA, (HEIGHT, WIDTH))
-    return np.clip(np.rint(frame), 0, 255).astype(np.uint8)
+synthetic_frame = line_frames.speed_frame
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -91,7 +78,3 @@ def format_table(rows: list[dict]) -> str:
         target = f"<={r['target']:g}" if r["target"] else "-"
         lines.append(f"{r['name']:<16}{r['ms']:>10.3f}{r['ratio']:>9.2f}{target:>9}{r['valid_columns']:>12}")
     return "\n".join(lines)
-
-
-if __name__ == "__main__":
-    print(format_table(measure()))
