@@ -241,25 +241,10 @@ def write_csv_rows(
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Plain-JSON view of ``obj``: numpy to Python, non-finite floats to null, paths to str."""
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
+    """Plain-JSON view of ``obj`` for result files: NaN and inf become null (``bench.jsonutil``)."""
+    from bench import jsonutil
+
+    return jsonutil.to_json(obj, nonfinite="null", where="write_json")
 
 
 def writable_dir(path: str | os.PathLike) -> Path:

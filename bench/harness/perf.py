@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, markdown
 from bench.model import crlb, sensor
 
 __all__ = [
@@ -1090,10 +1090,8 @@ _TEXT_HEADERS = frozenset({"dtype", "target", "note", "points", "ratio range", "
 
 
 def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    align = ["---" if i == 0 or h in _TEXT_HEADERS else "---:" for i, h in enumerate(header)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(align) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+    numeric = [i for i, h in enumerate(header) if i and h not in _TEXT_HEADERS]
+    return markdown.table(header, rows, numeric=numeric)
 
 
 SIGNIFICANCE_RULE = (

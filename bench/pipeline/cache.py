@@ -36,7 +36,6 @@ import hashlib
 import io
 import json
 import logging
-import math
 import os
 import re
 import shutil
@@ -49,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, jsonutil
 from bench.model.calibration import Calibration
 from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
@@ -105,32 +104,6 @@ def cache_dir(explicit: str | os.PathLike | None = None) -> Path:
     return Path.home() / ".cache" / "laserbench"
 
 
-def _plain(obj: Any, where: str) -> Any:
-    """JSON-plain copy for hashing: numpy scalars to Python, tuples to lists; NaN/inf rejected."""
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        if not math.isfinite(float(obj)):
-            raise ValueError(f"{where} is {float(obj)!r}; a cache key needs finite numbers")
-        return float(obj)
-    if isinstance(obj, Mapping):
-        out = {}
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise ValueError(f"{where} has a non-string key {k!r}")
-            out[k] = _plain(v, f"{where}[{k!r}]")
-        return out
-    if isinstance(obj, list | tuple):
-        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise ValueError(f"{where} holds a {type(obj).__name__}, which has no canonical JSON form")
-
-
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode("utf-8")
 
@@ -161,8 +134,8 @@ def cache_key(scene_hash: str, params: Mapping, versions: Mapping, seed: int | N
     document = {
         "format": FORMAT,
         "scene_hash": scene_hash,
-        "params": _plain(params, "cache_key: params"),
-        "versions": _plain(versions, "cache_key: versions"),
+        "params": jsonutil.to_json(params, nonfinite="reject", where="cache_key: params"),
+        "versions": jsonutil.to_json(versions, nonfinite="reject", where="cache_key: versions"),
         "seed": None if seed is None else int(seed),
     }
     return hashlib.sha256(_canonical(document)).hexdigest()
@@ -180,54 +153,7 @@ def entry_path(key: str, root: str | os.PathLike | None = None) -> Path:
     return cache_dir(root) / _check_key(key, "entry_path")
 
 
-# ------------------------------------------------------------------------------------ meta codec
-# Frame.meta must come back equal, but JSON has no tuples and no NaN/inf: tag them.
-
-_TAGS = ("__tuple__", "__float__", "__dict__")
-
-
-def _encode(obj: Any, where: str) -> Any:
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else {"__float__": repr(v)}
-    if isinstance(obj, tuple):
-        return {"__tuple__": [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]}
-    if isinstance(obj, list):
-        return [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, Mapping):
-        out = {}
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise ValueError(f"{where} has a non-string key {k!r}")
-            out[k] = _encode(v, f"{where}[{k!r}]")
-        # A user dict that looks like a tag is wrapped so it decodes as a dict.
-        return {"__dict__": out} if len(out) == 1 and next(iter(out)) in _TAGS else out
-    raise ValueError(
-        f"{where} holds a {type(obj).__name__}; meta must be JSON-like (dict/list/tuple/str/number)"
-    )
-
-
-def _decode(obj: Any) -> Any:
-    if isinstance(obj, list):
-        return [_decode(v) for v in obj]
-    if isinstance(obj, dict):
-        if len(obj) == 1:
-            ((tag, value),) = obj.items()
-            if tag == "__tuple__":
-                return tuple(_decode(v) for v in value)
-            if tag == "__float__":
-                return float(value)
-            if tag == "__dict__":
-                return {k: _decode(v) for k, v in value.items()}
-        return {k: _decode(v) for k, v in obj.items()}
-    return obj
-
+# Frame.meta must come back equal, but JSON has no tuples and no NaN/inf: bench.jsonutil tags them.
 
 # ----------------------------------------------------------------------------------------- store
 
@@ -292,8 +218,10 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
             n: {"dtype": getattr(frame, n).dtype.str, "shape": list(getattr(frame, n).shape)} for n in ARRAYS
         },
         "calibration": frame.calibration.to_json(),
-        "settings": _encode(dataclasses.asdict(frame.settings), "cache.store: frame.settings"),
-        "meta": _encode(frame.meta, "cache.store: frame.meta"),
+        "settings": jsonutil.to_json(
+            dataclasses.asdict(frame.settings), nonfinite="tag", where="cache.store: frame.settings"
+        ),
+        "meta": jsonutil.to_json(frame.meta, nonfinite="tag", where="cache.store: frame.meta"),
     }
     buffer = io.BytesIO()
     (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS})
@@ -418,8 +346,8 @@ def _read_entry(entry: Path, key: str) -> Frame:
                 )
         truth = TruthTable.read(entry / TRUTH_NAME)
         calibration = Calibration.from_json(body["calibration"])
-        settings = SensorSettings(**_decode(body["settings"]))
-        meta = _decode(body["meta"])
+        settings = SensorSettings(**jsonutil.from_tagged(body["settings"]))
+        meta = jsonutil.from_tagged(body["meta"])
     except _CorruptEntry:
         raise
     except (OSError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile, EOFError) as exc:

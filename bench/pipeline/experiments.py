@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, markdown
 from bench.model import sensor
 from bench.pipeline import score
 from bench.pipeline.frame import Frame
@@ -200,13 +200,9 @@ def _markdown_table(
     rows: Sequence[Mapping[str, Any]], columns: Sequence[str], digits: Mapping[str, int]
 ) -> str:
     """GitHub Markdown table; floats to ``digits[col]`` decimals (3 by default), NaN blank."""
-    lines = [
-        "| " + " | ".join(columns) + " |",
-        "| " + " | ".join("---" if k in ("extractor", "feature") else "---:" for k in columns) + " |",
-    ]
-    for r in rows:
-        lines.append("| " + " | ".join(_fmt(r[k], digits.get(k, 3)) for k in columns) + " |")
-    return "\n".join(lines) + "\n"
+    numeric = [j for j, k in enumerate(columns) if k not in ("extractor", "feature")]
+    cells = ([_fmt(r[k], digits.get(k, 3)) for k in columns] for r in rows)
+    return markdown.table(columns, cells, numeric=numeric)
 
 
 def _failures_note(failures: Mapping[str, Mapping[str, int]]) -> str:

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import markdown
 from bench.imageio import write_csv_rows, write_json
 from bench.model.calibration import Calibration
 from bench.model.truthtable import SEGMENTS, TruthTable
@@ -224,10 +225,5 @@ def _fmt(key: str, value: Any) -> str:
 def scores_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """A Markdown (GitHub) table of score rows: px/mm to 3 decimals, rates in %, NaN blank."""
     header = list(SCORE_COLUMNS)
-    lines = [
-        "| " + " | ".join(header) + " |",
-        "| " + " | ".join("---" if k in _TEXT_COLUMNS else "---:" for k in header) + " |",
-    ]
-    for r in rows:
-        lines.append("| " + " | ".join(_fmt(k, r[k]) for k in header) + " |")
-    return "\n".join(lines) + "\n"
+    numeric = [j for j, k in enumerate(header) if k not in _TEXT_COLUMNS]
+    return markdown.table(header, ([_fmt(k, r[k]) for k in header] for r in rows), numeric=numeric)

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, markdown
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 from bench.pipeline import score
@@ -992,10 +992,6 @@ def _render_html(doc: _Document, title: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
 def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
     out = [f"# {title}", ""]
     for kind, payload in doc.blocks:
@@ -1006,19 +1002,9 @@ def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
         elif kind == "note":
             out += [f"> **Note:** {payload}", ""]
         elif kind == "table":
-            out.append("| " + " | ".join(payload.header) + " |")
             out.append(
-                "| "
-                + " | ".join("---:" if j in payload.numeric else "---" for j in range(len(payload.header)))
-                + " |"
+                markdown.table(payload.header, payload.cells, numeric=payload.numeric, bold=payload.best)
             )
-            for i, row in enumerate(payload.cells):
-                cells = [
-                    f"**{_md_cell(c)}**" if (i, j) in payload.best and c else _md_cell(c)
-                    for j, c in enumerate(row)
-                ]
-                out.append("| " + " | ".join(cells) + " |")
-            out.append("")
         elif kind == "figures":
             for f in payload:
                 out.append(f"![{f.title}]({figure_dir}/{f.key}.png)")
