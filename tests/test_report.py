@@ -17,6 +17,7 @@ import pytest
 from bench import imageio
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
+from bench.pipeline import derived
 from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
 from bench.pipeline.frame import analytic_frame, write_frame
 from bench.pipeline.rangeimage import RangeImage
@@ -300,7 +301,7 @@ def test_column_errors_use_the_nearest_valid_crossing():
         state=np.array(["valid", "valid", "valid", "laser_shadow"]),
         saturated=np.zeros(4, dtype=bool),
     )
-    err = report.column_errors(truth, np.array([19.0, np.nan, 4.0]))
+    err = derived.column_errors(truth, np.array([19.0, np.nan, 4.0]))
     np.testing.assert_allclose(err[0], -1.0)
     assert np.isnan(err[1]) and np.isnan(err[2])  # no report; no valid truth
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from bench import imageio
 from bench.model import sensor
-from bench.pipeline import cache, cached_frames
+from bench.pipeline import cache, cached_frames, derived
 from bench.pipeline.frame import Frame, frame_key, versions
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
@@ -72,14 +72,6 @@ def _moving_shapes(loaded):
         if key.endswith(".vertex_positions") and "belt" not in key.split(".")[0]:
             moving[key] = np.array(params[key], dtype=np.float64).reshape(-1, 3)
     return params, moving
-
-
-def _truth_profile(table, width: int) -> np.ndarray:
-    """(W,) true height per column: the highest valid crossing, NaN where none."""
-    out = np.full(width, np.nan)
-    valid = table.state == "valid"
-    np.fmax.at(out, table.cols[valid], table.height_mm[valid])
-    return out
 
 
 #: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
@@ -251,7 +243,7 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
-            truth_heights[k] = _truth_profile(frame.truth, W)
+            truth_heights[k] = derived.true_top_heights(frame.truth)
             if progress:
                 progress(k + 1, frames)
         for job in pending:

@@ -39,6 +39,7 @@ from bench import markdown
 from bench.imageio import write_csv_rows, write_json
 from bench.model.calibration import Calibration
 from bench.model.truthtable import SEGMENTS, TruthTable
+from bench.pipeline import derived
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -69,16 +70,6 @@ SCORE_COLUMNS = (
 )
 METRIC_COLUMNS = SCORE_COLUMNS[5:14]
 _TEXT_COLUMNS = ("scene", "extractor", "status", "segment")
-
-
-def _nearest_valid(truth: TruthTable, line_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per column, the valid true crossing nearest the extracted row: (rows, heights), (W,) NaN if none."""
-    true_rows, true_height = truth.valid_crossings()
-    dist = np.abs(line_rows[:, None] - true_rows)
-    dist = np.where(np.isnan(dist), np.inf, dist)
-    pick = np.argmin(dist, axis=1)
-    idx = np.arange(truth.width)
-    return true_rows[idx, pick], true_height[idx, pick]
 
 
 def _error_stats(err_px: np.ndarray, err_mm: np.ndarray) -> dict[str, float]:
@@ -154,7 +145,7 @@ def score_line(
     if rows.shape != (truth.width,):
         raise ValueError(f"score_line: line_rows has shape {rows.shape}, expected ({truth.width},)")
     reported = np.isfinite(rows)
-    near_row, near_height = _nearest_valid(truth, np.where(reported, rows, np.nan))
+    near_row, near_height = derived.nearest_valid(truth, np.where(reported, rows, np.nan))
     cols = np.arange(truth.width, dtype=np.float64)
     measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
 

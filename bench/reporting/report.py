@@ -38,6 +38,7 @@ from bench import imageio, markdown
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 from bench.pipeline import score
+from bench.pipeline.derived import column_errors, true_top_heights
 from bench.reporting import figures
 
 __all__ = [
@@ -229,37 +230,6 @@ def extract_columns(
             if own:
                 runner.close()
     return {n: out[n] for n in names}
-
-
-def column_errors(truth: TruthTable, rows: np.ndarray) -> np.ndarray:
-    """Extracted row minus the nearest valid true crossing, per column (the scorer's rule).
-
-    Parameters
-    ----------
-    truth : TruthTable
-    rows : (W,) float64
-        Extracted rows, NaN where no line.
-
-    Returns
-    -------
-    (W,) float64 px; NaN where the extractor reports nothing or the column has no valid crossing.
-    """
-    line = np.asarray(rows, dtype=np.float64)
-    if line.shape != (truth.width,):
-        raise ValueError(f"column_errors: rows has shape {line.shape}, expected ({truth.width},)")
-    true_rows, _ = truth.valid_crossings()
-    diff = line[:, None] - true_rows
-    dist = np.where(np.isnan(diff), np.inf, np.abs(diff))
-    pick = np.argmin(dist, axis=1)
-    return diff[np.arange(truth.width), pick]
-
-
-def true_top_heights(truth: TruthTable) -> np.ndarray:
-    """(W,) float64 mm: per column the highest valid true height; NaN where none (a gap)."""
-    out = np.full(truth.width, np.nan)
-    valid = truth.state == "valid"
-    np.fmax.at(out, truth.cols[valid], truth.height_mm[valid])
-    return out
 
 
 def profile_data(
