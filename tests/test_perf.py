@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bench.harness import perf
+from bench.reporting import perf_report
 
 TINY = perf.PerfParams(
     repeats=3,
@@ -37,6 +38,7 @@ def tiny_run(tmp_path_factory):
         scenes=("textbook_profile",),
         extractors=("cog", "gaussian", "max"),
         params=TINY,
+        report=perf_report.write_perf_report,
     )
     return out, doc
 
@@ -134,12 +136,14 @@ def test_compare_significance_rule():
     assert rows["error_same"]["significant"] is False
     assert rows["error_moved"]["significant"] is True
     assert rows["gone"]["new"] is None and rows["new_only"]["old"] is None
-    text = perf.compare_markdown(perf.compare(old, new), only_significant=True)
+    text = perf_report.compare_markdown(perf.compare(old, new), only_significant=True)
     assert "faster" in text and "| noise |" not in text and "3 of 8 figures" in text
     assert "Warning" not in text
     old["parameters"], new["parameters"] = {"repeats": 15, "spps": [1]}, {"repeats": 50, "spps": [1]}
     assert perf.parameter_differences(old, new) == ["repeats"]
-    warned = perf.compare_markdown(perf.compare(old, new), differing=perf.parameter_differences(old, new))
+    warned = perf_report.compare_markdown(
+        perf.compare(old, new), differing=perf.parameter_differences(old, new)
+    )
     assert warned.startswith("Warning: the runs used different parameters (repeats)")
 
 

@@ -65,12 +65,20 @@ def perf(
         except ValueError as exc:
             _fail(f"--extractors: {exc}")
     from bench.harness import perf as harness
+    from bench.reporting import perf_report
 
     try:
-        doc = harness.run_perf(out, quick=quick, frames=frames, extractors=names, progress=_say)
+        doc = harness.run_perf(
+            out,
+            quick=quick,
+            frames=frames,
+            extractors=names,
+            progress=_say,
+            report=perf_report.write_perf_report,
+        )
     except (ValueError, RuntimeError) as exc:
         _fail(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
-    typer.echo(harness.summary_line(doc, out))
+    typer.echo(perf_report.summary_line(doc, out))
 
 
 @perf_app.command("extractors")
@@ -100,12 +108,13 @@ def compare(
 ) -> None:
     """Ratios NEW / OLD per figure; significant only when outside run-to-run noise."""
     from bench.harness import perf as harness
+    from bench.reporting import perf_report
 
     try:
         a, b = harness.load_perf(old), harness.load_perf(new)
     except ValueError as exc:
         _fail(str(exc))
-    text = harness.compare_markdown(
+    text = perf_report.compare_markdown(
         harness.compare(a, b),
         only_significant=only_significant,
         differing=harness.parameter_differences(a, b),

@@ -11,11 +11,18 @@ Run: ``python -m bench.harness.perf_render [SCENE]``.
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from bench.harness.perf_common import PerfParams, _samples
 from bench.model import sensor
 from bench.render import radiance as render
 from bench.render import scene
@@ -90,23 +97,94 @@ def render_convergence(
     }
 
 
-def main(argv=None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
-    t0 = time.perf_counter()
-    res = render_convergence(argv[0] if argv else "profile_target")
-    floor = res["sensor_noise_std_px"]
-    print(
-        f"scene {res['scene']}: sensor-noise row std (cog) {floor:.4f} px; "
-        f"reference {res['reference_spp']} spp"
-    )
-    print("spp  mc_sigma_px  mc/sensor  outliers  s/frame")
-    for r in res["rows"]:
-        print(
-            f"{r['spp']:>3}  {r['mc_sigma_px']:.4f}       {r['mc_sigma_px'] / floor:.2f}       "
-            f"{r['outlier_share']:.2%}    {r['seconds']:.3f}"
+# --------------------------------------------------------------------------------------- render
+
+_COLD_SCRIPT = """
+import json, sys, time
+t0 = time.perf_counter()
+from bench.render import radiance as render
+from bench.render import scene
+loaded = scene.load(scene.resolve(sys.argv[1]))
+t1 = time.perf_counter()
+_, _, first = render.render_radiance(loaded)
+_, _, second = render.render_radiance(loaded, seed=loaded.seed + 1)
+print(json.dumps({"import_load_s": t1 - t0, "first_render_s": first, "second_render_s": second}))
+"""
+
+
+def _fresh_process_render(scene_name: str, cold: bool) -> dict[str, Any]:
+    """First and second render in a new process; ``cold``: with an empty Dr.Jit kernel cache.
+
+    Dr.Jit keeps compiled kernels under ``$HOME/.drjit``; pointing HOME at an empty folder makes
+    every kernel compile again.
+    """
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory(prefix="laserbench-perf-home-") as home:
+        if cold:
+            env["HOME"] = home
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-c", _COLD_SCRIPT, scene_name],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+            cwd=Path(__file__).resolve().parents[2],
         )
-    print(f"({time.perf_counter() - t0:.1f} s)")
+        wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": tail[-300:]}
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    res["process_s"] = wall
+    return res
 
 
-if __name__ == "__main__":
-    main()
+def measure_render(scene_name: str, loaded, frame, params: PerfParams, first_render_s: float | None) -> dict:
+    """Convergence, full frame vs band, cold / first / warm / cached times of one Mitsuba scene."""
+    from bench.pipeline import cache
+    from bench.pipeline.frame import frame_key
+    from bench.render import radiance as render
+    from bench.render.scene import resolve
+
+    conv = render_convergence(
+        scene_name,
+        spps=params.spps,
+        reference_spp=params.reference_spp,
+        noise_seeds=params.noise_seeds,
+        mc_seeds=params.mc_seeds,
+        loaded=loaded,
+    )
+    band = render.laser_band(loaded)
+    render.render_radiance(loaded)  # warm both kernels before timing
+    full = [render.render_radiance(loaded, seed=10 + i)[2] for i in range(params.render_repeats)]
+    band_s = None
+    if band is not None:
+        render.render_radiance(loaded, band=band, background_spp=0)
+        band_s = [
+            render.render_radiance(loaded, seed=10 + i, band=band, background_spp=0)[2]
+            for i in range(params.render_repeats)
+        ]
+    cold = _fresh_process_render(scene_name, cold=True)
+    fresh = _fresh_process_render(scene_name, cold=False)
+    with tempfile.TemporaryDirectory(prefix="laserbench-perf-cache-") as root:
+        key = frame_key(resolve(scene_name), spp=frame.meta.get("spp"), seed=frame.meta.get("seed"))
+        cached = {}
+        for compress in (True, False):
+            cache.store(key, frame, root=root, compress=compress)
+            cache.load(key, root=root)
+            cached["compressed" if compress else "uncompressed"] = _samples(
+                lambda: cache.load(key, root=root), params.render_repeats
+            )
+    return {
+        "scene": scene_name,
+        "spp": loaded.spp,
+        "convergence": conv,
+        "band_rows": list(band) if band else None,
+        "full_s": full,
+        "band_s": band_s,
+        "first_call_in_process_s": first_render_s,
+        "cold_process": cold,
+        "fresh_process": fresh,
+        "cached_load_s": cached,
+    }

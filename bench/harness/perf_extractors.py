@@ -1,0 +1,204 @@
+"""Extractor measurements of the performance harness: throughput against one memory pass, time
+against error (the Pareto front), and cost growth with image width, height and scan length."""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from bench.harness.perf_common import (
+    PerfParams,
+    _num,
+    _samples,
+    _slope,
+)
+
+# ----------------------------------------------------------------------------------- throughput
+
+
+def _test_frames() -> dict[str, tuple[np.ndarray, int]]:
+    """The speed test's frame as uint8 and as 12-bit data in uint16, with their saturation levels."""
+    from bench.harness import extractor_speed as speed
+
+    base = speed.synthetic_frame()
+    return {"uint8": (base, 255), "uint16": (base.astype(np.uint16) * 16, 4095)}
+
+
+def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[str, Any]]:
+    """Time per frame and ratio to one memory pass, per extractor and dtype.
+
+    The memory pass (``frame.sum(axis=0)`` on the same array) is timed right before each
+    extractor, so a change of machine load between extractors does not skew their ratios.
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``dtype``, ``ms_per_frame``, ``floor_ms``, ``floor_ratio``, ``target``,
+        ``passed`` (None without a target), ``profiles_per_s``, ``valid_columns``, and the
+        samples ``_ms`` / ``_floor_ms`` (lists, ms).
+    """
+    from bench.harness import extractor_speed as speed
+    from extractors import registry
+
+    out = []
+    for dtype, (frame, level) in _test_frames().items():
+        for name in names:
+            ext = registry.load(name)
+            res = ext.extract(frame, saturation_level=level)  # warm-up: imports, JIT, caches
+            frame.sum(axis=0)
+            floor = [1e3 * t for t in _samples(lambda frame=frame: frame.sum(axis=0), params.floor_repeats)]
+            ms = [
+                1e3 * t
+                for t in _samples(
+                    lambda ext=ext, frame=frame, level=level: ext.extract(frame, saturation_level=level),
+                    params.repeats,
+                )
+            ]
+            med, floor_med = statistics.median(ms), statistics.median(floor)
+            target = speed.TARGETS.get(name)
+            out.append(
+                {
+                    "name": name,
+                    "dtype": dtype,
+                    "ms_per_frame": med,
+                    "floor_ms": floor_med,
+                    "floor_ratio": med / floor_med,
+                    "target": target,
+                    "passed": None if target is None else bool(med / floor_med <= target),
+                    "profiles_per_s": 1e3 / med,
+                    "valid_columns": int(np.isfinite(res.rows).sum()),
+                    "_ms": ms,
+                    "_floor_ms": floor,
+                }
+            )
+    return out
+
+
+# --------------------------------------------------------------------------------------- pareto
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point beats in both coordinates (lower is better in each).
+
+    NaN points are never on the front. Returned in increasing first coordinate.
+    """
+    pts = [
+        (i, float(x), float(y)) for i, (x, y) in enumerate(points) if math.isfinite(x) and math.isfinite(y)
+    ]
+    front = []
+    for i, x, y in pts:
+        dominated = any((x2 <= x and y2 <= y) and (x2 < x or y2 < y) for j, x2, y2 in pts if j != i)
+        if not dominated:
+            front.append((x, i))
+    return [i for _, i in sorted(front)]
+
+
+def measure_pareto(frames: Mapping[str, Any], names: Sequence[str], runner) -> dict[str, Any]:
+    """RMS error per segment against ms per frame, per scene, with the Pareto fronts.
+
+    Returns
+    -------
+    dict
+        Per scene: ``points`` (``extractor``, ``ms_per_frame``, ``rms_normal_px``,
+        ``rms_saturated_px``, ``mean_abs_normal_mm``, ``valid_normal``, ``valid_saturated``) and
+        ``front_normal`` / ``front_saturated`` (extractor names, fastest first).
+    """
+    from bench.pipeline.suite import score_frame
+
+    out = {}
+    for scene_name, frame in frames.items():
+        rows, _ = score_frame(frame, names, runner, scene_name)
+        by = {(r["extractor"], r["segment"]): r for r in rows}
+        points = []
+        for name in names:
+            normal, sat = by[(name, "normal")], by[(name, "saturated")]
+            points.append(
+                {
+                    "extractor": name,
+                    "ms_per_frame": _num(normal["ms_per_frame"]),
+                    "rms_normal_px": _num(normal["rms_px"]),
+                    "rms_saturated_px": _num(sat["rms_px"]),
+                    "mean_abs_normal_mm": _num(normal["mean_abs_mm"]),
+                    "valid_normal": _num(normal["valid_rate"]),
+                    "valid_saturated": _num(sat["valid_rate"]),
+                    "n_saturated": int(sat["n"]),
+                }
+            )
+        fronts = {}
+        for seg in ("normal", "saturated"):
+            xy = [
+                (
+                    p["ms_per_frame"] if p["ms_per_frame"] is not None else math.nan,
+                    p[f"rms_{seg}_px"] if p[f"rms_{seg}_px"] is not None else math.nan,
+                )
+                for p in points
+            ]
+            fronts[f"front_{seg}"] = [points[i]["extractor"] for i in pareto_front(xy)]
+        out[scene_name] = {"points": points, **fronts}
+    return out
+
+
+# --------------------------------------------------------------------------------------- growth
+
+
+def _sized_frame(height: int, width: int) -> np.ndarray:
+    """The speed test's frame widened by tiling columns, or heightened by background rows / cropped."""
+    from bench.harness import extractor_speed as speed
+
+    base = speed.synthetic_frame()
+    H, W = base.shape
+    if width != W:
+        base = np.tile(base, (1, -(-width // W)))[:, :width]
+    if height < H:
+        top = (H - height) // 2  # the line stays within rows 190..290 of the 480
+        return np.ascontiguousarray(base[top : top + height])
+    pad = height - H
+    background = base[:150]  # rows above the line: background and noise only
+    above = np.resize(background, (pad // 2, base.shape[1]))
+    below = np.resize(background, (pad - pad // 2, base.shape[1]))
+    return np.ascontiguousarray(np.vstack([above, base, below]))
+
+
+def measure_growth(
+    names: Sequence[str], params: PerfParams, scan: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """Extraction time against width and height, and scan time against frames, with slopes."""
+    from extractors import registry
+
+    out: dict[str, Any] = {"width": {}, "height": {}}
+    for axis, sizes in (("width", params.widths), ("height", params.heights)):
+        for name in names:
+            ext = registry.load(name)
+            series = []
+            for size in sizes:
+                frame = _sized_frame(480, size) if axis == "width" else _sized_frame(size, 640)
+                ext.extract(frame, saturation_level=255)
+                ms = [
+                    1e3 * t
+                    for t in _samples(
+                        lambda e=ext, f=frame: e.extract(f, saturation_level=255), params.growth_repeats
+                    )
+                ]
+                series.append({"size": int(size), "ms": statistics.median(ms), "_ms": ms})
+            sizes_ms = [p["size"] for p in series], [p["ms"] for p in series]
+            out[axis][name] = {
+                "points": series,
+                "slope": _slope(*sizes_ms),
+                # Fixed per-call costs dominate small frames: the largest three show the growth.
+                "slope_large": _slope(sizes_ms[0][-3:], sizes_ms[1][-3:]),
+            }
+    if scan and len(scan.get("_stamps_s", [])) > 2:
+        stamps = np.asarray(scan["_stamps_s"])  # time after frame 1 at the end of frame k
+        k = np.arange(1, stamps.size)  # frames after the first
+        out["frames"] = {
+            "scene": scan["scene"],
+            "frames": k.tolist(),
+            "seconds": stamps[1:].tolist(),
+            "slope": _slope(k, stamps[1:]),
+            "note": "cumulative time of frames 2..k of the band scan (set-up and first frame excluded)",
+        }
+    return out
