@@ -35,22 +35,10 @@ import trimesh
 
 from partlib import belt_size
 
+from bench.render.scene_parts import mitsuba_mesh
+
 HERE = Path(__file__).resolve().parent
 DEFAULTS = {"spp": 1, "seed": 0}
-
-
-def _mesh(name, tm):
-    import mitsuba as mi
-
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict({"type": "diffuse"})
-    props["face_normals"] = True
-    m = mi.Mesh(name, len(tm.vertices), len(tm.faces), props=props, has_vertex_normals=False)
-    p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(np.asarray(tm.vertices, dtype=np.float32).ravel())
-    p["faces"] = mi.UInt32(np.asarray(tm.faces, dtype=np.uint32).ravel())
-    p.update()
-    return m
 
 
 def scene(**params):
@@ -77,8 +65,8 @@ def scene(**params):
         "laser": {"type": "laser_sheet", "to_world": mi.ScalarTransform4d(laser), "power": 0.01,
                   "fan_angle": 60.0, "waist": 1.2, "waist_distance": 450.0, "wavelength": 660.0},
         "ambient": {"type": "constant", "radiance": {"type": "spectrum", "value": 5e-7}},
-        "belt": _mesh("belt", belt),
-        "part": _mesh("part", part),
+        "belt": mitsuba_mesh("belt", belt, {"type": "diffuse"}),
+        "part": mitsuba_mesh("part", part, {"type": "diffuse"}),
     }
 '''
 
