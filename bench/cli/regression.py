@@ -35,7 +35,12 @@ def regenerate(
     """Render the goldens and store them (after an intended change of scenes, plugins or sensor)."""
     from bench.harness import regression
 
-    for path in regression.regenerate(names or None, folder, progress=_say):
+    try:
+        written = regression.regenerate(names or None, folder, progress=_say)
+    except ValueError as exc:  # an unknown case name: the user's mistake
+        _say(f"laserbench: error: {exc}")
+        raise typer.Exit(2) from None
+    for path in written:
         _say(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
 

@@ -178,6 +178,12 @@ def test_golden_round_trip_and_regeneration_entry_point(tmp_path):
         assert np.array_equal(back.rows[k], golden.rows[k], equal_nan=True)
     assert back.provenance["variance_passes"] == 6
     with pytest.raises(ValueError, match="unknown regression case"):
-        reg.main(["regenerate", "no_such_case", "--dir", str(tmp_path)])
+        reg.regenerate(["no_such_case"], tmp_path)
+    from typer.testing import CliRunner
+
+    from bench.cli.app import app
+
+    result = CliRunner().invoke(app, ["regression", "regenerate", "no_such_case", "--dir", str(tmp_path)])
+    assert result.exit_code == 2 and "unknown regression case" in result.output
     with pytest.raises(FileNotFoundError, match="regenerate"):
         reg.Golden.load(tmp_path / "missing.npz")
