@@ -269,6 +269,9 @@ class ColumnExtractor(Extractor):
     parameters = COMMON_PARAMETERS
     #: Longest clipped plateau (px) the plateau midpoint search follows.
     max_plateau = 64
+    #: Move the integer peak of a clipped column to the middle of its run of equal maxima; False
+    #: keeps the first maximum (the textbook's window, see :mod:`extractors.cog_window`).
+    centre_on_plateau = True
 
     def reach(self, params: dict[str, Any]) -> int:
         """Rows each side of the integer peak that :meth:`estimate` needs (px)."""
@@ -333,7 +336,8 @@ class ColumnExtractor(Extractor):
         # Clipped plateau: move the integer peak to the middle of the run of equal maxima.
         run = kernels.plateau_runs(sub, centre, self.max_plateau)
         plateau_mid = centre + (run - 1) / 2.0
-        centre = centre + (run - 1) // 2
+        if self.centre_on_plateau:
+            centre = centre + (run - 1) // 2
 
         hw = int(p["half_width"])
         reach = max(self.reach(p), hw + BACKGROUND_ROWS)

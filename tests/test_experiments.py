@@ -128,9 +128,10 @@ def test_repeatability_std_falls_with_peak(frame, tmp_path):
     rows = run_experiment("repeatability", frame, NAMES, tmp_path, n_seeds=8, n_columns=20)
     header, csv_rows = read_csv(tmp_path / "repeatability.csv")
     assert header == REPEATABILITY_COLUMNS
-    assert len(csv_rows) == len(rows) == 2 * len(NAMES)
-    by = {(r["extractor"], r["peak"]): r for r in rows}
-    assert set(by) == {(n, p) for n in NAMES for p in (220.0, 100.0)}
+    assert len(csv_rows) == len(rows) == 2 * 2 * len(NAMES)
+    by = {(r["extractor"], r["peak"]): r for r in rows if r["speckle"] == "frozen"}
+    fresh = {(r["extractor"], r["peak"]): r for r in rows if r["speckle"] == "fresh"}
+    assert set(by) == set(fresh) == {(n, p) for n in NAMES for p in (220.0, 100.0)}
     for r in rows:
         assert r["n_columns"] == 20 and r["n_seeds"] == 8
         assert r["detect_rate"] == 1.0
@@ -141,8 +142,22 @@ def test_repeatability_std_falls_with_peak(frame, tmp_path):
     # SNR: more light, less jitter (frozen speckle: shot and read noise only).
     assert by[("cog", 220.0)]["std_px"] < 0.8 * by[("cog", 100.0)]["std_px"]
     assert 0.003 < by[("cog", 220.0)]["std_px"] < 0.1
+    # Fresh speckle (redrawn per seed, the textbook's protocol) adds to the jitter at every peak.
+    for key in by:
+        assert fresh[key]["std_px"] > by[key]["std_px"]
+    assert fresh[("cog", 220.0)]["std_px"] < fresh[("cog", 100.0)]["std_px"]
     md = (tmp_path / "repeatability.md").read_text()
-    assert "8 sensor-noise seeds" in md and "| extractor | peak | std_px |" in md
+    assert "8 sensor-noise seeds" in md and "| extractor | speckle | peak | std_px |" in md
+    assert "correlation length" in md  # which mode to quote when
+
+
+def test_repeatability_runs_one_speckle_mode_on_request(frame, tmp_path):
+    rows = run_experiment(
+        "repeatability", frame, ["cog"], tmp_path, n_seeds=2, n_columns=5, peaks=(220.0,), speckle="frozen"
+    )
+    assert [r["speckle"] for r in rows] == ["frozen"]
+    with pytest.raises(ValueError, match="speckle must be among fresh, frozen"):
+        run_experiment("repeatability", frame, ["cog"], tmp_path, n_seeds=2, speckle=("moving",))
 
 
 def test_repeatability_rejects_unreachable_peaks(frame, tmp_path):

@@ -167,7 +167,7 @@ def test_crashed_status_gives_three_empty_rows(tmp_path):
     write_scores(tmp_path / "scores.csv", rows)
     with open(tmp_path / "scores.csv", newline="") as f:
         lines = list(csv.reader(f))
-    assert lines[1] == ["s", "bad", "crashed", "normal", "5"] + [""] * 10
+    assert lines[1] == ["s", "bad", "crashed", "normal", "5"] + [""] * (len(SCORE_COLUMNS) - 5)
 
 
 def test_scores_files_and_markdown(tmp_path):

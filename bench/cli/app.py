@@ -183,12 +183,17 @@ def run(
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md at the end.")] = True,
+    gross_px: Annotated[
+        float, typer.Option(help="Gross-error threshold: |err| above it counts in gross_errors, px.")
+    ] = 1.0,
 ):
     """The main job: render each scene, run every extractor, score, write tables, print a summary."""
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
     from extractors import registry
 
+    if not gross_px > 0 or gross_px == float("inf"):
+        raise UserError(f"--gross-px must be a finite number > 0 px, got {gross_px}")
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     out = _output_dir(out)
@@ -203,8 +208,9 @@ def run(
             get_frame=get_frame,
             progress=progress,
             cache_root=render_cache.cache_dir(cache),
+            gross_px=gross_px,
         )
-    _print_summary(results)
+    _print_summary(results, gross_px)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
@@ -403,7 +409,7 @@ def _frame_getter(variant, cache_dir):
     return get
 
 
-def _print_summary(results: dict) -> None:
+def _print_summary(results: dict, gross_px: float = 1.0) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -415,6 +421,10 @@ def _print_summary(results: dict) -> None:
         "n",
         "mean |err| px",
         "bias px",
+        "median |err| px",
+        f"gross (>{gross_px:g} px)",
+        "inlier rms px",
+        "inlier bias px",
         "valid",
         "false det",
         "ms/frame",
@@ -435,6 +445,10 @@ def _print_summary(results: dict) -> None:
                 str(r["n"]),
                 f("mean_abs_px"),
                 f("bias_px"),
+                f("median_abs_px"),
+                f("gross_errors", "{:.0f}"),
+                f("inlier_rms_px"),
+                f("inlier_bias_px"),
                 f("valid_rate", "{:.0%}"),
                 f("false_detect_rate", "{:.0%}"),
                 f("ms_per_frame", "{:.2f}"),

@@ -8,17 +8,18 @@ was measured and how) into an output folder, every file atomically through :mod:
     plus true vs measured heights at the two highest objects' tops (``segments_heights.csv``,
     columns :data:`HEIGHT_COLUMNS`).
 ``repeatability``
-    Std of the extracted row over sensor-noise seeds on flat belt columns, at two peak levels
-    (columns :data:`REPEATABILITY_COLUMNS`).
+    Std of the extracted row over sensor-noise seeds on flat belt columns, at two peak levels, with
+    the speckle redrawn per seed (``fresh``, the textbook chapter's protocol) and frozen (columns
+    :data:`REPEATABILITY_COLUMNS`).
 ``exposure``
     Errors vs an exposure scale factor from under-exposed to heavily saturated (columns
     :data:`EXPOSURE_COLUMNS`).
 
 The frame's geometry stays fixed: new frames are re-exposures of its laser and ambient radiance
-maps (:func:`bench.model.sensor.apply_electrons`), never re-renders. By default the speckle pattern is
-frozen (one realisation, drawn once per experiment) because speckle is set by the static surface
-and laser, not by the read-out: only shot and read noise change from seed to seed, as they do when
-a static target is imaged repeatedly (``frozen_speckle=False``: a moving surface).
+maps (:func:`bench.model.sensor.apply_electrons`), never re-renders. The exposure sweep freezes the
+speckle pattern by default (one realisation, drawn once per experiment) because speckle is set by
+the static surface and laser, not by the read-out (``frozen_speckle=False``: a moving surface);
+repeatability runs both modes (``speckle``).
 Extractors run through :class:`bench.pipeline.runner.ExtractorRunner` so third-party plugins stay
 crash-isolated; every extractor sees the same frames.
 """
@@ -61,6 +62,7 @@ EXPERIMENTS = ("segments", "repeatability", "exposure")
 HEIGHT_COLUMNS = ("extractor", "feature", "col", "true_height_mm", "measured_height_mm", "error_mm")
 REPEATABILITY_COLUMNS = (
     "extractor",
+    "speckle",
     "peak",
     "std_px",
     "std_mm",
@@ -98,6 +100,10 @@ MIN_VALID_RATE_FOR_BEST = 0.9
 FIRST_SEED = 1000
 #: Seed of the frozen speckle pattern.
 SPECKLE_SEED = 7
+#: Speckle protocols of the repeatability experiment: ``fresh`` redraws the pattern with every seed
+#: (the textbook chapter's protocol; a part moved by more than the speckle correlation length
+#: between profiles), ``frozen`` keeps one pattern (a stationary part under a stationary laser).
+SPECKLE_MODES = ("fresh", "frozen")
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -348,6 +354,17 @@ def _segments_markdown(frame: Frame, tables: Mapping[str, list[dict]]) -> str:
 
 # ------------------------------------------------------------------------------ repeatability
 
+#: Which speckle mode to quote when (repeatability.md and the report).
+SPECKLE_NOTE = (
+    "`speckle` = `fresh`: the multiplicative speckle is redrawn with every seed, as in the textbook "
+    "chapter's protocol, where it is part of the random noise; `frozen`: one speckle pattern for all "
+    "seeds, only shot and read noise vary. Quote `frozen` for a stationary part under a stationary "
+    "laser (the speckle is then a fixed, repeatable error that averaging frames does not remove) and "
+    "`fresh` for a scan that moves the part by more than the speckle correlation length (about the "
+    "grain size on the sensor) between profiles: every profile then sees a new pattern, and the "
+    "speckle adds to the jitter."
+)
+
 
 def flat_columns(frame: Frame, n_columns: int) -> np.ndarray:
     """Up to ``n_columns`` flat belt columns spread evenly across the image.
@@ -424,14 +441,14 @@ def repeatability_experiment(
     n_seeds: int = 50,
     n_columns: int = 100,
     peaks: Sequence[float] = (220.0, 100.0),
-    frozen_speckle: bool = True,
+    speckle: Sequence[str] = SPECKLE_MODES,
 ) -> dict[str, list[dict[str, Any]]]:
-    """Std of the extracted row over sensor-noise seeds on flat columns, per peak level.
+    """Std of the extracted row over sensor-noise seeds on flat columns, per speckle mode and peak.
 
     For each target peak the laser electrons are scaled so the median noise-free peak (counts as
     read: background included) over the flat columns equals the target; ``n_seeds`` frames are
-    exposed with seeds ``FIRST_SEED + i`` (speckle frozen by default, fresh shot and read noise) and every
-    extractor runs on each.
+    exposed with seeds ``FIRST_SEED + i`` and every extractor runs on each. The seeds are the same
+    for both speckle modes, so the modes differ only by the speckle.
 
     Parameters
     ----------
@@ -441,13 +458,14 @@ def repeatability_experiment(
         Flat columns to use (>= 1); fewer if the scene has fewer.
     peaks : sequence of float
         Target median noise-free peaks, counts.
-    frozen_speckle : bool
-        True: one speckle pattern for all seeds (static target); False: fresh speckle per seed.
+    speckle : sequence of str
+        Modes of :data:`SPECKLE_MODES`: ``fresh`` (speckle redrawn per seed with the shot and read
+        noise) and/or ``frozen`` (one pattern for all seeds: only shot and read noise vary).
 
     Returns
     -------
     dict
-        ``repeatability``: one row per (peak, extractor), :data:`REPEATABILITY_COLUMNS`.
+        ``repeatability``: one row per (speckle, peak, extractor), :data:`REPEATABILITY_COLUMNS`.
         ``std_px``: per-column sample std (ddof 1) of the extracted row over the seeds that detect a
         line (columns with fewer than 2 detections skipped), averaged over the columns, px.
         ``std_mm``: the same for the heights ``calibration.height_mm(col, row)``, mm.
@@ -461,48 +479,55 @@ def repeatability_experiment(
     peaks = [float(p) for p in peaks]
     if not peaks:
         raise ValueError("repeatability: peaks is empty")
+    modes = [speckle] if isinstance(speckle, str) else list(speckle)
+    if not modes or any(m not in SPECKLE_MODES for m in modes):
+        raise ValueError(f"repeatability: speckle must be among {', '.join(SPECKLE_MODES)}, got {speckle!r}")
     cols = flat_columns(frame, n_columns)
     if cols.size == 0:
         raise ValueError(f"repeatability: scene {_scene_name(frame)!r} has no flat, unsaturated belt columns")
     laser_e, ambient_e = _electrons(frame)
-    # Noise-free levels (peak targets, saturation) come from the speckle-free mean, as in the truth.
-    speckled_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
-    level = float(sensor.full_scale(settings))
     colsf = cols.astype(np.float64)
 
     out, failures = [], {}
     with ExtractorRunner(list(names)) as runner:
-        for target in peaks:
-            scale = _laser_scale_for_peak(laser_e[:, cols], ambient_e[:, cols], settings, target)
-            lines = {name: np.full((n_seeds, cols.size), np.nan) for name in names}
-            read_peaks = np.empty((n_seeds, cols.size))
-            for i in range(n_seeds):
-                image = sensor.apply_electrons(scale * speckled_e, ambient_e, settings, seed=FIRST_SEED + i)
-                read_peaks[i] = image[:, cols].max(axis=0)
+        for mode in dict.fromkeys(modes):
+            # Noise-free levels (peak targets, saturation) come from the speckle-free mean, as in the truth.
+            speckled_e, settings = _frozen_speckle(frame, laser_e, mode == "frozen")
+            level = float(sensor.full_scale(settings))
+            for target in peaks:
+                scale = _laser_scale_for_peak(laser_e[:, cols], ambient_e[:, cols], settings, target)
+                lines = {name: np.full((n_seeds, cols.size), np.nan) for name in names}
+                read_peaks = np.empty((n_seeds, cols.size))
+                for i in range(n_seeds):
+                    image = sensor.apply_electrons(
+                        scale * speckled_e, ambient_e, settings, seed=FIRST_SEED + i
+                    )
+                    read_peaks[i] = image[:, cols].max(axis=0)
+                    for name in names:
+                        outcome = runner.run(name, image, saturation_level=level)
+                        _count_failure(failures, name, outcome.status)
+                        if outcome.status == "ok":
+                            lines[name][i] = outcome.result.rows[cols]
                 for name in names:
-                    outcome = runner.run(name, image, saturation_level=level)
-                    _count_failure(failures, name, outcome.status)
-                    if outcome.status == "ok":
-                        lines[name][i] = outcome.result.rows[cols]
-            for name in names:
-                rows = lines[name]
-                heights = np.asarray(frame.calibration.height_mm(colsf[None, :], rows), dtype=np.float64)
-                enough = np.isfinite(rows).sum(axis=0) >= 2
-                std_px = np.nanstd(rows[:, enough], axis=0, ddof=1)
-                std_mm = np.nanstd(heights[:, enough], axis=0, ddof=1)
-                out.append(
-                    {
-                        "extractor": name,
-                        "peak": target,
-                        "std_px": float(std_px.mean()) if enough.any() else math.nan,
-                        "std_mm": float(std_mm.mean()) if enough.any() else math.nan,
-                        "n_columns": int(cols.size),
-                        "n_seeds": int(n_seeds),
-                        "detect_rate": float(np.isfinite(rows).mean()),
-                        "measured_peak": float(np.median(read_peaks)),
-                    }
-                )
-    return {"repeatability": out, "_failures": failures, "_frozen_speckle": bool(frozen_speckle)}
+                    rows = lines[name]
+                    heights = np.asarray(frame.calibration.height_mm(colsf[None, :], rows), dtype=np.float64)
+                    enough = np.isfinite(rows).sum(axis=0) >= 2
+                    std_px = np.nanstd(rows[:, enough], axis=0, ddof=1)
+                    std_mm = np.nanstd(heights[:, enough], axis=0, ddof=1)
+                    out.append(
+                        {
+                            "extractor": name,
+                            "speckle": mode,
+                            "peak": target,
+                            "std_px": float(std_px.mean()) if enough.any() else math.nan,
+                            "std_mm": float(std_mm.mean()) if enough.any() else math.nan,
+                            "n_columns": int(cols.size),
+                            "n_seeds": int(n_seeds),
+                            "detect_rate": float(np.isfinite(rows).mean()),
+                            "measured_peak": float(np.median(read_peaks)),
+                        }
+                    )
+    return {"repeatability": out, "_failures": failures}
 
 
 def _repeatability_markdown(frame: Frame, tables: Mapping[str, list[dict]]) -> str:
@@ -513,7 +538,7 @@ def _repeatability_markdown(frame: Frame, tables: Mapping[str, list[dict]]) -> s
         f"# Repeatability: {_scene_name(frame)}\n\n"
         f"On {n_cols} flat belt columns spread across the image (valid, unsaturated, true height below "
         f"{FLAT_HEIGHT_MM:g} mm, flat neighbours within ±{FLAT_NEIGHBOURS} columns) the frame's radiance was "
-        f"re-exposed with {n_seeds} sensor-noise seeds, geometry fixed, {_speckle_text(tables)}. "
+        f"re-exposed with {n_seeds} sensor-noise seeds, geometry fixed. "
         "For each `peak` the laser radiance was scaled so that the median "
         "noise-free peak over those columns, background included (counts as read), equals the target. "
         "`std_px` is the per-column sample standard deviation of the extracted row over the seeds, averaged "
@@ -521,6 +546,8 @@ def _repeatability_markdown(frame: Frame, tables: Mapping[str, list[dict]]) -> s
         "(`calibration.height_mm(col, row)` per seed, not `std_px` times a sensitivity). `detect_rate` is "
         "the share of (seed, column) pairs with a line; `measured_peak` the median of the column maxima "
         "as read, to compare with the noise-free target.\n\n"
+        + SPECKLE_NOTE
+        + "\n\n"
         + _markdown_table(
             rows, REPEATABILITY_COLUMNS, {"peak": 0, "std_px": 4, "std_mm": 4, "measured_peak": 1}
         )
@@ -736,7 +763,7 @@ def run_experiment(
         Folder for ``<name>.csv`` and ``<name>.md`` (plus ``segments_heights.csv``); created if needed.
     **options
         Passed to the experiment: ``repeatability`` takes ``n_seeds`` (50), ``n_columns`` (100),
-        ``peaks`` ((220, 100)), ``frozen_speckle`` (True); ``exposure`` takes ``factors`` (13
+        ``peaks`` ((220, 100)), ``speckle`` (("fresh", "frozen")); ``exposure`` takes ``factors`` (13
         log-spaced from 0.1 to 10), ``n_seeds`` (2), ``frozen_speckle`` (True).
 
     Returns

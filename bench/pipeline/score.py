@@ -11,6 +11,10 @@ error (px)
     extracted row - nearest valid true crossing of that column (signed; positive = lower in the
     image). ``mean_abs_px``, ``bias_px`` (mean signed), ``rms_px``, ``p95_px`` and ``max_px`` (of the
     absolute error) are over the reported columns; NaN when none is reported.
+robust error (px)
+    ``median_abs_px``, ``gross_errors`` (count of |error| > ``gross_px``, 1 px by default),
+    ``inlier_rms_px`` and ``inlier_bias_px`` (gross errors left out): see
+    :mod:`bench.pipeline.statistics`.
 error (mm)
     Measured height ``calibration.height_mm(col, row)`` - true height of the same nearest crossing;
     ``mean_abs_mm`` and ``bias_mm``.
@@ -38,10 +42,14 @@ import numpy as np
 from bench.imageio import write_csv_rows, write_json
 from bench.model.calibration import Calibration
 from bench.model.truthtable import SEGMENTS, TruthTable
+from bench.pipeline.statistics import GROSS_ERROR_PX, ROBUST_COLUMNS, robust_error_stats
 
 __all__ = [
+    "GROSS_ERROR_PX",
     "METRIC_COLUMNS",
     "SCORE_COLUMNS",
+    "column_errors",
+    "column_header",
     "read_scores",
     "score_line",
     "scores_markdown",
@@ -60,13 +68,14 @@ SCORE_COLUMNS = (
     "rms_px",
     "p95_px",
     "max_px",
+    *ROBUST_COLUMNS,
     "valid_rate",
     "false_detect_rate",
     "mean_abs_mm",
     "bias_mm",
     "ms_per_frame",
 )
-METRIC_COLUMNS = SCORE_COLUMNS[5:14]
+METRIC_COLUMNS = SCORE_COLUMNS[5:-1]
 _TEXT_COLUMNS = ("scene", "extractor", "status", "segment")
 
 
@@ -80,13 +89,17 @@ def _nearest_valid(truth: TruthTable, line_rows: np.ndarray) -> tuple[np.ndarray
     return true_rows[idx, pick], true_height[idx, pick]
 
 
-def _error_stats(err_px: np.ndarray, err_mm: np.ndarray) -> dict[str, float]:
+def _error_stats(err_px: np.ndarray, err_mm: np.ndarray, gross_px: float) -> dict[str, float]:
+    robust = robust_error_stats(err_px, gross_px)
     if err_px.size == 0:
-        return dict.fromkeys(
-            ("mean_abs_px", "bias_px", "rms_px", "p95_px", "max_px", "mean_abs_mm", "bias_mm"), np.nan
+        return (
+            dict.fromkeys(
+                ("mean_abs_px", "bias_px", "rms_px", "p95_px", "max_px", "mean_abs_mm", "bias_mm"), np.nan
+            )
+            | robust
         )
     abs_px = np.abs(err_px)
-    return {
+    return robust | {
         "mean_abs_px": float(abs_px.mean(dtype=np.float64)),
         "bias_px": float(err_px.mean(dtype=np.float64)),
         "rms_px": float(np.sqrt(np.mean(err_px * err_px, dtype=np.float64))),
@@ -95,6 +108,24 @@ def _error_stats(err_px: np.ndarray, err_mm: np.ndarray) -> dict[str, float]:
         "mean_abs_mm": float(np.abs(err_mm).mean(dtype=np.float64)),
         "bias_mm": float(err_mm.mean(dtype=np.float64)),
     }
+
+
+def column_errors(
+    truth: TruthTable, line_rows: np.ndarray, calibration: Calibration
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column signed errors of an extracted line against the nearest valid true crossing.
+
+    Returns
+    -------
+    err_px, err_mm : (W,) float64
+        Extracted row minus true row (px) and measured minus true height (mm); NaN where the
+        extractor reports no line or the column has no valid crossing.
+    """
+    rows = np.asarray(line_rows, dtype=np.float64)
+    near_row, near_height = _nearest_valid(truth, rows)
+    cols = np.arange(truth.width, dtype=np.float64)
+    measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
+    return rows - near_row, measured_height - near_height
 
 
 def score_line(
@@ -106,6 +137,7 @@ def score_line(
     extractor: str,
     status: str = "ok",
     ms_per_frame: float = math.nan,
+    gross_px: float = GROSS_ERROR_PX,
 ) -> list[dict[str, Any]]:
     """Score one extracted line.
 
@@ -121,6 +153,8 @@ def score_line(
         Labels copied into every row.
     ms_per_frame : float
         Extraction time, ms (NaN if unknown).
+    gross_px : float
+        |error| above which a column counts in ``gross_errors`` and leaves the inlier fields, px.
 
     Returns
     -------
@@ -133,6 +167,8 @@ def score_line(
         raise ValueError(f"score_line: calibration must be a Calibration, got {type(calibration).__name__}")
     if not isinstance(status, str) or not status:
         raise ValueError(f"score_line: status must be a non-empty string, got {status!r}")
+    if not (isinstance(gross_px, int | float) and math.isfinite(gross_px) and gross_px > 0):
+        raise ValueError(f"score_line: gross_px must be a number > 0 (px), got {gross_px!r}")
     masks = truth.segment_masks()
     base = {
         "scene": str(scene),
@@ -153,9 +189,7 @@ def score_line(
     if rows.shape != (truth.width,):
         raise ValueError(f"score_line: line_rows has shape {rows.shape}, expected ({truth.width},)")
     reported = np.isfinite(rows)
-    near_row, near_height = _nearest_valid(truth, np.where(reported, rows, np.nan))
-    cols = np.arange(truth.width, dtype=np.float64)
-    measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
+    err_px, err_mm = column_errors(truth, rows, calibration)
 
     out = []
     for segment in SEGMENTS:
@@ -166,7 +200,7 @@ def score_line(
             out.append(row(segment, {"false_detect_rate": rate}))
             continue
         hit = mask & reported
-        metrics = _error_stats(rows[hit] - near_row[hit], measured_height[hit] - near_height[hit])
+        metrics = _error_stats(err_px[hit], err_mm[hit], float(gross_px))
         metrics["valid_rate"] = float(hit.sum() / n) if n else np.nan
         out.append(row(segment, metrics))
     return out
@@ -186,16 +220,21 @@ def write_scores_json(path_json: str | os.PathLike, rows: Sequence[Mapping[str, 
 
 
 def read_scores(path_csv: str | os.PathLike) -> list[dict[str, Any]]:
-    """Read ``scores.csv`` back: text columns as str, ``n`` as int, metrics as float (empty -> NaN)."""
+    """Read ``scores.csv`` back: text columns as str, ``n`` as int, metrics as float (empty -> NaN).
+
+    A table written before the robust columns existed (header :data:`SCORE_COLUMNS` without
+    :data:`bench.pipeline.statistics.ROBUST_COLUMNS`) reads with those fields NaN.
+    """
+    older = tuple(k for k in SCORE_COLUMNS if k not in ROBUST_COLUMNS)
     with open(path_csv, newline="") as f:
         reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != SCORE_COLUMNS:
+        if tuple(reader.fieldnames or ()) not in (SCORE_COLUMNS, older):
             raise ValueError(f"{path_csv}: header must be exactly {','.join(SCORE_COLUMNS)}")
         out = []
         for rec in reader:
             parsed: dict[str, Any] = {}
             for k in SCORE_COLUMNS:
-                v = rec[k]
+                v = rec.get(k, "")
                 if k in _TEXT_COLUMNS:
                     parsed[k] = v
                 elif k == "n":
@@ -214,6 +253,8 @@ def _fmt(key: str, value: Any) -> str:
     v = float(value)
     if math.isnan(v):
         return ""
+    if key == "gross_errors":
+        return str(int(v))
     if key.endswith("_rate"):
         return f"{100 * v:.1f} %"
     if key == "ms_per_frame":
@@ -221,13 +262,42 @@ def _fmt(key: str, value: Any) -> str:
     return f"{v:.3f}"
 
 
-def scores_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
-    """A Markdown (GitHub) table of score rows: px/mm to 3 decimals, rates in %, NaN blank."""
+def column_header(key: str, gross_px: float = GROSS_ERROR_PX) -> str:
+    """Table header of a score column: ``gross_errors`` names its threshold."""
+    return f"gross_errors (>{gross_px:g} px)" if key == "gross_errors" else key
+
+
+def scores_markdown(
+    rows: Sequence[Mapping[str, Any]],
+    *,
+    gross_px: float = GROSS_ERROR_PX,
+    ties: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """A Markdown (GitHub) table of score rows: px/mm to 3 decimals, rates in %, NaN blank.
+
+    ``ties`` (from :func:`bench.pipeline.statistics.best_not_significant`): per segment a best
+    extractor whose lead in mean |error| over the runner-up is within the bootstrap noise; its
+    ``mean_abs_px`` cell gets a ``≈`` mark and a note under the table says so.
+    """
+    ties = ties or {}
     header = list(SCORE_COLUMNS)
     lines = [
-        "| " + " | ".join(header) + " |",
+        "| " + " | ".join(column_header(k, gross_px) for k in header) + " |",
         "| " + " | ".join("---" if k in _TEXT_COLUMNS else "---:" for k in header) + " |",
     ]
     for r in rows:
-        lines.append("| " + " | ".join(_fmt(k, r[k]) for k in header) + " |")
-    return "\n".join(lines) + "\n"
+        cells = []
+        for k in header:
+            text = _fmt(k, r[k])
+            tie = ties.get(r["segment"])
+            if k == "mean_abs_px" and tie and tie["best"] == r["extractor"]:
+                text += " ≈"
+            cells.append(text)
+        lines.append("| " + " | ".join(cells) + " |")
+    notes = [
+        f"≈ {segment}: best mean |error| {t['best']} is not significantly better than {t['runner_up']} "
+        f"(paired bootstrap over columns: difference {t['diff_mean_abs_px']:+.4f} px, "
+        f"95 % interval [{t['ci95'][0]:+.4f}, {t['ci95'][1]:+.4f}] px holds 0)."
+        for segment, t in ties.items()
+    ]
+    return "\n".join(lines) + "\n" + ("\n" + "\n\n".join(notes) + "\n" if notes else "")

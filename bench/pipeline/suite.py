@@ -13,6 +13,8 @@ import statistics
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from bench import imageio
 from bench.pipeline import score
 from bench.pipeline.frame import Frame, versions
@@ -85,8 +87,13 @@ def score_frame(
     *,
     frame_key: str | None = None,
     cache_root: Path | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
+    lines_out: dict | None = None,
 ):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
+
+    ``lines_out``, if given, receives each extractor's (W,) extracted rows (None unless ok), for
+    :func:`comparisons`; ``gross_px`` is the gross-error threshold of the scores (px).
 
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
@@ -119,12 +126,41 @@ def score_frame(
             extractor=name,
             status=status,
             ms_per_frame=ms,
+            gross_px=gross_px,
         )
+        if lines_out is not None:
+            lines_out[name] = line if status == "ok" else None
     return rows, outcomes
 
 
-def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: dict | None = None) -> None:
-    """``scores.csv``, ``scores.json`` (with provenance) and ``scores.md`` for one scene."""
+def comparisons(frame: Frame, lines: dict) -> list[dict]:
+    """Paired bootstrap comparisons of mean |error| per segment (:mod:`bench.pipeline.statistics`)
+    between the extractors that returned a line on the frame."""
+    from bench.pipeline import statistics
+
+    masks = frame.truth.segment_masks()
+    errors = {}
+    for name, line in lines.items():
+        if line is None:
+            continue
+        err, _ = score.column_errors(frame.truth, line, frame.calibration)
+        errors[name] = {seg: np.where(masks[seg], err, np.nan) for seg in statistics.COMPARED_SEGMENTS}
+    return statistics.compare_extractors(errors)
+
+
+def write_scene_scores(
+    out_dir: Path,
+    rows: list[dict],
+    frame: Frame,
+    outcomes: dict | None = None,
+    comparisons: list[dict] | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
+) -> None:
+    """``scores.csv``, ``scores.json`` (with provenance, the gross-error threshold and the paired
+    ``comparisons``) and ``scores.md`` for one scene."""
+    from bench.pipeline.statistics import best_not_significant
+
+    comparisons = comparisons or []
     score.write_scores(out_dir / "scores.csv", rows)
     imageio.write_json(
         out_dir / "scores.json",
@@ -138,11 +174,15 @@ def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: 
             "commit": git_commit(),
             "versions": versions(),
             "outcomes": outcomes or {},
+            "gross_error_px": gross_px,
             "rows": rows,
+            "comparisons": comparisons,
         },
     )
+    ties = best_not_significant(rows, comparisons)
     imageio.write_text(
-        out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n"
+        out_dir / "scores.md",
+        f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows, gross_px=gross_px, ties=ties) + "\n",
     )
 
 
@@ -154,6 +194,7 @@ def run_suite(
     get_frame: Callable,
     progress: Callable[[str], None] | None = None,
     cache_root: Path | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
@@ -181,10 +222,21 @@ def run_suite(
             write_frame(frame, scene_dir, key=key)
             if progress:
                 progress(f"{source.name}: extracting")
+            lines: dict = {}
             rows, outcomes = score_frame(
-                frame, names, get_runner, source.name, log_dir=scene_dir, frame_key=key, cache_root=cache_root
+                frame,
+                names,
+                get_runner,
+                source.name,
+                log_dir=scene_dir,
+                frame_key=key,
+                cache_root=cache_root,
+                gross_px=gross_px,
+                lines_out=lines,
             )
-            write_scene_scores(scene_dir, rows, frame, outcomes)
+            if progress:
+                progress(f"{source.name}: paired comparisons")
+            write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, lines), gross_px)
             results[source.name] = rows
     finally:
         if runner is not None:
@@ -198,7 +250,7 @@ def report_inputs_digest(out: Path) -> str:
     import hashlib
 
     h = hashlib.sha256()
-    code = Path(__file__).resolve().parent
+    code = Path(__file__).resolve().parents[1] / "reporting"
     for name in ("report.py", "figures.py"):
         if (code / name).is_file():
             h.update((code / name).read_bytes())

@@ -1,0 +1,210 @@
+"""Error statistics that one gross column cannot hijack, and paired comparisons of extractors.
+
+A single column where an extractor picks the wrong line (the belt 35 px beside a shadow edge)
+turns every rms into ~1.4 px and hides the sub-pixel differences the bench is for. So beside the
+plain mean / rms (:mod:`bench.pipeline.score`) each segment gets
+
+``median_abs_px``    median of |error| over the reported columns, px;
+``gross_errors``     count of reported columns with |error| > ``gross_px`` (default
+                     :data:`GROSS_ERROR_PX`), i.e. a wrong line rather than a poor centre;
+``inlier_rms_px``    rms error of the other columns, px (never above ``rms_px``);
+``inlier_bias_px``   their mean signed error, px.
+
+Whether one extractor's mean |error| really beats another's is judged by a paired bootstrap over
+the columns both report (:func:`paired_bootstrap`): the columns are resampled with replacement,
+the same columns for both extractors, so the scene's shared difficulty cancels and only the
+difference between the extractors varies.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BOOTSTRAP_RESAMPLES",
+    "COMPARED_SEGMENTS",
+    "GROSS_ERROR_PX",
+    "ROBUST_COLUMNS",
+    "best_not_significant",
+    "compare_extractors",
+    "paired_bootstrap",
+    "robust_error_stats",
+]
+
+#: |error| above this is a gross error (a wrong line, not a poor centre), px.
+GROSS_ERROR_PX = 1.0
+#: Per-segment robust fields, in the order they appear in ``scores.csv``.
+ROBUST_COLUMNS = ("median_abs_px", "gross_errors", "inlier_rms_px", "inlier_bias_px")
+#: Bootstrap resamples per comparison (the 95 % bounds move by ~0.01 of their width between seeds).
+BOOTSTRAP_RESAMPLES = 2000
+#: Seed of the bootstrap, fixed so that a rerun writes the same intervals.
+BOOTSTRAP_SEED = 20260
+#: Segments whose errors are compared (the shadowed segment has no errors).
+COMPARED_SEGMENTS = ("normal", "saturated")
+
+
+def robust_error_stats(err_px: np.ndarray, gross_px: float = GROSS_ERROR_PX) -> dict[str, float]:
+    """Robust statistics of one segment's errors.
+
+    Parameters
+    ----------
+    err_px : (N,) float
+        Signed errors of the reported columns, px (finite).
+    gross_px : float
+        Gross-error threshold, px (> 0).
+
+    Returns
+    -------
+    dict
+        :data:`ROBUST_COLUMNS`; NaN when ``N = 0`` (``gross_errors`` then NaN too) and the inlier
+        fields NaN when every column is a gross error.
+    """
+    err = np.asarray(err_px, dtype=np.float64)
+    if err.size == 0:
+        return dict.fromkeys(ROBUST_COLUMNS, math.nan)
+    abs_err = np.abs(err)
+    gross = abs_err > gross_px
+    inliers = err[~gross]
+    return {
+        "median_abs_px": float(np.median(abs_err)),
+        "gross_errors": float(gross.sum()),
+        "inlier_rms_px": float(np.sqrt(np.mean(inliers * inliers))) if inliers.size else math.nan,
+        "inlier_bias_px": float(inliers.mean()) if inliers.size else math.nan,
+    }
+
+
+def paired_bootstrap(
+    abs_a: np.ndarray,
+    abs_b: np.ndarray,
+    *,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    rng: np.random.Generator | None = None,
+) -> tuple[float, float, float]:
+    """Mean of ``abs_a - abs_b`` and its 95 % percentile-bootstrap interval.
+
+    Parameters
+    ----------
+    abs_a, abs_b : (N,) float
+        |error| of two extractors on the same N columns, px.
+
+    Returns
+    -------
+    (diff, lo, hi) px; negative ``diff`` = ``a`` is better. NaN for ``N = 0``.
+    """
+    d = np.asarray(abs_a, dtype=np.float64) - np.asarray(abs_b, dtype=np.float64)
+    if d.size == 0:
+        return math.nan, math.nan, math.nan
+    rng = rng if rng is not None else np.random.default_rng(BOOTSTRAP_SEED)
+    # Column indices drawn in chunks so a 2000 x 640 resample never needs more than a few MB.
+    means = np.empty(resamples)
+    chunk = max(1, 2_000_000 // d.size)
+    for start in range(0, resamples, chunk):
+        n = min(chunk, resamples - start)
+        idx = rng.integers(0, d.size, size=(n, d.size))
+        means[start : start + n] = d[idx].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(d.mean()), float(lo), float(hi)
+
+
+def compare_extractors(
+    errors: Mapping[str, Mapping[str, np.ndarray]],
+    *,
+    gross_px: float | None = None,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+) -> list[dict[str, Any]]:
+    """Paired bootstrap of mean |error| for every pair of extractors, per segment.
+
+    Parameters
+    ----------
+    errors : dict name -> dict segment -> (W,) float
+        Per-column signed error (px) of each extractor, NaN where it reports no line or the column
+        is outside the segment (as :func:`bench.pipeline.score.column_errors` gives, masked).
+    gross_px : float or None
+        None: every column both report is compared. A threshold: columns where either extractor
+        has a gross error are left out too (then the comparison is of the inlier centres).
+
+    Returns
+    -------
+    list of dict
+        ``{"a", "b", "segment", "n", "diff_mean_abs_px", "ci95": [lo, hi], "significant"}`` for
+        each pair (``a`` before ``b`` in the input order) and segment of :data:`COMPARED_SEGMENTS`
+        with at least one shared column; ``diff = mean|err_a| - mean|err_b|`` over the shared
+        columns; ``significant``: the interval excludes 0.
+    """
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    out = []
+    for segment in COMPARED_SEGMENTS:
+        for a, b in itertools.combinations(list(errors), 2):
+            ea, eb = errors[a].get(segment), errors[b].get(segment)
+            if ea is None or eb is None:
+                continue
+            both = np.isfinite(ea) & np.isfinite(eb)
+            if gross_px is not None:
+                both &= (np.abs(np.nan_to_num(ea)) <= gross_px) & (np.abs(np.nan_to_num(eb)) <= gross_px)
+            if not both.any():
+                continue
+            diff, lo, hi = paired_bootstrap(np.abs(ea[both]), np.abs(eb[both]), resamples=resamples, rng=rng)
+            out.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "segment": segment,
+                    "n": int(both.sum()),
+                    "diff_mean_abs_px": diff,
+                    "ci95": [lo, hi],
+                    "significant": bool(lo > 0 or hi < 0),
+                }
+            )
+    return out
+
+
+def best_not_significant(
+    rows: Sequence[Mapping[str, Any]], comparisons: Sequence[Mapping[str, Any]], key: str = "mean_abs_px"
+) -> dict[str, dict[str, Any]]:
+    """Per segment, the best extractor by ``key`` whose lead over the runner-up is not significant.
+
+    Parameters
+    ----------
+    rows : score rows (``extractor``, ``segment``, ``status`` and ``key``).
+    comparisons : entries of :func:`compare_extractors`.
+
+    Returns
+    -------
+    dict segment -> ``{"best", "runner_up", "diff_mean_abs_px", "ci95"}`` only for segments where
+    the 95 % interval of best minus runner-up includes 0 (a tie within the noise).
+    """
+    by_pair = {(c["segment"], c["a"], c["b"]): c for c in comparisons}
+    out = {}
+    for segment in dict.fromkeys(r["segment"] for r in rows):
+        ranked = sorted(
+            (
+                (float(r[key]), r["extractor"])
+                for r in rows
+                if r["segment"] == segment
+                and r.get("status") == "ok"
+                and isinstance(r.get(key), int | float)
+                and math.isfinite(r[key])
+            ),
+        )
+        if len(ranked) < 2:
+            continue
+        (_, best), (_, second) = ranked[0], ranked[1]
+        comp = by_pair.get((segment, best, second))
+        sign = 1.0
+        if comp is None:
+            comp, sign = by_pair.get((segment, second, best)), -1.0
+        if comp is None or comp["significant"]:
+            continue
+        lo, hi = comp["ci95"]
+        out[segment] = {
+            "best": best,
+            "runner_up": second,
+            "diff_mean_abs_px": sign * comp["diff_mean_abs_px"],
+            "ci95": sorted([sign * lo, sign * hi]),
+        }
+    return out
