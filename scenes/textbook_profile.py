@@ -49,6 +49,7 @@ __all__ = [
     "SCENE_KIND",
     "SCENE_NAME",
     "TextbookFrame",
+    "pixel_integrated_gaussian",
     "profile_height_mm",
     "render",
     "true_rows",
@@ -161,6 +162,10 @@ def _pixel_integrated_gaussian(centres: np.ndarray, sigma_px: float) -> np.ndarr
     edges = np.arange(HEIGHT_PX + 1, dtype=np.float64)[:, None] - 0.5  # (H+1, 1)
     cdf = ndtr((edges - centres[None, :]) / sigma_px)  # (H+1, W)
     return np.sqrt(2.0 * np.pi) * sigma_px * np.diff(cdf, axis=0)
+
+
+#: Public name of the line cross-section, for generators built on this frame (the chapter's scan).
+pixel_integrated_gaussian = _pixel_integrated_gaussian
 
 
 def render(

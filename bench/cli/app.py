@@ -242,28 +242,51 @@ def _write_report_if_changed(out: Path) -> None:
 @app.command()
 @_guard
 def experiment(
-    name: Annotated[str, typer.Argument(help="segments, repeatability or exposure.")],
-    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
-    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path(
-        "results/experiments"
-    ),
+    name: Annotated[str, typer.Argument(help="segments, repeatability, exposure or chapter.")],
+    scene_: Annotated[
+        str | None, typer.Argument(metavar="[SCENE]", help="Scene file or name (not for chapter).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Output folder (default results/experiments; tables go to OUT/<scene>/; "
+            "chapter: OUT itself, default results/experiments/chapter)."
+        ),
+    ] = None,
     extractors: Annotated[
         str | None, typer.Option(help="Comma-separated extractor names (default: all).")
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
 ):
-    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
+    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep, or
+    the textbook chapter's experiments with its own methods (chapter.csv, chapter.md)."""
     from bench.pipeline.experiments import EXPERIMENTS, run_experiment
     from bench.pipeline.frame import produce_frame
     from bench.render import scene as scenes
     from extractors import registry
 
-    if name not in EXPERIMENTS:
-        raise UserError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    known = (*EXPERIMENTS, "chapter")
+    if name not in known:
+        raise UserError(f"unknown experiment {name!r}; known: {', '.join(known)}")
+    if name == "chapter":
+        if scene_ is not None or extractors is not None:
+            raise UserError(
+                "experiment chapter takes no SCENE or --extractors: it runs the chapter's methods "
+                "(cog_window, gaussian) on the textbook frame and scan"
+            )
+        from bench.pipeline.chapter import run_chapter
+
+        target = _output_dir(out or Path("results/experiments/chapter"))
+        with Progress() as progress:
+            rows = run_chapter(target, progress=progress)
+        typer.echo(f"chapter: {len(rows)} rows -> {target / 'chapter.csv'}", err=True)
+        return
+    if scene_ is None:
+        raise UserError(f"experiment {name} needs a SCENE")
     source = scenes.resolve(scene_)
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
-    target = _output_dir(out / source.name)
+    target = _output_dir((out or Path("results/experiments")) / source.name)
     with Progress() as progress:
         progress(f"{source.name}: frame")
         frame = produce_frame(source, seed=seed, variant=variant)
