@@ -38,6 +38,6 @@ class WindowCentreOfGravity(CentreOfGravity):
     """
 
     name = "cog_window"
-    description = "textbook centre of gravity: fixed window on the first maximum sample, no plateau handling"
+    description = "textbook CoG: fixed window on the first maximum sample, no plateau handling"
     reference = "Fisher & Naidu 1996, A comparison of algorithms for subpixel peak detection"
     centre_on_plateau = False

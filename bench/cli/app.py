@@ -162,7 +162,9 @@ def list_extractors():
         rows = registry.describe_all()
     for w in caught:
         typer.echo(f"laserbench: warning: {w.message}", err=True)
-    table = Table("name", "kind", "description", "reference", show_lines=False)
+    # Piped output: no box characters, so each row starts with the extractor's name (grep, cut).
+    box = Table().box if sys.stdout.isatty() else None
+    table = Table("name", "kind", "description", "reference", show_lines=False, box=box)
     for r in rows:
         kind = "built-in" if r["builtin"] else "plugin"
         desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"

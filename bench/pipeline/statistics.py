@@ -31,6 +31,8 @@ __all__ = [
     "GROSS_ERROR_PX",
     "ROBUST_COLUMNS",
     "best_not_significant",
+    "gross_rate",
+    "pareto_ranking",
     "compare_extractors",
     "paired_bootstrap",
     "robust_error_stats",
@@ -208,3 +210,53 @@ def best_not_significant(
             "ci95": sorted([sign * lo, sign * hi]),
         }
     return out
+
+
+def gross_rate(row: Mapping[str, Any]) -> float:
+    """Share of a segment's reported columns that are gross errors (NaN when none is reported)."""
+    n, rate, gross = row.get("n"), row.get("valid_rate"), row.get("gross_errors")
+    try:
+        reported = float(n) * float(rate)
+        return float(gross) / reported if reported > 0 else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def pareto_ranking(rows: Sequence[Mapping[str, Any]], segment: str = "normal") -> list[dict[str, Any]]:
+    """Extractors of one segment ranked by inlier rms, with the gross-error rate beside it.
+
+    Parameters
+    ----------
+    rows : score rows (:data:`bench.pipeline.score.SCORE_COLUMNS`), status ``ok`` ones used.
+
+    Returns
+    -------
+    list of dict, best first
+        ``{"extractor", "inlier_rms_px", "gross_rate", "ms_per_frame", "on_front"}``; ``on_front``:
+        no other extractor is both faster and lower in inlier rms (the time/error Pareto front).
+        Rows without a finite inlier rms are left out.
+    """
+    pts = [
+        {
+            "extractor": r["extractor"],
+            "inlier_rms_px": float(r["inlier_rms_px"]),
+            "gross_rate": gross_rate(r),
+            "ms_per_frame": float(r.get("ms_per_frame", math.nan)),
+        }
+        for r in rows
+        if r.get("segment") == segment
+        and r.get("status") == "ok"
+        and isinstance(r.get("inlier_rms_px"), int | float)
+        and math.isfinite(r["inlier_rms_px"])
+    ]
+    pts.sort(key=lambda p: p["inlier_rms_px"])
+    for p in pts:
+        t = p["ms_per_frame"]
+        p["on_front"] = math.isfinite(t) and not any(
+            q is not p
+            and q["inlier_rms_px"] <= p["inlier_rms_px"]
+            and q["ms_per_frame"] <= t
+            and (q["inlier_rms_px"] < p["inlier_rms_px"] or q["ms_per_frame"] < t)
+            for q in pts
+        )
+    return pts

@@ -28,6 +28,7 @@ import html
 import json
 import math
 import re
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -61,9 +62,10 @@ TABLE_COLUMNS = score.SCORE_COLUMNS[1:]
 #: Best = lowest value.
 _LOWER_IS_BETTER = frozenset(
     {"mean_abs_px", "rms_px", "p95_px", "max_px", "mean_abs_mm", "ms_per_frame", "false_detect_rate"}
+    | {"median_abs_px", "gross_errors", "inlier_rms_px"}
 )
 #: Best = lowest magnitude (a bias is good when near zero, whatever its sign).
-_NEAR_ZERO_IS_BETTER = frozenset({"bias_px", "bias_mm"})
+_NEAR_ZERO_IS_BETTER = frozenset({"bias_px", "bias_mm", "inlier_bias_px"})
 _HIGHER_IS_BETTER = frozenset({"valid_rate"})
 #: Folders of a results directory that are not scenes.
 _NOT_SCENES = frozenset({"figures", "scan", "experiments", "perf"})
@@ -442,14 +444,28 @@ def _figure(key: str, title: str, fig, caption: str = "") -> _Figure:
 # -------------------------------------------------------------------------------- the sections
 
 
-def _score_table(rows: Sequence[Mapping[str, Any]]) -> _Table:
+def _score_table(rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None) -> _Table:
+    """Score rows as a table; with ``scores.json``'s provenance the ``gross_errors`` header names
+    its threshold and a best mean |error| within the bootstrap noise of the runner-up gets ``≈``."""
+    from bench.pipeline.statistics import GROSS_ERROR_PX, best_not_significant
+
+    provenance = provenance or {}
     order = {s: i for i, s in enumerate(("normal", "saturated", "shadowed"))}
     ordered = sorted(rows, key=lambda r: (order.get(r["segment"], 9), r["extractor"]))
     best = best_cells(ordered)
     cols = list(TABLE_COLUMNS)
-    cells = [[score._fmt(c, r[c]) for c in cols] for r in ordered]
+    comps = provenance.get("comparisons")
+    ties = best_not_significant(ordered, comps) if isinstance(comps, list) else {}
+    cells = []
+    for r in ordered:
+        row = [score._fmt(c, r[c]) for c in cols]
+        tie = ties.get(r["segment"])
+        if tie and tie["best"] == r["extractor"]:
+            row[cols.index("mean_abs_px")] += " ≈"
+        cells.append(row)
+    gross_px = provenance.get("gross_error_px", GROSS_ERROR_PX)
     return _Table(
-        header=cols,
+        header=[score.column_header(c, gross_px) for c in cols],
         cells=cells,
         best={(i, cols.index(c)) for i, c in best},
         numeric={j for j, c in enumerate(cols) if c not in ("extractor", "status", "segment")},
@@ -483,9 +499,11 @@ def _scene_section(
     doc.text(
         "Per-segment scores from `scores.csv` (errors: extracted row minus the nearest valid true crossing). "
         "The best value of each column within a segment is highlighted: lowest for errors, time and "
-        "false detections, smallest magnitude for biases, highest valid rate."
+        "false detections, smallest magnitude for biases, highest valid rate. `≈` marks a best mean "
+        "|error| that a paired bootstrap over the columns does not tell apart from the runner-up's "
+        "(95 % interval of the difference holds 0; scores.json `comparisons`)."
     )
-    doc.table(_score_table(scene.scores))
+    doc.table(_score_table(scene.scores, scene.provenance))
     doc.table(_segment_table(scene))
 
     doc.heading(3, "Camera view")
@@ -617,20 +635,26 @@ def _scene_section(
         doc.heading(3, "Time against error")
         doc.note(
             "No perf/perf.json (from `laserbench perf`): Pareto plot from the main job's timings "
-            "(`ms_per_frame`) and rms errors; no Cramér-Rao line."
+            "(`ms_per_frame`) and inlier rms errors (gross errors left out, their rate in the labels); "
+            "no Cramér-Rao line."
         )
         doc.figure_row([_figure(f"{name}-pareto", f"{name}: time against error", _scores_pareto(scene))])
 
 
 def _scores_pareto(scene: SceneResults):
+    from bench.pipeline.statistics import pareto_ranking
+
     series = {}
     for segment in ("normal", "saturated"):
         series[f"{segment} columns"] = [
-            (r["extractor"], r["ms_per_frame"], r["rms_px"])
-            for r in scene.scores
-            if r["segment"] == segment and r["status"] == "ok"
+            (f"{p['extractor']} ({100 * p['gross_rate']:.1f} % gross)", p["ms_per_frame"], p["inlier_rms_px"])
+            for p in pareto_ranking(scene.scores, segment)
         ]
-    return figures.pareto(series, title=f"{scene.name}: time against rms error (scores.csv)")
+    return figures.pareto(
+        series,
+        ylabel="inlier rms error (px)",
+        title=f"{scene.name}: time against inlier rms error (scores.csv)",
+    )
 
 
 def _scan_dirs(results_dir: Path) -> list[Path]:
@@ -1064,11 +1088,15 @@ def write_report(results_dir: str | Path) -> list[Path]:
 
     installed = registry.available()
     names = list(dict.fromkeys(n for s in scenes for n in s.extractors if n in installed))
+    from bench.reporting import summary
+
+    scenes = summary.order_scenes(scenes)
     doc = _Document()
     doc.text(
         f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
+    summary.summary_section(doc, sys.modules[__name__], scenes, root)
     with ExtractorRunner(names) as runner:
         for scene in scenes:
             lines = extract_columns(

@@ -1,0 +1,255 @@
+"""The report's opening section: the answer first, the scenes after.
+
+``Summary`` holds, all read from the results folder (nothing is re-run or re-scored here; the
+statistics come from :mod:`bench.pipeline.statistics` through ``scores.csv`` / ``scores.json``):
+
+1. a scene x extractor matrix of inlier rms error with the gross-error counts, per segment;
+2. the time/error Pareto ranked by inlier rms, with the gross-error rate beside each extractor;
+3. the textbook chapter's table (``experiments/chapter/chapter.csv`` from ``laserbench experiment
+   chapter``) beside the bench's own findings on the same frame, with the two mechanisms that make
+   them differ.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bench.pipeline import statistics
+from bench.pipeline.suite import DEFAULT_SUITE
+
+__all__ = ["CHAPTER_CSV", "order_scenes", "summary_section"]
+
+#: Where the report looks for the chapter table.
+CHAPTER_CSV = Path("experiments") / "chapter" / "chapter.csv"
+#: The scene whose frame the chapter describes.
+CHAPTER_SCENE = "textbook_profile"
+
+
+def order_scenes(scenes: Sequence[Any]) -> list[Any]:
+    """Scenes in the suite's order (headline scene first), others after by name."""
+    rank = {name: i for i, name in enumerate(DEFAULT_SUITE)}
+    return sorted(scenes, key=lambda s: (rank.get(s.name, len(rank)), s.name))
+
+
+def _num(v: Any) -> float:
+    try:
+        return float(v) if v not in (None, "") else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _ties(scene) -> dict[str, dict]:
+    comps = scene.provenance.get("comparisons") if isinstance(scene.provenance, dict) else None
+    return statistics.best_not_significant(scene.scores, comps) if isinstance(comps, list) else {}
+
+
+def _matrix(doc, report, scenes: Sequence[Any], segment: str) -> None:
+    names = list(dict.fromkeys(n for s in scenes for n in s.extractors))
+    header = ["extractor", *(s.name for s in scenes)]
+    cells, best = [], set()
+    by = {(s.name, r["extractor"]): r for s in scenes for r in s.scores if r["segment"] == segment}
+    for j, s in enumerate(scenes, start=1):
+        values = [
+            (_num(by.get((s.name, n), {}).get("inlier_rms_px")), i)
+            for i, n in enumerate(names)
+            if by.get((s.name, n), {}).get("status") == "ok"
+        ]
+        values = [(v, i) for v, i in values if math.isfinite(v)]
+        if values:
+            top = min(v for v, _ in values)
+            best |= {(i, j) for v, i in values if v <= top + 1e-12}
+    for n in names:
+        row = [n]
+        for s in scenes:
+            r = by.get((s.name, n))
+            if r is None:
+                row.append("")
+            elif r["status"] != "ok":
+                row.append(r["status"])
+            else:
+                rms, gross = _num(r.get("inlier_rms_px")), _num(r.get("gross_errors"))
+                text = "" if math.isnan(rms) else f"{rms:.3f}"
+                if math.isfinite(gross):
+                    text += f" ({gross:.0f})"
+                row.append(text.strip())
+        cells.append(row)
+    doc.table(report._Table(header, cells, best=best, numeric=set(range(1, len(header)))))
+
+
+def _gross_px(scenes: Sequence[Any]) -> float:
+    values = {s.provenance.get("gross_error_px") for s in scenes if isinstance(s.provenance, dict)}
+    values.discard(None)
+    return float(values.pop()) if len(values) == 1 else statistics.GROSS_ERROR_PX
+
+
+def _pareto(doc, report, scene) -> None:
+    from bench.reporting import figures
+
+    ranking = {seg: statistics.pareto_ranking(scene.scores, seg) for seg in ("normal", "saturated")}
+    series = {
+        f"{seg} columns": [
+            (f"{p['extractor']} ({100 * p['gross_rate']:.1f} % gross)", p["ms_per_frame"], p["inlier_rms_px"])
+            for p in pts
+        ]
+        for seg, pts in ranking.items()
+    }
+    doc.figure_row(
+        [
+            report._figure(
+                "summary-pareto",
+                f"{scene.name}: time against inlier rms error",
+                figures.pareto(
+                    series,
+                    ylabel="inlier rms error (px)",
+                    title=f"{scene.name}: time against inlier rms (gross errors left out; scores.csv)",
+                ),
+                "Labels carry each extractor's gross-error rate on the normal columns.",
+            )
+        ]
+    )
+    cells = [
+        [
+            str(i + 1),
+            p["extractor"],
+            f"{p['inlier_rms_px']:.3f}",
+            "" if math.isnan(p["gross_rate"]) else f"{100 * p['gross_rate']:.1f} %",
+            "" if math.isnan(p["ms_per_frame"]) else f"{p['ms_per_frame']:.2f}",
+            "yes" if p["on_front"] else "",
+        ]
+        for i, p in enumerate(ranking["normal"])
+    ]
+    doc.table(
+        report._Table(
+            ["rank", "extractor", "inlier rms px (normal)", "gross-error rate", "ms/frame", "Pareto front"],
+            cells,
+            numeric={0, 2, 3, 4},
+        )
+    )
+
+
+def _bench_counterparts(results_dir: Path, scenes: Sequence[Any]) -> dict[tuple[str, str], float]:
+    """(quantity, extractor) -> the bench's own value for the chapter's quantities it measures:
+    the textbook scene's scores (plateau-centred ``cog``) and its frozen-speckle repeatability."""
+    out: dict[tuple[str, str], float] = {}
+    scene = next((s for s in scenes if s.name == CHAPTER_SCENE), None)
+    if scene is not None:
+        for r in scene.scores:
+            if r["status"] != "ok":
+                continue
+            if r["segment"] == "normal":
+                out[("normal_mean_abs_px", r["extractor"])] = _num(r["mean_abs_px"])
+            if r["segment"] == "saturated":
+                out[("saturated_mean_abs_px", r["extractor"])] = _num(r["mean_abs_px"])
+                out[("saturated_bias_px", r["extractor"])] = _num(r["bias_px"])
+    rep = results_dir / "experiments" / CHAPTER_SCENE / "repeatability.csv"
+    if rep.is_file():
+        for r in _read_csv(rep):
+            if r.get("speckle", "frozen") != "frozen":
+                continue
+            tag = f"peak{_num(r['peak']):.0f}"
+            out[(f"repeat_std_px_{tag}", r["extractor"])] = _num(r["std_px"])
+            out[(f"repeat_std_mm_{tag}", r["extractor"])] = _num(r["std_mm"])
+    return out
+
+
+#: The two findings, each with its mechanism (the report states both sides).
+CHAPTER_FINDINGS = (
+    "**Centre of gravity on a clipped plateau.** The chapter's CoG (`cog_window`) centres a fixed "
+    "window on the column's first maximum sample. On a clipped apex the maximum is a run of tied "
+    "samples, the window sits on its upper end, cuts off the lower flank and the centroid is pulled "
+    "up: a one-directional bias several times the normal segment's error, i.e. a height overestimate "
+    "at a glossy apex, while the clip-aware Gaussian fit (clipped samples dropped) stays unbiased. The "
+    "bench's `cog` centres its window on the plateau's middle: the clipped run is then symmetric "
+    "about the window and CoG is unbiased on it too. Both statements hold; they are about different "
+    "window placements.",
+    "**Repeatability and speckle.** The chapter redraws the multiplicative speckle with every noise "
+    "seed (`fresh`); the bench's default freezes it (a stationary part under a stationary laser), "
+    "which leaves only shot and read noise and gives several times smaller figures, with the fit "
+    "ahead of CoG. Quote `frozen` for repeated measurements of a part that does not move; quote "
+    "`fresh` for a scan that moves the part by more than the speckle correlation length (about the "
+    "grain size) between profiles, where every profile sees a new pattern.",
+)
+
+
+def _chapter(doc, report, results_dir: Path, scenes: Sequence[Any]) -> None:
+    path = results_dir / CHAPTER_CSV
+    doc.heading(3, "The textbook chapter beside the bench")
+    for text in CHAPTER_FINDINGS:
+        doc.text(text)
+    if not path.is_file():
+        doc.note(
+            f"No {CHAPTER_CSV.as_posix()} (from `laserbench experiment chapter --out "
+            f"RESULTS/{CHAPTER_CSV.parent.as_posix()}`): the chapter table is left out."
+        )
+        return
+    try:
+        rows = _read_csv(path)
+        chapter = {(r["quantity"], r["extractor"]): _num(r["value"]) for r in rows}
+        units = {r["quantity"]: r["unit"] for r in rows}
+    except (KeyError, OSError, csv.Error) as exc:
+        doc.note(f"{CHAPTER_CSV.as_posix()} unreadable ({type(exc).__name__}: {exc}); left out.")
+        return
+    bench = _bench_counterparts(results_dir, scenes)
+    # Side by side: the chapter's CoG with the bench's, the chapter's fit with the bench's.
+    pairs = (("chapter", "cog_window"), ("bench", "cog"), ("chapter", "gaussian"), ("bench", "gaussian"))
+    source = {"chapter": chapter, "bench": bench}
+    header = ["quantity", *(f"{where}: {name}" for where, name in pairs), "unit"]
+    cells = []
+    for q in dict.fromkeys(q for q, _ in chapter):
+        vals = [source[where].get((q, name), math.nan) for where, name in pairs]
+        integer = units.get(q) in ("columns", "lines") or q == "range_invalid_px"
+        cells.append(
+            [q]
+            + ["" if math.isnan(v) else (f"{v:.0f}" if integer else f"{v:.3f}") for v in vals]
+            + [units.get(q, "")]
+        )
+    doc.table(report._Table(header, cells, numeric=set(range(1, len(header) - 1))))
+    doc.note(
+        "Bench columns: the textbook scene's own scores (`cog` centred on the plateau) and its repeatability "
+        "with frozen speckle (experiments/textbook_profile/repeatability.csv); blank where the bench "
+        "has no counterpart in this results folder."
+    )
+
+
+def summary_section(doc, report, scenes: Sequence[Any], results_dir: Path) -> None:
+    """Write the Summary section into ``doc`` (``report`` is :mod:`bench.reporting.report`, for
+    its table and figure types). ``scenes`` in report order, headline first."""
+    doc.heading(2, "Summary")
+    gross = _gross_px(scenes)
+    doc.text(
+        f"Inlier rms error (px; columns with |error| > {gross:g} px left out) per scene and extractor, with "
+        f"the count of those gross errors in brackets (|err| > {gross:g} px), from each scene's "
+        "`scores.csv`; the best of each scene is highlighted. A gross error is a wrong line (a glint, "
+        "the belt beside a shadow edge), not a poor centre, so it is counted, not averaged in."
+    )
+    doc.heading(3, "Inlier error: normal columns")
+    _matrix(doc, report, scenes, "normal")
+    doc.heading(3, "Inlier error: saturated columns")
+    _matrix(doc, report, scenes, "saturated")
+    ties = []
+    for s in scenes:
+        for segment, t in _ties(s).items():
+            lo, hi = t["ci95"]
+            ties.append(
+                f"{s.name} {segment}: {t['best']} minus {t['runner_up']} in mean |error| "
+                f"{t['diff_mean_abs_px']:+.4f} px, 95 % interval [{lo:+.4f}, {hi:+.4f}] px"
+            )
+    if ties:
+        doc.note(
+            "Best not significantly better than the runner-up (paired bootstrap over columns, scores.json "
+            "`comparisons`): " + "; ".join(ties) + "."
+        )
+    if scenes:
+        doc.heading(3, f"Time against error: {scenes[0].name}")
+        _pareto(doc, report, scenes[0])
+    _chapter(doc, report, results_dir, scenes)
+    doc.text("The scenes follow, headline scene first.")
