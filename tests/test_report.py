@@ -59,9 +59,9 @@ def _add_optionals(root: Path) -> None:
     exp = root / "experiments" / SCENE
     exp.mkdir(parents=True)
     rep = [
-        {"extractor": n, "peak": p, "std_px": 0.01 * (i + 1) * (250 / p), "std_mm": 0.01, "n_columns": 10,
-         "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
-        for i, n in enumerate(NAMES) for p in (220.0, 100.0)
+        {"extractor": n, "speckle": sp, "peak": p,
+         "std_px": 0.01 * (i + 1) * (250 / p) * (4 if sp == "fresh" else 1), "std_mm": 0.01, "n_columns": 10, "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
+        for i, n in enumerate(NAMES) for sp in ("fresh", "frozen") for p in (220.0, 100.0)
     ]  # fmt: skip
     imageio.write_csv_rows(exp / "repeatability.csv", REPEATABILITY_COLUMNS, rep)
     sweep = [
@@ -125,6 +125,7 @@ FULL_FIGURES = {
     f"{SCENE}-repeatability",
     f"{SCENE}-exposure",
     "perf-pareto",
+    "summary-pareto",
 }
 
 

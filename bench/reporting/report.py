@@ -765,14 +765,20 @@ def _num(text: str | None) -> float:
 
 def _repeatability_figure(name: str, rows: list[dict[str, str]]) -> _Figure:
     names = list(dict.fromkeys(r["extractor"] for r in rows))
-    peaks = list(dict.fromkeys(r["peak"] for r in rows))
-    by = {(r["extractor"], r["peak"]): _num(r["std_px"]) for r in rows}
+    # (speckle, peak) groups; tables written before the speckle column are one mode ("").
+    groups = list(dict.fromkeys((r.get("speckle", ""), r["peak"]) for r in rows))
+    by = {(r["extractor"], r.get("speckle", ""), r["peak"]): _num(r["std_px"]) for r in rows}
     return _figure(
         f"{name}-repeatability",
         f"{name}: repeatability",
         figures.grouped_bars(
             names,
-            {f"peak {_num(p):g} counts": [by.get((n, p), math.nan) for n in names] for p in peaks},
+            {
+                f"peak {_num(p):g} counts" + (f", {sp} speckle" if sp else ""): [
+                    by.get((n, sp, p), math.nan) for n in names
+                ]
+                for sp, p in groups
+            },
             ylabel="row std over seeds (px)",
             title=f"{name}: repeatability on flat belt columns",
         ),
