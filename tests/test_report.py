@@ -60,7 +60,8 @@ def _add_optionals(root: Path) -> None:
     exp.mkdir(parents=True)
     rep = [
         {"extractor": n, "speckle": sp, "peak": p,
-         "std_px": 0.01 * (i + 1) * (250 / p) * (4 if sp == "fresh" else 1), "std_mm": 0.01, "n_columns": 10, "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
+         "std_px": 0.01 * (i + 1) * (250 / p) * (4 if sp == "fresh" else 1), "std_mm": 0.01,
+         "n_columns": 10, "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
         for i, n in enumerate(NAMES) for sp in ("fresh", "frozen") for p in (220.0, 100.0)
     ]  # fmt: skip
     imageio.write_csv_rows(exp / "repeatability.csv", REPEATABILITY_COLUMNS, rep)
