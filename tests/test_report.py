@@ -17,11 +17,13 @@ import pytest
 from bench import imageio
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
+from bench.pipeline import score
+from bench.pipeline.chapter import CHAPTER_COLUMNS
 from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
 from bench.pipeline.frame import analytic_frame, write_frame
 from bench.pipeline.rangeimage import RangeImage
 from bench.pipeline.runner import ExtractorRunner
-from bench.pipeline.suite import score_frame, write_scene_scores
+from bench.pipeline.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
 from bench.reporting import figures, report
 
@@ -34,9 +36,10 @@ def _results(root: Path) -> Path:
     """A results folder as `laserbench run textbook_profile --extractors cog,gaussian,max` leaves it."""
     frame = analytic_frame(scene.resolve(SCENE))
     folder = write_frame(frame, root / SCENE)
+    lines = {}
     with ExtractorRunner(NAMES) as runner:
-        rows, outcomes = score_frame(frame, NAMES, runner, SCENE)
-    write_scene_scores(folder, rows, frame, outcomes)
+        rows, outcomes = score_frame(frame, NAMES, runner, SCENE, lines_out=lines)
+    write_scene_scores(folder, rows, frame, outcomes, comparisons(frame, lines))
     return root
 
 
@@ -71,6 +74,13 @@ def _add_optionals(root: Path) -> None:
         for i, n in enumerate(NAMES) for f in (0.3, 1.0, 3.0)
     ]  # fmt: skip
     imageio.write_csv_rows(exp / "exposure.csv", EXPOSURE_COLUMNS, sweep)
+    chapter = [
+        {"quantity": q, "extractor": n, "value": v, "unit": "px"}
+        for q, vals in (("saturated_bias_px", (-0.005, -0.308)), ("repeat_std_px_peak220", (0.101, 0.063)))
+        for n, v in zip(("gaussian", "cog_window"), vals, strict=True)
+    ]
+    (root / "experiments" / "chapter").mkdir()
+    imageio.write_csv_rows(root / "experiments" / "chapter" / "chapter.csv", CHAPTER_COLUMNS, chapter)
     broken = root / "experiments" / "broken"
     broken.mkdir()
     (broken / "exposure.csv").write_text("extractor,factor\ncog,1\n")  # not the experiment's columns
@@ -164,6 +174,33 @@ def test_markdown_links_existing_figures_and_has_tables(full):
     assert len(links) == len(FULL_FIGURES)
     assert all((full / link).is_file() for link in links)
     assert "| extractor | status | segment |" in text and "| --- |" in text
+
+
+def test_report_opens_with_the_summary(full, bare):
+    page = (full / "report.html").read_text()
+    heads = re.findall(r"<h2[^>]*>(.*?)</h2>", page, re.S)
+    assert heads[0] == "Summary" and heads[1] == f"Scene {SCENE}"
+    md = (full / "report.md").read_text()
+    summary = md[md.index("## Summary") : md.index(f"## Scene {SCENE}")]
+    for part in (
+        "Inlier error: normal columns",
+        "Time against error",
+        "The textbook chapter beside the bench",
+    ):
+        assert part in summary
+    scores = {(r["extractor"], r["segment"]): r for r in score.read_scores(full / SCENE / "scores.csv")}
+    cog = scores[("cog", "normal")]
+    assert f"| cog | {cog['inlier_rms_px']:.3f} ({cog['gross_errors']:.0f})" in summary.replace("**", "")
+    # The chapter's CoG beside the bench's, read from chapter.csv and the scene's scores.
+    row = next(line for line in summary.splitlines() if line.startswith("| saturated_bias_px"))
+    assert "-0.308" in row and f"{scores[('cog', 'saturated')]['bias_px']:.3f}" in row
+    bare_md = (bare[0] / "report.md").read_text()
+    assert "experiments/chapter/chapter.csv" in bare_md  # absent: a note, not an error
+
+
+def test_scene_table_names_the_gross_threshold(full):
+    md = (full / "report.md").read_text()
+    assert "gross_errors (>1 px)" in md
 
 
 def test_bare_folder_gets_notes_not_errors(bare):
