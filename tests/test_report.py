@@ -198,6 +198,13 @@ def test_report_opens_with_the_summary(full, bare):
     assert "experiments/chapter/chapter.csv" in bare_md  # absent: a note, not an error
 
 
+def test_experiments_say_which_speckle_mode_to_quote(full):
+    md = (full / "report.md").read_text()
+    experiments = md[md.index("## Experiments") :]
+    assert "peak 220 counts, fresh speckle" not in experiments  # in the figure, not the text
+    assert "speckle correlation length" in experiments
+
+
 def test_scene_table_names_the_gross_threshold(full):
     md = (full / "report.md").read_text()
     assert "gross_errors (>1 px)" in md

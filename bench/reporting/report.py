@@ -836,6 +836,11 @@ def _experiments_section(doc: _Document, results_dir: Path) -> None:
             found = True
             doc.heading(3, folder.name)
             doc.figure_row(items)
+            rep = folder / "repeatability.csv"
+            if rep.is_file() and "speckle" in rep.read_text().partition("\n")[0].split(","):
+                from bench.pipeline.experiments import SPECKLE_NOTE
+
+                doc.text(SPECKLE_NOTE)
     if not found:
         doc.note(
             "No experiment tables (experiments/<scene>/repeatability.csv, exposure.csv from "

@@ -28,7 +28,17 @@ from extractors.base import ExtractorInputError
 from tests.stress.synthetic import gaussian_profile
 
 NAMES = list(registry.available())
-SUBPIXEL = ("blais_rioux", "cog", "fir_peak", "gaussian", "parabola", "plateau_center", "robust", "steger")
+SUBPIXEL = (
+    "blais_rioux",
+    "cog",
+    "cog_window",
+    "fir_peak",
+    "gaussian",
+    "parabola",
+    "plateau_center",
+    "robust",
+    "steger",
+)
 
 
 def line(h, w, centre, sigma, amp, bg, dtype, clip=None) -> np.ndarray:
@@ -187,6 +197,7 @@ EXPECTED = {
         Row(120.3, 0.03),
         max=Row(120.0),
         cog=Between(120.0, 120.3),
+        cog_window=Between(120.0, 120.3),
         robust=Between(120.0, 120.3),
     ),
     # Clipped plateau at 16-bit full scale: the clip-aware estimators recover 30.3; max and
@@ -200,6 +211,9 @@ EXPECTED = {
         plateau_center=Row(30.3, 0.01),
         blais_rioux=NAN,
         fir_peak=NAN,
+        # The textbook's window sits on the plateau's first row (26) and cuts off its lower half:
+        # pulled up by ~2 px (28.27 measured).
+        cog_window=Between(27.5, 29.0),
         robust=Bug(
             Between(30.1, 30.4),
             "robust finds the peak on the smoothed column (the plateau's middle), then the shared "
