@@ -121,6 +121,12 @@ def compare_extractors(
 ) -> list[dict[str, Any]]:
     """Paired bootstrap of mean |error| for every pair of extractors, per segment.
 
+    One set of column resamples serves every pair of a segment: a resample is a row of counts
+    ``C`` (R, N) of how often each of the segment's N columns was drawn, and the resampled mean
+    difference of a pair is ``C @ (d m) / C @ m``, with ``d`` the per-column difference of |error|
+    and ``m`` the columns both report: all pairs in one matrix product instead of a gather per
+    pair (10 extractors on 640 columns: 90 comparisons in ~0.1-0.4 s instead of ~3 s).
+
     Parameters
     ----------
     errors : dict name -> dict segment -> (W,) float
@@ -141,24 +147,44 @@ def compare_extractors(
     rng = np.random.default_rng(BOOTSTRAP_SEED)
     out = []
     for segment in COMPARED_SEGMENTS:
-        for a, b in itertools.combinations(list(errors), 2):
-            ea, eb = errors[a].get(segment), errors[b].get(segment)
-            if ea is None or eb is None:
-                continue
+        present = {n: np.asarray(e[segment], dtype=np.float64) for n, e in errors.items() if segment in e}
+        pairs, diffs, masks = [], [], []
+        for a, b in itertools.combinations(list(present), 2):
+            ea, eb = present[a], present[b]
             both = np.isfinite(ea) & np.isfinite(eb)
             if gross_px is not None:
                 both &= (np.abs(np.nan_to_num(ea)) <= gross_px) & (np.abs(np.nan_to_num(eb)) <= gross_px)
-            if not both.any():
-                continue
-            diff, lo, hi = paired_bootstrap(np.abs(ea[both]), np.abs(eb[both]), resamples=resamples, rng=rng)
+            if both.any():
+                pairs.append((a, b))
+                diffs.append(np.where(both, np.abs(ea) - np.abs(eb), 0.0))
+                masks.append(both)
+        if not pairs:
+            continue
+        # Columns of the segment: those any pair compares.
+        cols = np.flatnonzero(np.any(masks, axis=0))
+        d = np.stack(diffs, axis=1)[cols]  # (N, P)
+        m = np.stack(masks, axis=1)[cols].astype(np.float64)
+        n_cols = cols.size
+        draws = rng.integers(0, n_cols, size=(resamples, n_cols)) + n_cols * np.arange(resamples)[:, None]
+        counts = np.bincount(draws.ravel(), minlength=resamples * n_cols).reshape(resamples, n_cols)
+        counts = counts.astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = (counts @ d) / (counts @ m)  # (R, P); NaN where a resample misses a pair's columns
+        # (2, P); nanpercentile loops in Python, so only when some resample missed a pair's columns.
+        pct = np.nanpercentile if np.isnan(means).any() else np.percentile
+        bounds = pct(means, [2.5, 97.5], axis=0)
+        for k, (a, b) in enumerate(pairs):
+            n = int(m[:, k].sum())
+            diff = float(d[:, k].sum() / n)
+            lo, hi = bounds[:, k]
             out.append(
                 {
                     "a": a,
                     "b": b,
                     "segment": segment,
-                    "n": int(both.sum()),
+                    "n": n,
                     "diff_mean_abs_px": diff,
-                    "ci95": [lo, hi],
+                    "ci95": [float(lo), float(hi)],
                     "significant": bool(lo > 0 or hi < 0),
                 }
             )
