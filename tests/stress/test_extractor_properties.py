@@ -67,6 +67,8 @@ FLOAT32_SCALE_PX = 2e-5
 #: only; it now takes the crossing nearest the peak from a wider search, which finds it in both.)
 FLIP_ON_TIES = {
     "cog": "moves",
+    # Its window sits on the first tied sample by design, the other end after a flip.
+    "cog_window": "moves",
     "gaussian": "moves",
     "robust": "moves",
     "blais_rioux": "may_lose",
