@@ -2,19 +2,20 @@
 scores, experiments, perf, the report.
 
 Cells arrive as text (formatting numbers is the caller's business: digits differ per table).
-A ``|`` in a cell is escaped so it cannot split the row, and ``<``, ``>``, ``&`` are escaped so a
-name (a scene, an extractor) can never inject HTML into a rendered page.
+A ``|`` in a cell is escaped so it cannot split the row, and ``&`` and ``<`` are escaped so a name
+(a scene, an extractor) can never open an HTML tag or entity in a rendered page (``>`` alone opens
+nothing and stays readable: "gross_errors (>1 px)").
 """
 
 from __future__ import annotations
 
-import html
 from collections.abc import Collection, Iterable, Sequence
 
 
 def cell(text: object) -> str:
     """One cell's text, escaped for a pipe table."""
-    return html.escape(str(text), quote=False).replace("|", "\\|").replace("\n", " ")
+    text = str(text).replace("&", "&amp;").replace("<", "&lt;")
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 def table(

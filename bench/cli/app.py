@@ -175,7 +175,9 @@ def list_extractors():
         rows = registry.describe_all()
     for w in caught:
         typer.echo(f"laserbench: warning: {w.message}", err=True)
-    table = Table("name", "kind", "description", "reference", show_lines=False)
+    # Piped output: no box characters, so each row starts with the extractor's name (grep, cut).
+    box = Table().box if sys.stdout.isatty() else None
+    table = Table("name", "kind", "description", "reference", show_lines=False, box=box)
     for r in rows:
         kind = "built-in" if r["builtin"] else "plugin"
         desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"
@@ -196,6 +198,9 @@ def run(
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md at the end.")] = True,
+    gross_px: Annotated[
+        float, typer.Option(help="Gross-error threshold: |err| above it counts in gross_errors, px.")
+    ] = 1.0,
 ):
     """The main job: render each scene, run every extractor, score, write tables, print a summary."""
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
@@ -204,6 +209,8 @@ def run(
 
     if accelerator_notice():
         typer.echo(f"laserbench: note: {accelerator_notice()}", err=True)
+    if not gross_px > 0 or gross_px == float("inf"):
+        raise UserError(f"--gross-px must be a finite number > 0 px, got {gross_px}")
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     out = _output_dir(out)
@@ -218,8 +225,9 @@ def run(
             get_frame=get_frame,
             progress=progress,
             cache_root=render_cache.cache_dir(cache),
+            gross_px=gross_px,
         )
-    _print_summary(results)
+    _print_summary(results, gross_px)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
@@ -242,28 +250,51 @@ def _write_report_if_changed(out: Path) -> None:
 @app.command()
 @_guard
 def experiment(
-    name: Annotated[str, typer.Argument(help="segments, repeatability or exposure.")],
-    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
-    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path(
-        "results/experiments"
-    ),
+    name: Annotated[str, typer.Argument(help="segments, repeatability, exposure or chapter.")],
+    scene_: Annotated[
+        str | None, typer.Argument(metavar="[SCENE]", help="Scene file or name (not for chapter).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Output folder (default results/experiments; tables go to OUT/<scene>/; "
+            "chapter: OUT itself, default results/experiments/chapter)."
+        ),
+    ] = None,
     extractors: Annotated[
         str | None, typer.Option(help="Comma-separated extractor names (default: all).")
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
 ):
-    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
+    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep, or
+    the textbook chapter's experiments with its own methods (chapter.csv, chapter.md)."""
     from bench.pipeline.experiments import EXPERIMENTS, run_experiment
     from bench.pipeline.frame import produce_frame
     from bench.render import scene as scenes
     from extractors import registry
 
-    if name not in EXPERIMENTS:
-        raise UserError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    known = (*EXPERIMENTS, "chapter")
+    if name not in known:
+        raise UserError(f"unknown experiment {name!r}; known: {', '.join(known)}")
+    if name == "chapter":
+        if scene_ is not None or extractors is not None:
+            raise UserError(
+                "experiment chapter takes no SCENE or --extractors: it runs the chapter's methods "
+                "(cog_window, gaussian) on the textbook frame and scan"
+            )
+        from bench.pipeline.chapter import run_chapter
+
+        target = _output_dir(out or Path("results/experiments/chapter"))
+        with Progress() as progress:
+            rows = run_chapter(target, progress=progress)
+        typer.echo(f"chapter: {len(rows)} rows -> {target / 'chapter.csv'}", err=True)
+        return
+    if scene_ is None:
+        raise UserError(f"experiment {name} needs a SCENE")
     source = scenes.resolve(scene_)
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
-    target = _output_dir(out / source.name)
+    target = _output_dir((out or Path("results/experiments")) / source.name)
     with Progress() as progress:
         progress(f"{source.name}: frame")
         frame = produce_frame(source, seed=seed, variant=variant)
@@ -404,7 +435,7 @@ def _frame_getter(variant, cache_dir):
     return get
 
 
-def _print_summary(results: dict) -> None:
+def _print_summary(results: dict, gross_px: float = 1.0) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -416,6 +447,10 @@ def _print_summary(results: dict) -> None:
         "n",
         "mean |err| px",
         "bias px",
+        "median |err| px",
+        f"gross (>{gross_px:g} px)",
+        "inlier rms px",
+        "inlier bias px",
         "valid",
         "false det",
         "ms/frame",
@@ -436,6 +471,10 @@ def _print_summary(results: dict) -> None:
                 str(r["n"]),
                 f("mean_abs_px"),
                 f("bias_px"),
+                f("median_abs_px"),
+                f("gross_errors", "{:.0f}"),
+                f("inlier_rms_px"),
+                f("inlier_bias_px"),
                 f("valid_rate", "{:.0%}"),
                 f("false_detect_rate", "{:.0%}"),
                 f("ms_per_frame", "{:.2f}"),

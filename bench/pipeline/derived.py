@@ -48,6 +48,27 @@ def column_errors(truth: TruthTable, rows: np.ndarray) -> np.ndarray:
     return line - near_rows
 
 
+def signed_errors(truth: TruthTable, line_rows: np.ndarray, calibration) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column signed errors of an extracted line against its nearest valid true crossing.
+
+    Parameters
+    ----------
+    calibration : bench.model.calibration.Calibration
+        Image -> laser plane; measured height = ``calibration.height_mm(col, row)``.
+
+    Returns
+    -------
+    err_px, err_mm : (W,) float64
+        Extracted row minus true row (px) and measured minus true height (mm); NaN where the
+        extractor reports no line or the column has no valid crossing.
+    """
+    rows = np.asarray(line_rows, dtype=np.float64)
+    near_row, near_height = nearest_valid(truth, rows)
+    cols = np.arange(truth.width, dtype=np.float64)
+    measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
+    return rows - near_row, measured_height - near_height
+
+
 def true_top_heights(truth: TruthTable) -> np.ndarray:
     """(W,) float64 mm: per column the highest valid true height; NaN where none (a gap)."""
     out = np.full(truth.width, np.nan)
