@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from extractors import registry
 from bench.model.line_frames import gaussian_line, phases
+from extractors import registry
 
 SAT = 255.0
 
