@@ -8,17 +8,31 @@ resolve to an :class:`~extractors.base.Extractor` subclass (instantiated), an in
 Listing (:func:`available`, :func:`is_trusted`, :func:`resolve_list`) never imports plugin code;
 only :func:`load` and :func:`describe_all` do. :func:`load` works from a fresh interpreter given
 only the name, which is how the isolated runner loads untrusted plugins in a child process.
+
+Everywhere a name is accepted, so is an *extractor spec* (:func:`parse_spec`):
+
+``cog[half_width=3,policy=nearest]``
+    An installed extractor with parameters bound; it is its own extractor, named as written
+    (rows, scores, caches). Values are typed from the parameter's default.
+``path/to/file.py:function``
+    An ad-hoc plugin: a plain ``f(image) -> rows`` function (or an Extractor class) in a Python
+    file, no packaging needed. Never trusted: it runs isolated like a third-party plugin.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib.metadata
+import importlib.util
 import inspect
+import re
+import sys
 import warnings
+from pathlib import Path
 from typing import Any
 
-from extractors.base import Extractor, FunctionExtractor
+from extractors.base import Extractor, ExtractorInputError, FunctionExtractor
 
 GROUP = "laserbench.extractors"
 #: Distribution that ships the built-ins.
@@ -149,25 +163,35 @@ def load(name: str) -> Extractor:
     BrokenExtractorError
         The plugin's import (or instantiation) failed; one-line reason.
     """
-    eps = _by_name()
-    if name not in eps:
-        raise _unknown(name, eps)
-    ep = eps[name]
-    try:
-        obj = ep.load()
-    except Exception as exc:
-        raise BrokenExtractorError(
-            f"extractor {name!r} ({ep.value}) failed to import: {_one_line(exc)}"
-        ) from exc
-    return _instantiate(obj, name, ep.value)
+    base, params = parse_spec(name)
+    if is_file_spec(base):
+        ext = _load_file(base, name)
+    else:
+        eps = _by_name()
+        if base not in eps:
+            raise _unknown(base, eps)
+        ep = eps[base]
+        try:
+            obj = ep.load()
+        except Exception as exc:
+            raise BrokenExtractorError(
+                f"extractor {base!r} ({ep.value}) failed to import: {_one_line(exc)}"
+            ) from exc
+        ext = _instantiate(obj, base, ep.value)
+    if not params and base == name:
+        return ext
+    return BoundExtractor(ext, name, bind_params(ext, params, spec=name))
 
 
 def is_trusted(name: str) -> bool:
     """True for built-ins (may run in-process); third-party plugins run isolated in a child process."""
+    base, _ = parse_spec(name)
+    if is_file_spec(base):
+        return False  # ad-hoc code is never trusted
     info = available()
-    if name not in info:
-        raise _unknown(name, info)
-    return info[name].builtin
+    if base not in info:
+        raise _unknown(base, info)
+    return info[base].builtin
 
 
 def describe_all() -> list[dict[str, Any]]:
@@ -187,6 +211,11 @@ def describe_all() -> list[dict[str, Any]]:
         else:
             entry["description"] = str(ext.description)
             entry["reference"] = str(ext.reference)
+            entry["parameters"] = [
+                {"name": p.name, "default": p.default, "type": _type_name(p.default), "doc": p.doc}
+                for p in getattr(ext, "parameters", ())
+            ]
+        entry.setdefault("parameters", [])
         rows.append(entry)
     return rows
 
@@ -199,13 +228,203 @@ def resolve_list(spec: str) -> list[str]:
     UnknownExtractorError
         For the first unknown name (message lists the installed ones) or an empty list.
     """
-    names = list(dict.fromkeys(part.strip() for part in str(spec).split(",") if part.strip()))
+    names = list(dict.fromkeys(split_specs(spec)))
     info = available()
     if not names:
         raise UnknownExtractorError(
             f"no extractor named in {spec!r}; installed: {', '.join(sorted(info)) or '(none)'}"
         )
     for name in names:
-        if name not in info:
-            raise _unknown(name, info)
+        base, params = parse_spec(name)
+        if is_file_spec(base):
+            _check_file_spec(base)
+        elif base not in info:
+            raise _unknown(base, info)
+        elif params and info[base].builtin:
+            load(name)  # trusted code: bind (and so check) the parameters now, not mid-run
     return names
+
+
+# ------------------------------------------------------------------------- extractor specs
+
+_SPEC = re.compile(r"^(?P<base>[^\[\]]+?)\s*(?:\[(?P<params>[^\[\]]*)\])?$")
+_FILE_SPEC = re.compile(r"^(?P<path>.+\.py):(?P<func>[A-Za-z_]\w*)$")
+
+
+def split_specs(text: str) -> list[str]:
+    """Split a comma-separated list of specs; commas inside ``[...]`` belong to a spec."""
+    out, depth, current = [], 0, []
+    for ch in str(text):
+        if ch == "," and depth == 0:
+            out.append("".join(current).strip())
+            current = []
+            continue
+        depth += ch == "["
+        depth -= ch == "]"
+        current.append(ch)
+    out.append("".join(current).strip())
+    return [part for part in out if part]
+
+
+def parse_spec(text: str) -> tuple[str, dict[str, str]]:
+    """Split an extractor spec into its base name and parameters.
+
+    ``"cog"`` -> ``("cog", {})``; ``"cog[half_width=3, floor=0.01]"`` ->
+    ``("cog", {"half_width": "3", "floor": "0.01"})``; ``"dir/f.py:func"`` -> ``("dir/f.py:func", {})``.
+    Values stay text here: they are typed from the extractor's parameter defaults when it is
+    loaded (:func:`bind_params`), because reading those defaults imports the plugin.
+
+    Raises
+    ------
+    UnknownExtractorError
+        Unbalanced brackets or a parameter without ``=`` (one line).
+    """
+    spec = str(text).strip()
+    match = _SPEC.match(spec)
+    if not match:
+        raise UnknownExtractorError(
+            f"extractor spec {spec!r} is malformed; write name or name[key=value,...]"
+        )
+    base, raw = match.group("base").strip(), match.group("params")
+    params: dict[str, str] = {}
+    for item in (raw or "").split(","):
+        if not item.strip():
+            continue
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UnknownExtractorError(f"extractor spec {spec!r}: {item.strip()!r} is not key=value")
+        params[key.strip()] = value.strip()
+    return base, params
+
+
+def is_file_spec(base: str) -> bool:
+    """True for an ad-hoc ``path/to/file.py:function`` plugin."""
+    return _FILE_SPEC.match(base) is not None
+
+
+def _check_file_spec(base: str) -> Path:
+    path = Path(_FILE_SPEC.match(base).group("path"))
+    if not path.is_file():
+        raise UnknownExtractorError(f"ad-hoc extractor {base!r}: no such file {str(path)!r}")
+    return path
+
+
+def file_spec_digest(base: str) -> str | None:
+    """Hash of an ad-hoc plugin's file (None if unreadable): an edited file is a new extractor."""
+    try:
+        return hashlib.sha256(_check_file_spec(base).read_bytes()).hexdigest()
+    except (UnknownExtractorError, OSError):
+        return None
+
+
+def _load_file(base: str, name: str) -> Extractor:
+    """Import ``path.py`` as a module and wrap its ``function`` (or class / instance)."""
+    match = _FILE_SPEC.match(base)
+    path = _check_file_spec(base).resolve()
+    module_name = "laserbench_adhoc_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+    module = sys.modules.get(module_name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(spec)
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:
+            raise BrokenExtractorError(
+                f"ad-hoc extractor {base!r} failed to import: {_one_line(exc)}"
+            ) from exc
+        sys.modules[module_name] = module
+    func = match.group("func")
+    if not hasattr(module, func):
+        raise BrokenExtractorError(f"ad-hoc extractor {base!r}: {path.name} defines no {func!r}")
+    return _instantiate(getattr(module, func), name, base)
+
+
+def _type_name(default: Any) -> str:
+    if default is None:
+        return "number or None"
+    return type(default).__name__
+
+
+def _typed(default: Any, text: str) -> Any:
+    """``text`` typed like ``default`` (ValueError when it does not fit)."""
+    low = text.strip().lower()
+    if isinstance(default, bool):
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ValueError("expected true or false")
+    if isinstance(default, int):
+        return int(text)
+    if isinstance(default, float):
+        return float(text)
+    if default is None:
+        if low == "none":
+            return None
+        try:
+            return int(text)
+        except ValueError:
+            return float(text)
+    return text.strip()
+
+
+def parameter_listing(ext: Extractor) -> str:
+    """``half_width=6 (int), threshold=None (number or None), ...`` for error messages."""
+    params = getattr(ext, "parameters", ())
+    return ", ".join(f"{p.name}={p.default!r} ({_type_name(p.default)})" for p in params) or "(none)"
+
+
+def bind_params(ext: Extractor, raw: dict[str, str], *, spec: str) -> dict[str, Any]:
+    """Type the text values of a spec from the extractor's parameter defaults and check them.
+
+    Raises
+    ------
+    UnknownExtractorError
+        An unknown parameter or a bad value: one line naming the spec and listing the
+        extractor's parameters with their defaults and types.
+    """
+    declared = {p.name: p.default for p in getattr(ext, "parameters", ())}
+    listing = f"{ext.name} takes: {parameter_listing(ext)}"
+    typed = {}
+    for key, text in raw.items():
+        if key not in declared:
+            raise UnknownExtractorError(f"extractor {spec!r}: unknown parameter {key!r}; {listing}")
+        try:
+            typed[key] = _typed(declared[key], text)
+        except ValueError:
+            raise UnknownExtractorError(
+                f"extractor {spec!r}: {key}={text!r} is not a valid {_type_name(declared[key])}; {listing}"
+            ) from None
+    check = getattr(ext, "check_params", None)
+    if callable(check):
+        try:
+            check(ext.resolve_params(typed))
+        except ExtractorInputError as exc:
+            raise UnknownExtractorError(f"extractor {spec!r}: {exc}; {listing}") from None
+    return typed
+
+
+class BoundExtractor(Extractor):
+    """An extractor with parameters bound by a spec; named as written (``cog[half_width=3]``)."""
+
+    def __init__(self, base: Extractor, name: str, params: dict[str, Any]):
+        self.base = base
+        self.name = name
+        self.bound = dict(params)
+        self.description = f"{base.description} ({', '.join(f'{k}={v!r}' for k, v in params.items())})"
+        self.reference = base.reference
+        self.parameters = tuple(getattr(base, "parameters", ()))
+
+    def extract(self, image, *, roi=None, saturation_level=None, **params):
+        return self.base.extract(
+            image, roi=roi, saturation_level=saturation_level, **{**self.bound, **params}
+        )
+
+
+def file_stem(name: str) -> str:
+    """A file-name-safe form of an extractor name or spec (for per-extractor log files)."""
+    base, _ = parse_spec(name)
+    text = name
+    if is_file_spec(base):
+        text = Path(_FILE_SPEC.match(base).group("path")).name + "_" + _FILE_SPEC.match(base).group("func")
+    return re.sub(r"[^A-Za-z0-9._=,\[\]-]", "_", text)[:120]

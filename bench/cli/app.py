@@ -89,6 +89,10 @@ def _guard(func):
         try:
             return func(*args, **kwargs)
         except (UserError, SceneError, BackendError, UnknownExtractorError, ExtractorInputError) as exc:
+            if os.environ.get("LASERBENCH_DEBUG"):  # e.g. the traceback inside a user's scene
+                import traceback
+
+                traceback.print_exception(exc, file=sys.stderr)
             _fail(str(exc))
         except KeyboardInterrupt:
             _fail("interrupted; outputs written so far are complete files", code=130)
@@ -108,6 +112,46 @@ def _guard(func):
     return wrapper
 
 
+#: ``--set KEY=VALUE`` (repeatable), shared by render, run, scan and experiment.
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override a scene parameter (its <default> / DEFAULTS), typed from the default; repeatable.",
+    ),
+]
+#: Defaults of the isolation limits (also ExtractorRunner's): seconds per call, MiB per call.
+DEFAULT_TIMEOUT_S = 30.0
+DEFAULT_MEMORY_MB = 2048
+
+
+def _extractor_names(extractors: str | None, exclude: str | None = None) -> list[str]:
+    """The extractor list of a command: the named specs (default: all installed) minus --exclude."""
+    from extractors import registry
+
+    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    if exclude:
+        dropped = set(registry.split_specs(exclude))
+        unknown = dropped - set(names)
+        if unknown:
+            raise UserError(
+                f"--exclude {', '.join(sorted(unknown))}: not in the extractor list {', '.join(names)}"
+            )
+        names = [n for n in names if n not in dropped]
+        if not names:
+            raise UserError("--exclude leaves no extractor to run")
+    return names
+
+
+def _runner_options(timeout: float, memory_limit: float | None) -> dict:
+    if not timeout > 0:
+        raise UserError(f"--timeout must be > 0 s, got {timeout}")
+    if memory_limit is not None and not memory_limit > 0:
+        raise UserError(f"--memory-limit must be > 0 MB, got {memory_limit}")
+    return {"timeout_s": float(timeout), "memory_mb": memory_limit}
+
+
 def _positive(name: str, value: int | None):
     if value is not None and value <= 0:
         raise UserError(f"{name} must be > 0, got {value}")
@@ -123,6 +167,7 @@ def render(
     variant: Annotated[
         str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")
     ] = None,
+    set_: SetOption = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
     from bench.pipeline.frame import produce_frame, write_frame
@@ -132,10 +177,13 @@ def render(
     if seed is not None and seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
     source = scenes.resolve(scene)
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     with Progress() as progress:
         progress(f"loading {source.name}")
-        frame = produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)
+        frame = produce_frame(
+            source, spp=spp, seed=seed, variant=variant, progress=progress, params=overrides
+        )
         progress("writing")
         write_frame(frame, out)
     t = frame.meta.get("timings_s", {})
@@ -148,11 +196,20 @@ def render(
 
 @app.command("extractors")
 @_guard
-def list_extractors():
-    """List installed extractors: name, description, reference."""
+def list_extractors(
+    params: Annotated[
+        bool, typer.Option("--params", help="Also list every parameter: default, type and meaning.")
+    ] = False,
+):
+    """List installed extractors: name, how they run (in-process or isolated), description, reference.
+
+    Built-ins run in the bench's process; third-party plugins and ad-hoc ``file.py:function``
+    extractors run isolated in a worker process (timeout, memory limit, crash containment).
+    """
     import warnings
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from extractors import registry
@@ -162,12 +219,23 @@ def list_extractors():
         rows = registry.describe_all()
     for w in caught:
         typer.echo(f"laserbench: warning: {w.message}", err=True)
-    table = Table("name", "kind", "description", "reference", show_lines=False)
+    table = Table("name", "kind", "runs", "description", "reference", show_lines=False)
     for r in rows:
         kind = "built-in" if r["builtin"] else "plugin"
+        runs = "in-process" if r["builtin"] else "isolated"
         desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"
-        table.add_row(r["name"], kind, desc, r["reference"])
-    Console(width=200 if not sys.stdout.isatty() else None).print(table)
+        table.add_row(escape(r["name"]), kind, runs, escape(desc), escape(r["reference"]))
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if params:
+        ptable = Table("extractor", "parameter", "default", "type", "meaning", show_lines=False)
+        for r in rows:
+            for p in r["parameters"]:
+                ptable.add_row(escape(r["name"]), p["name"], repr(p["default"]), p["type"], escape(p["doc"]))
+        console.print(ptable)
+        console.print(
+            "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'"
+        )
 
 
 @app.command()
@@ -183,18 +251,40 @@ def run(
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md at the end.")] = True,
+    seed: Annotated[
+        int | None, typer.Option(help="Render seed of every scene (default: the scene's).")
+    ] = None,
+    set_: SetOption = None,
+    exclude: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors to leave out of the list.")
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds an isolated extractor may take per frame before it is stopped.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None,
+        typer.Option(help="MiB of address space an isolated extractor call may add (default 2048)."),
+    ] = DEFAULT_MEMORY_MB,
 ):
-    """The main job: render each scene, run every extractor, score, write tables, print a summary."""
+    """The main job: render each scene, run every extractor, score, write tables, print a summary.
+
+    Extractors: names or specs, ``cog[half_width=3]`` (parameters; its own row) or
+    ``path/to/file.py:function`` (an ad-hoc plain function, run isolated).
+    """
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
-    from extractors import registry
 
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
-    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    overrides = {s.name: scenes.parse_overrides(s, set_) for s in sources}
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
     out = _output_dir(out)
-    get_frame = _frame_getter(variant, cache)
+    get_frame = _frame_getter(variant, cache, seed=seed, overrides=overrides)
     from bench.pipeline import cache as render_cache
 
+    outcomes: dict = {}
     with Progress() as progress:
         results = run_suite(
             sources,
@@ -203,8 +293,11 @@ def run(
             get_frame=get_frame,
             progress=progress,
             cache_root=render_cache.cache_dir(cache),
+            runner_options=options,
+            outcomes_by_scene=outcomes,
         )
     _print_summary(results)
+    _print_reasons(outcomes)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
@@ -246,6 +339,7 @@ def experiment(
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
+    set_: SetOption = None,
 ):
     """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
     from bench.pipeline.experiments import EXPERIMENTS, run_experiment
@@ -256,11 +350,12 @@ def experiment(
     if name not in EXPERIMENTS:
         raise UserError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
     source = scenes.resolve(scene_)
+    overrides = scenes.parse_overrides(source, set_)
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     target = _output_dir(out / source.name)
     with Progress() as progress:
         progress(f"{source.name}: frame")
-        frame = produce_frame(source, seed=seed, variant=variant)
+        frame = produce_frame(source, seed=seed, variant=variant, params=overrides)
         progress(f"{name}: running")
         rows = run_experiment(name, frame, names, target)
     typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
@@ -286,6 +381,7 @@ def scan(
     spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    set_: SetOption = None,
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
     from bench.pipeline import cache as render_cache
@@ -302,6 +398,7 @@ def scan(
     source = scenes.resolve(scene_)
     if source.kind == "analytic":
         raise UserError(f"{source.name} is an analytic single-frame scene; scans need a Mitsuba scene")
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     root = render_cache.cache_dir(cache)
     try:
@@ -317,6 +414,7 @@ def scan(
                 spp=spp,
                 cache_root=root,
                 progress=advance,
+                params=overrides,
             )
     except ScanError as exc:
         raise UserError(str(exc)) from None
@@ -338,7 +436,8 @@ def scan(
         typer.echo(
             f"warning: {source.name} renders direct light only (max_depth 1); a depth-{probe['compared'][1]} "
             f"probe finds interreflected laser light of up to {probe['max_counts']:.0f} counts in "
-            f"{probe['pixels_over']} px, which this scan leaves out",
+            f"{probe['pixels_over']} px, which this scan leaves out; to include it, "
+            + _max_depth_advice(source, probe["compared"][1]),
             err=True,
         )
     elif probe and probe["depth"] < probe["declared_depth"]:
@@ -347,6 +446,16 @@ def scan(
             "direct light only, in the laser band",
             err=True,
         )
+
+
+def _max_depth_advice(source, depth: int) -> str:
+    """What to change so a scan renders ``depth`` bounces: --set when the scene declares
+    max_depth, else the integrator line of its file."""
+    from bench.render import scene as scenes
+
+    if "max_depth" in scenes.scene_defaults(source):
+        return f"rerun with --set max_depth={depth}"
+    return f"set the laser_split integrator's max_depth to {depth} in {source.path}"
 
 
 class _scan_progress:
@@ -380,18 +489,22 @@ class _scan_progress:
             self._progress.__exit__(*exc)
 
 
-def _frame_getter(variant, cache_dir):
-    """Frames from the render cache when present (no Mitsuba import), else rendered and stored."""
+def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
+    """Frames from the render cache when present (no Mitsuba import), else rendered and stored.
+
+    ``overrides``: ``{scene name: parse_overrides(...)}`` (``--set``); ``seed``: ``--seed``.
+    """
     from bench.pipeline import cache
     from bench.pipeline.frame import frame_key, produce_frame
 
     root = cache.cache_dir(cache_dir)
 
     def get(source):
-        key = frame_key(source, variant=variant)
+        params = (overrides or {}).get(source.name) or None
+        key = frame_key(source, variant=variant, seed=seed, params=params)
         frame = cache.load(key, root=root)
         if frame is None:
-            frame = produce_frame(source, variant=variant)
+            frame = produce_frame(source, variant=variant, seed=seed, params=params)
             try:
                 cache.store(key, frame, root=root)
             except OSError as exc:  # an unwritable cache costs speed, not results
@@ -420,6 +533,8 @@ def _print_summary(results: dict) -> None:
         "ms/frame",
     )
 
+    from rich.markup import escape
+
     def cell(r: dict, key: str, fmt: str = "{:.3f}") -> str:
         v = r.get(key)
         return "" if v is None or v != v else fmt.format(v)
@@ -429,7 +544,7 @@ def _print_summary(results: dict) -> None:
             f = functools.partial(cell, r)
             table.add_row(
                 r["scene"],
-                r["extractor"],
+                escape(r["extractor"]),  # "cog[half_width=3]" is not rich markup
                 r["status"],
                 r["segment"],
                 str(r["n"]),
@@ -440,6 +555,18 @@ def _print_summary(results: dict) -> None:
                 f("ms_per_frame", "{:.2f}"),
             )
     Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+def _print_reasons(outcomes: dict) -> None:
+    """Under the table: why every extractor that is not ``ok`` is not (signal, exception, limit)."""
+    lines = [
+        f"  {scene} / {name}: {o['status']}: {o.get('message') or 'no reason recorded'}"
+        for scene, by_name in outcomes.items()
+        for name, o in by_name.items()
+        if o.get("status") != "ok"
+    ]
+    if lines:
+        typer.echo("not ok:\n" + "\n".join(lines))
 
 
 @app.command()
@@ -470,12 +597,15 @@ def calibrate(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
-    from bench.pipeline.calibrate import calibrate_scene
+    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
     from bench.render import scene as scenes
 
     source = scenes.resolve(scene_)
     out = _output_dir(out)
-    result = calibrate_scene(source, out)
+    try:
+        result = calibrate_scene(source, out)
+    except CalibrationError as exc:  # e.g. a scene without a calibration target: the user's choice
+        raise UserError(str(exc)) from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 

@@ -98,6 +98,7 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         spp=PROBE_SPP,
         seed=PROBE_SEED,
         extra={"probe": "interreflection", "format": FORMAT, "probe_depth": PROBE_DEPTH},
+        params=getattr(loaded, "overrides", None),
     )
     path = Path(cache.cache_dir(cache_root)) / "probes" / f"{key}.json"
     try:

@@ -25,7 +25,13 @@ def extractor_code_hash(name: str) -> str | None:
     """Hash of the code behind an installed extractor, without importing it (None if unknown)."""
     from extractors import registry
 
-    info = registry.available().get(name)
+    try:
+        base, _ = registry.parse_spec(name)  # a spec's parameters are part of its name (the key)
+    except registry.UnknownExtractorError:
+        return None
+    if registry.is_file_spec(base):
+        return registry.file_spec_digest(base)
+    info = registry.available().get(base)
     if info is None:
         return None
     module = info.value.split(":", 1)[0]
@@ -81,16 +87,56 @@ def load(root, key: str | None):
         return None
 
 
-def store(root, key: str | None, status: str, rows, ms: float) -> None:
-    """Store an outcome (only successful ones are worth keeping; failures re-run next time)."""
+def load_line(root, key: str | None):
+    """The memoised ``LineResult`` (rows, peak, width, saturated; (W,) each) or None when the entry
+    is missing, damaged or was stored with rows only."""
+    if key is None:
+        return None
+    from extractors.base import LineResult
+
+    try:
+        with np.load(_path(root, key), allow_pickle=False) as z:
+            if str(z["key"]) != key or "peak" not in z.files:
+                return None
+            width = z["width"].astype(np.float64) if z["width"].size else None
+            return LineResult(
+                rows=z["rows"].astype(np.float64),
+                peak=z["peak"].astype(np.float64),
+                width=width,
+                saturated=z["saturated"].astype(bool),
+            )
+    except Exception:  # any damage is a miss
+        return None
+
+
+def store(root, key: str | None, status: str, rows, ms: float, result=None) -> None:
+    """Store an outcome (only successful ones are worth keeping; failures re-run next time).
+
+    ``result`` (the ``LineResult``, optional) keeps peak, width and saturation too, for ``rows.csv``.
+    """
     if key is None or status != "ok":
         return
     path = _path(root, key)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.", suffix=".tmp")
+    extra = {}
+    if result is not None:
+        extra = {
+            "peak": np.asarray(result.peak, dtype=np.float64),
+            "width": np.asarray([] if result.width is None else result.width, dtype=np.float64),
+            "saturated": np.asarray(result.saturated, dtype=bool),
+        }
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, format=FORMAT, key=key, status=status, rows=np.asarray(rows, dtype=np.float64), ms=ms)
+            np.savez(
+                f,
+                format=FORMAT,
+                key=key,
+                status=status,
+                rows=np.asarray(rows, dtype=np.float64),
+                ms=ms,
+                **extra,
+            )
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

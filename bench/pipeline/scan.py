@@ -119,6 +119,7 @@ def run_scan(
     cache_root=None,
     full_frame: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    params: dict | None = None,
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
@@ -130,7 +131,8 @@ def run_scan(
     then report the visible half of the line where the ray-cast truth (chief ray of the line
     centre) says occluded, a real edge artefact of triangulation sensors.
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
-    the benchmark to measure what the skips save.
+    the benchmark to measure what the skips save. ``params``: scene parameter overrides
+    (``bench.render.scene.parse_overrides``), part of every frame's cache key.
     """
     if frames <= 0:
         raise ScanError(f"--frames must be > 0, got {frames}")
@@ -142,7 +144,7 @@ def run_scan(
     from bench.render import scene, truth
 
     t_start = time.perf_counter()
-    loaded = scene.load(source, variant=variant, spp=spp)
+    loaded = scene.load(source, variant=variant, spp=spp, **(params or {}))
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
     if not moving:
@@ -199,6 +201,7 @@ def run_scan(
                     spp=loaded.spp,
                     seed=seed,
                     band=True,
+                    params=params,
                     extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
                 )
                 frame = cache.load(key, root=cache_root)

@@ -85,8 +85,12 @@ def score_frame(
     *,
     frame_key: str | None = None,
     cache_root: Path | None = None,
+    lines: dict | None = None,
 ):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
+
+    ``lines``, when given, receives each extractor's ``LineResult`` by name (None when it did not
+    finish; a memoised result stored without peak/width comes back with those NaN).
 
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
@@ -101,16 +105,24 @@ def score_frame(
         if hit is not None:
             status, line, ms = hit
             outcomes[name] = {"status": status, "message": "memoised result", "memoised": True}
+            if lines is not None:
+                from extractors.base import LineResult
+
+                lines[name] = results_cache.load_line(cache_root, key) or LineResult.from_rows(line)
         else:
             active = runner() if callable(runner) else runner
             outcome, ms = extract_and_time(active, name, frame)
             status = outcome.status
             line = outcome.result.rows if status == "ok" else None
             outcomes[name] = {"status": status, "message": outcome.message, "memoised": False}
+            if lines is not None:
+                lines[name] = outcome.result if status == "ok" else None
             if key:
-                results_cache.store(cache_root, key, status, line, ms)
+                results_cache.store(cache_root, key, status, line, ms, result=outcome.result)
             if log_dir is not None and status != "ok" and outcome.log:
-                imageio.write_text(log_dir / f"{name}.log", outcome.log)
+                from extractors.registry import file_stem
+
+                imageio.write_text(log_dir / f"{file_stem(name)}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,
@@ -154,11 +166,16 @@ def run_suite(
     get_frame: Callable,
     progress: Callable[[str], None] | None = None,
     cache_root: Path | None = None,
+    runner_options: dict | None = None,
+    outcomes_by_scene: dict | None = None,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
     ``get_frame(source) -> (Frame, cache key or None)`` renders or reuses a frame (the CLI wires
     the render cache in); with ``cache_root`` extractor results are memoised too.
+    ``runner_options`` go to :class:`ExtractorRunner` (``timeout_s``, ``memory_mb``);
+    ``outcomes_by_scene``, when given, receives each scene's outcomes (status and reason by name).
+    Besides the scores, every scene gets ``rows.csv`` (``bench.pipeline.rows``).
     """
     from bench.pipeline.frame import write_frame
     from bench.pipeline.runner import ExtractorRunner
@@ -169,7 +186,7 @@ def run_suite(
     def get_runner():
         nonlocal runner
         if runner is None:
-            runner = ExtractorRunner(list(names))
+            runner = ExtractorRunner(list(names), **(runner_options or {}))
         return runner
 
     try:
@@ -181,10 +198,23 @@ def run_suite(
             write_frame(frame, scene_dir, key=key)
             if progress:
                 progress(f"{source.name}: extracting")
+            lines: dict = {}
             rows, outcomes = score_frame(
-                frame, names, get_runner, source.name, log_dir=scene_dir, frame_key=key, cache_root=cache_root
+                frame,
+                names,
+                get_runner,
+                source.name,
+                log_dir=scene_dir,
+                frame_key=key,
+                cache_root=cache_root,
+                lines=lines,
             )
             write_scene_scores(scene_dir, rows, frame, outcomes)
+            from bench.pipeline.rows import write_rows
+
+            write_rows(scene_dir / "rows.csv", lines, frame.calibration)
+            if outcomes_by_scene is not None:
+                outcomes_by_scene[source.name] = outcomes
             results[source.name] = rows
     finally:
         if runner is not None:

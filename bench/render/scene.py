@@ -91,8 +91,28 @@ def load_module(path: Path):
     try:
         spec.loader.exec_module(module)
     except (Exception, SystemExit) as exc:  # a broken scene file is the user's error, not ours
-        raise SceneError(f"{path}: {type(exc).__name__}: {one_line(str(exc))}") from None
+        # Chained (not `from None`) so LASERBENCH_DEBUG=1 can show the scene's own traceback.
+        raise SceneError(scene_exception_line(path, exc)) from exc
     return module
+
+
+def scene_exception_line(path: Path, exc: BaseException) -> str:
+    """One line for an exception raised by a user's Python scene: type, message and the file and
+    line where it was raised (the deepest frame inside the scenes' folder, else the deepest)."""
+    import traceback
+
+    where = None
+    if isinstance(exc, SyntaxError) and exc.filename:
+        where = (exc.filename, exc.lineno)
+    else:
+        frames = traceback.extract_tb(exc.__traceback__)
+        inside = [f for f in frames if Path(f.filename).resolve().parent == Path(path).resolve().parent]
+        pick = (inside or frames)[-1:] if frames else []
+        if pick:
+            where = (pick[0].filename, pick[0].lineno)
+    at = f" (at {where[0]}:{where[1]})" if where else ""
+    text = one_line(str(exc))
+    return f"{path}: {type(exc).__name__}{': ' + text if text else ''}{at}"
 
 
 def one_line(message: str) -> str:
@@ -155,6 +175,8 @@ class LoadedScene:
     max_depth: int
     band_sensors: dict = dataclasses.field(default_factory=dict)
     ambient_integrator: Any = None
+    #: The scene-parameter overrides it was loaded with (spp and seed excluded), for cache keys.
+    overrides: dict = dataclasses.field(default_factory=dict)
 
     @property
     def spp(self) -> int:
@@ -200,7 +222,11 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
         try:
-            scene = mi.load_dict(module.scene(**overrides))
+            description = module.scene(**overrides)
+        except Exception as exc:  # the user's scene code: type, file and line
+            raise SceneError(scene_exception_line(source.path, exc)) from exc
+        try:
+            scene = mi.load_dict(description)
         except Exception as exc:
             raise SceneError(f"{source.path}: {one_line(str(exc))}") from None
     else:
@@ -222,6 +248,7 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         electronics=dict(sensors[0].electronics),
         lasers=lasers,
         max_depth=int(getattr(integrator, "max_depth", 1)),
+        overrides={k: v for k, v in overrides.items() if k not in ("spp", "seed")},
     )
 
 
@@ -265,3 +292,95 @@ def merged_params(scene_name: str, defaults: dict, params: dict) -> dict:
     if unknown:
         raise ValueError(f"{scene_name}: unknown parameter(s) {sorted(unknown)}; known: {sorted(defaults)}")
     return {**defaults, **params}
+
+
+# ------------------------------------------------------------------ parameter overrides (--set)
+
+
+def scene_defaults(source: SceneSource) -> dict[str, Any]:
+    """The parameters a scene declares, with their defaults: XML ``<default>`` values (str),
+    a Python scene's ``DEFAULTS``, or the keyword defaults of an analytic scene's ``render``."""
+    if source.kind == "xml":
+        return dict(xml_defaults(source.path))
+    module = load_module(source.path)
+    if source.kind == "python" or hasattr(module, "DEFAULTS"):
+        return dict(getattr(module, "DEFAULTS", {}))
+    import inspect
+
+    signature = inspect.signature(module.render)
+    return {
+        name: p.default
+        for name, p in signature.parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
+
+
+def _typed_value(default: Any, text: str, xml: bool) -> Any:
+    """``text`` converted to the type of ``default`` (ValueError if it does not fit)."""
+    text = text.strip()
+    if isinstance(default, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ValueError("expected true or false")
+    if isinstance(default, str) and xml:
+        # XML has no types: an integer-looking default takes an integer (or, as Mitsuba reads
+        # most such values as floats, a number); a number-looking one a number; text anything.
+        for cast in (int, float):
+            try:
+                cast(default)
+            except ValueError:
+                continue
+            try:
+                return int(text) if cast is int and text.lstrip("+-").isdigit() else float(text)
+            except ValueError:
+                raise ValueError("expected a number") from None
+        return text
+    if isinstance(default, int):
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError("expected an integer") from None
+    if isinstance(default, float):
+        try:
+            return float(text)
+        except ValueError:
+            raise ValueError("expected a number") from None
+    if default is None:  # untyped (e.g. "tilt": None = derived): a number if it reads as one
+        value = _number(text)
+        return None if text.lower() == "none" else value
+    return text
+
+
+def parse_overrides(source: SceneSource, pairs: list[str] | None) -> dict[str, Any]:
+    """Parse ``--set KEY=VALUE`` pairs against a scene's declared parameters.
+
+    Each value is typed from the scene's default (XML ``<default>``, Python ``DEFAULTS``, an
+    analytic scene's ``render`` keywords). An unknown key, a pair without ``=`` or a value of the
+    wrong type raises :class:`SceneError` with one line listing the scene's parameters.
+
+    Returns
+    -------
+    dict
+        ``{name: typed value}`` in the order given (a repeated key keeps the last value).
+    """
+    if not pairs:
+        return {}
+    defaults = scene_defaults(source)
+    listing = ", ".join(f"{k}={v}" for k, v in defaults.items()) or "(none)"
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = str(pair).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise SceneError(f"--set {pair!r}: expected KEY=VALUE; {source.name} declares: {listing}")
+        if key not in defaults:
+            raise SceneError(f"--set: {source.name} has no parameter {key!r}; it declares: {listing}")
+        try:
+            out[key] = _typed_value(defaults[key], text, xml=source.kind == "xml")
+        except ValueError as exc:
+            raise SceneError(
+                f"--set {key}={text!r}: {exc} (default {defaults[key]!r}); {source.name} declares: {listing}"
+            ) from None
+    return out
