@@ -234,7 +234,8 @@ def list_extractors(
                 ptable.add_row(escape(r["name"]), p["name"], repr(p["default"]), p["type"], escape(p["doc"]))
         console.print(ptable)
         console.print(
-            "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'"
+            "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'",
+            markup=False,
         )
 
 
