@@ -286,3 +286,94 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     if not isinstance(text, str):
         raise ValueError(f"write_text: text must be str, got {type(text).__name__}")
     return _write_bytes_atomic(path, text.encode("utf-8"))
+
+
+# ------------------------------------------------------------------------ camera images (extract)
+
+#: File endings ``read_frames`` understands (a folder is scanned for these).
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
+
+
+class ImageReadError(ValueError):
+    """An image that cannot be read as frames (one line naming the file)."""
+
+
+def _plain_frame(arr: np.ndarray, where: str) -> np.ndarray:
+    """A 2-D frame as uint8, uint16 or float (other integer types widened to float64)."""
+    if arr.ndim != 2 or arr.size == 0:
+        raise ImageReadError(f"{where}: expected a 2-D grayscale frame, got shape {arr.shape}")
+    if arr.dtype in (np.uint8, np.uint16) or np.issubdtype(arr.dtype, np.floating):
+        return np.ascontiguousarray(arr)
+    if np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool:
+        return arr.astype(np.float64)
+    raise ImageReadError(f"{where}: pixel type {arr.dtype} is not a grayscale intensity")
+
+
+def read_frames(
+    path: str | os.PathLike, *, channel: str | None = None
+) -> list[tuple[str, np.ndarray, int | None]]:
+    """Read the frames of one camera image file.
+
+    Formats: 8/16-bit grayscale PNG; TIFF (tifffile: 8/16-bit, 12 bits stored in 16, multi-page
+    stacks, one frame per page); OpenEXR (``channel``, default the first channel); NPY ((H, W) or a
+    (N, H, W) stack).
+
+    Returns
+    -------
+    list of (label, frame, bits)
+        ``label``: the file name, with ``#page`` for the pages of a stack; ``frame``: (H, W)
+        uint8, uint16 or float; ``bits``: significant bits per pixel where the file says so
+        (TIFF BitsPerSample, the dtype for PNG and integer NPY), None for float data.
+
+    Raises
+    ------
+    ImageReadError
+        Unreadable, wrong kind of content, or an unknown ending; the message names the file.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    name = p.name
+    if not p.is_file():
+        raise ImageReadError(f"{p}: no such image file")
+    try:
+        if suffix == ".png":
+            frame = read_png(p)
+            return [(name, frame, 8 * frame.dtype.itemsize)]
+        if suffix in (".tif", ".tiff"):
+            import tifffile
+
+            out = []
+            with tifffile.TiffFile(p) as tif:
+                pages = list(tif.pages)
+                for i, page in enumerate(pages):
+                    arr = np.squeeze(page.asarray())
+                    if arr.ndim == 3 and len(pages) == 1:  # one page holding a (N, H, W) stack
+                        bits = int(page.bitspersample) if arr.dtype.kind == "u" else None
+                        return [(f"{name}#{k}", _plain_frame(a, f"{p}#{k}"), bits) for k, a in enumerate(arr)]
+                    label = name if len(pages) == 1 else f"{name}#{i}"
+                    bits = int(page.bitspersample) if arr.dtype.kind == "u" else None
+                    out.append((label, _plain_frame(arr, f"{p} page {i}"), bits))
+            return out
+        if suffix == ".exr":
+            channels = read_exr(p)
+            if not channels:
+                raise ImageReadError(f"{p}: no channels")
+            pick = channel if channel is not None else next(iter(channels))
+            if pick not in channels:
+                raise ImageReadError(f"{p}: no channel {pick!r}; it has {', '.join(channels)}")
+            label = name if channel is None else f"{name}[{pick}]"
+            return [(label, _plain_frame(np.asarray(channels[pick]), str(p)), None)]
+        if suffix == ".npy":
+            arr = np.load(p, allow_pickle=False)
+            bits = 8 * arr.dtype.itemsize if arr.dtype in (np.uint8, np.uint16) else None
+            if arr.ndim == 3:
+                return [(f"{name}#{k}", _plain_frame(a, f"{p}[{k}]"), bits) for k, a in enumerate(arr)]
+            return [(name, _plain_frame(arr, str(p)), bits)]
+    except ImageReadError:
+        raise
+    except Exception as exc:  # Pillow, tifffile, OpenEXR and numpy each fail their own way
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ImageReadError(f"{p}: not a readable {suffix[1:].upper()} image ({text})") from None
+    raise ImageReadError(
+        f"{p}: unknown image type {suffix or '(no ending)'}; known: {', '.join(IMAGE_SUFFIXES)}"
+    )

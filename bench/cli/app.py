@@ -305,6 +305,139 @@ def run(
         _write_report_if_changed(out)
 
 
+@app.command()
+@_guard
+def extract(
+    images: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="IMAGE...",
+            help="Image files (PNG, TIFF, EXR, NPY), folders or glob patterns; several frames are a scan.",
+        ),
+    ],
+    extractors: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors or specs (default: all installed).")
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see README)."),
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option(help="truth.csv (col,row,height_mm,state,saturated): scores as `run`.")
+    ] = None,
+    roi: Annotated[str | None, typer.Option(help="Search rows R0:R1 (half-open, image rows).")] = None,
+    step: Annotated[float, typer.Option(help="Scan step between frames, mm (range image y).")] = 1.0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/extract"),
+    channel: Annotated[str | None, typer.Option(help="EXR channel (default: the first).")] = None,
+    bits: Annotated[
+        int | None,
+        typer.Option(
+            help="Significant bits per pixel (e.g. 12 for 12-bit data in 16-bit files): full scale."
+        ),
+    ] = None,
+    exclude: Annotated[str | None, typer.Option(help="Comma-separated extractors to leave out.")] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds per frame for an isolated extractor.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None, typer.Option(help="MiB an isolated extractor call may add (default 2048).")
+    ] = DEFAULT_MEMORY_MB,
+    report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
+):
+    """Run the extractors on camera images: profiles.csv, detection and agreement, scores with
+    --truth, a range image for a scan with --calibration, and a report."""
+    from bench.model.truthtable import TruthTable
+    from bench.model.user_calibration import CalibrationFileError, load_calibration
+    from bench.pipeline import extract as ex
+
+    if not step > 0:
+        raise UserError(f"--step must be > 0 mm, got {step}")
+    if bits is not None and not 1 <= bits <= 32:
+        raise UserError(f"--bits must be 1..32, got {bits}")
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
+    try:
+        cal = load_calibration(calibration) if calibration is not None else None
+        table = None
+        if truth is not None:
+            try:
+                table = TruthTable.read(truth)
+            except (OSError, ValueError) as exc:
+                raise UserError(f"--truth {truth}: {exc}") from None
+        frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
+        region = ex.parse_roi(roi)
+        out = _output_dir(out)
+        with Progress() as progress:
+            result = ex.run_extract(
+                frames,
+                names,
+                calibration=cal,
+                truth=table,
+                roi=region,
+                step_mm=step,
+                runner_options=options,
+                progress=progress,
+            )
+    except (ex.ExtractInputError, CalibrationFileError) as exc:
+        raise UserError(str(exc)) from None
+    inputs = {
+        "images": [str(p) for p in images],
+        "frames": len(frames),
+        "calibration": str(calibration) if calibration else None,
+        "truth": str(truth) if truth else None,
+        "roi": roi,
+        "step_mm": step,
+        "bits": bits,
+    }
+    ex.write_extract(result, out, calibration=cal, inputs=inputs, step_mm=step)
+    _print_detection(result)
+    if result.scores is not None:
+        _print_summary({"extract": result.scores})
+    _print_reasons(result.outcomes)
+    for note in result.notes:
+        typer.echo(f"note: {note}", err=True)
+    if report:
+        from bench.reporting.extract_report import write_extract_report
+
+        paths = write_extract_report(out, result, truth=table, inputs=inputs)
+        typer.echo(f"report: {paths[0]}", err=True)
+    typer.echo(f"extract: {len(frames)} frame(s), {len(names)} extractor(s) -> {out}", err=True)
+    if all(o["status"] != "ok" for by in result.outcomes.values() for o in by.values()):
+        _fail("no extractor produced a result", code=1)
+
+
+def _print_detection(result) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table("image", "extractor", "status", "detected", "clipped cols", "ms/frame")
+    for r in result.detection:
+        rate = r["detection_rate"]
+        table.add_row(
+            escape(r["image"]),
+            escape(r["extractor"]),
+            r["status"],
+            "" if rate != rate else f"{rate:.1%} ({r['detected']}/{r['columns']})",
+            str(r["clipped_columns"]),
+            "" if r["ms_per_frame"] != r["ms_per_frame"] else f"{r['ms_per_frame']:.2f}",
+        )
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if result.agreement:
+        agree = Table("image", "extractor a", "extractor b", "columns both", "median |Δrow| px")
+        for r in result.agreement:
+            m = r["median_abs_drow_px"]
+            agree.add_row(
+                escape(r["image"]),
+                escape(r["extractor_a"]),
+                escape(r["extractor_b"]),
+                str(r["columns_both"]),
+                "" if m != m else f"{m:.3f}",
+            )
+        console.print(agree)
+
+
 def _write_report_if_changed(out: Path) -> None:
     """Draw OUT/report.{html,md} unless its inputs are exactly those of the existing report."""
     from bench import imageio

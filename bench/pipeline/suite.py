@@ -61,14 +61,17 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
-def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS):
-    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms)."""
+def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS, roi=None):
+    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms).
+
+    ``roi``: (row_min, row_max) half-open search rows passed to the extractor (None: all rows).
+    """
     level = frame.meta.get("full_scale")
-    outcome = runner.run(name, frame.frame, saturation_level=level)
+    outcome = runner.run(name, frame.frame, saturation_level=level, roi=roi)
     times = [outcome.seconds]
     if outcome.status == "ok":
         for _ in range(repeats - 1):
-            again = runner.run(name, frame.frame, saturation_level=level)
+            again = runner.run(name, frame.frame, saturation_level=level, roi=roi)
             if again.status != "ok":
                 break
             times.append(again.seconds)
