@@ -297,6 +297,17 @@ def parse_spec(text: str) -> tuple[str, dict[str, str]]:
     return base, params
 
 
+def is_runnable(name: str, installed: dict | None = None) -> bool:
+    """True when ``name`` (a name or spec) names an installed extractor or an existing ad-hoc file."""
+    try:
+        base, _ = parse_spec(name)
+    except UnknownExtractorError:
+        return False
+    if is_file_spec(base):
+        return Path(_FILE_SPEC.match(base).group("path")).is_file()
+    return base in (available() if installed is None else installed)
+
+
 def is_file_spec(base: str) -> bool:
     """True for an ad-hoc ``path/to/file.py:function`` plugin."""
     return _FILE_SPEC.match(base) is not None

@@ -413,8 +413,9 @@ def image_map(
         rgba[m] = (*_rgb(colour), 1.0)
         ax.imshow(rgba, extent=extent, origin="upper", aspect=aspect, interpolation="nearest")
         handles.append(Patch(color=colour, label=f"{name} ({int(m.sum())} px)"))
-    # An inset colour bar matches the map's height whatever its aspect.
-    fig.colorbar(im, cax=ax.inset_axes([1.02, 0.0, 0.025, 1.0]), label=label)
+    # A colour bar the layout engine knows about, so its label stays inside the figure (an inset
+    # colour bar sits outside the axes the constrained layout reserves room for).
+    fig.colorbar(im, ax=ax, label=label, fraction=0.04, pad=0.02)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)

@@ -213,10 +213,8 @@ def extract_columns(
     from extractors import registry
 
     installed = registry.available()
-    runnable = [n for n in names if n in installed]
-    out = {
-        n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in installed
-    }
+    runnable = [n for n in names if registry.is_runnable(n, installed)]
+    out = {n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in runnable}
     if runnable:
         own = runner is None
         runner = ExtractorRunner(runnable) if own else runner
@@ -470,6 +468,20 @@ def _segment_table(scene: SceneResults) -> _Table:
     return _Table(["segment", "columns", "column runs"], cells, numeric={1})
 
 
+def _status_reasons(doc: _Document, scene: SceneResults) -> None:
+    """Why each extractor that is not ``ok`` is not (from ``scores.json``'s outcomes)."""
+    outcomes = scene.provenance.get("outcomes") or {}
+    bad = [(n, o) for n, o in outcomes.items() if isinstance(o, dict) and o.get("status") != "ok"]
+    if bad:
+        doc.text("Extractors that did not finish, with the reason (signal, exception, limit hit):")
+        doc.table(
+            _Table(
+                ["extractor", "status", "reason"],
+                [[n, str(o.get("status")), str(o.get("message") or "")] for n, o in bad],
+            )
+        )
+
+
 def _scene_section(
     doc: _Document, scene: SceneResults, lines: Mapping[str, ColumnLine], pareto_here: bool
 ) -> None:
@@ -487,6 +499,7 @@ def _scene_section(
     )
     doc.table(_score_table(scene.scores))
     doc.table(_segment_table(scene))
+    _status_reasons(doc, scene)
 
     doc.heading(3, "Camera view")
     doc.figure_row(
@@ -646,6 +659,12 @@ def _scan_section(doc: _Document, results_dir: Path) -> None:
     from bench.pipeline.rangeimage import RangeImage, read_heights_exr
 
     doc.heading(2, "Scan: range image")
+    doc.text(
+        "Holes, pixel by pixel against the truth range image: a *true hole* is a pixel where the truth "
+        "has no surface point (laser shadow, camera occlusion, no target); a *false hole* is a pixel "
+        "where the truth has a surface point but the extractor reported no height; a *filled hole* is a "
+        "pixel where the truth has none but the extractor reported a height anyway."
+    )
     dirs = _scan_dirs(results_dir)
     if not dirs:
         doc.note(
@@ -1063,7 +1082,7 @@ def write_report(results_dir: str | Path) -> list[Path]:
     perf = (root / "perf" / "perf.json").is_file()
 
     installed = registry.available()
-    names = list(dict.fromkeys(n for s in scenes for n in s.extractors if n in installed))
+    names = list(dict.fromkeys(n for s in scenes for n in s.extractors if registry.is_runnable(n, installed)))
     doc = _Document()
     doc.text(
         f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
