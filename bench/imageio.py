@@ -346,10 +346,12 @@ def read_frames(
             with tifffile.TiffFile(p) as tif:
                 pages = list(tif.pages)
                 for i, page in enumerate(pages):
+                    if int(page.samplesperpixel) > 1:
+                        raise ImageReadError(
+                            f"{p}: page {i} has {page.samplesperpixel} samples per pixel (colour); "
+                            "extract reads grayscale frames"
+                        )
                     arr = np.squeeze(page.asarray())
-                    if arr.ndim == 3 and len(pages) == 1:  # one page holding a (N, H, W) stack
-                        bits = int(page.bitspersample) if arr.dtype.kind == "u" else None
-                        return [(f"{name}#{k}", _plain_frame(a, f"{p}#{k}"), bits) for k, a in enumerate(arr)]
                     label = name if len(pages) == 1 else f"{name}#{i}"
                     bits = int(page.bitspersample) if arr.dtype.kind == "u" else None
                     out.append((label, _plain_frame(arr, f"{p} page {i}"), bits))

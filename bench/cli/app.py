@@ -739,7 +739,7 @@ def calibrate(
     try:
         result = calibrate_scene(source, out)
     except CalibrationError as exc:  # e.g. a scene without a calibration target: the user's choice
-        raise UserError(str(exc)) from None
+        raise UserError(f"{exc} (calibrate takes a step target scene, e.g. calibration_steps)") from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 
