@@ -149,3 +149,66 @@ def test_render_textbook_writes_every_file(tmp_path):
 def test_run_unknown_extractor_lists_installed(tmp_path):
     rc, out, err = laserbench("run", "textbook_profile", "--out", tmp_path / "r", "--extractors", "cog,nope")
     assert_clean_failure(rc, out, err, "nope", "cog", "gaussian")
+
+
+# ------------------------------------------------------------------ issue 15: run options and UX
+
+
+def test_run_writes_rows_csv_and_prints_why_a_plugin_crashed(tmp_path):
+    import csv
+
+    plug = tmp_path / "quick.py"
+    plug.write_text("import os\n\ndef boom(image):\n    os.abort()\n")
+    out = tmp_path / "r"
+    rc, stdout, err = laserbench(
+        "run",
+        "textbook_profile",
+        "--extractors",
+        f"cog,max,{plug}:boom",
+        "--exclude",
+        "max",
+        "--timeout",
+        "20",
+        "--memory-limit",
+        "1024",
+        "--seed",
+        "2",
+        "--no-report",
+        "--out",
+        out,
+    )
+    assert rc == 0, err
+    with open(out / "textbook_profile" / "rows.csv") as f:
+        recs = list(csv.DictReader(f))
+    assert list(recs[0]) == ["col", "extractor", "row", "width", "peak", "valid", "height_mm"]
+    assert {r["extractor"] for r in recs} == {"cog"}  # max excluded, boom crashed (no lines)
+    assert len(recs) == 640 and all(r["height_mm"] for r in recs if r["valid"] == "1")
+    assert "crashed" in stdout and "SIGABRT" in stdout
+    meta = (out / "textbook_profile" / "meta.json").read_text()
+    assert '"seed": 2' in meta
+
+
+def test_calibrate_without_a_target_is_a_user_error(tmp_path):
+    rc, out, err = laserbench("calibrate", "profile_target", "--out", tmp_path / "c")
+    assert rc == 2 and "Traceback" not in err and "internal error" not in err
+    assert "CALIBRATION_TARGET" in err and len(err.strip().splitlines()) == 1
+
+
+def test_extractors_listing_says_where_each_runs():
+    rc, out, err = laserbench("extractors")
+    assert rc == 0, err
+    assert "in-process" in out and "runs" in out
+
+
+def test_run_timeout_must_be_positive(tmp_path):
+    rc, out, err = laserbench("run", "textbook_profile", "--timeout", "0", "--out", tmp_path / "r")
+    assert_clean_failure(rc, out, err, "--timeout")
+
+
+def test_interreflection_advice_names_the_parameter():
+    from bench.cli.app import _max_depth_advice
+    from bench.render import scene
+
+    assert _max_depth_advice(scene.resolve("ghost_corner"), 2) == "rerun with --set max_depth=2"
+    advice = _max_depth_advice(scene.resolve("profile_target"), 2)
+    assert "max_depth to 2" in advice and "profile_target.xml" in advice
