@@ -198,7 +198,8 @@ def describe_all() -> list[dict[str, Any]]:
     """One dict per installed extractor for the ``laserbench extractors`` listing.
 
     Keys: ``name``, ``description``, ``reference``, ``builtin``, ``error`` (None, or the one-line
-    reason a broken plugin could not be loaded; such a plugin also triggers a warning, never a crash).
+    reason a broken plugin could not be loaded; such a plugin also triggers a warning, never a crash),
+    ``parameters`` (list of ``{name, default, type, doc}``; empty for a broken plugin).
     """
     rows = []
     for name, info in available().items():

@@ -234,3 +234,21 @@ def test_cli_extract_bad_image_is_one_line(tmp_path):
     rc, out, err = laserbench("extract", bad, "--out", tmp_path / "x")
     assert_clean_failure(rc, out, err, "bad.png")
     assert not (tmp_path / "x" / "profiles.csv").exists()
+
+
+def test_fast_rows_writer_matches_the_generic_csv_writer(tmp_path):
+    from bench.pipeline.rows import ROW_COLUMNS, line_records, write_rows
+    from extractors.base import LineResult
+
+    rows = np.linspace(10, 400, 64)
+    rows[::5] = np.nan
+    lines = {
+        "cog": LineResult(rows, rows * 2, rows / 7, np.zeros(64, bool)),
+        "a,b[k=1]": LineResult(rows + 0.1, rows, None, np.zeros(64, bool)),
+        "dead": None,
+    }
+    cal = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=60.0, px_per_mm=0.8)
+    write_rows(tmp_path / "fast.csv", lines, cal)
+    recs = [r for n, line in lines.items() if line is not None for r in line_records(n, line, cal)]
+    imageio.write_csv_rows(tmp_path / "ref.csv", ROW_COLUMNS, recs)
+    assert (tmp_path / "fast.csv").read_text() == (tmp_path / "ref.csv").read_text()

@@ -361,21 +361,23 @@ def write_extract(
     step_mm: float,
 ) -> list[Path]:
     """Write every output of ``extract`` into ``out`` (see the module docstring); returns them."""
-    from bench.pipeline.rows import ROW_COLUMNS, line_records
+    from bench.pipeline.rows import rows_text
     from bench.pipeline.suite import machine, write_scene_scores
     from extractors.registry import file_stem
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    records = []
-    for image in result.images:
-        for name, line in result.lines[image.label].items():
-            if line is None:
-                continue
-            for rec in line_records(name, line, calibration, image=image.label):
-                records.append(rec if calibration is not None else rec[:-1])
-    header = ("image",) + (ROW_COLUMNS if calibration is not None else ROW_COLUMNS[:-1])
-    written.append(imageio.write_csv_rows(out / "profiles.csv", header, records))
+    text = "".join(
+        rows_text(
+            result.lines[image.label],
+            calibration,
+            image=image.label,
+            header=k == 0,
+            with_height=calibration is not None,
+        )
+        for k, image in enumerate(result.images)
+    )
+    written.append(imageio.write_text(out / "profiles.csv", text))
     written.append(imageio.write_csv_rows(out / "detection.csv", DETECTION_COLUMNS, result.detection))
     written.append(imageio.write_csv_rows(out / "agreement.csv", AGREEMENT_COLUMNS, result.agreement))
     for image in result.images:

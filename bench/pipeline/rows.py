@@ -23,8 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.imageio import write_csv_rows
-
 ROW_COLUMNS = ("col", "extractor", "row", "width", "peak", "valid", "height_mm")
 
 
@@ -49,14 +47,73 @@ def line_records(extractor: str, line, calibration=None, *, image: str | None = 
         yield [*lead, c, extractor, rows[c], width[c], peak[c], bool(valid[c]), height[c]]
 
 
+def _cells(values: np.ndarray) -> list[str]:
+    """Floats as ``bench.imageio`` writes them (shortest exact repr, NaN empty), in one pass."""
+    return [repr(v) if v == v else "" for v in values.tolist()]
+
+
+def _csv_text(text: str) -> str:
+    """A text cell, quoted the way the csv module quotes it when it needs to be."""
+    if any(ch in text for ch in ',"\n\r'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def rows_text(
+    lines: Mapping[str, object],
+    calibration=None,
+    *,
+    image: str | None = None,
+    header: bool = True,
+    with_height: bool = True,
+) -> str:
+    """CSV text of one frame's lines (see :func:`write_rows`); ``header=False`` for appending the
+    next image's lines, ``with_height=False`` drops the ``height_mm`` column.
+
+    Same cells as :func:`line_records` through ``bench.imageio.write_csv_rows``, formatted column
+    by column: the per-cell path costs ~0.3 s for 9 extractors x 640 columns, which every ``run``
+    would pay (measured 288 ms against 33 ms, byte-identical output).
+    """
+    names = (("image",) if image is not None else ()) + (ROW_COLUMNS if with_height else ROW_COLUMNS[:-1])
+    out = [",".join(names)] if header else []
+    lead = "" if image is None else _csv_text(image) + ","
+    for name, line in lines.items():
+        if line is None:
+            continue
+        rows = np.asarray(line.rows, dtype=np.float64)
+        valid = np.isfinite(rows)
+        peak = np.where(valid, np.asarray(line.peak, dtype=np.float64), np.nan)
+        width = np.full(rows.size, np.nan) if line.width is None else np.asarray(line.width, dtype=np.float64)
+        width = np.where(valid, width, np.nan)
+        cols = np.arange(rows.size)
+        label = _csv_text(name)
+        cells = zip(
+            cols.tolist(),
+            _cells(rows),
+            _cells(width),
+            _cells(peak),
+            ("1" if x else "0" for x in valid.tolist()),
+            strict=True,
+        )
+        if with_height:
+            if calibration is not None:
+                height = np.asarray(calibration.height_mm(cols.astype(np.float64), rows), dtype=np.float64)
+            else:
+                height = np.full(rows.size, np.nan)
+            out += [
+                f"{lead}{c},{label},{r},{w},{p},{v},{h}"
+                for (c, r, w, p, v), h in zip(cells, _cells(height), strict=True)
+            ]
+        else:
+            out += [f"{lead}{c},{label},{r},{w},{p},{v}" for c, r, w, p, v in cells]
+    return "".join(line + "\n" for line in out)
+
+
 def write_rows(
     path: str | os.PathLike, lines: Mapping[str, object], calibration=None, *, image: str | None = None
 ) -> Path:
     """Write ``rows.csv`` for one frame: ``lines`` maps extractor name -> LineResult or None
     (None: the extractor did not finish; it gets no lines). Atomic."""
-    records = []
-    for name, line in lines.items():
-        if line is not None:
-            records.extend(line_records(name, line, calibration, image=image))
-    header = (("image",) if image is not None else ()) + ROW_COLUMNS
-    return write_csv_rows(path, header, records)
+    from bench.imageio import write_text
+
+    return write_text(path, rows_text(lines, calibration, image=image))

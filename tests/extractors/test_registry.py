@@ -131,7 +131,7 @@ def test_describe_all_warns_not_crashes(fake_dist):
     assert by_name["number"]["error"]
     assert by_name["cog"]["error"] is None and by_name["cog"]["builtin"] and by_name["cog"]["reference"]
     assert by_name["top_row"]["error"] is None and not by_name["top_row"]["builtin"]
-    assert {"name", "description", "reference", "builtin", "error"} == set(by_name["cog"])
+    assert {"name", "description", "reference", "builtin", "error", "parameters"} == set(by_name["cog"])
     messages = [str(w.message) for w in caught]
     assert any("broken" in m and "libfoo" in m for m in messages)
 
