@@ -144,7 +144,8 @@ def run_scan(
     from bench.render import scene, truth
 
     t_start = time.perf_counter()
-    loaded = scene.load(source, variant=variant, spp=spp, **(params or {}))
+    overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
+    loaded = scene.load(source, variant=variant, spp=spp, **overrides)
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
     if not moving:
@@ -201,7 +202,7 @@ def run_scan(
                     spp=loaded.spp,
                     seed=seed,
                     band=True,
-                    params=params,
+                    params=overrides,
                     extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
                 )
                 frame = cache.load(key, root=cache_root)
