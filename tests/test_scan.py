@@ -362,7 +362,7 @@ def test_ctrl_c_mid_scan_leaves_no_outputs_and_the_rerun_resumes(tmp_path):
 
 
 def test_scene_overrides_are_part_of_every_scan_frame_key(short_scan, source):
-    """--set on a scan renders anew (no stale cached frame) and changes the pixels it should."""
+    """--set on a scan renders anew (no stale cached frame of the defaults) and is cached itself."""
     result, _, root = short_scan
     dim = run_scan(
         source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root, params={"laser_power": 0.004}
