@@ -552,7 +552,14 @@ def scan(
             )
     except ScanError as exc:
         raise UserError(str(exc)) from None
-    write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
+    write_scan(
+        result,
+        out,
+        source=source,
+        extractor=name,
+        step_mm=step or result.range_image.resolution_y,
+        overrides=overrides,
+    )
     s = result.scores
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "

@@ -276,8 +276,17 @@ def run_scan(
     return ScanResult(heights, truth_heights, image, scores, timings)
 
 
-def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
-    """Write every scan output into ``out_dir`` (each file atomically)."""
+def write_scan(
+    result: ScanResult,
+    out_dir: Path,
+    *,
+    source,
+    extractor: str,
+    step_mm: float,
+    overrides: dict | None = None,
+) -> None:
+    """Write every scan output into ``out_dir`` (each file atomically); ``overrides`` (``--set``)
+    are recorded in ``range.json`` and ``scan_scores.json`` when there are any."""
     from bench.render import scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -289,6 +298,8 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         "scene_hash": scene.scene_hash(source),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
+    if overrides:
+        extra["overrides"] = dict(overrides)
     imageio.write_json(
         out_dir / "scan_scores.json",
         {**result.scores, **extra, "timings": result.timings, "versions": versions()},
