@@ -252,3 +252,16 @@ def test_fast_rows_writer_matches_the_generic_csv_writer(tmp_path):
     recs = [r for n, line in lines.items() if line is not None for r in line_records(n, line, cal)]
     imageio.write_csv_rows(tmp_path / "ref.csv", ROW_COLUMNS, recs)
     assert (tmp_path / "fast.csv").read_text() == (tmp_path / "ref.csv").read_text()
+
+
+def test_a_hanging_ad_hoc_plugin_times_out_and_the_others_land(tmp_path):
+    plug = tmp_path / "slow.py"
+    plug.write_text("import time\n\ndef stuck(image):\n    time.sleep(60)\n")
+    imageio.write_png(tmp_path / "a.png", line_image()[0])
+    result = ex.run_extract(
+        ex.load_images([tmp_path / "a.png"]), ["gaussian", f"{plug}:stuck"], runner_options={"timeout_s": 1.0}
+    )
+    stuck = result.outcomes["a.png"][f"{plug}:stuck"]
+    assert stuck["status"] == "timeout" and "1 s" in stuck["message"]
+    assert result.outcomes["a.png"]["gaussian"]["status"] == "ok"
+    assert result.detection[0]["detection_rate"] == 1.0
