@@ -116,3 +116,14 @@ def test_the_checker_catches_an_upward_import(tmp_path, monkeypatch, source, imp
     monkeypatch.setattr(sys.modules[__name__], "BENCH", fake_bench)
     found = upward_imports([target])
     assert [b.split("(")[1].rstrip(")") for b in found] == expected
+
+
+def test_the_reporting_layer_never_runs_an_extractor():
+    """Reporting reads results (rows.csv, scores): it imports neither the runner nor extractor code."""
+    bad = [
+        f"{p.relative_to(ROOT)}:{line} imports {name}"
+        for p in sorted((BENCH / "reporting").rglob("*.py"))
+        for line, name in imports(p)
+        if name.startswith("bench.pipeline.runner") or name.split(".")[0] == "extractors"
+    ]
+    assert bad == []

@@ -22,6 +22,7 @@ from bench.pipeline.chapter import CHAPTER_COLUMNS
 from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
 from bench.pipeline.frame import analytic_frame, write_frame
 from bench.pipeline.rangeimage import RangeImage
+from bench.pipeline.rows import write_rows
 from bench.pipeline.runner import ExtractorRunner
 from bench.pipeline.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
@@ -36,10 +37,11 @@ def _results(root: Path) -> Path:
     """A results folder as `laserbench run textbook_profile --extractors cog,gaussian,max` leaves it."""
     frame = analytic_frame(scene.resolve(SCENE))
     folder = write_frame(frame, root / SCENE)
-    lines = {}
+    lines, results = {}, {}
     with ExtractorRunner(NAMES) as runner:
-        rows, outcomes = score_frame(frame, NAMES, runner, SCENE, lines_out=lines)
+        rows, outcomes = score_frame(frame, NAMES, runner, SCENE, lines=results, lines_out=lines)
     write_scene_scores(folder, rows, frame, outcomes, comparisons(frame, lines))
+    write_rows(folder / "rows.csv", results, frame.calibration)
     return root
 
 
@@ -361,11 +363,20 @@ def test_sections_pick_a_full_gaussian_and_a_clipped_plateau(base):
     assert s.image[:, picks["normal"]].max() < s.full_scale
 
 
-def test_uninstalled_extractor_is_reported_not_run(base):
+def test_the_report_reads_the_rows_run_wrote_and_runs_nothing(base, tmp_path):
+    import shutil
+
     s = report.load_scene(base / SCENE)
-    lines = report.extract_columns(s.image, ["cog", "no_such_extractor"], saturation_level=s.full_scale)
+    lines = report.read_columns(s)
     assert lines["cog"].status == "ok" and lines["cog"].rows.shape == (s.truth.width,)
-    assert lines["no_such_extractor"].status == "not installed" and lines["no_such_extractor"].rows is None
+    written = {r["extractor"]: r for r in s.scores}
+    assert set(lines) == set(written)
+    # Without rows.csv (a results folder older than it) the lines are missing, not recomputed.
+    copy = tmp_path / SCENE
+    shutil.copytree(base / SCENE, copy)
+    (copy / "rows.csv").unlink()
+    bare = report.read_columns(report.load_scene(copy))
+    assert all(line.rows is None and line.status == "no rows" for line in bare.values())
 
 
 def test_segment_spans_cover_whole_pixels():

@@ -91,6 +91,10 @@ def _guard(func):
         try:
             return func(*args, **kwargs)
         except (UserError, SceneError, BackendError, UnknownExtractorError, ExtractorInputError) as exc:
+            if os.environ.get("LASERBENCH_DEBUG"):  # e.g. the traceback inside a user's scene
+                import traceback
+
+                traceback.print_exception(exc, file=sys.stderr)
             _fail(str(exc))
         except KeyboardInterrupt:
             _fail("interrupted; outputs written so far are complete files", code=130)
@@ -110,6 +114,46 @@ def _guard(func):
     return wrapper
 
 
+#: ``--set KEY=VALUE`` (repeatable), shared by render, run, scan and experiment.
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override a scene parameter (its <default> / DEFAULTS), typed from the default; repeatable.",
+    ),
+]
+#: Defaults of the isolation limits (also ExtractorRunner's): seconds per call, MiB per call.
+DEFAULT_TIMEOUT_S = 30.0
+DEFAULT_MEMORY_MB = 2048
+
+
+def _extractor_names(extractors: str | None, exclude: str | None = None) -> list[str]:
+    """The extractor list of a command: the named specs (default: all installed) minus --exclude."""
+    from extractors import registry
+
+    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    if exclude:
+        dropped = set(registry.split_specs(exclude))
+        unknown = dropped - set(names)
+        if unknown:
+            raise UserError(
+                f"--exclude {', '.join(sorted(unknown))}: not in the extractor list {', '.join(names)}"
+            )
+        names = [n for n in names if n not in dropped]
+        if not names:
+            raise UserError("--exclude leaves no extractor to run")
+    return names
+
+
+def _runner_options(timeout: float, memory_limit: float | None) -> dict:
+    if not timeout > 0:
+        raise UserError(f"--timeout must be > 0 s, got {timeout}")
+    if memory_limit is not None and not memory_limit > 0:
+        raise UserError(f"--memory-limit must be > 0 MB, got {memory_limit}")
+    return {"timeout_s": float(timeout), "memory_mb": memory_limit}
+
+
 def _positive(name: str, value: int | None):
     if value is not None and value <= 0:
         raise UserError(f"{name} must be > 0, got {value}")
@@ -126,6 +170,7 @@ def render(
         str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")
     ] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    set_: SetOption = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
     from bench.pipeline import cache as render_cache
@@ -137,6 +182,7 @@ def render(
     if seed is not None and seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
     source = scenes.resolve(scene)
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     with Progress() as progress:
         progress(f"loading {source.name}")
@@ -148,6 +194,7 @@ def render(
             variant=variant,
             progress=progress,
             warn=_warn,
+            params=overrides,
         )
         progress("writing")
         write_frame(frame, out)
@@ -161,11 +208,20 @@ def render(
 
 @app.command("extractors")
 @_guard
-def list_extractors():
-    """List installed extractors: name, description, reference."""
+def list_extractors(
+    params: Annotated[
+        bool, typer.Option("--params", help="Also list every parameter: default, type and meaning.")
+    ] = False,
+):
+    """List installed extractors: name, how they run (in-process or isolated), description, reference.
+
+    Built-ins run in the bench's process; third-party plugins and ad-hoc ``file.py:function``
+    extractors run isolated in a worker process (timeout, memory limit, crash containment).
+    """
     import warnings
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from extractors import registry
@@ -177,12 +233,24 @@ def list_extractors():
         typer.echo(f"laserbench: warning: {w.message}", err=True)
     # Piped output: no box characters, so each row starts with the extractor's name (grep, cut).
     box = Table().box if sys.stdout.isatty() else None
-    table = Table("name", "kind", "description", "reference", show_lines=False, box=box)
+    table = Table("name", "kind", "runs", "description", "reference", show_lines=False, box=box)
     for r in rows:
         kind = "built-in" if r["builtin"] else "plugin"
+        runs = "in-process" if r["builtin"] else "isolated"
         desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"
-        table.add_row(r["name"], kind, desc, r["reference"])
-    Console(width=200 if not sys.stdout.isatty() else None).print(table)
+        table.add_row(escape(r["name"]), kind, runs, escape(desc), escape(r["reference"]))
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if params:
+        ptable = Table("extractor", "parameter", "default", "type", "meaning", show_lines=False)
+        for r in rows:
+            for p in r["parameters"]:
+                ptable.add_row(escape(r["name"]), p["name"], repr(p["default"]), p["type"], escape(p["doc"]))
+        console.print(ptable)
+        console.print(
+            "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'",
+            markup=False,
+        )
 
 
 @app.command()
@@ -201,22 +269,46 @@ def run(
     gross_px: Annotated[
         float, typer.Option(help="Gross-error threshold: |err| above it counts in gross_errors, px.")
     ] = 1.0,
+    seed: Annotated[
+        int | None, typer.Option(help="Render seed of every scene (default: the scene's).")
+    ] = None,
+    set_: SetOption = None,
+    exclude: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors to leave out of the list.")
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds an isolated extractor may take per frame before it is stopped.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None,
+        typer.Option(help="MiB of address space an isolated extractor call may add (default 2048)."),
+    ] = DEFAULT_MEMORY_MB,
 ):
-    """The main job: render each scene, run every extractor, score, write tables, print a summary."""
+    """The main job: render each scene, run every extractor, score, write tables, print a summary.
+
+    Extractors: names or specs, ``cog[half_width=3]`` (parameters; its own row) or
+    ``path/to/file.py:function`` (an ad-hoc plain function, run isolated).
+    """
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
-    from extractors import accelerator_notice, registry
+    from extractors import accelerator_notice
 
     if accelerator_notice():
         typer.echo(f"laserbench: note: {accelerator_notice()}", err=True)
     if not gross_px > 0 or gross_px == float("inf"):
         raise UserError(f"--gross-px must be a finite number > 0 px, got {gross_px}")
+
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
-    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    overrides = {s.name: scenes.parse_overrides(s, set_) for s in sources}
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
     out = _output_dir(out)
-    get_frame = _frame_getter(variant, cache)
+    get_frame = _frame_getter(variant, cache, seed=seed, overrides=overrides)
     from bench.pipeline import cache as render_cache
 
+    outcomes: dict = {}
     with Progress() as progress:
         results = run_suite(
             sources,
@@ -226,12 +318,148 @@ def run(
             progress=progress,
             cache_root=render_cache.cache_dir(cache),
             gross_px=gross_px,
+            runner_options=options,
+            outcomes_by_scene=outcomes,
         )
     _print_summary(results, gross_px)
+    _print_reasons(outcomes)
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
         _write_report_if_changed(out)
+
+
+@app.command()
+@_guard
+def extract(
+    images: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="IMAGE...",
+            help="Image files (PNG, TIFF, EXR, NPY), folders or glob patterns; several frames are a scan.",
+        ),
+    ],
+    extractors: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors or specs (default: all installed).")
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see README)."),
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option(help="truth.csv (col,row,height_mm,state,saturated): scores as `run`.")
+    ] = None,
+    roi: Annotated[str | None, typer.Option(help="Search rows R0:R1 (half-open, image rows).")] = None,
+    step: Annotated[float, typer.Option(help="Scan step between frames, mm (range image y).")] = 1.0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/extract"),
+    channel: Annotated[str | None, typer.Option(help="EXR channel (default: the first).")] = None,
+    bits: Annotated[
+        int | None,
+        typer.Option(
+            help="Significant bits per pixel (e.g. 12 for 12-bit data in 16-bit files): full scale."
+        ),
+    ] = None,
+    exclude: Annotated[str | None, typer.Option(help="Comma-separated extractors to leave out.")] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds per frame for an isolated extractor.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None, typer.Option(help="MiB an isolated extractor call may add (default 2048).")
+    ] = DEFAULT_MEMORY_MB,
+    report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
+):
+    """Run the extractors on camera images: profiles.csv, detection and agreement, scores with
+    --truth, a range image for a scan with --calibration, and a report."""
+    from bench.model.truthtable import TruthTable
+    from bench.model.user_calibration import CalibrationFileError, load_calibration
+    from bench.pipeline import extract as ex
+
+    if not step > 0:
+        raise UserError(f"--step must be > 0 mm, got {step}")
+    if bits is not None and not 1 <= bits <= 32:
+        raise UserError(f"--bits must be 1..32, got {bits}")
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
+    try:
+        cal = load_calibration(calibration) if calibration is not None else None
+        table = None
+        if truth is not None:
+            try:
+                table = TruthTable.read(truth)
+            except (OSError, ValueError) as exc:
+                raise UserError(f"--truth {truth}: {exc}") from None
+        frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
+        region = ex.parse_roi(roi)
+        out = _output_dir(out)
+        with Progress() as progress:
+            result = ex.run_extract(
+                frames,
+                names,
+                calibration=cal,
+                truth=table,
+                roi=region,
+                step_mm=step,
+                runner_options=options,
+                progress=progress,
+            )
+    except (ex.ExtractInputError, CalibrationFileError) as exc:
+        raise UserError(str(exc)) from None
+    inputs = {
+        "images": [str(p) for p in images],
+        "frames": len(frames),
+        "calibration": str(calibration) if calibration else None,
+        "truth": str(truth) if truth else None,
+        "roi": roi,
+        "step_mm": step,
+        "bits": bits,
+    }
+    ex.write_extract(result, out, calibration=cal, inputs=inputs, step_mm=step)
+    _print_detection(result)
+    if result.scores is not None:
+        _print_summary({"extract": result.scores})
+    _print_reasons(result.outcomes)
+    for note in result.notes:
+        typer.echo(f"note: {note}", err=True)
+    if report:
+        from bench.reporting.extract_report import write_extract_report
+
+        paths = write_extract_report(out, result, truth=table, inputs=inputs)
+        typer.echo(f"report: {paths[0]}", err=True)
+    typer.echo(f"extract: {len(frames)} frame(s), {len(names)} extractor(s) -> {out}", err=True)
+    if all(o["status"] != "ok" for by in result.outcomes.values() for o in by.values()):
+        _fail("no extractor produced a result", code=1)
+
+
+def _print_detection(result) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table("image", "extractor", "status", "detected", "clipped cols", "ms/frame")
+    for r in result.detection:
+        rate = r["detection_rate"]
+        table.add_row(
+            escape(r["image"]),
+            escape(r["extractor"]),
+            r["status"],
+            "" if rate != rate else f"{rate:.1%} ({r['detected']}/{r['columns']})",
+            str(r["clipped_columns"]),
+            "" if r["ms_per_frame"] != r["ms_per_frame"] else f"{r['ms_per_frame']:.2f}",
+        )
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if result.agreement:
+        agree = Table("image", "extractor a", "extractor b", "columns both", "median |Δrow| px")
+        for r in result.agreement:
+            m = r["median_abs_drow_px"]
+            agree.add_row(
+                escape(r["image"]),
+                escape(r["extractor_a"]),
+                escape(r["extractor_b"]),
+                str(r["columns_both"]),
+                "" if m != m else f"{m:.3f}",
+            )
+        console.print(agree)
 
 
 def _write_report_if_changed(out: Path) -> None:
@@ -266,6 +494,7 @@ def experiment(
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
+    set_: SetOption = None,
 ):
     """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep, or
     the textbook chapter's experiments with its own methods (chapter.csv, chapter.md)."""
@@ -293,11 +522,12 @@ def experiment(
     if scene_ is None:
         raise UserError(f"experiment {name} needs a SCENE")
     source = scenes.resolve(scene_)
+    overrides = scenes.parse_overrides(source, set_)
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
     target = _output_dir((out or Path("results/experiments")) / source.name)
     with Progress() as progress:
         progress(f"{source.name}: frame")
-        frame = produce_frame(source, seed=seed, variant=variant)
+        frame = produce_frame(source, seed=seed, variant=variant, params=overrides)
         progress(f"{name}: running")
         rows = run_experiment(name, frame, names, target)
     typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
@@ -323,6 +553,7 @@ def scan(
     spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    set_: SetOption = None,
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
     from bench.pipeline import cache as render_cache
@@ -339,6 +570,7 @@ def scan(
     source = scenes.resolve(scene_)
     if source.kind == "analytic":
         raise UserError(f"{source.name} is an analytic single-frame scene; scans need a Mitsuba scene")
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     root = render_cache.cache_dir(cache)
     try:
@@ -355,10 +587,18 @@ def scan(
                 cache_root=root,
                 progress=advance,
                 warn=_warn,
+                params=overrides,
             )
     except ScanError as exc:
         raise UserError(str(exc)) from None
-    write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
+    write_scan(
+        result,
+        out,
+        source=source,
+        extractor=name,
+        step_mm=step or result.range_image.resolution_y,
+        overrides=overrides,
+    )
     s = result.scores
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
@@ -376,7 +616,8 @@ def scan(
         typer.echo(
             f"warning: {source.name} renders direct light only (max_depth 1); a depth-{probe['compared'][1]} "
             f"probe finds interreflected laser light of up to {probe['max_counts']:.0f} counts in "
-            f"{probe['pixels_over']} px, which this scan leaves out",
+            f"{probe['pixels_over']} px, which this scan leaves out; to include it, "
+            + _max_depth_advice(source, probe["compared"][1]),
             err=True,
         )
     elif probe and probe["depth"] < probe["declared_depth"]:
@@ -385,6 +626,16 @@ def scan(
             "direct light only, in the laser band",
             err=True,
         )
+
+
+def _max_depth_advice(source, depth: int) -> str:
+    """What to change so a scan renders ``depth`` bounces: --set when the scene declares
+    max_depth, else the integrator line of its file."""
+    from bench.render import scene as scenes
+
+    if "max_depth" in scenes.scene_defaults(source):
+        return f"rerun with --set max_depth={depth}"
+    return f"set the laser_split integrator's max_depth to {depth} in {source.path}"
 
 
 class _scan_progress:
@@ -422,14 +673,20 @@ def _warn(message: str) -> None:
     typer.echo(f"laserbench: warning: {message}", err=True)
 
 
-def _frame_getter(variant, cache_dir):
-    """``source -> (frame, content key)`` through the render cache (no Mitsuba import on a hit)."""
+def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
+    """``source -> (frame, content key)`` through the render cache (no Mitsuba import on a hit).
+
+    ``overrides``: ``{scene name: parse_overrides(...)}`` (``--set``); ``seed``: ``--seed``.
+    """
     from bench.pipeline import cache, cached_frames
 
     root = cache.cache_dir(cache_dir)
 
     def get(source):
-        frame, key, _ = cached_frames.scene_frame(source, root=root, variant=variant, warn=_warn)
+        params = (overrides or {}).get(source.name) or None
+        frame, key, _ = cached_frames.scene_frame(
+            source, root=root, variant=variant, seed=seed, params=params, warn=_warn
+        )
         return frame, key
 
     return get
@@ -456,6 +713,8 @@ def _print_summary(results: dict, gross_px: float = 1.0) -> None:
         "ms/frame",
     )
 
+    from rich.markup import escape
+
     def cell(r: dict, key: str, fmt: str = "{:.3f}") -> str:
         v = r.get(key)
         return "" if v is None or v != v else fmt.format(v)
@@ -465,7 +724,7 @@ def _print_summary(results: dict, gross_px: float = 1.0) -> None:
             f = functools.partial(cell, r)
             table.add_row(
                 r["scene"],
-                r["extractor"],
+                escape(r["extractor"]),  # "cog[half_width=3]" is not rich markup
                 r["status"],
                 r["segment"],
                 str(r["n"]),
@@ -480,6 +739,18 @@ def _print_summary(results: dict, gross_px: float = 1.0) -> None:
                 f("ms_per_frame", "{:.2f}"),
             )
     Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+def _print_reasons(outcomes: dict) -> None:
+    """Under the table: why every extractor that is not ``ok`` is not (signal, exception, limit)."""
+    lines = [
+        f"  {scene} / {name}: {o['status']}: {o.get('message') or 'no reason recorded'}"
+        for scene, by_name in outcomes.items()
+        for name, o in by_name.items()
+        if o.get("status") != "ok"
+    ]
+    if lines:
+        typer.echo("not ok:\n" + "\n".join(lines))
 
 
 @app.command()
@@ -510,12 +781,15 @@ def calibrate(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
-    from bench.pipeline.calibrate import calibrate_scene
+    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
     from bench.render import scene as scenes
 
     source = scenes.resolve(scene_)
     out = _output_dir(out)
-    result = calibrate_scene(source, out)
+    try:
+        result = calibrate_scene(source, out)
+    except CalibrationError as exc:  # e.g. a scene without a calibration target: the user's choice
+        raise UserError(f"{exc} (calibrate takes a step target scene, e.g. calibration_steps)") from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 

@@ -103,17 +103,19 @@ def scene_frame(
     variant: str | None = None,
     spp: int | None = None,
     seed: int | None = None,
+    params: dict | None = None,
     progress: Callable[[str], None] | None = None,
     warn: Callable[[str], None] | None = None,
 ) -> tuple[Frame, str, bool]:
-    """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key, hit)``."""
+    """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key,
+    hit)``; ``params`` are scene parameter overrides (``--set``), part of the key."""
     from bench.pipeline.frame import frame_key, produce_frame
 
-    key = frame_key(source, variant=variant, spp=spp, seed=seed)
+    key = frame_key(source, variant=variant, spp=spp, seed=seed, params=params)
     return obtain(
         source.path,
         key,
-        lambda: produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress),
+        lambda: produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, params=params),
         root=root,
         warn=warn,
     )

@@ -105,6 +105,7 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
             # The key starts from the scene file; the files it read decide what the probe sees.
             "inputs": scene_inputs.manifest_digest(loaded.inputs),
         },
+        params=getattr(loaded, "overrides", None),
     )
     path = Path(cache.cache_dir(cache_root)) / "probes" / f"{key}.json"
     try:

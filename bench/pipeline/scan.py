@@ -112,6 +112,7 @@ def run_scan(
     full_frame: bool = False,
     progress: Callable[[int, int], None] | None = None,
     warn: Callable[[str], None] | None = None,
+    params: dict | None = None,
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
@@ -123,7 +124,8 @@ def run_scan(
     then report the visible half of the line where the ray-cast truth (chief ray of the line
     centre) says occluded, a real edge artefact of triangulation sensors.
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
-    the benchmark to measure what the skips save.
+    the benchmark to measure what the skips save. ``params``: scene parameter overrides
+    (``bench.render.scene.parse_overrides``), part of every frame's cache key.
     """
     if frames <= 0:
         raise ScanError(f"--frames must be > 0, got {frames}")
@@ -135,7 +137,8 @@ def run_scan(
     from bench.render import scene, truth
 
     t_start = time.perf_counter()
-    loaded = scene.load(source, variant=variant, spp=spp)
+    overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
+    loaded = scene.load(source, variant=variant, spp=spp, **overrides)
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
     if not moving:
@@ -219,6 +222,7 @@ def run_scan(
                     spp=loaded.spp,
                     seed=seed,
                     band=True,
+                    params=overrides,
                     extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
                 )
 
@@ -287,8 +291,17 @@ def run_scan(
     return ScanResult(heights, truth_heights, image, scores, timings)
 
 
-def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
-    """Write every scan output into ``out_dir`` (each file atomically)."""
+def write_scan(
+    result: ScanResult,
+    out_dir: Path,
+    *,
+    source,
+    extractor: str,
+    step_mm: float,
+    overrides: dict | None = None,
+) -> None:
+    """Write every scan output into ``out_dir`` (each file atomically); ``overrides`` (``--set``)
+    are recorded in ``range.json`` and ``scan_scores.json`` when there are any."""
     from bench.render import scene
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -300,6 +313,8 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         "scene_hash": scene.scene_hash(source, inputs=result.scores.get("scene_inputs")),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
+    if overrides:
+        extra["overrides"] = dict(overrides)
     imageio.write_json(
         out_dir / "scan_scores.json",
         {**result.scores, **extra, "timings": result.timings, "versions": versions()},

@@ -63,14 +63,17 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
-def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS):
-    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms)."""
+def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS, roi=None):
+    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms).
+
+    ``roi``: (row_min, row_max) half-open search rows passed to the extractor (None: all rows).
+    """
     level = frame.meta.get("full_scale")
-    outcome = runner.run(name, frame.frame, saturation_level=level)
+    outcome = runner.run(name, frame.frame, saturation_level=level, roi=roi)
     times = [outcome.seconds]
     if outcome.status == "ok":
         for _ in range(repeats - 1):
-            again = runner.run(name, frame.frame, saturation_level=level)
+            again = runner.run(name, frame.frame, saturation_level=level, roi=roi)
             if again.status != "ok":
                 break
             times.append(again.seconds)
@@ -88,12 +91,15 @@ def score_frame(
     frame_key: str | None = None,
     cache_root: Path | None = None,
     gross_px: float = score.GROSS_ERROR_PX,
+    lines: dict | None = None,
     lines_out: dict | None = None,
 ):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
 
-    ``lines_out``, if given, receives each extractor's (W,) extracted rows (None unless ok), for
-    :func:`comparisons`; ``gross_px`` is the gross-error threshold of the scores (px).
+    ``lines``, when given, receives each extractor's ``LineResult`` by name (None when it did not
+    finish; a memoised result stored without peak/width comes back with those NaN); ``lines_out``
+    each extractor's (W,) extracted rows (None unless ok), for :func:`comparisons`; ``gross_px`` is
+    the gross-error threshold of the scores (px).
 
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
@@ -113,6 +119,10 @@ def score_frame(
                 "memoised": True,
                 "result_cache": "hit",
             }
+            if lines is not None:
+                from extractors.base import LineResult
+
+                lines[name] = results_cache.load_line(cache_root, key) or LineResult.from_rows(line)
         else:
             active = runner() if callable(runner) else runner
             outcome, ms = extract_and_time(active, name, frame)
@@ -124,10 +134,14 @@ def score_frame(
                 "memoised": False,
                 "result_cache": "miss",
             }
+            if lines is not None:
+                lines[name] = outcome.result if status == "ok" else None
             if key:
-                results_cache.store(cache_root, key, status, line, ms)
+                results_cache.store(cache_root, key, status, line, ms, result=outcome.result)
             if log_dir is not None and status != "ok" and outcome.log:
-                imageio.write_text(log_dir / f"{name}.log", outcome.log)
+                from extractors.registry import file_stem
+
+                imageio.write_text(log_dir / f"{file_stem(name)}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,
@@ -205,11 +219,16 @@ def run_suite(
     progress: Callable[[str], None] | None = None,
     cache_root: Path | None = None,
     gross_px: float = score.GROSS_ERROR_PX,
+    runner_options: dict | None = None,
+    outcomes_by_scene: dict | None = None,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
     ``get_frame(source) -> (Frame, cache key or None)`` renders or reuses a frame (the CLI wires
     the render cache in); with ``cache_root`` extractor results are memoised too.
+    ``runner_options`` go to :class:`ExtractorRunner` (``timeout_s``, ``memory_mb``);
+    ``outcomes_by_scene``, when given, receives each scene's outcomes (status and reason by name).
+    Besides the scores, every scene gets ``rows.csv`` (``bench.pipeline.rows``).
     """
     from bench.pipeline.frame import write_frame
     from bench.pipeline.runner import ExtractorRunner
@@ -220,7 +239,7 @@ def run_suite(
     def get_runner():
         nonlocal runner
         if runner is None:
-            runner = ExtractorRunner(list(names))
+            runner = ExtractorRunner(list(names), **(runner_options or {}))
         return runner
 
     try:
@@ -233,6 +252,7 @@ def run_suite(
             if progress:
                 progress(f"{source.name}: extracting")
             lines: dict = {}
+            line_rows: dict = {}
             rows, outcomes = score_frame(
                 frame,
                 names,
@@ -242,11 +262,17 @@ def run_suite(
                 frame_key=key,
                 cache_root=cache_root,
                 gross_px=gross_px,
-                lines_out=lines,
+                lines=lines,
+                lines_out=line_rows,
             )
             if progress:
                 progress(f"{source.name}: paired comparisons")
-            write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, lines), gross_px)
+            write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, line_rows), gross_px)
+            from bench.pipeline.rows import write_rows
+
+            write_rows(scene_dir / "rows.csv", lines, frame.calibration)
+            if outcomes_by_scene is not None:
+                outcomes_by_scene[source.name] = outcomes
             results[source.name] = rows
     finally:
         if runner is not None:

@@ -49,7 +49,7 @@ __all__ = [
     "SceneResults",
     "best_cells",
     "column_errors",
-    "extract_columns",
+    "read_columns",
     "find_scenes",
     "load_scene",
     "pick_sections",
@@ -184,7 +184,7 @@ class ColumnLine:
     ----------
     name : str
     status : str
-        Runner status (``ok``, ``crashed``, ...) or ``not installed``.
+        Runner status (``ok``, ``crashed``, ...), or ``no rows`` when rows.csv lacks the line.
     message : str
         One line when not ok.
     rows : (W,) float64 or None
@@ -197,41 +197,28 @@ class ColumnLine:
     rows: np.ndarray | None
 
 
-def extract_columns(
-    image: np.ndarray, names: Sequence[str], *, saturation_level: float | None, runner=None
-) -> dict[str, ColumnLine]:
-    """Run extractors on one frame through the crash-isolating runner.
-
-    Parameters
-    ----------
-    image : (H, W) counts
-    names : sequence of str
-        Registry names; names no longer installed come back as ``not installed``.
-    saturation_level : float or None
-        Full scale, counts, passed to the extractors.
-    runner : ExtractorRunner or None
-        A runner covering ``names`` (reused across frames); None: one is made for this call.
+def read_columns(scene: SceneResults) -> dict[str, ColumnLine]:
+    """Every extractor's line on the scene's frame, as ``run`` wrote it (``rows.csv``), with its
+    status from ``scores.csv`` and reason from ``scores.json``. The report never runs an extractor:
+    an extractor without rows (not ok, or a results folder older than ``rows.csv``) has none.
     """
-    from bench.pipeline.runner import ExtractorRunner
-    from extractors import registry
+    from bench.pipeline.rows import read_rows
 
-    installed = registry.available()
-    runnable = [n for n in names if n in installed]
-    out = {
-        n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in installed
-    }
-    if runnable:
-        own = runner is None
-        runner = ExtractorRunner(runnable) if own else runner
-        try:
-            for name in runnable:
-                outcome = runner.run(name, image, saturation_level=saturation_level)
-                rows = np.asarray(outcome.result.rows, dtype=np.float64) if outcome.status == "ok" else None
-                out[name] = ColumnLine(name, outcome.status, outcome.message, rows)
-        finally:
-            if own:
-                runner.close()
-    return {n: out[n] for n in names}
+    path = scene.folder / "rows.csv"
+    try:
+        found = read_rows(path, scene.truth.width) if path.is_file() else {}
+    except (OSError, ValueError) as exc:
+        raise ReportError(str(exc)) from None
+    outcomes = scene.provenance.get("outcomes", {}) if isinstance(scene.provenance, dict) else {}
+    out = {}
+    for name in scene.extractors:
+        status = next(r["status"] for r in scene.scores if r["extractor"] == name)
+        message = str((outcomes.get(name) or {}).get("message", "")) if isinstance(outcomes, dict) else ""
+        rows = found.get(name) if status == "ok" else None
+        if status == "ok" and rows is None:
+            status, message = "no rows", "rows.csv lacks this extractor (re-run `laserbench run`)"
+        out[name] = ColumnLine(name, status, message, rows)
+    return out
 
 
 def profile_data(
@@ -456,6 +443,20 @@ def _segment_table(scene: SceneResults) -> _Table:
     return _Table(["segment", "columns", "column runs"], cells, numeric={1})
 
 
+def _status_reasons(doc: _Document, scene: SceneResults) -> None:
+    """Why each extractor that is not ``ok`` is not (from ``scores.json``'s outcomes)."""
+    outcomes = scene.provenance.get("outcomes") or {}
+    bad = [(n, o) for n, o in outcomes.items() if isinstance(o, dict) and o.get("status") != "ok"]
+    if bad:
+        doc.text("Extractors that did not finish, with the reason (signal, exception, limit hit):")
+        doc.table(
+            _Table(
+                ["extractor", "status", "reason"],
+                [[n, str(o.get("status")), str(o.get("message") or "")] for n, o in bad],
+            )
+        )
+
+
 def _scene_section(
     doc: _Document, scene: SceneResults, lines: Mapping[str, ColumnLine], pareto_here: bool
 ) -> None:
@@ -475,6 +476,7 @@ def _scene_section(
     )
     doc.table(_score_table(scene.scores, scene.provenance))
     doc.table(_segment_table(scene))
+    _status_reasons(doc, scene)
 
     doc.heading(3, "Camera view")
     doc.figure_row(
@@ -640,6 +642,12 @@ def _scan_section(doc: _Document, results_dir: Path) -> None:
     from bench.pipeline.rangeimage import RangeImage, read_heights_exr
 
     doc.heading(2, "Scan: range image")
+    doc.text(
+        "Holes, pixel by pixel against the truth range image: a *true hole* is a pixel where the truth "
+        "has no surface point (laser shadow, camera occlusion, no target); a *false hole* is a pixel "
+        "where the truth has a surface point but the extractor reported no height; a *filled hole* is a "
+        "pixel where the truth has none but the extractor reported a height anyway."
+    )
     dirs = _scan_dirs(results_dir)
     if not dirs:
         doc.note(
@@ -1040,8 +1048,6 @@ def write_report(results_dir: str | Path) -> list[Path]:
     ReportError
         The folder is missing or holds no scene with ``scores.csv``, or a scene's files are unreadable.
     """
-    from bench.pipeline.runner import ExtractorRunner
-    from extractors import registry
 
     root = Path(results_dir)
     if not root.is_dir():
@@ -1053,8 +1059,6 @@ def write_report(results_dir: str | Path) -> list[Path]:
         )
     perf = (root / "perf" / "perf.json").is_file()
 
-    installed = registry.available()
-    names = list(dict.fromkeys(n for s in scenes for n in s.extractors if n in installed))
     from bench.reporting import summary
 
     scenes = summary.order_scenes(scenes)
@@ -1064,12 +1068,8 @@ def write_report(results_dir: str | Path) -> list[Path]:
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
     summary.summary_section(doc, sys.modules[__name__], scenes, root)
-    with ExtractorRunner(names) as runner:
-        for scene in scenes:
-            lines = extract_columns(
-                scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner
-            )
-            _scene_section(doc, scene, lines, pareto_here=not perf)
+    for scene in scenes:
+        _scene_section(doc, scene, read_columns(scene), pareto_here=not perf)
     _scan_section(doc, root)
     _experiments_section(doc, root)
     if perf:
