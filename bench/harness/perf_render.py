@@ -6,7 +6,7 @@ compared with the same extraction on a high-spp reference render; the sensor-noi
 std over noise seeds at the same exposure) is measured beside it, so the spp the line needs is
 the smallest whose Monte Carlo error is small against that floor.
 
-Run: ``python -m bench.harness.perf_render [SCENE]``.
+Run as part of ``laserbench perf`` (its ``render`` section).
 """
 
 from __future__ import annotations
