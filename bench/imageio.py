@@ -24,6 +24,7 @@ import numpy as np
 __all__ = [
     "read_exr",
     "read_png",
+    "safe_filename",
     "write_csv_rows",
     "write_exr",
     "write_json",
@@ -262,8 +263,27 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
 
 
+def safe_filename(name: str, limit: int = 80) -> str:
+    """A file name made from an arbitrary label (an extractor's name): no folder separators, no
+    leading dot, no ``..``, nothing but letters, digits, ``-``, ``_`` and ``.``.
+
+    A name that had to change gets a short hash of the original, so two labels never share a
+    file (``a/b`` and ``a_b`` stay apart); a plain name stays as it is.
+    """
+    import hashlib
+    import re
+
+    text = str(name)
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", text).lstrip(".")[:limit] or "_"
+    if safe == text:
+        return safe
+    return f"{safe}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
+
+
 def writable_dir(path: str | os.PathLike) -> Path:
     """Create the directory ``path`` and prove it writable; ValueError with one line otherwise."""
+    if str(path) == "":
+        raise ValueError("output directory is empty (''): name a folder")
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)

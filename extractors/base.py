@@ -93,12 +93,14 @@ class LineResult:
 
 
 def check_image(image: Any) -> np.ndarray:
-    """Validate an input frame: (H, W) uint8, uint16 or float, no NaN; returns it as an ndarray."""
+    """Validate an input frame: (H, W) uint8, uint16, float32 or float64, no NaN; returns it as an
+    ndarray. float16 is refused here (numpy and scipy filters do not implement it: it would fail
+    deep inside an extractor with NotImplementedError instead of this one-line input error)."""
     arr = np.asarray(image)
     if arr.ndim != 2:
         raise ExtractorInputError(f"image must be 2-D (H, W), got shape {arr.shape}")
-    if arr.dtype not in (np.uint8, np.uint16) and not np.issubdtype(arr.dtype, np.floating):
-        raise ExtractorInputError(f"image dtype must be uint8, uint16 or float, got {arr.dtype}")
+    if arr.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
+        raise ExtractorInputError(f"image dtype must be uint8, uint16, float32 or float64, got {arr.dtype}")
     if arr.size == 0:
         raise ExtractorInputError(f"image is empty (shape {arr.shape})")
     if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():

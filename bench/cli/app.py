@@ -95,6 +95,11 @@ def _guard(func):
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bench bug: one line for the user, the traceback on request
+            if _interrupted(exc):  # Ctrl-C inside an extension's import (Mitsuba) arrives wrapped
+                _fail("interrupted; outputs written so far are complete files", code=130)
+            environment = _environment_error(exc)
+            if environment:
+                _fail(environment)
             if os.environ.get("LASERBENCH_DEBUG"):
                 raise
             from bench.render.scene import one_line
@@ -106,6 +111,46 @@ def _guard(func):
             )
 
     return wrapper
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is anywhere in the exception's cause/context chain."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+#: errno values that mean the machine or the user's folders, not the bench: a full disk, a
+#: read-only or foreign folder, a folder where a file should go.
+_ENVIRONMENT_ERRNOS = (
+    "ENOSPC",
+    "EDQUOT",
+    "EROFS",
+    "EACCES",
+    "EPERM",
+    "EISDIR",
+    "ENOTDIR",
+    "EFBIG",
+    "ENAMETOOLONG",
+)
+
+
+def _environment_error(exc: BaseException) -> str:
+    """One line for an OSError caused by the environment (exit 2), "" for anything else."""
+    import errno
+
+    if not isinstance(exc, OSError) or exc.errno is None:
+        return ""
+    if errno.errorcode.get(exc.errno) not in _ENVIRONMENT_ERRNOS:
+        return ""
+    # A rename names its temporary file first and the target second: the user wants the target.
+    target = exc.filename2 or exc.filename
+    where = f"{target}: " if target else ""
+    return f"cannot write {where}{exc.strerror or exc}"
 
 
 def _positive(name: str, value: int | None):
@@ -205,6 +250,13 @@ def run(
             cache_root=render_cache.cache_dir(cache),
         )
     _print_summary(results)
+    for scene_name, rows in results.items():
+        if rows and all(not r.get("n") for r in rows):
+            typer.echo(
+                f"laserbench: warning: {scene_name}: no laser line in view (the ground truth has no "
+                "valid crossing), so every score is empty",
+                err=True,
+            )
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
@@ -218,8 +270,8 @@ def _write_report_if_changed(out: Path) -> None:
 
     stamp = out / ".report-inputs.sha256"
     digest = report_inputs_digest(out)
-    current = all((out / n).is_file() for n in ("report.html", "report.md"))
-    if current and stamp.is_file() and stamp.read_text().strip() == digest:
+    # The report itself is checked too: an emptied or edited report.html is drawn again.
+    if stamp.is_file() and stamp.read_text().split() == [digest, _report_digest(out)]:
         typer.echo(f"report: {out / 'report.html'} (inputs unchanged)", err=True)
         return
     from bench.reporting.report import ReportError, write_report
@@ -229,8 +281,21 @@ def _write_report_if_changed(out: Path) -> None:
     except ReportError as exc:  # the tables stand on their own
         typer.echo(f"laserbench: warning: no report: {exc}", err=True)
         return
-    imageio.write_text(stamp, digest + "\n")
+    imageio.write_text(stamp, f"{digest}\n{_report_digest(out)}\n")
     typer.echo(f"report: {paths[0]}", err=True)
+
+
+def _report_digest(out: Path) -> str:
+    """sha256 of report.html and report.md as they are now ("missing" when either is absent)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in ("report.html", "report.md"):
+        try:
+            h.update(hashlib.sha256((out / name).read_bytes()).digest())
+        except OSError:
+            return "missing"
+    return h.hexdigest()
 
 
 @app.command()
@@ -289,14 +354,14 @@ def scan(
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
     from bench.pipeline import cache as render_cache
-    from bench.pipeline.scan import ScanError, run_scan, write_scan
+    from bench.pipeline.scan import ScanError, check_scan_args, run_scan, write_scan
     from bench.render import scene as scenes
     from extractors import registry
 
-    if frames <= 0:
-        raise UserError(f"--frames must be > 0, got {frames}")
-    if step is not None and not step > 0:
-        raise UserError(f"--step must be > 0 mm, got {step}")
+    try:
+        check_scan_args(frames=frames, step_mm=step, start_mm=start, threshold=threshold)
+    except ScanError as exc:
+        raise UserError(str(exc)) from None
     _positive("--spp", spp)
     (name,) = registry.resolve_list(extractor)[:1]
     source = scenes.resolve(scene_)
@@ -324,15 +389,23 @@ def scan(
     s = result.scores
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
-        f"({result.timings['cache_hits']} cached); mean |err| {s['mean_abs_mm']:.3f} mm, "
+        f"({result.timings['cache_hits']} cached); mean |err| {_mm(s['mean_abs_mm'], 3)}, "
         f"false holes {s['false_holes']}, filled holes {s['filled_holes']}"
         + "".join(
-            f"; {name} top {o['top_mm']:.2f} mm (true {o['truth_top_mm']:.2f})"
+            f"; {name} top {_mm(o['top_mm'], 2)} (true {o['truth_top_mm']:.2f})"
             for name, o in s["objects"].items()
         )
         + f" -> {out}",
         err=True,
     )
+    failed = s.get("extractor_failures", {})
+    if failed.get("by_status"):
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(failed["by_status"].items()))
+        typer.echo(
+            f"laserbench: warning: {name} gave no profile on {counts} of {frames} frames "
+            f"({failed['first_message']}); those rows of the range image are invalid",
+            err=True,
+        )
     probe = s.get("interreflection")
     if probe and probe["declared_depth"] == 1 and not probe["negligible"]:
         typer.echo(
@@ -347,6 +420,11 @@ def scan(
             "direct light only, in the laser band",
             err=True,
         )
+
+
+def _mm(value: float, digits: int) -> str:
+    """A height for the summary line; NaN (nothing measured) says so instead of printing nan."""
+    return f"{value:.{digits}f} mm" if value == value else "none (no valid point)"
 
 
 class _scan_progress:
@@ -392,12 +470,7 @@ def _frame_getter(variant, cache_dir):
         frame = cache.load(key, root=root)
         if frame is None:
             frame = produce_frame(source, variant=variant)
-            try:
-                cache.store(key, frame, root=root)
-            except OSError as exc:  # an unwritable cache costs speed, not results
-                typer.echo(
-                    f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True
-                )
+            cache.store_or_warn(key, frame, root=root)  # an unwritable cache costs speed, not results
         return frame, key
 
     return get
@@ -470,22 +543,45 @@ def calibrate(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
-    from bench.pipeline.calibrate import calibrate_scene
+    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
     from bench.render import scene as scenes
 
     source = scenes.resolve(scene_)
     out = _output_dir(out)
-    result = calibrate_scene(source, out)
+    try:
+        result = calibrate_scene(source, out)
+    except CalibrationError as exc:  # a scene without a target, a line not found: the user's input
+        raise UserError(str(exc)) from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 
 _register_groups()
 
 
+#: Options whose value is a folder: an empty value is a mistake, never "the current folder".
+_PATH_OPTIONS = ("--out", "--cache")
+
+
+def _empty_path_option(argv: list[str]) -> str:
+    """The first folder option given an empty value (``--out ''`` or ``--out=``), else ""."""
+    for i, arg in enumerate(argv):
+        if arg == "--":
+            break
+        for option in _PATH_OPTIONS:
+            if arg == f"{option}=" or (arg == option and i + 1 < len(argv) and argv[i + 1] == ""):
+                return option
+    return ""
+
+
 def main() -> None:
     """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
     # typer vendors click; its UsageError is the public BadParameter's base class.
     usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+    empty = _empty_path_option(sys.argv[1:])
+    if empty:
+        # Path('') is '.': an empty --out would write into the current folder.
+        typer.echo(f"laserbench: error: {empty} needs a folder, got ''", err=True)
+        sys.exit(2)
     try:
         result = app(standalone_mode=False)
     except typer.Exit as exc:

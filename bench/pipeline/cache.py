@@ -17,12 +17,18 @@ Entry layout (one frame per entry, a folder named by the 64-hex key)::
     KEY/manifest.json   format, key, sha256 + size of both files, array dtypes/shapes,
                         calibration, sensor settings, meta; plus a sha256 of itself
 
-An entry is built in ``KEY.tmp-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
+An entry is built in ``KEY.tmp-HOST.PID-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
 see a complete entry or none. Two writers of one key both build privately; the second rename
 fails on the existing folder and, if that entry verifies, the second writer keeps it (same key,
 same content). :func:`load` verifies every checksum before use; a missing file, truncated or
 flipped byte, unparsable JSON or an older format is a miss, and the entry is renamed aside and
 deleted so the next :func:`store` can write it afresh.
+
+Faults: an unusable cache (read-only, full, its root a file) costs speed, never results: writers
+go through :func:`store_or_warn`, which says so once per process (:func:`warn_unusable`) and goes
+on. Damage is discarded and rewritten: a file or link where one of the cache's own folders should
+be is removed (:func:`own_dir`). Unfinished entries of writers that no longer run (killed scans)
+are removed the first time a process stores into the cache (:func:`sweep_abandoned`).
 
 Compression: ``np.savez_compressed``. Measured on 640x480 8-bit frames (2 CPU cores): a Mitsuba
 ``profile_target`` frame is 0.69 MB compressed vs 2.80 MB plain, load + verify 16 ms vs 9 ms, store
@@ -40,6 +46,7 @@ import math
 import os
 import re
 import shutil
+import socket
 import tempfile
 import time
 import zipfile
@@ -55,7 +62,19 @@ from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
 from bench.pipeline.frame import Frame
 
-__all__ = ["ENV_VAR", "FORMAT", "cache_dir", "cache_key", "entry_path", "load", "store"]
+__all__ = [
+    "ENV_VAR",
+    "FORMAT",
+    "cache_dir",
+    "cache_key",
+    "entry_path",
+    "load",
+    "own_dir",
+    "store",
+    "store_or_warn",
+    "sweep_abandoned",
+    "warn_unusable",
+]
 
 #: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
 FORMAT = 1
@@ -251,6 +270,36 @@ def _check_frame(frame: Any) -> None:
         raise ValueError("cache.store: frame.calibration / frame.truth have the wrong type")
 
 
+def writer_tag() -> str:
+    """``HOST.PID`` of this process, put into temporary names so a later run can tell an
+    abandoned one (its writer is gone) from one being written right now."""
+    host = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:40] or "host"
+    return f"{host}.{os.getpid()}"
+
+
+_TMP_RE = re.compile(r"\.tmp-(?P<host>\w+)\.(?P<pid>\d+)-")
+
+
+def _abandoned(name: str, mtime: float, now: float) -> bool:
+    """True for a temporary name whose writer no longer runs on this host, or older than
+    STALE_TMP_S (a writer on another host, or a name without a writer tag)."""
+    if now - mtime > STALE_TMP_S:
+        return True
+    match = _TMP_RE.search(name)
+    if match is None or match["host"] != writer_tag().rsplit(".", 1)[0]:
+        return False
+    pid = int(match["pid"])
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:
+        return False  # alive, another user's
+    return False
+
+
 def _sweep_stale(root: Path, key: str) -> None:
     """Remove unfinished entries of crashed writers of ``key`` (older than STALE_TMP_S)."""
     now = time.time()
@@ -260,6 +309,85 @@ def _sweep_stale(root: Path, key: str) -> None:
                 shutil.rmtree(tmp, ignore_errors=True)
         except FileNotFoundError:
             pass
+
+
+_swept: set[str] = set()
+
+
+def sweep_abandoned(root: str | os.PathLike | None = None) -> int:
+    """Remove, once per process and cache folder, the temporary entries and result files of
+    writers that no longer run (a scan or run killed mid-write). Returns how many went."""
+    directory = cache_dir(root)
+    if str(directory) in _swept:
+        return 0
+    _swept.add(str(directory))
+    now = time.time()
+    removed = 0
+    for folder in (directory, directory / "results", directory / "probes"):
+        try:
+            names = list(os.scandir(folder))
+        except OSError:
+            continue
+        for item in names:
+            if ".tmp" not in item.name and ".bad-" not in item.name:
+                continue
+            try:
+                if not _abandoned(item.name, item.stat(follow_symlinks=False).st_mtime, now):
+                    continue
+                if item.is_dir(follow_symlinks=False):
+                    shutil.rmtree(item.path)
+                else:
+                    os.unlink(item.path)
+                removed += 1
+            except OSError:
+                pass  # gone already, or not ours to remove
+    return removed
+
+
+def own_dir(root: str | os.PathLike | None, name: str) -> Path:
+    """The cache's sub-folder ``name`` (``results``, ``probes``), created if needed.
+
+    A file or symlink where it should be is damage and is removed first. The cache root itself is
+    the user's path and is never removed: when it is not a usable folder, the OSError propagates
+    (callers warn once and go on uncached).
+    """
+    directory = cache_dir(root)
+    directory.mkdir(parents=True, exist_ok=True)
+    sub = directory / name
+    if sub.is_symlink() or (sub.exists() and not sub.is_dir()):
+        _log.warning("cache: replaced damaged folder %s (it was not a folder)", sub)
+        sub.unlink()
+    sub.mkdir(exist_ok=True)
+    return sub
+
+
+_warned: set[str] = set()
+
+
+def warn_unusable(root: str | os.PathLike | None, exc: OSError) -> None:
+    """Say once per process and cache folder that the cache cannot be written; the caller goes
+    on without it (an unusable cache costs speed, not results)."""
+    directory = str(cache_dir(root))
+    if directory in _warned:
+        return
+    _warned.add(directory)
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+    _log.warning(
+        "laserbench: warning: cache %s is not writable: %s%s; going on without it", directory, reason, where
+    )
+
+
+def store_or_warn(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True):
+    """:func:`store`, but an unusable cache is one warning (per process) instead of an error.
+
+    Returns the entry folder, or None when nothing could be stored.
+    """
+    try:
+        return store(key, frame, root=root, compress=compress)
+    except OSError as exc:
+        warn_unusable(root, exc)
+        return None
 
 
 def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True) -> Path:
@@ -301,8 +429,9 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
 
     directory = cache_dir(root)
     directory.mkdir(parents=True, exist_ok=True)
+    sweep_abandoned(directory)
     final = directory / key
-    tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-"))
+    tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-{writer_tag()}-"))
     try:
         imageio._write_bytes_atomic(tmp / NPZ_NAME, npz)
         frame.truth.write(tmp / TRUTH_NAME)

@@ -18,6 +18,7 @@ The result is cached as JSON beside the render cache, keyed like a frame.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -108,8 +109,10 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         pass  # missing or damaged: measure again
     result = measure(loaded)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        cache.own_dir(cache_root, "probes")
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)  # damage in the entry's place
         imageio.write_json(path, result)
-    except OSError:
-        pass  # an unwritable cache only costs the probe next time
+    except OSError as exc:
+        cache.warn_unusable(cache_root, exc)  # an unwritable cache only costs the probe next time
     return result

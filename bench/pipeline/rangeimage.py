@@ -378,8 +378,19 @@ class RangeImage:
         import trimesh  # local: trimesh is slow to import and only the PLY path needs it
 
         points = self.points_mm(invalid=invalid)
-        data = trimesh.PointCloud(points).export(file_type="ply")
+        if len(points) == 0:  # trimesh cannot export an empty cloud: the same header, no vertex
+            data = _EMPTY_PLY
+        else:
+            data = trimesh.PointCloud(points).export(file_type="ply")
         return imageio._write_bytes_atomic(path, data)
+
+
+#: A valid binary PLY with no vertex (x, y, z float32, as trimesh writes them): a scan in which
+#: nothing was measured still has a cloud file, an empty one.
+_EMPTY_PLY = (
+    b"ply\nformat binary_little_endian 1.0\nelement vertex 0\n"
+    b"property float x\nproperty float y\nproperty float z\nend_header\n"
+)
 
 
 def read_heights_exr(path: str | os.PathLike) -> np.ndarray:

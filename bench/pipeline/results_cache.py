@@ -3,16 +3,22 @@
 Together with the render cache this makes a re-run of the main job after adding or changing one
 extractor cost only that extractor: the others' rows come from here, keyed by the frame's cache
 key, the extractor's name, its parameters and a hash of its code (every file of the built-in
-package, or the plugin's own module file plus its distribution version). Imports no plugin code.
-The timing stored with the rows is the one measured when they were computed.
+package, or every file of the plugin's distribution: :func:`distribution_digest`). Imports no
+plugin code. The timing stored with the rows is the one measured when they were computed.
+
+Faults: any damaged entry (truncated, garbage, a folder or a symlink loop in its place, the
+``results`` folder replaced by a file) is a miss and is rewritten; an unwritable cache is one
+warning and the run goes on (``bench.pipeline.cache.store_or_warn``'s rule).
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import importlib.util
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -37,18 +43,77 @@ def extractor_code_hash(name: str) -> str | None:
         else:
             spec = importlib.util.find_spec(module)
             files = [Path(spec.origin)] if spec and spec.origin else []
-            from importlib.metadata import PackageNotFoundError, version
-
-            try:
-                h.update(version(info.dist).encode())
-            except (PackageNotFoundError, ValueError):
-                pass
+            # The plugin's whole distribution: a module its entry point imports counts too.
+            h.update((distribution_digest(info.dist) or "").encode())
     except (ImportError, ValueError, AttributeError):
         return None
     if not files:
         return None
     for path in files:
         h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+#: Folders never hashed as part of an editable plugin's source tree.
+_SKIP_DIRS = {"__pycache__", ".git", ".hg", ".venv", "venv", "build", "dist", "node_modules", ".tox"}
+
+
+def _editable_root(dist: importlib.metadata.Distribution) -> Path | None:
+    """Source folder of an editable (``pip install -e``) installation, else None."""
+    try:
+        info = json.loads(dist.read_text("direct_url.json") or "{}")
+    except ValueError:
+        return None
+    if not info.get("dir_info", {}).get("editable") or not str(info.get("url", "")).startswith("file://"):
+        return None
+    from urllib.parse import unquote, urlparse
+
+    root = Path(unquote(urlparse(info["url"]).path))
+    return root if root.is_dir() else None
+
+
+def _source_files(root: Path) -> list[Path]:
+    """Regular files under ``root`` that make up a package's source (no caches, VCS, builds)."""
+    found = []
+    for folder, dirs, names in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d not in _SKIP_DIRS and not d.endswith(".egg-info"))
+        found += [Path(folder) / n for n in sorted(names) if not n.endswith((".pyc", ".pyo"))]
+    return found
+
+
+def distribution_digest(dist_name: str) -> str | None:
+    """sha256 over every file of an installed distribution: its name and bytes, file by file.
+
+    The files are those its RECORD (``Distribution.files``) lists, compiled ``.pyc`` aside; for an
+    editable installation, whose RECORD lists only a link to the source, every file under its
+    source folder. So a change to any module of a plugin, not only its entry module or version,
+    changes the digest. None when no such distribution is installed.
+    """
+    if not dist_name:
+        return None
+    try:
+        dist = importlib.metadata.distribution(dist_name)
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        return None
+    h = hashlib.sha256(f"{dist.metadata['Name']}|{dist.version}".encode())
+    editable = _editable_root(dist)
+    if editable is not None:
+        entries = [(p.relative_to(editable).as_posix(), p) for p in _source_files(editable)]
+    else:
+        entries = [
+            (str(f), Path(dist.locate_file(f)))
+            for f in (dist.files or [])
+            if not str(f).endswith((".pyc", ".pyo"))
+        ]
+    for name, path in sorted(entries, key=lambda e: e[0]):
+        h.update(name.encode() + b"\0")
+        try:
+            if path.is_file():
+                h.update(hashlib.sha256(path.read_bytes()).digest())
+            else:
+                h.update(b"missing")
+        except OSError:
+            h.update(b"unreadable")
     return h.hexdigest()
 
 
@@ -82,16 +147,30 @@ def load(root, key: str | None):
 
 
 def store(root, key: str | None, status: str, rows, ms: float) -> None:
-    """Store an outcome (only successful ones are worth keeping; failures re-run next time)."""
+    """Store an outcome (only successful ones are worth keeping; failures re-run next time).
+
+    Whatever is in the entry's place (a damaged file, a folder, a symlink) is replaced; a cache
+    that cannot be written is one warning, never an error.
+    """
     if key is None or status != "ok":
         return
-    path = _path(root, key)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{key}.", suffix=".tmp")
+    from bench.pipeline import cache
+
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, format=FORMAT, key=key, status=status, rows=np.asarray(rows, dtype=np.float64), ms=ms)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        folder = cache.own_dir(root, "results")
+        cache.sweep_abandoned(root)
+        path = _path(root, key)
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)  # a folder where the entry belongs: damage
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{key}.tmp-{cache.writer_tag()}-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(
+                    f, format=FORMAT, key=key, status=status, rows=np.asarray(rows, dtype=np.float64), ms=ms
+                )
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError as exc:
+        cache.warn_unusable(root, exc)

@@ -20,8 +20,9 @@ every way a call can end into one :class:`CallOutcome`:
     ``MemoryError`` (the child runs under ``RLIMIT_AS``), or the worker was SIGKILLed by
     someone other than the runner, which on Linux is almost always the kernel OOM killer.
 ``invalid_output``
-    The return value is not a ``LineResult``/rows array, has the wrong shape or dtype, or
-    ``LineResult.validate`` rejects it.
+    The return value is not a ``LineResult``/rows array, has the wrong shape or dtype,
+    ``LineResult.validate`` rejects it, or a row lies outside the image: the contract puts rows in
+    [-0.5, H - 0.5] (NaN = no line), so ``inf`` or ``1e12`` is garbage, never a score.
 
 Workers are spawned once and reused across frames. After ``crashed``/``timeout``/``oom`` the
 worker is killed and respawned on the next call. Quarantine: at start-up every isolated plugin is
@@ -65,6 +66,9 @@ HARD_STATUSES = frozenset({"crashed", "timeout", "oom"})
 QUARANTINE_ON_PROBE = frozenset({"crashed", "timeout", "oom"})
 
 _LOG_TAIL_CHARS = 20_000  # cap on captured worker output carried in one outcome
+#: Bytes of a worker's log read back per call: the kept tail only, however much the plugin printed
+#: (UTF-8 is at most 4 bytes a character).
+_LOG_TAIL_BYTES = 4 * _LOG_TAIL_CHARS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,11 +120,32 @@ def _exception_line(exc: BaseException) -> str:
     return _one_line(f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__)
 
 
+def _rows_outside_image(rows: np.ndarray, height: int) -> str:
+    """One-line reason when a finite-or-infinite row lies outside [-0.5, H - 0.5], else ""."""
+    known = rows[~np.isnan(rows)]
+    bad = known[(known < -0.5) | (known > height - 0.5)]
+    if bad.size == 0:
+        return ""
+    return (
+        f"{bad.size} row(s) outside the image (e.g. {bad[0]!r}); rows must lie in "
+        f"[-0.5, {height - 0.5:g}] or be NaN"
+    )
+
+
 def _normalise_output(raw: Any, image: np.ndarray) -> tuple[LineResult | None, str]:
     """Turn a plugin's return value into a validated ``LineResult``, or explain why not.
 
     Returns ``(result, "")`` or ``(None, one-line reason)``.
     """
+    result, reason = _normalise_shape(raw, image)
+    if result is not None:
+        reason = _rows_outside_image(result.rows, image.shape[0])
+        if reason:
+            result = None
+    return result, reason
+
+
+def _normalise_shape(raw: Any, image: np.ndarray) -> tuple[LineResult | None, str]:
     width = image.shape[1]
     if isinstance(raw, LineResult):
         try:
@@ -181,6 +206,14 @@ def _call_extractor(
     if result is None:
         return "invalid_output", None, seconds, reason, ""
     return "ok", result, seconds, "", ""
+
+
+def _read_only_view(image: np.ndarray) -> np.ndarray:
+    """A fresh view of ``image`` over a read-only buffer: an in-process plugin cannot set
+    ``writeable`` back on (numpy refuses for a read-only base), so it cannot change the frame the
+    next extractor sees. Same contract as the worker, which gets a read-only copy."""
+    view = np.asarray(memoryview(np.ascontiguousarray(image)).toreadonly())
+    return view.view(image.dtype) if view.dtype != image.dtype else view
 
 
 def probe_image() -> np.ndarray:
@@ -244,6 +277,8 @@ def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(1.0)
         if os.getppid() != parent_pid:
+            with contextlib.suppress(OSError):
+                os.killpg(0, signal.SIGKILL)  # the worker's session: it and the plugin's children
             os._exit(70)
 
 
@@ -272,6 +307,10 @@ def _worker_main(
     parent_on_main_thread: bool,
 ) -> None:
     """Entry point of a worker process: load the plugin once, then serve extract requests."""
+    # A session of its own: whatever the plugin forks stays in this process group, which the
+    # parent kills whole when the worker ends (a child left behind would hold files and pipes).
+    with contextlib.suppress(OSError):
+        os.setsid()
     _die_with_parent(parent_pid, parent_on_main_thread)
     # Ctrl-C goes to the whole process group; the parent decides, the worker must not die mid-call.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -372,7 +411,6 @@ class _Worker:
         self.killed_by_us = False
         self.log_fd: int | None = None
         self.log_path: str | None = None
-        self.log_offset = 0
 
     @property
     def alive(self) -> bool:
@@ -385,7 +423,6 @@ class _Worker:
         # A fresh log per worker process; the parent keeps it open and unlinks the name once the
         # child has opened it, so nothing is left in /tmp even if the parent is SIGKILLed later.
         self.log_fd, self.log_path = tempfile.mkstemp(prefix=f"laserbench-{_safe(self.name)}-", suffix=".log")
-        self.log_offset = 0
         parent_conn, child_conn = ctx.Pipe(duplex=True)
         self.process = ctx.Process(
             target=_worker_main,
@@ -408,19 +445,25 @@ class _Worker:
         self.conn = parent_conn
 
     def read_log(self) -> str:
-        """New worker output since the last read (tail-capped)."""
+        """New worker output since the last read (tail-capped).
+
+        Only the last ``_LOG_TAIL_BYTES`` are read, so a plugin printing hundreds of MB costs the
+        bench no memory; the file is then emptied (the worker appends, so it writes on from 0).
+        """
         if self.log_fd is None:
             return ""
         try:
             size = os.fstat(self.log_fd).st_size
-            if size <= self.log_offset:
+            if size == 0:
                 return ""  # the common case: a quiet plugin
-            data = os.pread(self.log_fd, size - self.log_offset, self.log_offset)
+            start = max(0, size - _LOG_TAIL_BYTES)
+            data = os.pread(self.log_fd, size - start, start)
+            os.ftruncate(self.log_fd, 0)
         except OSError:
             return ""
-        self.log_offset += len(data)
         text = data.decode("utf-8", "replace")
-        return text if len(text) <= _LOG_TAIL_CHARS else "...\n" + text[-_LOG_TAIL_CHARS:]
+        cut = start > 0 or len(text) > _LOG_TAIL_CHARS
+        return "...\n" + text[-_LOG_TAIL_CHARS:] if cut else text
 
     def wait_ready(self, deadline: float) -> CallOutcome | None:
         """Collect the start-up handshake; None when ready, else the outcome that ended it."""
@@ -499,12 +542,22 @@ class _Worker:
             self.killed_by_us = True
             self.process.kill()
         self.process.join(5.0)
+        self._kill_group()
         with contextlib.suppress(Exception):
             self.conn.close()
         with contextlib.suppress(Exception):
             self.process.close()
         self.process = None
         self.conn = None
+
+    def _kill_group(self) -> None:
+        """SIGKILL what is left of the worker's process group (its session, see ``_worker_main``):
+        processes a plugin forked outlive the worker otherwise."""
+        pid = self.process.pid if self.process is not None else None
+        if pid is None:
+            return
+        with contextlib.suppress(OSError):  # ESRCH: nothing left (or setsid never ran)
+            os.killpg(pid, signal.SIGKILL)
 
     def stop(self) -> None:
         """Polite shutdown, then kill."""
@@ -799,8 +852,7 @@ class ExtractorRunner:
             pending = [p for p in pending if p[0] not in ready_names]
 
     def _run_in_process(self, name, image, roi, saturation_level, params, t0) -> CallOutcome:
-        view = image.view()
-        view.flags.writeable = False  # same contract as the worker, which gets a read-only copy
+        view = _read_only_view(image)
         try:
             status, result, seconds, message, log = _call_extractor(
                 self._in_process[name], view, roi, saturation_level, params or {}

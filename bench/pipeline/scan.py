@@ -11,6 +11,12 @@ Frames are cached (band-sized, uncompressed) under the render cache, keyed by ev
 changes their pixels, so an interrupted scan resumes where it stopped and a re-run with another
 extractor renders nothing. Outputs are written only at the end, each atomically.
 
+A scan always completes: frames where the extractor fails, crashes or returns garbage are
+invalid rows of the range image (counted in ``scan_scores.json`` ``"extractor_failures"``), a
+scan with no valid point writes an empty cloud. Bad arguments fail in one line before anything
+is rendered or written (:func:`check_scan_args`); the outputs are staged beside ``out_dir`` and
+moved in together, so one folder never mixes two scans.
+
 Outputs in ``out_dir``: ``range.png`` + ``range.json`` (uint16 raw, resolutions/offsets, 0 =
 invalid), ``range.exr`` (float32 heights, NaN invalid), ``truth_range.exr``, ``cloud.ply``
 (valid points only), ``scan_scores.json``.
@@ -20,6 +26,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -60,6 +69,24 @@ class ScanResult:
 
 class ScanError(ValueError):
     """Bad scan input (one line)."""
+
+
+def check_scan_args(
+    *,
+    frames: int,
+    step_mm: float | None = None,
+    start_mm: float | None = None,
+    threshold: float | None = None,
+) -> None:
+    """ScanError (one line) unless every scan argument is usable; checked before any work."""
+    if frames <= 0:
+        raise ScanError(f"--frames must be > 0, got {frames}")
+    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
+        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    if start_mm is not None and not math.isfinite(start_mm):
+        raise ScanError(f"--start must be a finite number of mm, got {start_mm}")
+    if threshold is not None and not (math.isfinite(threshold) and threshold >= 0):
+        raise ScanError(f"--threshold must be a finite number of counts >= 0, got {threshold}")
 
 
 def _moving_shapes(loaded):
@@ -132,10 +159,7 @@ def run_scan(
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
     the benchmark to measure what the skips save.
     """
-    if frames <= 0:
-        raise ScanError(f"--frames must be > 0, got {frames}")
-    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
-        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    check_scan_args(frames=frames, step_mm=step_mm, start_mm=start_mm, threshold=threshold)
     from bench.pipeline import interreflection
     from bench.pipeline.runner import ExtractorRunner
     from bench.render import radiance as render
@@ -181,6 +205,10 @@ def run_scan(
     extract_params = {}
     if threshold is not None and registry.is_trusted(extractor):
         extract_params["threshold"] = float(threshold)
+        # A parameter the extractor rejects is the user's one-line error, not one per frame.
+        registry.load(extractor).resolve_params(extract_params)
+    failures: dict[str, int] = {}
+    first_failure = ""
     from concurrent.futures import ThreadPoolExecutor
 
     # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
@@ -222,7 +250,9 @@ def run_scan(
                 meta = {"scene": source.name, "scan_shift_mm": shift, "band_rows": [row0, row1], "seed": seed}
                 frame = Frame(counts, laser, ambient, table, calibration, settings, meta)
                 if key is not None:
-                    pending.append(writer.submit(cache.store, key, frame, root=cache_root, compress=False))
+                    pending.append(
+                        writer.submit(cache.store_or_warn, key, frame, root=cache_root, compress=False)
+                    )
             t3 = time.perf_counter()
             outcome = runner.run(
                 extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
@@ -232,11 +262,14 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
+            else:  # the frame's profile stays invalid (NaN): missing data stays missing
+                failures[outcome.status] = failures.get(outcome.status, 0) + 1
+                first_failure = first_failure or outcome.message
             truth_heights[k] = _truth_profile(frame.truth, W)
             if progress:
                 progress(k + 1, frames)
         for job in pending:
-            job.result()  # surface a failed cache write
+            job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
     # A height the range image cannot represent is out of the measuring range: invalid, like a
     # real sensor reports it, never clipped to a fabricated value.
     lo = OFFSET_Z_MM + RESOLUTION_Z_MM
@@ -259,6 +292,7 @@ def run_scan(
     scores["out_of_range"] = int(out_of_range.sum())
     scores["objects"] = _object_tops(image, truth_heights, moving)
     scores["interreflection"] = probe
+    scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
@@ -273,9 +307,11 @@ def run_scan(
 
 
 def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
-    """Write every scan output into ``out_dir`` (each file atomically)."""
+    """Write every scan output into ``out_dir``: all are written into a staging folder first and
+    then moved in, so a failure while writing leaves the previous scan's files untouched."""
     from bench.render import scene
 
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     extra = {
         "frames": int(result.heights.shape[0]),
@@ -285,11 +321,17 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         "scene_hash": scene.scene_hash(source),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
-    imageio.write_json(
-        out_dir / "scan_scores.json",
-        {**result.scores, **extra, "timings": result.timings, "versions": versions()},
-    )
-    RangeImage.heights_to_exr(out_dir / "truth_range.exr", result.truth.astype(np.float32))
-    result.range_image.write_exr(out_dir / "range.exr")
-    result.range_image.write_ply(out_dir / "cloud.ply", invalid="drop")
-    result.range_image.write_png(out_dir / "range.png", out_dir / "range.json", extra=extra)
+    staging = Path(tempfile.mkdtemp(dir=out_dir, prefix=".scan-staging-"))
+    try:
+        imageio.write_json(
+            staging / "scan_scores.json",
+            {**result.scores, **extra, "timings": result.timings, "versions": versions()},
+        )
+        RangeImage.heights_to_exr(staging / "truth_range.exr", result.truth.astype(np.float32))
+        result.range_image.write_exr(staging / "range.exr")
+        result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
+        result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
+        for name in sorted(os.listdir(staging)):
+            os.replace(staging / name, out_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -90,7 +90,8 @@ def score_frame(
 
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
-    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``.
+    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``
+    (the name made a safe file name, ``bench.imageio.safe_filename``).
     """
     from bench.pipeline import results_cache
 
@@ -110,7 +111,8 @@ def score_frame(
             if key:
                 results_cache.store(cache_root, key, status, line, ms)
             if log_dir is not None and status != "ok" and outcome.log:
-                imageio.write_text(log_dir / f"{name}.log", outcome.log)
+                # The name is the plugin's own choice: never a path (``../x``, ``a/b``).
+                imageio.write_text(log_dir / f"{imageio.safe_filename(name)}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,

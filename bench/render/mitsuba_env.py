@@ -94,6 +94,10 @@ def ensure_variant(requested: str | None = None) -> str:
 
     if variant not in mi.variants():
         raise BackendError(f"unknown variant '{variant}'; available: {', '.join(mi.variants())}")
+    if backend not in ("llvm", "cuda"):
+        # The bench's plugins read Dr.Jit arrays (laser power, sensor state): scalar_* cannot run them.
+        jit = [v for v in mi.variants() if v.split("_", 1)[0] in ("llvm", "cuda")]
+        raise BackendError(f"variant '{variant}' is not a Dr.Jit JIT variant; use one of: {', '.join(jit)}")
     if mi.variant() != variant:
         mi.set_variant(variant)
     from bench.render import plugins

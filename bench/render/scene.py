@@ -20,6 +20,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from bench.render import scene_checks
+
 SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
 
 
@@ -55,6 +57,11 @@ def resolve(spec: str | Path) -> SceneSource:
     for path in candidates:
         if path.is_file():
             path = path.resolve()
+            if not path.stem.strip("."):
+                # The stem names the output folder: '...xml' would make it '..', outside --out.
+                raise SceneError(
+                    f"{spec_str}: a scene file needs a name before its suffix (got {path.name!r})"
+                )
             if path.suffix == ".xml":
                 return SceneSource(path.stem, path, "xml")
             if path.suffix == ".py":
@@ -119,7 +126,8 @@ def scene_hash(source: SceneSource, params: dict[str, Any] | None = None) -> str
         # scene modules (e.g. a variant of profile_target): include all of them.
         h.update((Path(__file__).parent / "geometry.py").read_bytes())
         for sibling in sorted(source.path.parent.glob("*.py")):
-            h.update(sibling.name.encode() + sibling.read_bytes())
+            if sibling.is_file():  # not an editor's dangling '.#scene.py' lock link
+                h.update(sibling.name.encode() + sibling.read_bytes())
     h.update(json.dumps(params or {}, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
 
@@ -186,6 +194,8 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         _check_overrides(source, overrides, defaults)
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
+        _checked(scene_checks.check_xml_meshes, source.path, params)
         try:
             # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
             # meshes that share a material, and scans move shapes by id.
@@ -199,6 +209,7 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         defaults = getattr(module, "DEFAULTS", {})
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
         try:
             scene = mi.load_dict(module.scene(**overrides))
         except Exception as exc:
@@ -214,15 +225,25 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     if not lasers:
         raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
     integrator = scene.integrator()
+    camera = sensors[0].camera_model()
+    _checked(scene_checks.check_loaded, str(source.path), scene, camera, params)
     return LoadedScene(
         source=source,
         scene=scene,
         params={k: _number(v) for k, v in params.items()},
-        camera=sensors[0].camera_model(),
+        camera=camera,
         electronics=dict(sensors[0].electronics),
         lasers=lasers,
         max_depth=int(getattr(integrator, "max_depth", 1)),
     )
+
+
+def _checked(check, *args) -> None:
+    """Run one of ``bench.render.scene_checks``; its ValueError is the scene's one-line error."""
+    try:
+        check(*args)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def _check_render_params(source: SceneSource, params: dict) -> None:

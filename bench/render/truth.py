@@ -143,6 +143,14 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     W, H = camera.width, camera.height
     lo, hi = _row_band(scene, camera, plane)
     rows = np.arange(lo, hi + 1e-9, row_step)
+    if len(rows) < 2:  # the sheet crosses no row of the view (a tiny film): no target anywhere
+        return TruthTable(
+            cols=np.arange(W, dtype=np.int64),
+            rows=np.full(W, np.nan),
+            height_mm=np.full(W, np.nan),
+            state=np.full(W, "no_target", dtype=object),
+            saturated=np.zeros(W, dtype=bool),
+        )
     s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
     sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)

@@ -53,6 +53,12 @@ def _figure(size: tuple[float, float] = _WIDE) -> Figure:
     return fig
 
 
+def _legend(ax, **kwargs) -> None:
+    """A legend when something is labelled (an all-NaN result plots nothing: no empty legend)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)
+
+
 def to_png(fig: Figure, dpi: int = DPI) -> bytes:
     """Render a figure to an 8-bit palette PNG (no metadata, so equal figures give equal bytes).
 
@@ -188,7 +194,7 @@ def cross_section(
     ax.set_xlabel("row (px)")
     ax.set_ylabel("counts")
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
+    _legend(ax, fontsize=8, loc="upper left")
     return fig
 
 
@@ -333,7 +339,7 @@ def grouped_bars(
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    _legend(ax, fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return fig
 
 
@@ -470,7 +476,7 @@ def pareto(
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     return fig
 
 

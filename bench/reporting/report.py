@@ -28,6 +28,7 @@ import html
 import json
 import math
 import re
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -992,21 +993,27 @@ def _render_html(doc: _Document, title: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def _md_text(text: str) -> str:
+    """Text for Markdown: renderers pass raw HTML through, so ``<``, ``>`` and ``&`` in a name
+    (an extractor called ``<script>``) are escaped, as the HTML report does."""
+    return html.escape(str(text), quote=False)
+
+
 def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|")
+    return _md_text(text).replace("|", "\\|")
 
 
 def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
     out = [f"# {title}", ""]
     for kind, payload in doc.blocks:
         if kind.startswith("h"):
-            out += ["#" * int(kind[1]) + " " + payload, ""]
+            out += ["#" * int(kind[1]) + " " + _md_text(payload), ""]
         elif kind == "p":
-            out += [payload, ""]
+            out += [_md_text(payload), ""]
         elif kind == "note":
-            out += [f"> **Note:** {payload}", ""]
+            out += [f"> **Note:** {_md_text(payload)}", ""]
         elif kind == "table":
-            out.append("| " + " | ".join(payload.header) + " |")
+            out.append("| " + " | ".join(_md_cell(h) for h in payload.header) + " |")
             out.append(
                 "| "
                 + " | ".join("---:" if j in payload.numeric else "---" for j in range(len(payload.header)))
@@ -1021,9 +1028,10 @@ def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
             out.append("")
         elif kind == "figures":
             for f in payload:
-                out.append(f"![{f.title}]({figure_dir}/{f.key}.png)")
+                alt = _md_text(f.title).replace("[", "\\[").replace("]", "\\]")
+                out.append(f"![{alt}]({figure_dir}/{f.key}.png)")
                 if f.caption:
-                    out.append(f"*{f.caption}*")
+                    out.append(f"*{_md_text(f.caption)}*")
                 out.append("")
     return "\n".join(out) + "\n"
 
@@ -1069,17 +1077,23 @@ def write_report(results_dir: str | Path) -> list[Path]:
         f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
-    with ExtractorRunner(names) as runner:
-        for scene in scenes:
-            lines = extract_columns(
-                scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner
-            )
-            _scene_section(doc, scene, lines, pareto_here=not perf)
-    _scan_section(doc, root)
-    _experiments_section(doc, root)
-    if perf:
-        _perf_section(doc, root)
-    _provenance_section(doc, scenes, root)
+    # Matplotlib's advice (an empty legend, a log axis with nothing positive, an all-NaN plot) is
+    # about figures the data makes empty, which the report states in words: not for the user's stderr.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"matplotlib(\..*)?$")
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"bench\.reporting\..*")
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|matplotlib)(\..*)?$")
+        with ExtractorRunner(names) as runner:
+            for scene in scenes:
+                lines = extract_columns(
+                    scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner
+                )
+                _scene_section(doc, scene, lines, pareto_here=not perf)
+        _scan_section(doc, root)
+        _experiments_section(doc, root)
+        if perf:
+            _perf_section(doc, root)
+        _provenance_section(doc, scenes, root)
 
     fig_dir = root / "figures"
     fig_dir.mkdir(exist_ok=True)
