@@ -33,8 +33,12 @@ class UserError(Exception):
     """A mistake in the user's input: printed as one line, exit code 2."""
 
 
+_failed: list[str] = []  # messages already printed (main must not print an interrupt twice)
+
+
 def _fail(message: str, code: int = 2):
     typer.echo(f"laserbench: error: {message}", err=True)
+    _failed.append(message)
     raise typer.Exit(code)
 
 
@@ -576,6 +580,9 @@ def _empty_path_option(argv: list[str]) -> str:
 def main() -> None:
     """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
     # typer vendors click; its UsageError is the public BadParameter's base class.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # see bench/cli/__init__.py
     usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
     empty = _empty_path_option(sys.argv[1:])
     if empty:
@@ -584,6 +591,8 @@ def main() -> None:
         sys.exit(2)
     try:
         result = app(standalone_mode=False)
+    except KeyboardInterrupt:  # while typer builds the command, before any command runs
+        result = 130
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except usage_error as exc:
@@ -597,6 +606,8 @@ def main() -> None:
     except typer.Abort:
         typer.echo("laserbench: error: aborted", err=True)
         sys.exit(130)
+    if result == 130 and not _failed:  # typer turns Ctrl-C while parsing into a silent 130
+        typer.echo("laserbench: error: interrupted", err=True)
     sys.exit(result if isinstance(result, int) else 0)
 
 

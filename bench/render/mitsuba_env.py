@@ -9,10 +9,13 @@ one becomes a one-line fix instead of a crash. Variant precedence: ``--variant``
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
+import signal
 import subprocess
 import sys
+import threading
 
 DEFAULT_CPU_VARIANT = "llvm_ad_mono"
 DEFAULT_GPU_VARIANT = "cuda_ad_mono"
@@ -56,6 +59,8 @@ def probe_backend(backend: str) -> tuple[bool, str]:
         )
     except subprocess.TimeoutExpired:
         return False, "the backend probe timed out"
+    if proc.returncode == -signal.SIGINT:  # Ctrl-C reached the probe too: the user's, not the backend's
+        raise KeyboardInterrupt
     tail = (proc.stderr.strip().splitlines() or [""])[-1]
     return proc.returncode == 0, tail
 
@@ -90,6 +95,28 @@ def ensure_variant(requested: str | None = None) -> str:
         ok, tail = probe_backend(backend)
         if not ok:
             raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{tail[-160:]}]")
+    with _interrupts_deferred():
+        return _set_variant(variant, backend)
+
+
+@contextlib.contextmanager
+def _interrupts_deferred():
+    """Hold Ctrl-C while Mitsuba loads, then raise it: a KeyboardInterrupt inside the import of its
+    C++ modules escapes their initialisation and aborts the process (SIGABRT, a traceback)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda number, frame: caught.append(number))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def _set_variant(variant: str, backend: str) -> str:
     import mitsuba as mi
 
     if variant not in mi.variants():
