@@ -287,16 +287,21 @@ def test_damaged_result_entry_is_discarded_and_rewritten(tmp_path, damage):
     assert status == "ok" and ms == 2.5 and np.array_equal(back, rows)
 
 
-def test_render_cache_entry_replaced_by_a_file_is_rewritten(tmp_path):
+@pytest.mark.parametrize("damage", ["file", "symlink_loop"])
+def test_render_cache_entry_replaced_is_rewritten(tmp_path, damage):
     frame = make_frame()
     cache.store(KEY, frame, root=tmp_path)
     import shutil
 
     shutil.rmtree(tmp_path / KEY)
-    (tmp_path / KEY).write_text("a file where a folder was")
+    if damage == "file":
+        (tmp_path / KEY).write_text("a file where a folder was")
+    else:
+        (tmp_path / KEY).symlink_to(KEY)
     assert cache.load(KEY, root=tmp_path) is None
     cache.store(KEY, frame, root=tmp_path)
     assert cache.load(KEY, root=tmp_path) is not None
+    assert sorted(p.name for p in tmp_path.iterdir()) == [KEY]  # nothing aside is left
 
 
 # ------------------------------------------------------------------- 4. a flooding plugin

@@ -462,7 +462,7 @@ def _publish(tmp: Path, final: Path, key: str) -> None:
             os.replace(tmp, final)  # atomic; refuses a non-empty target folder
             return
         except OSError:
-            if not final.exists():
+            if not final.exists() and not final.is_symlink():
                 continue  # it vanished (quarantined by a reader): try again
         try:
             _read_entry(final, key)
@@ -561,10 +561,14 @@ def load(key: str, *, root: str | os.PathLike | None = None) -> Frame | None:
         Arrays bit-exact, truth/calibration/settings/meta equal to what was stored.
     """
     _check_key(key, "cache.load")
+    sweep_abandoned(root)
     entry = cache_dir(root) / key
     try:
         st = entry.stat()
     except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as why:  # a symlink loop in the entry's place: damage
+        _quarantine(entry, None, why)
         return None
     try:
         return _read_entry(entry, key)
