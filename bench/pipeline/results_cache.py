@@ -20,6 +20,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -106,15 +107,33 @@ def distribution_digest(dist_name: str) -> str | None:
             if not str(f).endswith((".pyc", ".pyo"))
         ]
     for name, path in sorted(entries, key=lambda e: e[0]):
-        h.update(name.encode() + b"\0")
-        try:
-            if path.is_file():
-                h.update(hashlib.sha256(path.read_bytes()).digest())
-            else:
-                h.update(b"missing")
-        except OSError:
-            h.update(b"unreadable")
+        h.update(name.encode() + b"\0" + _file_digest(path))
     return h.hexdigest()
+
+
+#: path -> (mtime_ns, size, sha256): a distribution's files are hashed again only when they change
+#: (result keys are asked for once per extractor and scene).
+_digests: dict[str, tuple[int, int, bytes]] = {}
+
+
+def _file_digest(path: Path) -> bytes:
+    try:
+        st = path.stat()
+        if not path.is_file():
+            return b"not a file"
+        memo = _digests.get(str(path))
+        if memo is not None and memo[:2] == (st.st_mtime_ns, st.st_size):
+            return memo[2]
+        digest = hashlib.sha256(path.read_bytes()).digest()
+    except FileNotFoundError:
+        return b"missing"
+    except OSError:
+        return b"unreadable"
+    if time.time_ns() - st.st_mtime_ns > 2_000_000_000:
+        # Only a file unchanged for 2 s is memoised: two edits within one timestamp tick (same
+        # size, same mtime) must not look alike ("racy" entries, as git calls them).
+        _digests[str(path)] = (st.st_mtime_ns, st.st_size, digest)
+    return digest
 
 
 def result_key(frame_key: str, name: str, params: dict | None = None) -> str | None:

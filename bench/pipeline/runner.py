@@ -24,6 +24,10 @@ every way a call can end into one :class:`CallOutcome`:
     ``LineResult.validate`` rejects it, or a row lies outside the image: the contract puts rows in
     [-0.5, H - 0.5] (NaN = no line), so ``inf`` or ``1e12`` is garbage, never a score.
 
+Each worker runs in a session of its own, and whenever it ends the runner SIGKILLs its whole
+process group, so processes a plugin forks end with it. Only the last 20,000 characters of what a
+call prints are read back (a plugin printing hundreds of MB costs the bench nothing).
+
 Workers are spawned once and reused across frames. After ``crashed``/``timeout``/``oom`` the
 worker is killed and respawned on the next call. Quarantine: at start-up every isolated plugin is
 probed on a tiny synthetic frame; a plugin that crashes, hangs or runs out of memory there is
