@@ -12,10 +12,14 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Sequence
 
 
-def cell(text: object) -> str:
+def text(value: object) -> str:
+    """Running text (a heading, a paragraph, a caption) with ``&`` and ``<`` escaped."""
+    return str(value).replace("&", "&amp;").replace("<", "&lt;")
+
+
+def cell(value: object) -> str:
     """One cell's text, escaped for a pipe table."""
-    text = str(text).replace("&", "&amp;").replace("<", "&lt;")
-    return text.replace("|", "\\|").replace("\n", " ")
+    return text(value).replace("|", "\\|").replace("\n", " ")
 
 
 def table(

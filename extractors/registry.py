@@ -437,12 +437,3 @@ class BoundExtractor(Extractor):
         return self.base.extract(
             image, roi=roi, saturation_level=saturation_level, **{**self.bound, **params}
         )
-
-
-def file_stem(name: str) -> str:
-    """A file-name-safe form of an extractor name or spec (for per-extractor log files)."""
-    base, _ = parse_spec(name)
-    text = name
-    if is_file_spec(base):
-        text = Path(_FILE_SPEC.match(base).group("path")).name + "_" + _FILE_SPEC.match(base).group("func")
-    return re.sub(r"[^A-Za-z0-9._=,\[\]-]", "_", text)[:120]

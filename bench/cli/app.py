@@ -35,8 +35,12 @@ class UserError(Exception):
     """A mistake in the user's input: printed as one line, exit code 2."""
 
 
+_failed: list[str] = []  # messages already printed (main must not print an interrupt twice)
+
+
 def _fail(message: str, code: int = 2):
     typer.echo(f"laserbench: error: {message}", err=True)
+    _failed.append(message)
     raise typer.Exit(code)
 
 
@@ -101,6 +105,11 @@ def _guard(func):
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bench bug: one line for the user, the traceback on request
+            if _interrupted(exc):  # Ctrl-C inside an extension's import (Mitsuba) arrives wrapped
+                _fail("interrupted; outputs written so far are complete files", code=130)
+            environment = _environment_error(exc)
+            if environment:
+                _fail(environment)
             if os.environ.get("LASERBENCH_DEBUG"):
                 raise
             from bench.render.scene import one_line
@@ -154,6 +163,46 @@ def _runner_options(timeout: float, memory_limit: float | None) -> dict:
     return {"timeout_s": float(timeout), "memory_mb": memory_limit}
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is anywhere in the exception's cause/context chain."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+#: errno values that mean the machine or the user's folders, not the bench: a full disk, a
+#: read-only or foreign folder, a folder where a file should go.
+_ENVIRONMENT_ERRNOS = (
+    "ENOSPC",
+    "EDQUOT",
+    "EROFS",
+    "EACCES",
+    "EPERM",
+    "EISDIR",
+    "ENOTDIR",
+    "EFBIG",
+    "ENAMETOOLONG",
+)
+
+
+def _environment_error(exc: BaseException) -> str:
+    """One line for an OSError caused by the environment (exit 2), "" for anything else."""
+    import errno
+
+    if not isinstance(exc, OSError) or exc.errno is None:
+        return ""
+    if errno.errorcode.get(exc.errno) not in _ENVIRONMENT_ERRNOS:
+        return ""
+    # A rename names its temporary file first and the target second: the user wants the target.
+    target = exc.filename2 or exc.filename
+    where = f"{target}: " if target else ""
+    return f"cannot write {where}{exc.strerror or exc}"
+
+
 def _positive(name: str, value: int | None):
     if value is not None and value <= 0:
         raise UserError(f"{name} must be > 0, got {value}")
@@ -193,7 +242,6 @@ def render(
             seed=seed,
             variant=variant,
             progress=progress,
-            warn=_warn,
             params=overrides,
         )
         progress("writing")
@@ -323,6 +371,13 @@ def run(
         )
     _print_summary(results, gross_px)
     _print_reasons(outcomes)
+    for scene_name, rows in results.items():
+        if rows and all(not r.get("n") for r in rows):
+            typer.echo(
+                f"laserbench: warning: {scene_name}: no laser line in view (the ground truth has no "
+                "valid crossing), so every score is empty",
+                err=True,
+            )
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
@@ -557,14 +612,14 @@ def scan(
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
     from bench.pipeline import cache as render_cache
-    from bench.pipeline.scan import ScanError, run_scan, write_scan
+    from bench.pipeline.scan import ScanError, check_scan_args, run_scan, write_scan
     from bench.render import scene as scenes
     from extractors import registry
 
-    if frames <= 0:
-        raise UserError(f"--frames must be > 0, got {frames}")
-    if step is not None and not step > 0:
-        raise UserError(f"--step must be > 0 mm, got {step}")
+    try:
+        check_scan_args(frames=frames, step_mm=step, start_mm=start, threshold=threshold)
+    except ScanError as exc:
+        raise UserError(str(exc)) from None
     _positive("--spp", spp)
     (name,) = registry.resolve_list(extractor)[:1]
     source = scenes.resolve(scene_)
@@ -586,7 +641,6 @@ def scan(
                 spp=spp,
                 cache_root=root,
                 progress=advance,
-                warn=_warn,
                 params=overrides,
             )
     except ScanError as exc:
@@ -602,15 +656,23 @@ def scan(
     s = result.scores
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
-        f"({result.timings['cache_hits']} cached); mean |err| {s['mean_abs_mm']:.3f} mm, "
+        f"({result.timings['cache_hits']} cached); mean |err| {_mm(s['mean_abs_mm'], 3)}, "
         f"false holes {s['false_holes']}, filled holes {s['filled_holes']}"
         + "".join(
-            f"; {name} top {o['top_mm']:.2f} mm (true {o['truth_top_mm']:.2f})"
+            f"; {name} top {_mm(o['top_mm'], 2)} (true {o['truth_top_mm']:.2f})"
             for name, o in s["objects"].items()
         )
         + f" -> {out}",
         err=True,
     )
+    failed = s.get("extractor_failures", {})
+    if failed.get("by_status"):
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(failed["by_status"].items()))
+        typer.echo(
+            f"laserbench: warning: {name} gave no profile on {counts} of {frames} frames "
+            f"({failed['first_message']}); those rows of the range image are invalid",
+            err=True,
+        )
     probe = s.get("interreflection")
     if probe and probe["declared_depth"] == 1 and not probe["negligible"]:
         typer.echo(
@@ -636,6 +698,11 @@ def _max_depth_advice(source, depth: int) -> str:
     if "max_depth" in scenes.scene_defaults(source):
         return f"rerun with --set max_depth={depth}"
     return f"set the laser_split integrator's max_depth to {depth} in {source.path}"
+
+
+def _mm(value: float, digits: int) -> str:
+    """A height for the summary line; NaN (nothing measured) says so instead of printing nan."""
+    return f"{value:.{digits}f} mm" if value == value else "none (no valid point)"
 
 
 class _scan_progress:
@@ -669,10 +736,6 @@ class _scan_progress:
             self._progress.__exit__(*exc)
 
 
-def _warn(message: str) -> None:
-    typer.echo(f"laserbench: warning: {message}", err=True)
-
-
 def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
     """``source -> (frame, content key)`` through the render cache (no Mitsuba import on a hit).
 
@@ -685,7 +748,7 @@ def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
     def get(source):
         params = (overrides or {}).get(source.name) or None
         frame, key, _ = cached_frames.scene_frame(
-            source, root=root, variant=variant, seed=seed, params=params, warn=_warn
+            source, root=root, variant=variant, seed=seed, params=params
         )
         return frame, key
 
@@ -788,20 +851,45 @@ def calibrate(
     out = _output_dir(out)
     try:
         result = calibrate_scene(source, out)
-    except CalibrationError as exc:  # e.g. a scene without a calibration target: the user's choice
-        raise UserError(f"{exc} (calibrate takes a step target scene, e.g. calibration_steps)") from None
+    except CalibrationError as exc:  # a scene without a target, a line not found: the user's input
+        raise UserError(str(exc)) from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 
 _register_groups()
 
 
+#: Options whose value is a folder: an empty value is a mistake, never "the current folder".
+_PATH_OPTIONS = ("--out", "--cache")
+
+
+def _empty_path_option(argv: list[str]) -> str:
+    """The first folder option given an empty value (``--out ''`` or ``--out=``), else ""."""
+    for i, arg in enumerate(argv):
+        if arg == "--":
+            break
+        for option in _PATH_OPTIONS:
+            if arg == f"{option}=" or (arg == option and i + 1 < len(argv) and argv[i + 1] == ""):
+                return option
+    return ""
+
+
 def main() -> None:
     """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
     # typer vendors click; its UsageError is the public BadParameter's base class.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # see bench/cli/__init__.py
     usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+    empty = _empty_path_option(sys.argv[1:])
+    if empty:
+        # Path('') is '.': an empty --out would write into the current folder.
+        typer.echo(f"laserbench: error: {empty} needs a folder, got ''", err=True)
+        sys.exit(2)
     try:
         result = app(standalone_mode=False)
+    except KeyboardInterrupt:  # while typer builds the command, before any command runs
+        result = 130
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except usage_error as exc:
@@ -815,6 +903,8 @@ def main() -> None:
     except typer.Abort:
         typer.echo("laserbench: error: aborted", err=True)
         sys.exit(130)
+    if result == 130 and not _failed:  # typer turns Ctrl-C while parsing into a silent 130
+        typer.echo("laserbench: error: interrupted", err=True)
     sys.exit(result if isinstance(result, int) else 0)
 
 

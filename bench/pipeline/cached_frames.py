@@ -11,8 +11,8 @@ Every command that needs a frame (``render``, ``run``, ``scan``, the calibration
 3. The frame's *content key* -- the cache key plus the manifest's digest -- identifies what the
    extractors see; memoised extractor results are keyed by it.
 
-``meta["cache"]`` says ``"hit"`` or ``"miss"``. An unwritable cache costs speed, not results: the
-frame is still returned, with one warning per cache folder and process.
+``meta["cache"]`` says ``"hit"`` or ``"miss"``. An unusable cache costs speed, not results: the
+frame is still returned, with one warning per cache folder and process (``cache.store_or_warn``).
 """
 
 from __future__ import annotations
@@ -26,23 +26,11 @@ from bench.pipeline import cache
 from bench.pipeline.frame import Frame
 from bench.render import scene_inputs
 
-_warned: set[str] = set()
-
 
 def content_key(key: str, inputs: dict | None) -> str:
     """The cache key joined with the digest of the scene's input manifest (64 hex)."""
     digest = scene_inputs.manifest_digest(inputs) if inputs else ""
     return hashlib.sha256(f"{key}|{digest}".encode()).hexdigest()
-
-
-def warn_unwritable(root: Path, exc: OSError, warn: Callable[[str], None] | None) -> None:
-    """One warning per cache folder and process (a scan would otherwise warn every frame)."""
-    if str(root) in _warned:
-        return
-    _warned.add(str(root))
-    message = f"render cache {root} not writable ({exc.strerror or exc}); going on uncached"
-    if warn is not None:
-        warn(message)
 
 
 def obtain(
@@ -51,7 +39,6 @@ def obtain(
     build: Callable[[], Frame],
     *,
     root: str | os.PathLike | None,
-    warn: Callable[[str], None] | None = None,
     store_async: Callable | None = None,
 ) -> tuple[Frame, str, bool]:
     """``(frame, content key, hit)``: the fresh cached frame for ``key``, else ``build()`` stored.
@@ -66,8 +53,6 @@ def obtain(
         Makes the frame on a miss (``produce_frame`` or a scan's per-frame builder).
     root : path or None
         Cache folder; None disables the cache (always built).
-    warn : callable, optional
-        Receives a one-line warning when the cache cannot be written.
     store_async : callable, optional
         ``store_async(fn, *args, **kwargs)`` runs the store elsewhere (a scan overlaps it with
         the next render); default: stored before returning.
@@ -84,14 +69,11 @@ def obtain(
     hit = frame is not None
     if frame is None:
         frame = build()
-        if root is not None:
-            try:
-                if store_async is not None:
-                    store_async(cache.store, key, frame, root=root, compress=False)
-                else:
-                    cache.store(key, frame, root=root)
-            except OSError as exc:
-                warn_unwritable(Path(root), exc, warn)
+        if root is not None:  # an unusable cache is one warning per process (store_or_warn)
+            if store_async is not None:
+                store_async(cache.store_or_warn, key, frame, root=root, compress=False)
+            else:
+                cache.store_or_warn(key, frame, root=root)
     frame.meta["cache"] = "hit" if hit else "miss"
     return frame, content_key(key, frame.meta.get("inputs")), hit
 
@@ -105,7 +87,6 @@ def scene_frame(
     seed: int | None = None,
     params: dict | None = None,
     progress: Callable[[str], None] | None = None,
-    warn: Callable[[str], None] | None = None,
 ) -> tuple[Frame, str, bool]:
     """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key,
     hit)``; ``params`` are scene parameter overrides (``--set``), part of the key."""
@@ -117,5 +98,4 @@ def scene_frame(
         key,
         lambda: produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, params=params),
         root=root,
-        warn=warn,
     )

@@ -363,7 +363,6 @@ def write_extract(
     """Write every output of ``extract`` into ``out`` (see the module docstring); returns them."""
     from bench.pipeline.rows import rows_text
     from bench.pipeline.suite import machine, write_scene_scores
-    from extractors.registry import file_stem
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -383,7 +382,7 @@ def write_extract(
     for image in result.images:
         for name, o in result.outcomes[image.label].items():
             if o["status"] != "ok" and o.get("log"):
-                log = out / f"{file_stem(image.label)}-{file_stem(name)}.log"
+                log = out / f"{imageio.safe_filename(image.label)}-{imageio.safe_filename(name)}.log"
                 written.append(imageio.write_text(log, o["log"]))
     outcomes = {
         label: {n: {k: v for k, v in o.items() if k != "log"} for n, o in by.items()}

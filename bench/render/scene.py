@@ -22,6 +22,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from bench.render import scene_checks
+
 #: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
 SCENE_PATH_ENV = "LASERBENCH_SCENE_PATH"
 
@@ -76,6 +78,11 @@ def resolve(spec: str | Path) -> SceneSource:
     for path in candidates:
         if path.is_file():
             path = path.resolve()
+            if not path.stem.strip("."):
+                # The stem names the output folder: '...xml' would make it '..', outside --out.
+                raise SceneError(
+                    f"{spec_str}: a scene file needs a name before its suffix (got {path.name!r})"
+                )
             if path.suffix == ".xml":
                 return SceneSource(path.stem, path, "xml")
             if path.suffix == ".py":
@@ -271,11 +278,13 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     if not lasers:
         raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
     integrator = scene.integrator()
+    camera = sensors[0].camera_model()
+    _checked(scene_checks.check_loaded, str(source.path), scene, camera, params)
     return LoadedScene(
         source=source,
         scene=scene,
         params={k: _number(v) for k, v in params.items()},
-        camera=sensors[0].camera_model(),
+        camera=camera,
         electronics=dict(sensors[0].electronics),
         lasers=lasers,
         max_depth=int(getattr(integrator, "max_depth", 1)),
@@ -294,6 +303,8 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
         _check_overrides(source, overrides, defaults)
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
+        _checked(scene_checks.check_xml_meshes, source.path, params)
         try:
             # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
             # meshes that share a material, and scans move shapes by id.
@@ -307,6 +318,7 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
         defaults = getattr(module, "DEFAULTS", {})
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
         try:
             scene_dict = module.scene(**overrides)
         except Exception as exc:  # the user's scene code: type, file and line
@@ -318,6 +330,14 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
     else:
         raise SceneError(f"{source.path}: an analytic scene has no Mitsuba form")
     return scene, params, scene_dict
+
+
+def _checked(check, *args) -> None:
+    """Run one of ``bench.render.scene_checks``; its ValueError is the scene's one-line error."""
+    try:
+        check(*args)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def _check_render_params(source: SceneSource, params: dict) -> None:

@@ -32,12 +32,25 @@ def write_report_if_changed(out: Path) -> tuple[str, Path | None]:
 
     stamp = out / ".report-inputs.sha256"
     digest = report_inputs_digest(out)
-    current = all((out / n).is_file() and (out / n).stat().st_size > 0 for n in ("report.html", "report.md"))
-    if current and stamp.is_file() and stamp.read_text().strip() == digest:
+    # The report itself is checked too: an emptied or edited report.html is drawn again.
+    if stamp.is_file() and stamp.read_text().split() == [digest, report_digest(out)]:
         return "unchanged", out / "report.html"
     paths = write_report(out)
-    imageio.write_text(stamp, digest + "\n")
+    imageio.write_text(stamp, f"{digest}\n{report_digest(out)}\n")
     return "written", paths[0]
+
+
+def report_digest(out: Path) -> str:
+    """sha256 of report.html and report.md as they are now ("missing" when either is absent)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in ("report.html", "report.md"):
+        try:
+            h.update(hashlib.sha256((out / name).read_bytes()).digest())
+        except OSError:
+            return "missing"
+    return h.hexdigest()
 
 
 def report_inputs_digest(out: Path) -> str:

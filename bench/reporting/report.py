@@ -29,6 +29,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -1009,20 +1010,21 @@ def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
     out = [f"# {title}", ""]
     for kind, payload in doc.blocks:
         if kind.startswith("h"):
-            out += ["#" * int(kind[1]) + " " + payload, ""]
+            out += ["#" * int(kind[1]) + " " + markdown.text(payload), ""]
         elif kind == "p":
-            out += [payload, ""]
+            out += [markdown.text(payload), ""]
         elif kind == "note":
-            out += [f"> **Note:** {payload}", ""]
+            out += [f"> **Note:** {markdown.text(payload)}", ""]
         elif kind == "table":
             out.append(
                 markdown.table(payload.header, payload.cells, numeric=payload.numeric, bold=payload.best)
             )
         elif kind == "figures":
             for f in payload:
-                out.append(f"![{f.title}]({figure_dir}/{f.key}.png)")
+                alt = markdown.text(f.title).replace("[", "\\[").replace("]", "\\]")
+                out.append(f"![{alt}]({figure_dir}/{f.key}.png)")
                 if f.caption:
-                    out.append(f"*{f.caption}*")
+                    out.append(f"*{markdown.text(f.caption)}*")
                 out.append("")
     return "\n".join(out) + "\n"
 
@@ -1067,14 +1069,20 @@ def write_report(results_dir: str | Path) -> list[Path]:
         f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
-    summary.summary_section(doc, sys.modules[__name__], scenes, root)
-    for scene in scenes:
-        _scene_section(doc, scene, read_columns(scene), pareto_here=not perf)
-    _scan_section(doc, root)
-    _experiments_section(doc, root)
-    if perf:
-        _perf_section(doc, root)
-    _provenance_section(doc, scenes, root)
+    # Matplotlib's advice (an empty legend, a log axis with nothing positive, an all-NaN plot) is
+    # about figures the data makes empty, which the report states in words: not for the user's stderr.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"matplotlib(\..*)?$")
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"bench\.reporting\..*")
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|matplotlib)(\..*)?$")
+        summary.summary_section(doc, sys.modules[__name__], scenes, root)
+        for scene in scenes:
+            _scene_section(doc, scene, read_columns(scene), pareto_here=not perf)
+        _scan_section(doc, root)
+        _experiments_section(doc, root)
+        if perf:
+            _perf_section(doc, root)
+        _provenance_section(doc, scenes, root)
 
     fig_dir = root / "figures"
     fig_dir.mkdir(exist_ok=True)

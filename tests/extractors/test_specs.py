@@ -86,9 +86,11 @@ def test_ad_hoc_file_missing_or_function_missing(tmp_path):
         registry.load(f"{path}:f")
 
 
-def test_file_stem_is_a_plain_file_name():
-    assert "/" not in registry.file_stem("/tmp/x/quick.py:boom")
-    assert registry.file_stem("cog[half_width=3]") == "cog[half_width=3]"
+def test_spec_names_make_plain_file_names():
+    from bench import imageio
+
+    assert "/" not in imageio.safe_filename("/tmp/x/quick.py:boom")
+    assert "/" not in imageio.safe_filename("cog[half_width=3]")
 
 
 def test_describe_all_lists_parameters():
