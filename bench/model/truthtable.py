@@ -16,12 +16,19 @@ camera_occluded
     The lit point is hidden from the camera (row may be given).
 no_target
     The laser plane hits nothing in this column; row and height are empty.
+edge
+    The sheet's 1/e² width straddles a depth discontinuity (a face across the scan) or an
+    occluding contour here (see :mod:`bench.render.step_edges`): part of the beam lights one
+    surface, part another, and what the pixel records is neither the centre plane's point nor a
+    hole. ``row``/``height_mm`` are the centre plane's valid crossing where it has one, empty
+    where the centre plane's crossing is hidden.
 
 ``saturated`` (0/1) marks valid crossings whose noise-free peak reaches the ADC full scale.
 
 Per-column segments used for scoring: ``normal`` (a valid crossing, none saturated), ``saturated``
 (a valid crossing and any valid crossing saturated), ``shadowed`` (no valid crossing and a
-``laser_shadow`` or ``camera_occluded`` one). ``no_target``-only columns belong to no segment.
+``laser_shadow`` or ``camera_occluded`` one), ``edge`` (an ``edge`` crossing: scored apart, never
+counted as a false or filled hole). ``no_target``-only columns belong to no segment.
 """
 
 from __future__ import annotations
@@ -38,8 +45,8 @@ from bench.imageio import write_csv_rows
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 
 HEADER = ("col", "row", "height_mm", "state", "saturated")
-STATES = ("valid", "laser_shadow", "camera_occluded", "no_target")
-SEGMENTS = ("normal", "saturated", "shadowed")
+STATES = ("valid", "laser_shadow", "camera_occluded", "no_target", "edge")
+SEGMENTS = ("normal", "saturated", "shadowed", "edge")
 _HIDDEN = ("laser_shadow", "camera_occluded")
 
 
@@ -221,28 +228,30 @@ class TruthTable:
         Returns
         -------
         dict of str -> (W,) bool
-            Keys ``normal``, ``saturated``, ``shadowed``; disjoint; columns with only
+            Keys ``normal``, ``saturated``, ``shadowed``, ``edge``; disjoint; columns with only
             ``no_target`` lines are in none.
         """
         valid = self.state == "valid"
-        has_valid = self._any_per_column(valid)
-        has_saturated = self._any_per_column(valid & self.saturated)
+        has_edge = self._any_per_column(self.state == "edge")
+        has_valid = self._any_per_column(valid) & ~has_edge
+        has_saturated = self._any_per_column(valid & self.saturated) & ~has_edge
         has_hidden = self._any_per_column(np.isin(self.state, _HIDDEN))
         return {
             "normal": has_valid & ~has_saturated,
             "saturated": has_saturated,
-            "shadowed": ~has_valid & has_hidden,
+            "shadowed": ~has_valid & has_hidden & ~has_edge,
+            "edge": has_edge,
         }
 
     def column_segments(self) -> np.ndarray:
         """(W,) str: ``normal``, ``saturated``, ``shadowed`` or ``""`` (no segment)."""
-        out = np.full(self.width, "", dtype="<U9")
+        out = np.full(self.width, "", dtype="<U9")  # longest name: "saturated"
         for name, mask in self.segment_masks().items():
             out[mask] = name
         return out
 
-    def valid_crossings(self) -> tuple[np.ndarray, np.ndarray]:
-        """Valid crossings laid out per column.
+    def valid_crossings(self, states: tuple[str, ...] = ("valid",)) -> tuple[np.ndarray, np.ndarray]:
+        """Valid crossings (or those of ``states`` with a finite row) laid out per column.
 
         Returns
         -------
@@ -252,7 +261,7 @@ class TruthTable:
         height_mm : (W, K) float64
             Matching true heights, NaN-padded.
         """
-        valid = self.state == "valid"
+        valid = np.isin(self.state, states) & np.isfinite(self.rows)
         cols = self.cols[valid]
         order = np.lexsort((self.rows[valid], cols))
         cols = cols[order]

@@ -397,7 +397,9 @@ def _ratio(num: int, den: int) -> float:
     return num / den if den else math.nan
 
 
-def compare(measured: RangeImage | np.ndarray, truth_heights: np.ndarray) -> dict[str, float | int]:
+def compare(
+    measured: RangeImage | np.ndarray, truth_heights: np.ndarray, edge: np.ndarray | None = None
+) -> dict[str, float | int]:
     """Score a measured range image against the true heights, pixel by pixel.
 
     Parameters
@@ -407,6 +409,10 @@ def compare(measured: RangeImage | np.ndarray, truth_heights: np.ndarray) -> dic
         quantised heights, so its error includes the quantisation (<= resolution_z / 2).
     truth_heights : (F, W) float, mm
         NaN where there is no true surface point (shadow, occlusion, no target).
+    edge : (F, W) bool, optional
+        Step-edge pixels (the truth's ``edge`` state: the sheet's width straddles a depth
+        discontinuity). They are scored apart, in the ``edge`` segment, and left out of every
+        other count and error: a height there is neither a filled nor a missed hole.
 
     Returns
     -------
@@ -425,13 +431,19 @@ def compare(measured: RangeImage | np.ndarray, truth_heights: np.ndarray) -> dic
     t = _check_heights(truth_heights, "compare", "truth_heights")
     if m.shape != t.shape:
         raise ValueError(f"compare: measured shape {m.shape} differs from truth_heights shape {t.shape}")
-    m_valid = ~np.isnan(m)
-    t_valid = ~np.isnan(t)
+    if edge is None:
+        edge = np.zeros(t.shape, dtype=bool)
+    edge = np.asarray(edge, dtype=bool)
+    if edge.shape != t.shape:
+        raise ValueError(f"compare: edge shape {edge.shape} differs from truth_heights shape {t.shape}")
+    edge_scores = _edge_segment(m, t, edge)
+    m_valid = ~np.isnan(m) & ~edge
+    t_valid = ~np.isnan(t) & ~edge
     both = m_valid & t_valid
     diff = (m[both] - t[both]).astype(np.float64)
     n_both = int(both.sum())
     n_truth = int(t_valid.sum())
-    true_holes = int(t.size - n_truth)
+    true_holes = int(t.size - n_truth - edge.sum())
     false_holes = int((t_valid & ~m_valid).sum())
     filled_holes = int((~t_valid & m_valid).sum())
     if n_both:
@@ -456,6 +468,24 @@ def compare(measured: RangeImage | np.ndarray, truth_heights: np.ndarray) -> dic
         "coverage": _ratio(n_both, n_truth),
         "false_hole_rate": _ratio(false_holes, n_truth),
         "filled_hole_rate": _ratio(filled_holes, true_holes),
+        "edge_pixels": int(edge.sum()),
+        "edge": edge_scores,
+    }
+
+
+def _edge_segment(m: np.ndarray, t: np.ndarray, edge: np.ndarray) -> dict:
+    """Scores of the step-edge pixels: how many read a height, and its error against the centre
+    plane's truth (where the centre plane sees the surface)."""
+    measured = edge & ~np.isnan(m)
+    both = measured & ~np.isnan(t)
+    err = np.abs(m[both] - t[both])
+    return {
+        "pixels": int(edge.sum()),
+        "measured": int(measured.sum()),
+        "with_truth": int(both.sum()),
+        "mean_abs_mm": float(err.mean()) if err.size else math.nan,
+        "p95_abs_mm": float(np.percentile(err, 95)) if err.size else math.nan,
+        "max_abs_mm": float(err.max()) if err.size else math.nan,
     }
 
 

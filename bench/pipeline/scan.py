@@ -30,6 +30,7 @@ from bench import imageio
 from bench.model import sensor
 from bench.pipeline import cache
 from bench.pipeline.frame import Frame, frame_key, versions
+from bench.pipeline import scan_truth
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
 #: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
@@ -72,14 +73,6 @@ def _moving_shapes(loaded):
         if key.endswith(".vertex_positions") and "belt" not in key.split(".")[0]:
             moving[key] = np.array(params[key], dtype=np.float64).reshape(-1, 3)
     return params, moving
-
-
-def _truth_profile(table, width: int) -> np.ndarray:
-    """(W,) true height per column: the highest valid crossing, NaN where none."""
-    out = np.full(width, np.nan)
-    valid = table.state == "valid"
-    np.fmax.at(out, table.cols[valid], table.height_mm[valid])
-    return out
 
 
 #: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
@@ -173,7 +166,12 @@ def run_scan(
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
+    # Measured points in the world frame of their frame (for the cloud-to-mesh distance).
+    points = np.full((frames, W, 3), np.nan)
     truth_heights = np.full((frames, W), np.nan)
+    edge = np.zeros((frames, W), dtype=bool)
+    states = np.zeros((frames, W), dtype=np.int64)
+    rest_meshes = scan_truth.scene_meshes(params)
     t_render = t_truth = t_extract = 0.0
     hits = 0
     from extractors import registry
@@ -232,7 +230,8 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
-            truth_heights[k] = _truth_profile(frame.truth, W)
+                points[k, :, 0], points[k, :, 2] = calibration.to_plane(cols, rows)
+            truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
             if progress:
                 progress(k + 1, frames)
         for job in pending:
@@ -243,6 +242,10 @@ def run_scan(
     hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
     out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
     heights[out_of_range] = np.nan
+    points[out_of_range | np.isnan(heights)] = np.nan
+    laser_plane = loaded.lasers[0]["to_world"]
+    normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
+    points[..., 1] = (normal @ origin - normal[0] * points[..., 0] - normal[2] * points[..., 2]) / normal[1]
     # Image x of each column on the belt plane (the range image grid is the sensor's columns).
     x0, _ = calibration.to_plane(0.0, row1 - 1.0)
     x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
@@ -255,8 +258,18 @@ def run_scan(
         resolution_y=step,
         offset_y=0.0,
     )
-    scores = compare(image, truth_heights)
+    scores = compare(image, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
+    scores["truth_states"] = scan_truth.truth_states(states)
+    t_c2m = time.perf_counter()
+    shifts = start + np.arange(frames) * step
+    riding = {key.split(".")[0] for key in moving}
+    scores["cloud_to_mesh_mm"] = scan_truth.cloud_to_mesh(
+        points,
+        shifts,
+        [m for name, m in rest_meshes.items() if name not in riding],
+        [m for name, m in rest_meshes.items() if name in riding],
+    )
     scores["objects"] = _object_tops(image, truth_heights, moving)
     scores["interreflection"] = probe
     timings = {
@@ -264,6 +277,7 @@ def run_scan(
         "render_s": t_render,
         "truth_s": t_truth,
         "extract_s": t_extract,
+        "cloud_to_mesh_s": time.perf_counter() - t_c2m,
         "cache_hits": hits,
         "frames": frames,
         "band_rows": [row0, row1],

@@ -11,7 +11,8 @@ converge to the plane and are dropped.
 Each crossing is then ``valid`` if the laser reaches it (inside the fan, shadow ray unblocked),
 ``laser_shadow`` otherwise. Laser-lit points hidden from the camera are found from the laser's
 side (fan rays, then a visibility ray to the lens centre) and reported as ``camera_occluded`` in
-columns with no valid crossing. Columns with neither are ``no_target``.
+columns with no valid crossing. Columns with neither are ``no_target``. Columns where the sheet's
+1/e² width straddles a depth discontinuity are then marked ``edge`` (:mod:`bench.render.step_edges`).
 
 Validity is judged over the pixel's width, not at its centre alone: a column next to a valid one
 whose centre is shadowed or occluded is sampled across its width, and is valid if part of it sees
@@ -124,7 +125,9 @@ class LaserPlane:
         return np.cos(angles)[:, None] * self.axis + np.sin(angles)[:, None] * self.fan_axis
 
 
-def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0) -> TruthTable:
+def compute_truth(
+    scene, camera, laser_geometry: dict, *, row_step: float = 1.0, step_edges: bool = True
+) -> TruthTable:
     """Ray-cast ground truth of one frame.
 
     Parameters
@@ -134,6 +137,9 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     laser_geometry : dict from ``LaserSheet.geometry()``.
     row_step : float
         Coarse sampling step down each column (px); brackets are refined afterwards.
+    step_edges : bool
+        Mark the columns where the sheet's width straddles a depth discontinuity ``edge``
+        (:mod:`bench.render.step_edges`); False keeps the centre plane's states alone.
 
     Returns
     -------
@@ -163,6 +169,10 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     seen_valid = set(int(c) for c in cols_k[lit])
     entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
     entries = _edge_columns(scene, camera, plane, entries, W)
+    if step_edges:
+        from bench.render.step_edges import edge_columns
+
+        entries = _mark_step_edges(entries, edge_columns(scene, camera, plane, laser_geometry))
     have = {e[0] for e in entries}
     entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
     entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
@@ -174,6 +184,21 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
         state=np.asarray(st_a, dtype=object),
         saturated=np.zeros(len(entries), dtype=bool),
     )
+
+
+def _mark_step_edges(entries: list, edge: np.ndarray) -> list:
+    """Valid crossings of step-edge columns become ``edge`` (row and height kept); a step-edge
+    column without a valid centre-plane crossing (hidden, or a crossing too close to the edge for
+    the row search to bracket) gets an ``edge`` entry with no row, beside what it has."""
+    out, marked = [], set()
+    for c, r, h, st in entries:
+        if edge[c] and st == "valid":
+            out.append((c, r, h, "edge"))
+            marked.add(c)
+        else:
+            out.append((c, r, h, st))
+    out += [(int(c), math.nan, math.nan, "edge") for c in np.nonzero(edge)[0] if c not in marked]
+    return out
 
 
 def _one_sided(shape) -> bool:

@@ -1,0 +1,111 @@
+"""Step edges: columns where the laser sheet's 1/e² width straddles a depth discontinuity.
+
+The ray-cast truth follows the sheet's centre plane (:mod:`bench.render.truth`). A real sheet has a
+thickness: across it the irradiance is Gaussian with 1/e² half-width ``w(ρ)`` (see
+``laser_sheet``). Where the surface under the sheet jumps in depth within its width (a face across
+the scan direction: the block's top on one side, the belt on the other), or where an occluding
+contour of the scene cuts the lit band as the camera sees it, part of the beam lights one surface
+and part another, the pixel records light from both, and an extractor reports a line that
+belongs to neither the chief plane's point nor a hole. Real sensors show spikes there; the truth
+marks those columns ``edge`` instead of pretending to know what the pixel should read.
+
+Method, per frame: the laser fan is cast as rays from :data:`OFFSETS` parallel copies of the sheet
+spread across ``±REACH·w`` along the sheet normal (``w`` evaluated at each ray's distance on the
+centre plane). :data:`REACH` = 1.5 spans ±3σ of the Gaussian (99.7 % of the sheet's power): the
+1/e² half-width alone (±w) leaves 4.6 % of the power outside, and that tail is enough for an
+extractor to report a line (measured on a 25 mm block, vertical sheet, w = 1.2 mm, 0.5 mm steps:
+at ±w 170 pixels just outside the marked band still read the hidden belt; at ±1.5 w none do).
+For each fan ray the offsets' first hits are compared:
+
+* a **depth jump**: two neighbouring offsets' hits differ in distance along the ray by more than
+  :data:`JUMP_MM` (a surface that steep within one offset step, ~0.45 mm at w = 1.2 mm, is a
+  discontinuity for the sheet; smooth slopes under ~65° are not), or
+* a **visibility change**: the camera (lens centre) sees the lit point at some offsets and not at
+  others.
+
+A column is ``edge`` when at least :data:`MIN_EDGE_SHARE` of the fan rays a column usually
+receives (the median column's count) have their centre-plane hit in it and straddle. Counting
+against the usual number keeps the rays grazing a ridge inside the sheet plane (a shadow edge
+running along the scan, which the sheet's width does not straddle: the slanted sheet's offsets
+move it by ~0.1 mm) from marking the few-ray column that edge cuts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Parallel copies of the sheet across its width (odd: the centre plane is one of them).
+OFFSETS = 9
+#: Half-width of the band of parallel sheets, in units of the 1/e² half-width w (±3σ).
+REACH = 1.5
+#: A depth change (mm, along the ray) between neighbouring offsets larger than this is a jump.
+JUMP_MM = 1.0
+#: Share of a column's fan rays that must straddle for the column to be ``edge``.
+MIN_EDGE_SHARE = 0.5
+#: Fan rays per image column (as the truth's camera-occlusion search).
+FAN_RAYS_PER_COLUMN = 16
+
+
+def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarray:
+    """1/e² half-thickness w(ρ) of the sheet at distance ρ from its origin (mm), Gaussian beam."""
+    w0 = float(laser_geometry["waist_mm"])
+    wavelength_mm = float(laser_geometry["wavelength_nm"]) * 1e-6
+    rayleigh = math.pi * w0 * w0 / wavelength_mm
+    z = (np.asarray(distance_mm, dtype=np.float64) - float(laser_geometry["waist_distance_mm"])) / rayleigh
+    return w0 * np.sqrt(1.0 + z * z)
+
+
+def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
+    """(W,) bool: columns where the sheet's width straddles a depth or visibility discontinuity.
+
+    Parameters
+    ----------
+    scene : mitsuba.Scene
+    camera : bench.model.camera_model.CameraModel
+    plane : bench.render.truth.LaserPlane
+    laser_geometry : dict from ``LaserSheet.geometry()`` (waist, waist distance, wavelength).
+    """
+    from bench.render.truth import _intersect, _occluded
+
+    W, H = camera.width, camera.height
+    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
+    hit0, p0, _ = _intersect(scene, plane.origin, dirs)
+    dirs, p0 = dirs[hit0], p0[hit0]
+    if not len(p0):
+        return np.zeros(W, dtype=bool)
+    cols, rows = camera.project(p0)
+    inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
+    dirs, p0, cols = dirs[inside], p0[inside], cols[inside]
+    n = len(p0)
+    if not n:
+        return np.zeros(W, dtype=bool)
+    t0 = np.linalg.norm(p0 - plane.origin, axis=1)
+    w = sheet_half_width(laser_geometry, t0)
+    fractions = np.linspace(-REACH, REACH, OFFSETS)
+    # (K, n, 3) origins of the parallel sheets; the same directions.
+    origins = plane.origin + (fractions[:, None, None] * w[None, :, None]) * plane.normal
+    o = origins.reshape(-1, 3)
+    d = np.broadcast_to(dirs, (OFFSETS, n, 3)).reshape(-1, 3)
+    hit, p, _ = _intersect(scene, o, d)
+    dist = np.where(hit, np.einsum("ij,ij->i", p - o, d), np.nan).reshape(OFFSETS, n)
+    eye = camera.to_world[:3, 3]
+    seen = np.zeros(OFFSETS * n, dtype=bool)
+    if hit.any():
+        seen[hit] = ~_occluded(scene, p[hit], np.broadcast_to(eye, p[hit].shape))
+    seen = seen.reshape(OFFSETS, n)
+    with np.errstate(invalid="ignore"):
+        jump = np.abs(np.diff(dist, axis=0)) > JUMP_MM
+    # A ray that hits at some offsets and escapes at others also straddles (an edge into nothing).
+    escaped = ~hit.reshape(OFFSETS, n)
+    straddles = jump.any(axis=0) | (escaped.any(axis=0) & ~escaped.all(axis=0))
+    straddles |= seen.any(axis=0) & ~seen.all(axis=0)
+    col = np.rint(cols).astype(np.int64)
+    total = np.bincount(col, minlength=W)
+    edge = np.bincount(col, weights=straddles.astype(np.float64), minlength=W)
+    # The share is of the rays a column normally receives (the median column's), not of those it
+    # got: a column cut by an in-plane shadow edge receives only a few rays, all near that edge.
+    usual = max(float(np.median(total[total > 0])), 1.0)
+    share = edge / np.maximum(total, usual)
+    return share >= MIN_EDGE_SHARE
