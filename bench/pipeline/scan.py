@@ -28,9 +28,8 @@ import numpy as np
 
 from bench import imageio
 from bench.model import sensor
-from bench.pipeline import cache
+from bench.pipeline import cache, scan_truth
 from bench.pipeline.frame import Frame, frame_key, versions
-from bench.pipeline import scan_truth
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
 #: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
