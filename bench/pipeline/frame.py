@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import imageio
-from bench.model import sensor
+from bench.model import exposure, sensor
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 
@@ -95,6 +95,9 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     t1 = time.perf_counter()
     table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
     t_truth = time.perf_counter() - t1
+    settings, exposure_used = exposure.resolve(
+        settings, laser, ambient, auto=bool(loaded.electronics.get("auto_exposure"))
+    )
     expected = sensor.expected_counts(laser, ambient, settings)
     table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
     counts = sensor.expose(laser, ambient, settings, seed=loaded.seed)
@@ -115,6 +118,7 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
         "bits": settings.bits,
         "full_scale": sensor.full_scale(settings),
         "sensor": dataclasses.asdict(settings),
+        "exposure": exposure_used,
         "camera": {
             "focal_length_mm": loaded.camera.focal_length,
             "f_number": loaded.camera.f_number,

@@ -13,7 +13,9 @@ extractor renders nothing. Outputs are written only at the end, each atomically.
 
 Outputs in ``out_dir``: ``range.png`` + ``range.json`` (uint16 raw, resolutions/offsets, 0 =
 invalid), ``range.exr`` (float32 heights, NaN invalid), ``truth_range.exr``, ``cloud.ply``
-(valid points only), ``scan_scores.json``.
+(valid points only), ``scan_scores.json``, ``truth_states.png`` (uint8 per pixel: the index of its
+truth state in ``scan_truth.STATE_ORDER``: 0 edge, 1 valid, 2 laser_shadow, 3 camera_occluded,
+4 no_target).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import imageio
-from bench.model import sensor
+from bench.model import exposure, sensor
 from bench.pipeline import cache, scan_truth
 from bench.pipeline.frame import Frame, frame_key, versions
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
@@ -49,6 +51,7 @@ class ScanResult:
     range_image : RangeImage
     scores : dict (see ``bench.pipeline.rangeimage.compare``)
     timings : dict of seconds (render, truth, extract, total) and cache hits
+    states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel
     """
 
     heights: np.ndarray
@@ -56,6 +59,14 @@ class ScanResult:
     range_image: RangeImage
     scores: dict
     timings: dict
+    states: np.ndarray | None = None
+
+
+def _move(params, moving: dict, shift: float) -> None:
+    """Put every riding shape at its rest position shifted by ``shift`` mm along y."""
+    for name, v0 in moving.items():
+        params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
+    params.update()
 
 
 class ScanError(ValueError):
@@ -78,17 +89,19 @@ def _moving_shapes(loaded):
 OBJECT_MIN_HEIGHT_MM = 1.0
 
 
-def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict) -> dict:
+def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
     """Per riding shape: its top read from the range image (``rangeimage.top_height``) against
-    the true top, over the pixels whose truth lies on it (above the belt, within its x extent)."""
+    the true top, over the pixels whose truth lies on it (above the belt, within its x extent).
+    Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
     x = image.x_mm[None, :]
+    measured_heights = np.where(edge, np.nan, image.heights_mm)
     out = {}
     for key, vertices in moving.items():
         x0, x1 = vertices[:, 0].min() - 5.0, vertices[:, 0].max() + 5.0
         region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1)
         if not region.any():
             continue
-        measured = top_height(image.heights_mm, region)
+        measured = top_height(measured_heights, region)
         true_top = float(truth[region].max())
         out[key.split(".")[0]] = {
             "top_mm": measured,
@@ -161,7 +174,19 @@ def run_scan(
         integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
     band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
     row0, row1 = band or (0, loaded.camera.height)
+    # Every crossing of the whole travel lies in the band: the truth searches it instead of
+    # recomputing the rows from the surfaces each frame.
+    truth_rows = (float(row0), float(row1 - 1)) if band else None
     settings = render.sensor_settings(loaded)
+    exposure_used = None
+    if loaded.electronics.get("auto_exposure"):
+        # One exposure for the whole scan (a sensor does not re-expose per profile), chosen on
+        # the middle frame.
+        _move(params, moving, start + (frames // 2) * step)
+        laser, ambient, _ = render.render_radiance(
+            loaded, seed=loaded.seed, band=band, background_spp=0, integrator=integrator
+        )
+        settings, exposure_used = exposure.resolve(settings, laser, ambient, auto=True)
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
@@ -196,21 +221,26 @@ def run_scan(
                     spp=loaded.spp,
                     seed=seed,
                     band=True,
-                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
+                    extra={
+                        "scan_shift_mm": f"{shift:.9g}",
+                        "band": f"{row0}:{row1}",
+                        "max_depth": depth,
+                        "exposure_time_us": f"{settings.exposure_time_us:.9g}",
+                    },
                 )
                 frame = cache.load(key, root=cache_root)
                 hits += frame is not None
             if frame is None:
-                for name, v0 in moving.items():
-                    params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
-                params.update()
+                _move(params, moving, shift)
                 t0 = time.perf_counter()
                 # Only the band is exposed and searched: rows outside it are not rendered at all.
                 laser, ambient, _ = render.render_radiance(
                     loaded, seed=seed, band=band, background_spp=0, integrator=integrator
                 )
                 t1 = time.perf_counter()
-                table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+                table = truth.compute_truth(
+                    loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
+                )
                 t2 = time.perf_counter()
                 laser, ambient = laser[row0:row1], ambient[row0:row1]
                 counts = sensor.expose(laser, ambient, settings, seed=seed)
@@ -269,8 +299,9 @@ def run_scan(
         [m for name, m in rest_meshes.items() if name not in riding],
         [m for name, m in rest_meshes.items() if name in riding],
     )
-    scores["objects"] = _object_tops(image, truth_heights, moving)
+    scores["objects"] = _object_tops(image, truth_heights, moving, edge)
     scores["interreflection"] = probe
+    scores["exposure"] = exposure_used or {"mode": "fixed", "exposure_time_us": settings.exposure_time_us}
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
@@ -282,7 +313,7 @@ def run_scan(
         "band_rows": [row0, row1],
         "full_frame": full_frame,
     }
-    return ScanResult(heights, truth_heights, image, scores, timings)
+    return ScanResult(heights, truth_heights, image, scores, timings, states)
 
 
 def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
@@ -303,6 +334,8 @@ def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, ste
         {**result.scores, **extra, "timings": result.timings, "versions": versions()},
     )
     RangeImage.heights_to_exr(out_dir / "truth_range.exr", result.truth.astype(np.float32))
+    if result.states is not None:
+        imageio.write_png(out_dir / "truth_states.png", result.states.astype(np.uint8))
     result.range_image.write_exr(out_dir / "range.exr")
     result.range_image.write_ply(out_dir / "cloud.ply", invalid="drop")
     result.range_image.write_png(out_dir / "range.png", out_dir / "range.json", extra=extra)

@@ -8,7 +8,6 @@ the moved meshes (exact point-to-triangle distances; see the function).
 
 from __future__ import annotations
 
-import functools
 import itertools
 import math
 
@@ -60,58 +59,6 @@ def scene_meshes(params) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-@functools.cache
-def _pair_distance_kernel():
-    """numba kernel: distance of point ``q[i]`` to triangle ``tri[i]`` for every pair (mm).
-
-    Ericson, Real-Time Collision Detection (2005), 5.1.5: the closest point is found from the
-    barycentric region of the projection. numba, because numpy's masked form of it (trimesh's
-    ``closest_point``) took 40 s for one scan's 10^6 candidate pairs.
-    """
-    import numba
-
-    @numba.njit(cache=True, fastmath=False)
-    def kernel(a, b, c, q):  # pragma: no cover - compiled
-        n = q.shape[0]
-        out = np.empty(n)
-        for i in range(n):
-            ab = b[i] - a[i]
-            ac = c[i] - a[i]
-            ap = q[i] - a[i]
-            d1 = ab @ ap
-            d2 = ac @ ap
-            if d1 <= 0.0 and d2 <= 0.0:
-                p = a[i]
-            else:
-                bp = q[i] - b[i]
-                d3 = ab @ bp
-                d4 = ac @ bp
-                vc = d1 * d4 - d3 * d2
-                cp = q[i] - c[i]
-                d5 = ab @ cp
-                d6 = ac @ cp
-                vb = d5 * d2 - d1 * d6
-                va = d3 * d6 - d5 * d4
-                if d3 >= 0.0 and d4 <= d3:
-                    p = b[i]
-                elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-                    p = a[i] + ab * (d1 / (d1 - d3))
-                elif d6 >= 0.0 and d5 <= d6:
-                    p = c[i]
-                elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-                    p = a[i] + ac * (d2 / (d2 - d6))
-                elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-                    p = b[i] + (c[i] - b[i]) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))
-                else:
-                    denom = 1.0 / (va + vb + vc)
-                    p = a[i] + ab * (vb * denom) + ac * (vc * denom)
-            e = q[i] - p
-            out[i] = np.sqrt(e @ e)
-        return out
-
-    return kernel
-
-
 class _NearestTriangle:
     """Exact distance from points to a triangle soup.
 
@@ -134,11 +81,10 @@ class _NearestTriangle:
         self.r_max = float(np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(initial=0.0))
         self.tree = cKDTree(centroids)
 
-    def _pairs(self, tri: np.ndarray, q: np.ndarray) -> np.ndarray:
-        t = self.triangles[tri]
-        return _pair_distance_kernel()(
-            np.ascontiguousarray(t[:, 0]), np.ascontiguousarray(t[:, 1]), np.ascontiguousarray(t[:, 2]), q
-        )
+    def _pairs(self, points: np.ndarray, tri: np.ndarray, pt: np.ndarray) -> np.ndarray:
+        from bench.pipeline.triangle_distance import pair_distances
+
+        return pair_distances(self.triangles, points, tri.astype(np.int64), pt.astype(np.int64))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N,) float64 distances (mm) of (N, 3) points to the nearest triangle."""
@@ -146,12 +92,12 @@ class _NearestTriangle:
         if not len(points) or not len(self.triangles):
             return np.full(len(points), np.inf)
         _, nearest = self.tree.query(points, k=1)
-        d = self._pairs(nearest, points)
+        d = self._pairs(points, nearest, np.arange(len(points)))
         lists = self.tree.query_ball_point(points, d + self.r_max)
         counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
         owner = np.repeat(np.arange(len(points)), counts)
         tri = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
-        np.minimum.at(d, owner, self._pairs(tri, points[owner]))
+        np.minimum.at(d, owner, self._pairs(points, tri, owner))
         return d
 
 
@@ -179,13 +125,18 @@ def cloud_to_mesh(
     valid = np.isfinite(points_by_frame).all(axis=2)
     frames = np.nonzero(valid)[0]
     pts = points_by_frame[valid]
+    # Riding meshes are searched in their rest frame: subtract each frame's shift along y.
+    rest = pts - np.column_stack([np.zeros(len(pts)), shifts_mm[frames], np.zeros(len(pts))])
     d = np.full(len(pts), np.inf)
-    if len(pts) and static:
-        d = np.minimum(d, _NearestTriangle(static).distance(pts))
-    if len(pts) and riding:
-        # Back into the riding meshes' rest frame: subtract the frame's shift along y.
-        rest = pts - np.column_stack([np.zeros(len(pts)), shifts_mm[frames], np.zeros(len(pts))])
-        d = np.minimum(d, _NearestTriangle(riding).distance(rest))
+    for mesh, frame_points in [(m, pts) for m in static] + [(m, rest) for m in riding]:
+        if not len(pts):
+            break
+        # Only points that could be nearer this mesh than to what they have (bounding box test).
+        lo, hi = mesh[0].min(axis=0), mesh[0].max(axis=0)
+        gap = np.linalg.norm(np.maximum(np.maximum(lo - frame_points, frame_points - hi), 0.0), axis=1)
+        near = np.nonzero(gap < d)[0]
+        if near.size:
+            d[near] = np.minimum(d[near], _NearestTriangle([mesh]).distance(frame_points[near]))
     if not len(pts):
         return {"mean": math.nan, "p95": math.nan, "max": math.nan, "points": 0}
     return {

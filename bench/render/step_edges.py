@@ -37,15 +37,16 @@ import math
 import numpy as np
 
 #: Parallel copies of the sheet across its width (odd: the centre plane is one of them).
-OFFSETS = 9
+OFFSETS = 9  # 0.45 mm apart at w = 1.2 mm
 #: Half-width of the band of parallel sheets, in units of the 1/e² half-width w (±3σ).
 REACH = 1.5
 #: A depth change (mm, along the ray) between neighbouring offsets larger than this is a jump.
 JUMP_MM = 1.0
 #: Share of a column's fan rays that must straddle for the column to be ``edge``.
 MIN_EDGE_SHARE = 0.5
-#: Fan rays per image column (as the truth's camera-occlusion search).
-FAN_RAYS_PER_COLUMN = 16
+#: Fan rays per image column (half the truth's camera-occlusion search: 8 already resolve a
+#: column's share to 1/8).
+FAN_RAYS_PER_COLUMN = 8
 
 
 def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarray:

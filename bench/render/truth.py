@@ -126,7 +126,13 @@ class LaserPlane:
 
 
 def compute_truth(
-    scene, camera, laser_geometry: dict, *, row_step: float = 1.0, step_edges: bool = True
+    scene,
+    camera,
+    laser_geometry: dict,
+    *,
+    row_step: float = 1.0,
+    step_edges: bool = True,
+    row_range: tuple[float, float] | None = None,
 ) -> TruthTable:
     """Ray-cast ground truth of one frame.
 
@@ -140,6 +146,9 @@ def compute_truth(
     step_edges : bool
         Mark the columns where the sheet's width straddles a depth discontinuity ``edge``
         (:mod:`bench.render.step_edges`); False keeps the centre plane's states alone.
+    row_range : (first, last) rows or None
+        Rows known to hold every crossing (a scan's band over its whole travel); None computes
+        them from the scene's surfaces (``_row_band``, ~60 ms on a 16k-triangle dome).
 
     Returns
     -------
@@ -147,7 +156,7 @@ def compute_truth(
     """
     plane = LaserPlane(laser_geometry)
     W, H = camera.width, camera.height
-    lo, hi = _row_band(scene, camera, plane)
+    lo, hi = _row_band(scene, camera, plane) if row_range is None else row_range
     rows = np.arange(lo, hi + 1e-9, row_step)
     s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.

@@ -19,7 +19,8 @@ The bench's sensor-electronics settings may also be given here so that a scene i
 Mitsuba XML file; they are not used for tracing, only collected into :attr:`electronics` and read
 by :mod:`bench.model.sensor`: ``exposure_time_us``, ``quantum_efficiency``, ``full_well_e``,
 ``read_noise_e``, ``gain_counts_per_e``, ``black_level_counts``, ``bits``, ``speckle_contrast``,
-``radiometric_f_number`` (used for a pinhole), and scan settings ``scan_step_mm``.
+``radiometric_f_number`` (used for a pinhole), ``auto_exposure`` (boolean: choose the exposure
+from the rendered line, :mod:`bench.model.exposure`), and scan settings ``scan_step_mm``.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ ELECTRONICS = {
     "speckle_contrast": (float, 0.0),
     "radiometric_f_number": (float, 8.0),
     "scan_step_mm": (float, 0.5),
+    # True: exposure_time_us is chosen per frame by bench.model.exposure (line peaks at 90 %).
+    "auto_exposure": (bool, False),
 }
 
 

@@ -1,0 +1,170 @@
+"""The user's own part: any mesh file trimesh reads, in stated units, posed on the belt.
+
+Formats: whatever ``trimesh.load`` reads (STL, OBJ, PLY, GLB/GLTF, OFF, 3MF with its optional
+dependency, ...); a file holding a scene of several meshes is merged into one. Units are never
+guessed: the caller states ``mm``, ``cm``, ``m`` or ``inch``, and a part whose size in mm looks
+implausible for a belt (under :data:`PLAUSIBLE_MM` [0] or over [1]) gets a warning naming the
+file and the size it would have in the other units. A mesh that cannot be used (unreadable, no
+faces, non-finite vertices, not watertight when ``watertight=True``) raises :class:`MeshError`
+with one line naming the file.
+
+The pose: the part is rotated by ``rotate_deg`` (x, then y, then z, degrees, about its bounding
+box centre), then placed with its bounding box centred on ``position`` (x, y in mm) and its lowest
+point on the belt (z = 0) unless ``position`` gives a z for the box's bottom. A posed part rides
+the belt in scans like every shape whose id does not contain ``belt``.
+
+Python scenes call :func:`load_part` then ``scene_parts.mitsuba_mesh``; XML scenes use a PLY in mm
+written by :func:`write_ply` (``laserbench design`` does this), because Mitsuba's XML loads PLY,
+OBJ and its serialized format itself.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from bench.render.scene import SceneError
+
+#: Millimetres per unit.
+UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4}
+#: A part's largest extent in mm outside this range is probably in other units than stated.
+PLAUSIBLE_MM = (0.5, 2000.0)
+
+#: Named materials for parts (Mitsuba BSDF dicts); a dict may be given instead.
+MATERIALS = {
+    "matte": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
+    "dark": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.1}},
+    "aluminium": {
+        "type": "blendbsdf",
+        "weight": 0.3,
+        "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
+        "gloss": {"type": "roughconductor", "material": "Al", "distribution": "ggx", "alpha": 0.15},
+    },
+    "plastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.2},
+}
+
+
+class MeshError(SceneError):
+    """A mesh file that cannot be used as a part (message: one line naming the file)."""
+
+
+class UnitsWarning(UserWarning):
+    """A part's size suggests its file is in other units than the ones stated."""
+
+
+def units_scale(units: str, where: str = "units") -> float:
+    """mm per unit of ``units`` (MeshError listing the known units otherwise)."""
+    key = str(units).strip().lower()
+    if key not in UNITS:
+        raise MeshError(f"{where}: unknown units {units!r}; use one of {', '.join(sorted(UNITS))}")
+    return UNITS[key]
+
+
+def material(spec) -> dict:
+    """A Mitsuba BSDF dict from a name in :data:`MATERIALS` or a dict (returned as is)."""
+    if isinstance(spec, dict):
+        return spec
+    if spec not in MATERIALS:
+        raise MeshError(
+            f"unknown material {spec!r}; use one of {', '.join(sorted(MATERIALS))} or a BSDF dict"
+        )
+    return MATERIALS[spec]
+
+
+def read_mesh(path, *, watertight: bool = False):
+    """The mesh in a file, in the file's own units (trimesh.Trimesh), checked.
+
+    Raises
+    ------
+    MeshError
+        One line naming the file: unreadable, no triangles, non-finite vertices, or (with
+        ``watertight=True``) open.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"{path}: mesh file not found")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds for a damaged file
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise MeshError(f"{path}: cannot read the mesh ({text[:160]})") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError(f"{path}: the file holds no triangles")
+    vertices = np.asarray(loaded.vertices, dtype=np.float64)
+    if not np.isfinite(vertices).all():
+        bad = int((~np.isfinite(vertices).all(axis=1)).sum())
+        raise MeshError(f"{path}: {bad} vertices are not finite numbers (NaN or inf)")
+    faces = np.asarray(loaded.faces)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshError(f"{path}: faces index vertices that do not exist")
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
+    if len(mesh.faces) == 0 or mesh.area <= 0:
+        raise MeshError(f"{path}: every triangle is degenerate (zero area)")
+    if watertight and not mesh.is_watertight:
+        raise MeshError(f"{path}: the mesh is not watertight (open edges), which this use needs")
+    return mesh
+
+
+def load_part(
+    path,
+    *,
+    units: str,
+    position=(0.0, 0.0),
+    rotate_deg=(0.0, 0.0, 0.0),
+    watertight: bool = False,
+):
+    """A mesh file as a part on the belt, in mm (trimesh.Trimesh; see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+    units : {"mm", "cm", "m", "inch"}
+        The file's length unit (required: never guessed).
+    position : (x, y) or (x, y, z) mm
+        Bounding-box centre in x and y; z of the box's bottom (default: on the belt, z = 0).
+    rotate_deg : (rx, ry, rz) degrees
+        Rotations about x, then y, then z, through the bounding-box centre.
+    watertight : bool
+        Require a closed mesh.
+    """
+    import trimesh
+
+    scale = units_scale(units, f"{path}")
+    mesh = read_mesh(path, watertight=watertight)
+    mesh.apply_scale(scale)
+    extent = float(mesh.extents.max())
+    if not PLAUSIBLE_MM[0] <= extent <= PLAUSIBLE_MM[1]:
+        others = ", ".join(
+            f"{extent / scale * mm:.4g} mm in {u}" for u, mm in UNITS.items() if u not in (units, "in")
+        )
+        warnings.warn(
+            f"{path}: the part is {extent:.4g} mm across in {units}; check --units ({others})",
+            UnitsWarning,
+            stacklevel=2,
+        )
+    rx, ry, rz = (math.radians(float(a)) for a in rotate_deg)
+    centre = mesh.bounds.mean(axis=0)
+    for angle, axis in ((rx, (1, 0, 0)), (ry, (0, 1, 0)), (rz, (0, 0, 1))):
+        if angle:
+            mesh.apply_transform(trimesh.transformations.rotation_matrix(angle, axis, centre))
+    pos = [float(v) for v in position]
+    if len(pos) not in (2, 3) or not all(math.isfinite(v) for v in pos):
+        raise MeshError(f"{path}: position must be (x, y) or (x, y, z) finite mm, got {position!r}")
+    lo, hi = mesh.bounds
+    z = pos[2] if len(pos) == 3 else 0.0
+    mesh.apply_translation((pos[0] - (lo[0] + hi[0]) / 2, pos[1] - (lo[1] + hi[1]) / 2, z - lo[2]))
+    mesh.fix_normals()
+    return mesh
+
+
+def write_ply(mesh, path) -> Path:
+    """Write a part (mm) as binary PLY for an XML scene, atomically."""
+    from bench import imageio
+
+    data = mesh.export(file_type="ply", encoding="binary")
+    return imageio._write_bytes_atomic(path, data)
