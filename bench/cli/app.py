@@ -530,8 +530,15 @@ def calibrate(
 _register_groups()
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"laserbench: warning: {message}\n"
+
+
 def main() -> None:
     """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
+    import warnings
+
+    warnings.formatwarning = _one_line_warning  # a scene's warning is one line, like an error
     # typer vendors click; its UsageError is the public BadParameter's base class.
     usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
     try:

@@ -74,8 +74,8 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
     for callers that then search only those rows (scans pass them as the extractors' ROI).
     """
+    from bench.render import param_check, scene, truth
     from bench.render import radiance as render
-    from bench.render import scene, truth
 
     t0 = time.perf_counter()
     loaded = scene.load(source, variant=variant, spp=spp, seed=seed)
@@ -119,6 +119,7 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
         "full_scale": sensor.full_scale(settings),
         "sensor": dataclasses.asdict(settings),
         "exposure": exposure_used,
+        "rendered": param_check.rendered_values(loaded),
         "camera": {
             "focal_length_mm": loaded.camera.focal_length,
             "f_number": loaded.camera.f_number,

@@ -214,7 +214,7 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     if not lasers:
         raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
     integrator = scene.integrator()
-    return LoadedScene(
+    loaded = LoadedScene(
         source=source,
         scene=scene,
         params={k: _number(v) for k, v in params.items()},
@@ -223,6 +223,10 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         lasers=lasers,
         max_depth=int(getattr(integrator, "max_depth", 1)),
     )
+    from bench.render.param_check import warn_mismatches
+
+    warn_mismatches(loaded)  # a recorded parameter the sensor does not use (issue 13)
+    return loaded
 
 
 def _check_render_params(source: SceneSource, params: dict) -> None:

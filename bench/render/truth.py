@@ -168,6 +168,13 @@ def compute_truth(
     found_row, found_p, found_s = _refine(scene, camera, plane, cols, r0, r1, s0, s1)
     keep = np.abs(found_s) < PLANE_TOLERANCE_MM
     cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
+    # A bracket across an occluding edge can still hold a crossing on a strip of surface narrower
+    # than one row (the belt just visible past a block's top edge): look again at sub-rows.
+    more = _sub_row_crossings(scene, camera, plane, bc[~keep], r0[~keep], r1[~keep])
+    if more[0].size:
+        cols_k = np.concatenate([cols_k, more[0]])
+        rows_k = np.concatenate([rows_k, more[1]])
+        p_k = np.concatenate([p_k, more[2]])
     lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
     states = np.where(lit, "valid", "laser_shadow")
     entries = [
@@ -288,6 +295,45 @@ def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> t
     if lo > hi:
         return full
     return max(full[0], math.floor(lo) - 2.0), min(full[1], math.ceil(hi) + 2.0)
+
+
+#: Sub-rows per row where a coarse bracket spans an occluding edge (finds strips >= 1/16 row).
+SUB_ROWS = 16
+
+
+def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
+    """Crossings inside coarse brackets that straddle a depth discontinuity.
+
+    Each bracket [r0, r1] of column ``cols`` is sampled at :data:`SUB_ROWS` sub-rows; sign changes
+    between consecutive sub-samples are refined like coarse brackets and kept where they converge
+    to the plane. Returns (cols (K,) int64, rows (K,), points (K, 3)).
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)))
+    if not len(cols):
+        return empty
+    t = np.linspace(0.0, 1.0, SUB_ROWS + 1)
+    rows = r0[:, None] + (r1 - r0)[:, None] * t[None, :]  # (B, S+1)
+    sub_cols = np.repeat(cols.astype(np.float64), SUB_ROWS + 1)
+    origin = camera.to_world[:3, 3]
+    _, d = camera.chief_rays(sub_cols, rows.ravel())
+    hit, p, _ = _intersect(scene, origin, d)
+    s = np.where(hit, plane.signed_distance(p), np.nan).reshape(rows.shape)
+    change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
+    bi, si = np.nonzero(change)
+    if not bi.size:
+        return empty
+    row, point, dist = _refine(
+        scene,
+        camera,
+        plane,
+        cols[bi].astype(np.float64),
+        rows[bi, si],
+        rows[bi, si + 1],
+        s[bi, si],
+        s[bi, si + 1],
+    )
+    ok = np.abs(dist) < PLANE_TOLERANCE_MM
+    return cols[bi][ok].astype(np.int64), row[ok], point[ok]
 
 
 def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):
