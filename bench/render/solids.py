@@ -59,10 +59,13 @@ def prism_with_end_faces(
     return _hull(np.array(back + front))
 
 
-def spherical_cap(x_center: float, y_center: float, height: float, base_diameter: float, sections: int = 128):
+def spherical_cap(x_center: float, y_center: float, height: float, base_diameter: float, sections: int = 64):
     """A dome: the circular-arc bump of revolution, ``height`` over a ``base_diameter`` disc (mm).
 
-    The apex (a vertex of the mesh) is at exactly ``height`` above (x_center, y_center).
+    The apex (a vertex of the mesh) is at exactly ``height`` above (x_center, y_center). 64
+    sections (and 32 rings) keep the facets within 0.04 mm of the sphere at a 64 mm base and the
+    mesh at 4k triangles: every scan frame rebuilds the scene's BVH after moving it (16k
+    triangles cost ~60 ms a frame).
     """
     a = base_diameter / 2
     if not 0 < height <= a:

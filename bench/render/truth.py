@@ -322,6 +322,7 @@ def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
     bi, si = np.nonzero(change)
     if not bi.size:
         return empty
+    # A sub-bracket is 1/16 row wide: three false-position steps already converge.
     row, point, dist = _refine(
         scene,
         camera,
@@ -331,19 +332,20 @@ def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
         rows[bi, si + 1],
         s[bi, si],
         s[bi, si + 1],
+        iterations=3,
     )
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
     return cols[bi][ok].astype(np.int64), row[ok], point[ok]
 
 
-def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):
+def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
     """Illinois false position on the row for every bracket; returns (row, point, distance)."""
     origin = camera.to_world[:3, 3]
     row = (r0 + r1) / 2
     point = np.zeros((len(cols), 3))
     dist = np.full(len(cols), np.inf)
     last_side = np.zeros(len(cols))
-    for _ in range(REFINE_ITERATIONS):
+    for _ in range(iterations):
         with np.errstate(divide="ignore", invalid="ignore"):
             row = np.where(s1 != s0, r1 - s1 * (r1 - r0) / (s1 - s0), (r0 + r1) / 2)
         row = np.clip(row, np.minimum(r0, r1), np.maximum(r0, r1))
