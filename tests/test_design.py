@@ -71,7 +71,9 @@ def test_designed_scenes_render_the_stated_sensitivity(variant, tmp_path):
         frame = produce_frame(scene.resolve(tmp_path / "d" / name), spp=4)
         t = frame.truth
         truths[name] = {
-            int(c): (r, h) for c, r, h, s in zip(t.cols, t.rows, t.height_mm, t.state) if s == "valid"
+            int(c): (r, h)
+            for c, r, h, s in zip(t.cols, t.rows, t.height_mm, t.state, strict=True)
+            if s == "valid"
         }
         assert frame.meta["exposure"]["mode"] == "auto"
     a, b = truths["scene.xml"], truths["scene.py"]

@@ -53,7 +53,7 @@ def test_worked_example_renders_both_forms(variant, tmp_path):
         assert np.sum(np.abs(heights - 6.35) < 1e-3) > 10, name
         assert np.sum(np.abs(heights - 25.4) < 1e-3) > 3, name
         assert frame.meta["exposure"]["mode"] == "auto"
-        truths[name] = {int(c): r for c, r, s in zip(t.cols, t.rows, t.state) if s == "valid"}
+        truths[name] = {int(c): r for c, r, s in zip(t.cols, t.rows, t.state, strict=True) if s == "valid"}
     a, b = truths["bracket.py"], truths["bracket.xml"]
     common = sorted(set(a) & set(b))
     assert len(common) > 300 and np.median([abs(a[c] - b[c]) for c in common]) < 0.01

@@ -97,8 +97,10 @@ def scene(**params):
     focus, tilt = scheimpflug_setup(cam, 12.0, laser[:3, 3], laser[:3, 1])
     part = user_mesh.load_part(HERE / "part.stl", units="inch", rotate_deg=(0, 0, 30))
     return {"type": "scene", "integrator": {"type": "laser_split"},
-            "sensor": scene_parts.scheimpflug_sensor(cam, focal_length=12.0, focus_distance=focus, tilt=tilt, params=p),
-            "laser": scene_parts.laser_sheet(laser, power=0.01, fan_angle=30.0, waist=0.5, waist_distance=350.0),
+            "sensor": scene_parts.scheimpflug_sensor(
+                cam, focal_length=12.0, focus_distance=focus, tilt=tilt, params=p),
+            "laser": scene_parts.laser_sheet(
+                laser, power=0.01, fan_angle=30.0, waist=0.5, waist_distance=350.0),
             "ambient": scene_parts.constant_ambient(5e-7),
             "belt": scene_parts.mitsuba_mesh("belt", geometry.belt(), user_mesh.material("matte")),
             "part": scene_parts.mitsuba_mesh("part", part, user_mesh.material("aluminium"))}
@@ -108,3 +110,32 @@ def scene(**params):
     t = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
     heights = t.height_mm[t.state == "valid"]
     assert np.sum(np.abs(heights - 12.7) < 1e-3) > 20 and np.sum(np.abs(heights) < 1e-3) > 20
+
+
+def test_an_xml_scene_takes_a_user_mesh_with_units_and_pose(variant, tmp_path):
+    """``<shape type="usermesh">`` in XML: an STL in inches, turned, reads its true height."""
+    import re
+
+    from bench.render import scene, truth
+    from tests.conftest import ROOT
+
+    _box(tmp_path / "part.stl", (1.0, 1.0, 0.5))  # inches
+    doc = (ROOT / "docs" / "scenes.md").read_text()
+    xml = re.search(r"<!-- file: bracket.xml -->\n```xml\n(.*?)```", doc, flags=re.S).group(1)
+    shape = """<shape type="usermesh" id="part">
+        <string name="filename" value="part.stl"/>
+        <string name="units" value="inch"/>
+        <vector name="position" x="5" y="0"/>
+        <vector name="rotate_deg" x="0" y="0" z="30"/>
+        <bsdf type="diffuse"><spectrum name="reflectance" value="0.5"/></bsdf>
+    </shape>
+</scene>"""
+    xml = re.sub(r'<shape type="ply" id="bracket">.*?</shape>\s*</scene>', shape, xml, flags=re.S)
+    (tmp_path / "usermesh.xml").write_text(xml)
+    loaded = scene.load(scene.resolve(tmp_path / "usermesh.xml"))
+    t = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+    heights = t.height_mm[t.state == "valid"]
+    assert np.sum(np.abs(heights - 12.7) < 1e-3) > 20
+    (tmp_path / "nounits.xml").write_text(xml.replace('<string name="units" value="inch"/>', ""))
+    with pytest.raises(user_mesh.MeshError, match="needs"):
+        scene.load(scene.resolve(tmp_path / "nounits.xml"))

@@ -186,12 +186,17 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         _check_overrides(source, overrides, defaults)
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
+        from bench.render.user_mesh import expand_xml
+
+        expanded = expand_xml(source.path)  # <shape type="usermesh">: the user's own mesh file
         try:
             # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
             # meshes that share a material, and scans move shapes by id.
-            scene = mi.load_file(
-                str(source.path), optimize=False, **{k: str(v) for k, v in overrides.items()}
-            )
+            strings = {k: str(v) for k, v in overrides.items()}
+            if expanded is None:
+                scene = mi.load_file(str(source.path), optimize=False, **strings)
+            else:
+                scene = mi.load_string(expanded, optimize=False, **strings)
         except Exception as exc:
             raise SceneError(one_line(str(exc))) from None
     elif source.kind == "python":

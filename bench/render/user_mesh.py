@@ -168,3 +168,101 @@ def write_ply(mesh, path) -> Path:
 
     data = mesh.export(file_type="ply", encoding="binary")
     return imageio._write_bytes_atomic(path, data)
+
+
+# ------------------------------------------------------------------------------- XML scenes
+
+#: Shape type an XML scene uses for a user mesh; :func:`expand_xml` turns it into a ``ply`` shape.
+XML_TYPE = "usermesh"
+
+
+def _xml_vector(shape, name: str, default):
+    for child in shape:
+        if child.get("name") == name:
+            keys = [k for k in ("x", "y", "z") if child.get(k) is not None]
+            try:
+                return tuple(float(child.get(k)) for k in keys)
+            except ValueError:
+                raise MeshError(
+                    f"'{name}' of a {XML_TYPE} shape must hold numbers, got {child.attrib}"
+                ) from None
+    return default
+
+
+def _xml_string(shape, name: str):
+    for child in shape:
+        if child.get("name") == name:
+            return child.get("value")
+    return None
+
+
+def expand_xml(path) -> str | None:
+    """An XML scene's text with every ``<shape type="usermesh">`` replaced by a ``ply`` shape.
+
+    A user mesh in XML::
+
+        <shape type="usermesh" id="part">
+            <string name="filename" value="part.stl"/>      (any format trimesh reads)
+            <string name="units" value="inch"/>              (required: mm, cm, m, inch)
+            <vector name="position" x="0" y="0"/>            (optional, mm; z = bottom height)
+            <vector name="rotate_deg" x="0" y="0" z="20"/>   (optional, degrees)
+            <boolean name="watertight" value="true"/>        (optional: require a closed mesh)
+            <bsdf type="diffuse"/>                           (any BSDF, kept as is)
+        </shape>
+
+    The posed part is written once as a binary PLY in mm under the system's temporary folder,
+    named by a hash of the file's bytes and the pose, and the shape becomes a ``ply`` shape with
+    face normals reading it. Every other relative ``filename`` is made absolute (the text is loaded
+    with ``mitsuba.load_string``). Returns None when the scene has no user mesh.
+    """
+    import hashlib
+    import tempfile
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    text = path.read_text()
+    if f'type="{XML_TYPE}"' not in text:
+        return None
+    root = ET.fromstring(text)
+    for element in root.iter():
+        if element.get("name") == "filename" and element.get("value") and element.tag == "string":
+            value = Path(element.get("value"))
+            if not value.is_absolute():
+                element.set("value", str((path.parent / value).resolve()))
+    folder = Path(tempfile.gettempdir()) / "laserbench-usermesh"
+    for shape in root.iter("shape"):
+        if shape.get("type") != XML_TYPE:
+            continue
+        filename = _xml_string(shape, "filename")
+        units = _xml_string(shape, "units")
+        if not filename or not units:
+            raise MeshError(
+                f'{path}: a {XML_TYPE} shape needs <string name="filename"> and <string name="units">'
+            )
+        position = _xml_vector(shape, "position", (0.0, 0.0))
+        rotate = _xml_vector(shape, "rotate_deg", (0.0, 0.0, 0.0))
+        watertight = (_xml_string(shape, "watertight") or "false").lower() == "true"
+        mesh_file = Path(filename)
+        if not mesh_file.is_file():
+            raise MeshError(f"{mesh_file}: mesh file not found (a {XML_TYPE} shape of {path})")
+        digest = hashlib.sha256(mesh_file.read_bytes() + repr((units, position, rotate, watertight)).encode())
+        target = folder / f"{mesh_file.stem}-{digest.hexdigest()[:16]}.ply"
+        if not target.is_file():
+            folder.mkdir(parents=True, exist_ok=True)
+            part = load_part(
+                mesh_file, units=units, position=position, rotate_deg=rotate, watertight=watertight
+            )
+            write_ply(part, target)
+        keep = [
+            c
+            for c in shape
+            if c.get("name") not in ("filename", "units", "position", "rotate_deg", "watertight")
+        ]
+        for child in list(shape):
+            shape.remove(child)
+        shape.set("type", "ply")
+        ET.SubElement(shape, "string", {"name": "filename", "value": str(target)})
+        ET.SubElement(shape, "boolean", {"name": "face_normals", "value": "true"})
+        for child in keep:
+            shape.append(child)
+    return ET.tostring(root, encoding="unicode")
