@@ -38,6 +38,7 @@ DEFAULTS = {
     "speckle_contrast": 0.1,
     "ambient_radiance": 6.23e-7,
     "f_number": 4.0,
+    "waist": 1.2,  # the sheet's 1/e² half-thickness (mm): the width that straddles step edges
 }
 
 #: Part dimensions (mm, deg), also read by the tests' closed-form checks.
@@ -87,7 +88,11 @@ def scene(**params) -> dict:
             tw, focal_length=8.0, focus_distance=focus, tilt=tilt, params=p
         ),
         "laser": scene_parts.laser_sheet(
-            _BASE.laser_to_world(), power=p["laser_power"], fan_angle=60.0, waist=1.2, waist_distance=450.0
+            _BASE.laser_to_world(),
+            power=p["laser_power"],
+            fan_angle=60.0,
+            waist=p["waist"],
+            waist_distance=450.0,
         ),
         "ambient": scene_parts.constant_ambient(p["ambient_radiance"]),
         **shapes,

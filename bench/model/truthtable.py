@@ -20,8 +20,8 @@ edge
     The sheet's 1/e² width straddles a depth discontinuity (a face across the scan) or an
     occluding contour here (see :mod:`bench.render.step_edges`): part of the beam lights one
     surface, part another, and what the pixel records is neither the centre plane's point nor a
-    hole. ``row``/``height_mm`` are the centre plane's valid crossing where it has one, empty
-    where the centre plane's crossing is hidden.
+    hole. ``row``/``height_mm`` are the centre plane's valid crossing where it has one; where the
+    centre plane's crossing is shadowed or occluded, its row and an empty height.
 
 ``saturated`` (0/1) marks valid crossings whose noise-free peak reaches the ADC full scale.
 

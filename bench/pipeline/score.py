@@ -20,7 +20,13 @@ false_detect_rate
     ``shadowed`` only: share of the shadowed columns the extractor reports a line in. NaN for the
     other segments; conversely the error fields and ``valid_rate`` are NaN for ``shadowed``.
 
-A status other than ``ok`` (``crashed``, ``timeout``, ...) still yields the three rows, with ``n``
+edge
+    Columns where the sheet's width straddles a depth discontinuity (the truth's ``edge`` state):
+    ``valid_rate`` is the share the extractor reports, the errors are against the centre plane's
+    crossing where it has one. The row is present only when the frame has edge columns (the
+    extruded bench scenes have none, and their tables keep their three rows).
+
+A status other than ``ok`` (``crashed``, ``timeout``, ...) still yields the rows, with ``n``
 filled and every metric NaN (empty in the CSV). Empty segments give ``n = 0`` and NaN metrics.
 """
 
@@ -70,9 +76,11 @@ METRIC_COLUMNS = SCORE_COLUMNS[5:14]
 _TEXT_COLUMNS = ("scene", "extractor", "status", "segment")
 
 
-def _nearest_valid(truth: TruthTable, line_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _nearest_valid(
+    truth: TruthTable, line_rows: np.ndarray, states: tuple[str, ...] = ("valid",)
+) -> tuple[np.ndarray, np.ndarray]:
     """Per column, the valid true crossing nearest the extracted row: (rows, heights), (W,) NaN if none."""
-    true_rows, true_height = truth.valid_crossings()
+    true_rows, true_height = truth.valid_crossings(states)
     dist = np.abs(line_rows[:, None] - true_rows)
     dist = np.where(np.isnan(dist), np.inf, dist)
     pick = np.argmin(dist, axis=1)
@@ -125,7 +133,8 @@ def score_line(
     Returns
     -------
     list of dict
-        Three rows (segments ``normal``, ``saturated``, ``shadowed``) keyed by :data:`SCORE_COLUMNS`.
+        Rows (segments ``normal``, ``saturated``, ``shadowed``, and ``edge`` when the frame has edge
+        columns) keyed by :data:`SCORE_COLUMNS`.
     """
     if not isinstance(truth, TruthTable):
         raise ValueError(f"score_line: truth must be a TruthTable, got {type(truth).__name__}")
@@ -146,8 +155,9 @@ def score_line(
         out.update({k: float(metrics.get(k, np.nan)) for k in METRIC_COLUMNS})
         return {k: out[k] for k in SCORE_COLUMNS}
 
+    segments = [s for s in SEGMENTS if s != "edge" or masks["edge"].any()]
     if status != "ok":
-        return [row(segment, {}) for segment in SEGMENTS]
+        return [row(segment, {}) for segment in segments]
 
     rows = np.asarray(line_rows, dtype=np.float64)
     if rows.shape != (truth.width,):
@@ -158,7 +168,7 @@ def score_line(
     measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
 
     out = []
-    for segment in SEGMENTS:
+    for segment in segments:
         mask = masks[segment]
         n = int(mask.sum())
         if segment == "shadowed":
@@ -166,6 +176,13 @@ def score_line(
             out.append(row(segment, {"false_detect_rate": rate}))
             continue
         hit = mask & reported
+        if segment == "edge":
+            edge_row, edge_height = _nearest_valid(truth, np.where(reported, rows, np.nan), ("edge",))
+            known = hit & np.isfinite(edge_row)
+            metrics = _error_stats(rows[known] - edge_row[known], measured_height[known] - edge_height[known])
+            metrics["valid_rate"] = float(hit.sum() / n) if n else np.nan
+            out.append(row(segment, metrics))
+            continue
         metrics = _error_stats(rows[hit] - near_row[hit], measured_height[hit] - near_height[hit])
         metrics["valid_rate"] = float(hit.sum() / n) if n else np.nan
         out.append(row(segment, metrics))

@@ -17,9 +17,9 @@ extractor to report a line (measured on a 25 mm block, vertical sheet, w = 1.2 m
 at ±w 170 pixels just outside the marked band still read the hidden belt; at ±1.5 w none do).
 For each fan ray the offsets' first hits are compared:
 
-* a **depth jump**: two neighbouring offsets' hits differ in distance along the ray by more than
-  :data:`JUMP_MM` (a surface that steep within one offset step, ~0.45 mm at w = 1.2 mm, is a
-  discontinuity for the sheet; smooth slopes under ~65° are not), or
+* a **depth jump**: the distance along the ray between two neighbouring offsets' hits departs
+  from the ray's median offset-to-offset change by more than :data:`JUMP_MM` (a plane at any
+  incidence changes it linearly, a smooth curve slowly; a face across the scan by its height), or
 * a **visibility change**: the camera (lens centre) sees the lit point at some offsets and not at
   others.
 
@@ -96,12 +96,15 @@ def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
     if hit.any():
         seen[hit] = ~_occluded(scene, p[hit], np.broadcast_to(eye, p[hit].shape))
     seen = seen.reshape(OFFSETS, n)
+    # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
+    # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
+    step = np.diff(dist, axis=0)
     with np.errstate(invalid="ignore"):
-        jump = np.abs(np.diff(dist, axis=0)) > JUMP_MM
-    # A ray that hits at some offsets and escapes at others also straddles (an edge into nothing).
-    escaped = ~hit.reshape(OFFSETS, n)
-    straddles = jump.any(axis=0) | (escaped.any(axis=0) & ~escaped.all(axis=0))
-    straddles |= seen.any(axis=0) & ~seen.all(axis=0)
+        trend = np.nanmedian(np.where(np.isfinite(step), step, np.nan), axis=0) if n else step[0]
+        jump = np.abs(step - trend) > JUMP_MM
+    # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
+    hidden = hit.reshape(OFFSETS, n) & ~seen
+    straddles = jump.any(axis=0) | (seen.any(axis=0) & hidden.any(axis=0))
     col = np.rint(cols).astype(np.int64)
     total = np.bincount(col, minlength=W)
     edge = np.bincount(col, weights=straddles.astype(np.float64), minlength=W)

@@ -203,17 +203,17 @@ def compute_truth(
 
 
 def _mark_step_edges(entries: list, edge: np.ndarray) -> list:
-    """Valid crossings of step-edge columns become ``edge`` (row and height kept); a step-edge
-    column without a valid centre-plane crossing (hidden, or a crossing too close to the edge for
-    the row search to bracket) gets an ``edge`` entry with no row, beside what it has."""
-    out, marked = [], set()
+    """Crossings of step-edge columns become ``edge``: a valid one keeps its row and height, a hidden
+    one (shadowed or occluded) keeps its row and loses its height (the centre plane sees no surface
+    there). Columns with no crossing at all stay as they are."""
+    out = []
     for c, r, h, st in entries:
         if edge[c] and st == "valid":
             out.append((c, r, h, "edge"))
-            marked.add(c)
+        elif edge[c] and st in ("laser_shadow", "camera_occluded"):
+            out.append((c, r, math.nan, "edge"))
         else:
             out.append((c, r, h, st))
-    out += [(int(c), math.nan, math.nan, "edge") for c in np.nonzero(edge)[0] if c not in marked]
     return out
 
 
