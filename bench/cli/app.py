@@ -325,7 +325,8 @@ def scan(
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
         f"({result.timings['cache_hits']} cached); mean |err| {s['mean_abs_mm']:.3f} mm, "
-        f"false holes {s['false_holes']}, filled holes {s['filled_holes']}"
+        f"false holes {s['false_holes']}, filled holes {s['filled_holes']} "
+        f"(outside {s['edge_pixels']} edge px)"
         + "".join(
             f"; {name} top {o['top_mm']:.2f} mm (true {o['truth_top_mm']:.2f})"
             for name, o in s["objects"].items()
