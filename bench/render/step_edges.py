@@ -37,7 +37,7 @@ import math
 import numpy as np
 
 #: Parallel copies of the sheet across its width (odd: the centre plane is one of them).
-OFFSETS = 9  # 0.45 mm apart at w = 1.2 mm
+OFFSETS = 5  # 0.9 mm apart at w = 1.2 mm; the band's extent is set by the outer two
 #: Half-width of the band of parallel sheets, in units of the 1/e² half-width w (±3σ).
 REACH = 1.5
 #: A depth change (mm, along the ray) between neighbouring offsets larger than this is a jump.
