@@ -3,9 +3,10 @@
 Run: ``.venv/bin/python tools/findings/measure_edge.py`` (a few minutes on 2 cores).
 For each sheet waist (1/e² half-thickness w0) a short scan crosses scan_target's 20 mm step block
 (both faces across the scan: the leading face's camera occlusion, the trailing face's laser
-shadow) in 0.25 mm steps; the table gives the edge pixels the truth marks (±1.5 w), how many of
-them read a height, and the error of those heights against the centre plane's truth where it has
-one, with the error outside edge pixels for comparison. Writes
+shadow) in 0.25 mm steps, each waist with its own auto exposure (a narrower sheet is brighter:
+at the scene's fixed exposure 0.3 mm clips); the table gives the edge pixels the truth marks
+(±1.5 w), how many of them read a height, and the error of those heights against the centre
+plane's truth where it has one, with the error outside edge pixels for comparison. Writes
 ``results/findings/edge_artefact.md``.
 """
 
@@ -34,7 +35,9 @@ def scan_block(waist: float, tmp: Path) -> dict:
         f"_BASE = load_module(Path({str(ROOT / 'scenes' / 'scan_target.py')!r}))\n"
         f"DEFAULTS = {{**_BASE.DEFAULTS, 'waist': {waist!r}}}\n"
         "def scene(**params):\n"
-        "    return _BASE.scene(**{**DEFAULTS, **params})\n"
+        "    d = _BASE.scene(**{**DEFAULTS, **params})\n"
+        "    d['sensor']['auto_exposure'] = True\n"
+        "    return d\n"
     )
     # The block spans y 25..-5 in its rest frame; the sheet sees rest-frame y = -shift, so shifts
     # -30..+10 cover both faces with their occlusion and shadow (160 frames).
@@ -57,6 +60,7 @@ def scan_block(waist: float, tmp: Path) -> dict:
     other = ~edge & np.isfinite(m) & np.isfinite(t)
     return {
         "waist_mm": waist,
+        "exposure_us": float(r.scores["exposure"]["exposure_time_us"]),
         "edge_frames_per_column": float(edge.sum() / cols.sum()),
         "edge_pixels": int(edge.sum()),
         "edge_measured_share": float(measured.sum() / max(edge.sum(), 1)),
@@ -76,7 +80,8 @@ def main() -> None:
         "# Step-edge artefact against the beam waist (scan_target, 20 mm step block)",
         "",
         "Measured by `tools/findings/measure_edge.py` (CPU llvm_ad_mono, 16 spp, gaussian extractor, "
-        f"{STEP_MM} mm steps, block columns x 8..32 mm). `edge` pixels: the truth's edge state (the sheet's "
+        f"{STEP_MM} mm steps, block columns x 8..32 mm, auto exposure per waist). `edge` pixels: "
+        "the truth's edge state (the sheet's "
         "±1.5 w straddles a depth discontinuity or an occluding contour). Errors against the centre "
         "plane's truth where it sees the surface.",
         "",
