@@ -35,6 +35,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--naive-frames", type=int, default=None)
+    # A peak threshold (counts above background): without it the gaussian extractor reads the
+    # ambient light in laser shadows as lines, and the band path (which searches only the band)
+    # keeps more of those readings than the full-column search, whose spurious maxima mostly fall
+    # out of range; with it both paths' mean |error| agree to < 1 % (60-frame check: 0.1052 vs 0.1050).
+    parser.add_argument("--threshold", type=float, default=20.0)
     args = parser.parse_args()
     naive_frames = args.naive_frames or args.frames
 
@@ -51,6 +56,7 @@ def main() -> None:
                     frames=frames,
                     step_mm=None,
                     extractor="gaussian",
+                    threshold=args.threshold,
                     cache_root=Path(cache),
                     full_frame=full,
                 )
