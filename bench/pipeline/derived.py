@@ -15,8 +15,10 @@ import numpy as np
 from bench.model.truthtable import TruthTable
 
 
-def nearest_valid(truth: TruthTable, line_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per column, the valid true crossing nearest the extracted row.
+def nearest_valid(
+    truth: TruthTable, line_rows: np.ndarray, states: tuple[str, ...] = ("valid",)
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per column, the valid true crossing (or one of ``states``) nearest the extracted row.
 
     Parameters
     ----------
@@ -30,7 +32,7 @@ def nearest_valid(truth: TruthTable, line_rows: np.ndarray) -> tuple[np.ndarray,
         Row (px) and height (mm) of that crossing; NaN where the column has none. (Where no row
         was given the column's first valid crossing is returned: callers mask by what was reported.)
     """
-    true_rows, true_height = truth.valid_crossings()
+    true_rows, true_height = truth.valid_crossings(states)
     dist = np.abs(np.asarray(line_rows, dtype=np.float64)[:, None] - true_rows)
     dist = np.where(np.isnan(dist), np.inf, dist)
     pick = np.argmin(dist, axis=1)
@@ -48,13 +50,17 @@ def column_errors(truth: TruthTable, rows: np.ndarray) -> np.ndarray:
     return line - near_rows
 
 
-def signed_errors(truth: TruthTable, line_rows: np.ndarray, calibration) -> tuple[np.ndarray, np.ndarray]:
+def signed_errors(
+    truth: TruthTable, line_rows: np.ndarray, calibration, states: tuple[str, ...] = ("valid",)
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-column signed errors of an extracted line against its nearest valid true crossing.
 
     Parameters
     ----------
     calibration : bench.model.calibration.Calibration
         Image -> laser plane; measured height = ``calibration.height_mm(col, row)``.
+    states : tuple of str
+        Truth states the crossings may have (``("edge",)`` for the edge segment).
 
     Returns
     -------
@@ -63,7 +69,7 @@ def signed_errors(truth: TruthTable, line_rows: np.ndarray, calibration) -> tupl
         extractor reports no line or the column has no valid crossing.
     """
     rows = np.asarray(line_rows, dtype=np.float64)
-    near_row, near_height = nearest_valid(truth, rows)
+    near_row, near_height = nearest_valid(truth, rows, states)
     cols = np.arange(truth.width, dtype=np.float64)
     measured_height = np.asarray(calibration.height_mm(cols, rows), dtype=np.float64)
     return rows - near_row, measured_height - near_height

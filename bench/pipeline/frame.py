@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import imageio
-from bench.model import sensor
+from bench.model import exposure, sensor
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 
@@ -77,8 +77,8 @@ def render_frame(
     for callers that then search only those rows (scans pass them as the extractors' ROI).
     ``params`` overrides scene parameters (``bench.render.scene.parse_overrides``).
     """
+    from bench.render import param_check, scene, truth
     from bench.render import radiance as render
-    from bench.render import scene, truth
 
     t0 = time.perf_counter()
     overrides = dict(params or {})
@@ -99,6 +99,9 @@ def render_frame(
     t1 = time.perf_counter()
     table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
     t_truth = time.perf_counter() - t1
+    settings, exposure_used = exposure.resolve(
+        settings, laser, ambient, auto=bool(loaded.electronics.get("auto_exposure"))
+    )
     expected = sensor.expected_counts(laser, ambient, settings)
     table = truth.mark_saturated(table, expected, sensor.full_scale(settings))
     counts = sensor.expose(laser, ambient, settings, seed=loaded.seed)
@@ -123,6 +126,8 @@ def render_frame(
         "bits": settings.bits,
         "full_scale": sensor.full_scale(settings),
         "sensor": dataclasses.asdict(settings),
+        "exposure": exposure_used,
+        "rendered": param_check.rendered_values(loaded),
         "camera": {
             "focal_length_mm": loaded.camera.focal_length,
             "f_number": loaded.camera.f_number,

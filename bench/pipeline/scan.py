@@ -19,7 +19,9 @@ moved in together, so one folder never mixes two scans.
 
 Outputs in ``out_dir``: ``range.png`` + ``range.json`` (uint16 raw, resolutions/offsets, 0 =
 invalid), ``range.exr`` (float32 heights, NaN invalid), ``truth_range.exr``, ``cloud.ply``
-(valid points only), ``scan_scores.json``.
+(valid points only), ``scan_scores.json``, ``truth_states.png`` (uint8 per pixel: the index of its
+truth state in ``scan_truth.STATE_ORDER``: 0 edge, 1 valid, 2 laser_shadow, 3 camera_occluded,
+4 no_target).
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from bench import imageio
-from bench.model import sensor
-from bench.pipeline import cache, cached_frames, derived
+from bench.model import exposure, sensor
+from bench.pipeline import cache, cached_frames, scan_truth
 from bench.pipeline.frame import Frame, frame_key, versions
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
@@ -58,6 +60,7 @@ class ScanResult:
     range_image : RangeImage
     scores : dict (see ``bench.pipeline.rangeimage.compare``)
     timings : dict of seconds (render, truth, extract, total) and cache hits
+    states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel
     """
 
     heights: np.ndarray
@@ -65,6 +68,14 @@ class ScanResult:
     range_image: RangeImage
     scores: dict
     timings: dict
+    states: np.ndarray | None = None
+
+
+def _move(params, moving: dict, shift: float) -> None:
+    """Put every riding shape at its rest position shifted by ``shift`` mm along y."""
+    for name, v0 in moving.items():
+        params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
+    params.update()
 
 
 class ScanError(ValueError):
@@ -105,17 +116,19 @@ def _moving_shapes(loaded):
 OBJECT_MIN_HEIGHT_MM = 1.0
 
 
-def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict) -> dict:
+def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
     """Per riding shape: its top read from the range image (``rangeimage.top_height``) against
-    the true top, over the pixels whose truth lies on it (above the belt, within its x extent)."""
+    the true top, over the pixels whose truth lies on it (above the belt, within its x extent).
+    Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
     x = image.x_mm[None, :]
+    measured_heights = np.where(edge, np.nan, image.heights_mm)
     out = {}
     for key, vertices in moving.items():
         x0, x1 = vertices[:, 0].min() - 5.0, vertices[:, 0].max() + 5.0
         region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1)
         if not region.any():
             continue
-        measured = top_height(image.heights_mm, region)
+        measured = top_height(measured_heights, region)
         true_top = float(truth[region].max())
         out[key.split(".")[0]] = {
             "top_mm": measured,
@@ -188,11 +201,28 @@ def run_scan(
         integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
     band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
     row0, row1 = band or (0, loaded.camera.height)
+    # Every crossing of the whole travel lies in the band: the truth searches it instead of
+    # recomputing the rows from the surfaces each frame.
+    truth_rows = (float(row0), float(row1 - 1)) if band else None
     settings = render.sensor_settings(loaded)
+    exposure_used = None
+    if loaded.electronics.get("auto_exposure"):
+        # One exposure for the whole scan (a sensor does not re-expose per profile), chosen on
+        # the middle frame.
+        _move(params, moving, start + (frames // 2) * step)
+        laser, ambient, _ = render.render_radiance(
+            loaded, seed=loaded.seed, band=band, background_spp=0, integrator=integrator
+        )
+        settings, exposure_used = exposure.resolve(settings, laser, ambient, auto=True)
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
+    # Measured points in the world frame of their frame (for the cloud-to-mesh distance).
+    points = np.full((frames, W, 3), np.nan)
     truth_heights = np.full((frames, W), np.nan)
+    edge = np.zeros((frames, W), dtype=bool)
+    states = np.zeros((frames, W), dtype=np.int64)
+    rest_meshes = scan_truth.scene_meshes(params)
     t_render = t_truth = t_extract = 0.0
     hits = 0
     from extractors import registry
@@ -216,16 +246,16 @@ def run_scan(
 
             def build(k=k, shift=shift, seed=seed):
                 nonlocal t_render, t_truth
-                for name, v0 in moving.items():
-                    params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
-                params.update()
+                _move(params, moving, shift)
                 t0 = time.perf_counter()
                 # Only the band is exposed and searched: rows outside it are not rendered at all.
                 laser, ambient, _ = render.render_radiance(
                     loaded, seed=seed, band=band, background_spp=0, integrator=integrator
                 )
                 t1 = time.perf_counter()
-                table = truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0])
+                table = truth.compute_truth(
+                    loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
+                )
                 t2 = time.perf_counter()
                 laser, ambient = laser[row0:row1], ambient[row0:row1]
                 counts = sensor.expose(laser, ambient, settings, seed=seed)
@@ -250,7 +280,12 @@ def run_scan(
                     seed=seed,
                     band=True,
                     params=overrides,
-                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
+                    extra={
+                        "scan_shift_mm": f"{shift:.9g}",
+                        "band": f"{row0}:{row1}",
+                        "max_depth": depth,
+                        "exposure_time_us": f"{settings.exposure_time_us:.9g}",
+                    },
                 )
 
                 def store_async(fn, *args, **kwargs):
@@ -273,10 +308,11 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
+                points[k, :, 0], points[k, :, 2] = calibration.to_plane(cols, rows)
             else:  # the frame's profile stays invalid (NaN): missing data stays missing
                 failures[outcome.status] = failures.get(outcome.status, 0) + 1
                 first_failure = first_failure or outcome.message
-            truth_heights[k] = derived.true_top_heights(frame.truth)
+            truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
             if progress:
                 progress(k + 1, frames)
         for job in pending:
@@ -287,6 +323,10 @@ def run_scan(
     hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
     out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
     heights[out_of_range] = np.nan
+    points[out_of_range | np.isnan(heights)] = np.nan
+    laser_plane = loaded.lasers[0]["to_world"]
+    normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
+    points[..., 1] = (normal @ origin - normal[0] * points[..., 0] - normal[2] * points[..., 2]) / normal[1]
     # Image x of each column on the belt plane (the range image grid is the sensor's columns).
     x0, _ = calibration.to_plane(0.0, row1 - 1.0)
     x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
@@ -299,23 +339,35 @@ def run_scan(
         resolution_y=step,
         offset_y=0.0,
     )
-    scores = compare(image, truth_heights)
+    scores = compare(image, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
-    scores["objects"] = _object_tops(image, truth_heights, moving)
+    scores["truth_states"] = scan_truth.truth_states(states)
+    t_c2m = time.perf_counter()
+    shifts = start + np.arange(frames) * step
+    riding = {key.split(".")[0] for key in moving}
+    scores["cloud_to_mesh_mm"] = scan_truth.cloud_to_mesh(
+        points,
+        shifts,
+        [m for name, m in rest_meshes.items() if name not in riding],
+        [m for name, m in rest_meshes.items() if name in riding],
+    )
+    scores["objects"] = _object_tops(image, truth_heights, moving, edge)
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
     scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
+    scores["exposure"] = exposure_used or {"mode": "fixed", "exposure_time_us": settings.exposure_time_us}
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
         "truth_s": t_truth,
         "extract_s": t_extract,
+        "cloud_to_mesh_s": time.perf_counter() - t_c2m,
         "cache_hits": hits,
         "frames": frames,
         "band_rows": [row0, row1],
         "full_frame": full_frame,
     }
-    return ScanResult(heights, truth_heights, image, scores, timings)
+    return ScanResult(heights, truth_heights, image, scores, timings, states)
 
 
 def write_scan(
@@ -351,6 +403,8 @@ def write_scan(
             {**result.scores, **extra, "timings": result.timings, "versions": versions()},
         )
         RangeImage.heights_to_exr(staging / "truth_range.exr", result.truth.astype(np.float32))
+        if result.states is not None:
+            imageio.write_png(staging / "truth_states.png", result.states.astype(np.uint8))
         result.range_image.write_exr(staging / "range.exr")
         result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
         result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)

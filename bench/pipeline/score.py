@@ -24,7 +24,13 @@ false_detect_rate
     ``shadowed`` only: share of the shadowed columns the extractor reports a line in. NaN for the
     other segments; conversely the error fields and ``valid_rate`` are NaN for ``shadowed``.
 
-A status other than ``ok`` (``crashed``, ``timeout``, ...) still yields the three rows, with ``n``
+edge
+    Columns where the sheet's width straddles a depth discontinuity (the truth's ``edge`` state):
+    ``valid_rate`` is the share the extractor reports, the errors are against the centre plane's
+    crossing where it has one. The row is present only when the frame has edge columns (the
+    extruded bench scenes have none, and their tables keep their three rows).
+
+A status other than ``ok`` (``crashed``, ``timeout``, ...) still yields the rows, with ``n``
 filled and every metric NaN (empty in the CSV). Empty segments give ``n = 0`` and NaN metrics.
 """
 
@@ -132,7 +138,8 @@ def score_line(
     Returns
     -------
     list of dict
-        Three rows (segments ``normal``, ``saturated``, ``shadowed``) keyed by :data:`SCORE_COLUMNS`.
+        Rows (segments ``normal``, ``saturated``, ``shadowed``, and ``edge`` when the frame has edge
+        columns) keyed by :data:`SCORE_COLUMNS`.
     """
     if not isinstance(truth, TruthTable):
         raise ValueError(f"score_line: truth must be a TruthTable, got {type(truth).__name__}")
@@ -155,8 +162,9 @@ def score_line(
         out.update({k: float(metrics.get(k, np.nan)) for k in METRIC_COLUMNS})
         return {k: out[k] for k in SCORE_COLUMNS}
 
+    segments = [s for s in SEGMENTS if s != "edge" or masks["edge"].any()]
     if status != "ok":
-        return [row(segment, {}) for segment in SEGMENTS]
+        return [row(segment, {}) for segment in segments]
 
     rows = np.asarray(line_rows, dtype=np.float64)
     if rows.shape != (truth.width,):
@@ -165,7 +173,7 @@ def score_line(
     err_px, err_mm = derived.signed_errors(truth, rows, calibration)
 
     out = []
-    for segment in SEGMENTS:
+    for segment in segments:
         mask = masks[segment]
         n = int(mask.sum())
         if segment == "shadowed":
@@ -173,6 +181,14 @@ def score_line(
             out.append(row(segment, {"false_detect_rate": rate}))
             continue
         hit = mask & reported
+        if segment == "edge":
+            # Where the sheet straddles a depth jump, the truth's crossings are the edge ones.
+            edge_px, edge_mm = derived.signed_errors(truth, rows, calibration, states=("edge",))
+            known = hit & np.isfinite(edge_px)
+            metrics = _error_stats(edge_px[known], edge_mm[known], float(gross_px))
+            metrics["valid_rate"] = float(hit.sum() / n) if n else np.nan
+            out.append(row(segment, metrics))
+            continue
         metrics = _error_stats(err_px[hit], err_mm[hit], float(gross_px))
         metrics["valid_rate"] = float(hit.sum() / n) if n else np.nan
         out.append(row(segment, metrics))

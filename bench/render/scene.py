@@ -280,7 +280,7 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     integrator = scene.integrator()
     camera = sensors[0].camera_model()
     _checked(scene_checks.check_loaded, str(source.path), scene, camera, params)
-    return LoadedScene(
+    loaded = LoadedScene(
         source=source,
         scene=scene,
         params={k: _number(v) for k, v in params.items()},
@@ -291,6 +291,10 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         inputs=inputs,
         overrides={k: v for k, v in overrides.items() if k not in ("spp", "seed")},
     )
+    from bench.render.param_check import warn_mismatches
+
+    warn_mismatches(loaded)  # a recorded parameter the sensor does not use
+    return loaded
 
 
 def _load_mitsuba_scene(source: SceneSource, overrides: dict):
@@ -305,12 +309,17 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
         _checked(scene_checks.check_finite_params, str(source.path), params)
         _checked(scene_checks.check_xml_meshes, source.path, params)
+        from bench.render.user_mesh import expand_xml
+
+        expanded = expand_xml(source.path)  # <shape type="usermesh">: the user's own mesh file
         try:
             # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
             # meshes that share a material, and scans move shapes by id.
-            scene = mi.load_file(
-                str(source.path), optimize=False, **{k: str(v) for k, v in overrides.items()}
-            )
+            strings = {k: str(v) for k, v in overrides.items()}
+            if expanded is None:
+                scene = mi.load_file(str(source.path), optimize=False, **strings)
+            else:
+                scene = mi.load_string(expanded, optimize=False, **strings)
         except Exception as exc:
             raise SceneError(one_line(str(exc))) from None
     elif source.kind == "python":

@@ -11,7 +11,8 @@ converge to the plane and are dropped.
 Each crossing is then ``valid`` if the laser reaches it (inside the fan, shadow ray unblocked),
 ``laser_shadow`` otherwise. Laser-lit points hidden from the camera are found from the laser's
 side (fan rays, then a visibility ray to the lens centre) and reported as ``camera_occluded`` in
-columns with no valid crossing. Columns with neither are ``no_target``.
+columns with no valid crossing. Columns with neither are ``no_target``. Columns where the sheet's
+1/e² width straddles a depth discontinuity are then marked ``edge`` (:mod:`bench.render.step_edges`).
 
 Validity is judged over the pixel's width, not at its centre alone: a column next to a valid one
 whose centre is shadowed or occluded is sampled across its width, and is valid if part of it sees
@@ -124,7 +125,15 @@ class LaserPlane:
         return np.cos(angles)[:, None] * self.axis + np.sin(angles)[:, None] * self.fan_axis
 
 
-def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0) -> TruthTable:
+def compute_truth(
+    scene,
+    camera,
+    laser_geometry: dict,
+    *,
+    row_step: float = 1.0,
+    step_edges: bool = True,
+    row_range: tuple[float, float] | None = None,
+) -> TruthTable:
     """Ray-cast ground truth of one frame.
 
     Parameters
@@ -134,6 +143,12 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     laser_geometry : dict from ``LaserSheet.geometry()``.
     row_step : float
         Coarse sampling step down each column (px); brackets are refined afterwards.
+    step_edges : bool
+        Mark the columns where the sheet's width straddles a depth discontinuity ``edge``
+        (:mod:`bench.render.step_edges`); False keeps the centre plane's states alone.
+    row_range : (first, last) rows or None
+        Rows known to hold every crossing (a scan's band over its whole travel); None computes
+        them from the scene's surfaces (``_row_band``, ~60 ms on a 16k-triangle dome).
 
     Returns
     -------
@@ -141,7 +156,7 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     """
     plane = LaserPlane(laser_geometry)
     W, H = camera.width, camera.height
-    lo, hi = _row_band(scene, camera, plane)
+    lo, hi = _row_band(scene, camera, plane) if row_range is None else row_range
     rows = np.arange(lo, hi + 1e-9, row_step)
     if len(rows) < 2:  # the sheet crosses no row of the view (a tiny film): no target anywhere
         return TruthTable(
@@ -161,6 +176,13 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     found_row, found_p, found_s = _refine(scene, camera, plane, cols, r0, r1, s0, s1)
     keep = np.abs(found_s) < PLANE_TOLERANCE_MM
     cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
+    # A bracket across an occluding edge can still hold a crossing on a strip of surface narrower
+    # than one row (the belt just visible past a block's top edge): look again at sub-rows.
+    more = _sub_row_crossings(scene, camera, plane, bc[~keep], r0[~keep], r1[~keep])
+    if more[0].size:
+        cols_k = np.concatenate([cols_k, more[0]])
+        rows_k = np.concatenate([rows_k, more[1]])
+        p_k = np.concatenate([p_k, more[2]])
     lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
     states = np.where(lit, "valid", "laser_shadow")
     entries = [
@@ -171,6 +193,10 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
     seen_valid = set(int(c) for c in cols_k[lit])
     entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
     entries = _edge_columns(scene, camera, plane, entries, W)
+    if step_edges:
+        from bench.render.step_edges import edge_columns
+
+        entries = _mark_step_edges(entries, edge_columns(scene, camera, plane, laser_geometry))
     have = {e[0] for e in entries}
     entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
     entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
@@ -182,6 +208,21 @@ def compute_truth(scene, camera, laser_geometry: dict, *, row_step: float = 1.0)
         state=np.asarray(st_a, dtype=object),
         saturated=np.zeros(len(entries), dtype=bool),
     )
+
+
+def _mark_step_edges(entries: list, edge: np.ndarray) -> list:
+    """Crossings of step-edge columns become ``edge``: a valid one keeps its row and height, a hidden
+    one (shadowed or occluded) keeps its row and loses its height (the centre plane sees no surface
+    there). Columns with no crossing at all stay as they are."""
+    out = []
+    for c, r, h, st in entries:
+        if edge[c] and st == "valid":
+            out.append((c, r, h, "edge"))
+        elif edge[c] and st in ("laser_shadow", "camera_occluded"):
+            out.append((c, r, math.nan, "edge"))
+        else:
+            out.append((c, r, h, st))
+    return out
 
 
 def _one_sided(shape) -> bool:
@@ -264,14 +305,55 @@ def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> t
     return max(full[0], math.floor(lo) - 2.0), min(full[1], math.ceil(hi) + 2.0)
 
 
-def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1):
+#: Sub-rows per row where a coarse bracket spans an occluding edge (finds strips >= 1/16 row).
+SUB_ROWS = 16
+
+
+def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
+    """Crossings inside coarse brackets that straddle a depth discontinuity.
+
+    Each bracket [r0, r1] of column ``cols`` is sampled at :data:`SUB_ROWS` sub-rows; sign changes
+    between consecutive sub-samples are refined like coarse brackets and kept where they converge
+    to the plane. Returns (cols (K,) int64, rows (K,), points (K, 3)).
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)))
+    if not len(cols):
+        return empty
+    t = np.linspace(0.0, 1.0, SUB_ROWS + 1)
+    rows = r0[:, None] + (r1 - r0)[:, None] * t[None, :]  # (B, S+1)
+    sub_cols = np.repeat(cols.astype(np.float64), SUB_ROWS + 1)
+    origin = camera.to_world[:3, 3]
+    _, d = camera.chief_rays(sub_cols, rows.ravel())
+    hit, p, _ = _intersect(scene, origin, d)
+    s = np.where(hit, plane.signed_distance(p), np.nan).reshape(rows.shape)
+    change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
+    bi, si = np.nonzero(change)
+    if not bi.size:
+        return empty
+    # A sub-bracket is 1/16 row wide: three false-position steps already converge.
+    row, point, dist = _refine(
+        scene,
+        camera,
+        plane,
+        cols[bi].astype(np.float64),
+        rows[bi, si],
+        rows[bi, si + 1],
+        s[bi, si],
+        s[bi, si + 1],
+        iterations=3,
+    )
+    ok = np.abs(dist) < PLANE_TOLERANCE_MM
+    return cols[bi][ok].astype(np.int64), row[ok], point[ok]
+
+
+def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
     """Illinois false position on the row for every bracket; returns (row, point, distance)."""
     origin = camera.to_world[:3, 3]
     row = (r0 + r1) / 2
     point = np.zeros((len(cols), 3))
     dist = np.full(len(cols), np.inf)
     last_side = np.zeros(len(cols))
-    for _ in range(REFINE_ITERATIONS):
+    for _ in range(iterations):
         with np.errstate(divide="ignore", invalid="ignore"):
             row = np.where(s1 != s0, r1 - s1 * (r1 - r0) / (s1 - s0), (r0 + r1) / 2)
         row = np.clip(row, np.minimum(r0, r1), np.maximum(r0, r1))

@@ -1,0 +1,147 @@
+"""What a scan's truth says beyond heights: per-pixel states and the cloud's distance to the meshes.
+
+``pixel_state`` reduces a frame's truth table to one state per column (the order of
+:data:`STATE_ORDER` decides for a column with several crossings), ``truth_states`` counts them over
+a scan, and ``cloud_to_mesh`` measures how far each measured point lies from the true surface of
+the moved meshes (exact point-to-triangle distances; see the function).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+#: A column with crossings in several states counts as the first of these.
+STATE_ORDER = ("edge", "valid", "laser_shadow", "camera_occluded", "no_target")
+#: Meshes are split into triangles no longer than this (mm) before the nearest-triangle search.
+MAX_EDGE_MM = 4.0
+
+
+def frame_truth(table, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of one frame: (height (W,) mm NaN where none, edge (W,) bool, state index (W,)).
+
+    The height is the highest crossing the centre plane sees lit (``valid``, or ``edge`` where the
+    centre plane's crossing is valid); the state index points into :data:`STATE_ORDER`.
+    """
+    height = np.full(width, np.nan)
+    seen = ((table.state == "valid") | (table.state == "edge")) & np.isfinite(table.height_mm)
+    np.fmax.at(height, table.cols[seen], table.height_mm[seen])
+    state = np.full(width, len(STATE_ORDER) - 1)
+    for index in range(len(STATE_ORDER) - 1, -1, -1):
+        hit = table.state == STATE_ORDER[index]
+        state[table.cols[hit]] = np.minimum(state[table.cols[hit]], index)
+    edge = state == 0
+    return height, edge, state
+
+
+def truth_states(states: np.ndarray) -> dict[str, int]:
+    """Pixel counts per state over a scan, from (F, W) state indices."""
+    counts = np.bincount(np.asarray(states).ravel(), minlength=len(STATE_ORDER))
+    return {name: int(counts[i]) for i, name in enumerate(STATE_ORDER)}
+
+
+def scene_meshes(params) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{shape id: ((V, 3) float64 vertices, (T, 3) int64 faces)} of every mesh in a
+    ``mitsuba.traverse`` of the scene, as loaded (before any scan motion)."""
+    out = {}
+    for key in params.keys():
+        if key.endswith(".vertex_positions"):
+            name = key[: -len(".vertex_positions")]
+            if name + ".faces" not in params.keys():
+                continue
+            faces = params[name + ".faces"]
+            out[name] = (
+                np.array(params[key], dtype=np.float64).reshape(-1, 3),
+                np.array(faces, dtype=np.int64).reshape(-1, 3),
+            )
+    return out
+
+
+class _NearestTriangle:
+    """Exact distance from points to a triangle soup.
+
+    Triangles are subdivided to at most :data:`MAX_EDGE_MM`. For each point the triangle of the
+    nearest centroid gives an upper bound ``d``; the true nearest triangle's centroid lies within
+    ``d + r_max`` of the point (``r_max`` the largest centroid-to-vertex distance), so every
+    centroid within that radius is examined and the smallest distance is exact.
+    """
+
+    def __init__(self, meshes: list[tuple[np.ndarray, np.ndarray]]):
+        import trimesh
+        from scipy.spatial import cKDTree
+
+        tris = []
+        for vertices, faces in meshes:
+            v, f = trimesh.remesh.subdivide_to_size(vertices, faces, max_edge=MAX_EDGE_MM, max_iter=20)
+            tris.append(v[f])
+        self.triangles = np.ascontiguousarray(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
+        centroids = self.triangles.mean(axis=1)
+        self.r_max = float(np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(initial=0.0))
+        self.tree = cKDTree(centroids)
+
+    def _pairs(self, points: np.ndarray, tri: np.ndarray, pt: np.ndarray) -> np.ndarray:
+        from bench.pipeline.triangle_distance import pair_distances
+
+        return pair_distances(self.triangles, points, tri.astype(np.int64), pt.astype(np.int64))
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """(N,) float64 distances (mm) of (N, 3) points to the nearest triangle."""
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        if not len(points) or not len(self.triangles):
+            return np.full(len(points), np.inf)
+        _, nearest = self.tree.query(points, k=1)
+        d = self._pairs(points, nearest, np.arange(len(points)))
+        lists = self.tree.query_ball_point(points, d + self.r_max)
+        counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        owner = np.repeat(np.arange(len(points)), counts)
+        tri = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
+        np.minimum.at(d, owner, self._pairs(points, tri, owner))
+        return d
+
+
+def cloud_to_mesh(
+    points_by_frame: np.ndarray,
+    shifts_mm: np.ndarray,
+    static: list[tuple[np.ndarray, np.ndarray]],
+    riding: list[tuple[np.ndarray, np.ndarray]],
+) -> dict[str, float | int]:
+    """Distance of each measured point to the true surface of the meshes where they were.
+
+    Parameters
+    ----------
+    points_by_frame : (F, W, 3) float64, world mm, NaN where nothing was measured
+        The measured points of each frame, in the world frame of that frame.
+    shifts_mm : (F,) float64
+        The riding meshes' y shift at each frame (mm).
+    static, riding : lists of ((V, 3) vertices, (T, 3) faces) at rest
+        Meshes that stay (the belt) and meshes that ride the belt.
+
+    Returns
+    -------
+    dict: ``mean``, ``p95``, ``max`` (mm; NaN without points), ``points`` (count).
+    """
+    valid = np.isfinite(points_by_frame).all(axis=2)
+    frames = np.nonzero(valid)[0]
+    pts = points_by_frame[valid]
+    # Riding meshes are searched in their rest frame: subtract each frame's shift along y.
+    rest = pts - np.column_stack([np.zeros(len(pts)), shifts_mm[frames], np.zeros(len(pts))])
+    d = np.full(len(pts), np.inf)
+    for mesh, frame_points in [(m, pts) for m in static] + [(m, rest) for m in riding]:
+        if not len(pts):
+            break
+        # Only points that could be nearer this mesh than to what they have (bounding box test).
+        lo, hi = mesh[0].min(axis=0), mesh[0].max(axis=0)
+        gap = np.linalg.norm(np.maximum(np.maximum(lo - frame_points, frame_points - hi), 0.0), axis=1)
+        near = np.nonzero(gap < d)[0]
+        if near.size:
+            d[near] = np.minimum(d[near], _NearestTriangle([mesh]).distance(frame_points[near]))
+    if not len(pts):
+        return {"mean": math.nan, "p95": math.nan, "max": math.nan, "points": 0}
+    return {
+        "mean": float(d.mean()),
+        "p95": float(np.percentile(d, 95)),
+        "max": float(d.max()),
+        "points": int(len(pts)),
+    }
