@@ -209,3 +209,45 @@ def resolve_list(spec: str) -> list[str]:
         if name not in info:
             raise _unknown(name, info)
     return names
+
+
+def _spec_value(text: str) -> Any:
+    """A ``k=v`` value: int, float, true/false, else the text itself."""
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_spec(text: str) -> tuple[str, dict[str, Any]]:
+    """``"cog[half_width=4,threshold=10]"`` -> ``("cog", {"half_width": 4, "threshold": 10})``.
+
+    A bare name has no parameters. Values are typed as int, float or bool where they read as one.
+    The name is not checked against the installed extractors (see :func:`resolve_list`).
+
+    Raises
+    ------
+    UnknownExtractorError
+        Malformed text: empty name, unbalanced brackets, an entry without ``=``, a repeated key.
+    """
+    spec = str(text).strip()
+    name, bracket, rest = spec.partition("[")
+    name = name.strip()
+    if not name or "]" in name or (bracket and not rest.endswith("]")):
+        raise UnknownExtractorError(f"malformed extractor spec {text!r}; expected name or name[k=v,...]")
+    params: dict[str, Any] = {}
+    body = rest[:-1].strip() if bracket else ""
+    for entry in filter(None, (e.strip() for e in body.split(","))):
+        key, sep, value = entry.partition("=")
+        key = key.strip()
+        if not sep or not key or "[" in entry or "]" in entry:
+            raise UnknownExtractorError(f"malformed extractor spec {text!r}: {entry!r} is not k=v")
+        if key in params:
+            raise UnknownExtractorError(f"extractor spec {text!r} sets {key!r} twice")
+        params[key] = _spec_value(value.strip())
+    return name, params

@@ -24,6 +24,7 @@ app = typer.Typer(
 
 
 def _register_groups() -> None:
+    import bench.cli.sweep  # noqa: F401  (registers `laserbench sweep` on this app)
     from bench.cli.perf import perf_app
 
     app.add_typer(perf_app, name="perf")

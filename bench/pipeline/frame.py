@@ -67,18 +67,23 @@ def versions() -> dict:
     return dict(_installed_versions())
 
 
-def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
+def render_frame(
+    source, *, spp=None, seed=None, variant=None, progress=None, band=False, params=None
+) -> Frame:
     """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
 
     The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
     laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
     for callers that then search only those rows (scans pass them as the extractors' ROI).
+    ``params``: scene parameter overrides (``scene.parse_overrides``), recorded as ``"overrides"``.
     """
     from bench.render import radiance as render
     from bench.render import scene, truth
 
     t0 = time.perf_counter()
-    loaded = scene.load(source, variant=variant, spp=spp, seed=seed)
+    overrides = dict(params or {})
+    explicit = {k: v for k, v in (("spp", spp), ("seed", seed)) if v is not None}
+    loaded = scene.load(source, variant=variant, **{**overrides, **explicit})
     t_load = time.perf_counter() - t0
     # Sensor electronics and calibration are checked before anything is rendered.
     try:
@@ -103,13 +108,14 @@ def render_frame(source, *, spp=None, seed=None, variant=None, progress=None, ba
     meta = {
         "scene": source.name,
         "scene_file": str(source.path),
-        "scene_hash": scene.scene_hash(source, {"spp": loaded.spp, "seed": loaded.seed}),
+        "scene_hash": scene.scene_hash(source, {**overrides, "spp": loaded.spp, "seed": loaded.seed}),
         "kind": source.kind,
         "variant": mi.variant(),
         "spp": loaded.spp,
         "seed": loaded.seed,
         "band_rows": list(band) if band else None,
         "params": loaded.params,
+        "overrides": overrides,
         "width": int(counts.shape[1]),
         "height": int(counts.shape[0]),
         "bits": settings.bits,
@@ -178,13 +184,15 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     return out
 
 
-def analytic_frame(source, *, seed=None) -> Frame:
-    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`."""
+def analytic_frame(source, *, seed=None, params=None) -> Frame:
+    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`;
+    ``params`` are keyword overrides of its ``render`` (typed by ``scene.parse_overrides``)."""
     from bench.render.scene import load_module
 
     module = load_module(source.path)
     t0 = time.perf_counter()
-    tf = module.render(seed=0 if seed is None else int(seed))
+    overrides = dict(params or {})
+    tf = module.render(seed=0 if seed is None else int(seed), **overrides)
     seconds = time.perf_counter() - t0
     k = sensor.electrons_per_radiance(tf.settings)
     meta = dict(tf.meta)
@@ -202,21 +210,30 @@ def analytic_frame(source, *, seed=None) -> Frame:
             "full_scale": sensor.full_scale(tf.settings),
             "versions": versions(),
             "timings_s": {"render": seconds},
+            "overrides": overrides,
         }
     )
     from bench.render.scene import scene_hash
 
-    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"]})
+    meta["scene_hash"] = scene_hash(source, {**overrides, "seed": meta["seed"]})
     laser = (tf.laser_e / k).astype(np.float32)
     ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
 
 
-def produce_frame(source, *, spp=None, seed=None, variant=None, progress=None, band=False) -> Frame:
-    """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
+def produce_frame(
+    source, *, spp=None, seed=None, variant=None, progress=None, band=False, params=None
+) -> Frame:
+    """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones).
+
+    ``params``: scene parameter overrides (dict from ``scene.parse_overrides``), in meta.json as
+    ``"overrides"`` and, through :func:`frame_key`, in the cache key.
+    """
     if source.kind == "analytic":
-        return analytic_frame(source, seed=seed)
-    return render_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, band=band)
+        return analytic_frame(source, seed=seed, params=params)
+    return render_frame(
+        source, spp=spp, seed=seed, variant=variant, progress=progress, band=band, params=params
+    )
 
 
 #: Packages of the bench whose every module can change a rendered frame or its truth. Whole layers,
@@ -248,17 +265,22 @@ def render_code_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None) -> str:
-    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba."""
+def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None, params=None) -> str:
+    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba.
+
+    ``params`` (scene parameter overrides) replace the scene's defaults in the key.
+    """
     from bench.pipeline import cache
     from bench.render import scene
 
+    overrides = dict(params or {})
     if source.kind == "xml":
         params = dict(scene.xml_defaults(source.path))
     elif source.kind == "python":
         params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
     else:
         params = {}
+    params.update(overrides)
     for name, value in (("spp", spp), ("seed", seed)):
         if value is not None:
             params[name] = value

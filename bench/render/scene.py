@@ -265,3 +265,89 @@ def merged_params(scene_name: str, defaults: dict, params: dict) -> dict:
     if unknown:
         raise ValueError(f"{scene_name}: unknown parameter(s) {sorted(unknown)}; known: {sorted(defaults)}")
     return {**defaults, **params}
+
+
+def scene_defaults(source: SceneSource) -> dict[str, Any]:
+    """The parameters a scene declares, with their default values typed (int, float, bool, str).
+
+    XML: the ``<default>`` entries; Python: ``DEFAULTS``; analytic: the keyword defaults of the
+    module's ``render`` (``seed`` excluded: it is passed on its own).
+    """
+    if source.kind == "xml":
+        return {k: _number(v) for k, v in xml_defaults(source.path).items()}
+    module = load_module(source.path)
+    if source.kind == "python":
+        return dict(getattr(module, "DEFAULTS", {}))
+    import inspect
+
+    signature = inspect.signature(module.render)
+    return {
+        name: p.default
+        for name, p in signature.parameters.items()
+        if name != "seed" and p.default is not inspect.Parameter.empty
+    }
+
+
+def _typed(source: SceneSource, key: str, value: Any, default: Any) -> Any:
+    """``value`` as the type of ``default``; a TOML/--set value that cannot be that type is an error."""
+
+    def bad(why: str):
+        return SceneError(f"{source.path}: parameter '{key}' {why}, got {value!r}")
+
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if text in ("true", "1", "yes", "on"):
+            return True
+        if text in ("false", "0", "no", "off"):
+            return False
+        raise bad("must be true or false")
+    if isinstance(default, int):
+        if isinstance(value, bool) or isinstance(value, float) and not value.is_integer():
+            raise bad("must be an integer")
+        try:
+            return int(value) if not isinstance(value, str) else int(value.strip())
+        except ValueError:
+            raise bad("must be an integer") from None
+    if isinstance(default, float):
+        if isinstance(value, bool):
+            raise bad("must be a number")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise bad("must be a number") from None
+        if number != number or number in (float("inf"), float("-inf")):
+            raise bad("must be a finite number")
+        return number
+    if isinstance(value, bool | int | float | str):
+        return str(value) if isinstance(default, str) else value
+    raise bad("must be a number, a boolean or a string")
+
+
+def typed_overrides(source: SceneSource, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Check parameter overrides against the scene's declared parameters and type each value
+    from its default; SceneError (one line listing the scene's parameters) otherwise."""
+    defaults = scene_defaults(source)
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise SceneError(
+            f"{source.path}: unknown scene parameter(s) {', '.join(unknown)}; "
+            f"the scene declares: {', '.join(sorted(defaults)) or '(none)'}"
+        )
+    return {k: _typed(source, k, v, defaults[k]) for k, v in overrides.items()}
+
+
+def parse_overrides(source: SceneSource, pairs: list[str]) -> dict[str, Any]:
+    """``["KEY=VALUE", ...]`` (as given to ``--set``) into typed overrides for ``source``.
+
+    Each value takes the type of the scene's default for that key. SceneError (one line) on a
+    pair without ``=``, an unknown key (the message lists the scene's parameters) or a bad value.
+    """
+    raw: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, value = str(pair).partition("=")
+        if not sep or not key.strip():
+            raise SceneError(f"{source.path}: expected KEY=VALUE, got {pair!r}")
+        raw[key.strip()] = value.strip()
+    return typed_overrides(source, raw)

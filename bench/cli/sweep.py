@@ -1,0 +1,137 @@
+"""``laserbench sweep SPEC.toml --out DIR``: parse, call :func:`bench.pipeline.sweep.run_sweep`, print."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from bench.cli.app import UserError, _guard, _interactive, app
+
+
+class _CellProgress:
+    """A rich progress bar (cells done / total, ETA) on an interactive stderr; a no-op otherwise."""
+
+    def __init__(self):
+        self._progress = None
+        self._task = None
+
+    def __enter__(self):
+        if _interactive():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._progress = Progress(
+                TextColumn("sweep"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("cells"),
+                TimeRemainingColumn(),
+                transient=True,
+            )
+            self._progress.__enter__()
+        return self
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._progress is None:
+            return
+        if self._task is None:
+            # Started at the cells already done, so the ETA counts only this run's pace.
+            self._task = self._progress.add_task("sweep", total=total, completed=done)
+        self._progress.update(self._task, completed=done)
+
+    def __exit__(self, *exc):
+        if self._progress:
+            self._progress.__exit__(*exc)
+
+
+@app.command()
+@_guard
+def sweep(
+    spec_file: Annotated[Path, typer.Argument(metavar="SPEC.toml", help="Sweep spec (see README: Sweeps).")],
+    out: Annotated[
+        Path, typer.Option(help="Output folder (sweep.csv, sweep.parquet, sweep.json, report).")
+    ] = Path("out/sweep"),
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="Address of a running Dask scheduler (tcp://HOST:8786); default: a local cluster."),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Worker processes of the local cluster (default: the CPU cores).")
+    ] = None,
+    variant: Annotated[str | None, typer.Option(help="Mitsuba variant (default: this machine's).")] = None,
+    cache: Annotated[
+        Path | None,
+        typer.Option(
+            help="Render cache folder, used by every worker (default: each worker's LASERBENCH_CACHE)."
+        ),
+    ] = None,
+    report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
+):
+    """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
+    from bench.pipeline.sweep import SweepError, run_sweep
+    from bench.pipeline.sweep_spec import SweepSpecError, load_spec
+
+    if workers is not None and workers <= 0:
+        raise UserError(f"--workers must be > 0, got {workers}")
+    if workers is not None and scheduler is not None:
+        raise UserError("--workers sizes the local cluster; it cannot be combined with --scheduler")
+    try:
+        spec = load_spec(spec_file)
+    except SweepSpecError as exc:
+        raise UserError(str(exc)) from None
+
+    def started(info: dict) -> None:
+        if info.get("dashboard"):
+            typer.echo(
+                f"sweep: {info['workers']} worker(s) on {info['scheduler']}; dashboard {info['dashboard']}",
+                err=True,
+            )
+
+    try:
+        with _CellProgress() as progress:
+            summary, rows = run_sweep(
+                spec,
+                out,
+                scheduler=scheduler,
+                workers=workers,
+                variant=variant,
+                cache=str(cache) if cache is not None else None,
+                on_start=started,
+                on_progress=progress,
+            )
+    except SweepError as exc:
+        raise UserError(str(exc)) from None
+    pages = _report(out, rows, summary) if report else []
+    c = summary["cells"]
+    typer.echo(
+        f"sweep: {c['total']} cells ({c['computed_now']} computed, {c['reused']} already done, "
+        f"{c['failed']} failed) in {summary['wall_s']:.1f} s -> {out / 'sweep.csv'}"
+        + (f"; report {pages[0]}" if pages else ""),
+        err=True,
+    )
+    for f in summary["failed"][:5]:
+        typer.echo(f"sweep: failed: {f['cell']}: {f['error']}", err=True)
+    if c["total"] and c["failed"] == c["total"]:
+        typer.echo("laserbench: error: every cell failed", err=True)
+        sys.exit(1)
+
+
+def _report(out: Path, rows: list, summary: dict) -> list[Path]:
+    """Draw the report unless the table and the report code are those it was last drawn from (a
+    re-run of a finished sweep then costs only start-up)."""
+    import hashlib
+
+    from bench import imageio
+    from bench.reporting import sweep_report
+
+    h = hashlib.sha256((out / "sweep.csv").read_bytes())
+    h.update(Path(sweep_report.__file__).read_bytes())
+    stamp, digest = out / ".report-inputs.sha256", h.hexdigest()
+    pages = [out / "report.html", out / "report.md"]
+    if all(p.is_file() for p in pages) and stamp.is_file() and stamp.read_text().strip() == digest:
+        return pages
+    pages = sweep_report.write_sweep_report(out, rows, summary)
+    imageio.write_text(stamp, digest + "\n")
+    return pages

@@ -1,0 +1,238 @@
+"""A sweep's TOML spec, checked whole before anything runs, and the cells it expands to.
+
+::
+
+    scenes = ["profile_target"]
+    extractors = ["cog", "gaussian", "cog[half_width=4]"]
+    seeds = [0, 1, 2]
+    [set]                  # fixed overrides, like --set
+    spp = 8
+    [grid]                 # cartesian product
+    speckle_contrast = [0.0, 0.1, 0.2]
+    laser_power = [0.005, 0.01]
+    [zip]                  # optional: axes that move together (equal lengths)
+
+A cell is (scene, parameters, seed): every combination of the grid axes (cartesian, in the order
+written), times every row of the zip axes, times every seed, for every scene. Every parameter must
+be declared by every scene of the spec and is typed from the scene's default
+(:func:`bench.render.scene.typed_overrides`); ``spp`` is a render setting every scene takes
+(analytic scenes ignore it). Any mistake is a :class:`SweepSpecError` with one line naming the
+file and the key, raised before a cell runs or a file is written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import tomllib  # Python >= 3.11: no TOML dependency needed
+from pathlib import Path
+from typing import Any
+
+from bench.render import scene as scenes
+from extractors import registry
+
+#: Top-level keys a spec may have.
+SPEC_KEYS = ("scenes", "extractors", "seeds", "set", "grid", "zip")
+#: Render settings every scene accepts besides its declared parameters.
+RENDER_SETTINGS = ("spp",)
+
+
+class SweepSpecError(ValueError):
+    """The spec cannot be run (message: one line naming the file and the key)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One task of a sweep.
+
+    Attributes
+    ----------
+    scene : str
+        Scene name or path as written in the spec.
+    params : dict
+        Typed scene parameters: the ``[set]`` values and this cell's grid/zip values (``spp`` included).
+    swept : tuple of str
+        Which keys of ``params`` vary across the sweep (grid and zip axes).
+    seed : int
+    """
+
+    scene: str
+    params: dict
+    swept: tuple
+    seed: int
+
+    @property
+    def label(self) -> str:
+        values = ", ".join(f"{k}={self.params[k]}" for k in self.swept)
+        return f"{self.scene} [{values}] seed {self.seed}" if values else f"{self.scene} seed {self.seed}"
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """A checked spec.
+
+    Attributes
+    ----------
+    path : Path
+    scenes : tuple of str
+    extractors : tuple of str
+        Extractor specs as written (``name`` or ``name[k=v,...]``), duplicates dropped.
+    seeds : tuple of int
+    fixed : dict
+        ``[set]``: key -> value (as written in TOML).
+    grid, zip : dict
+        Axis name -> list of values (as written).
+    raw : dict
+        The TOML document as read (recorded in sweep.json).
+    """
+
+    path: Path
+    scenes: tuple
+    extractors: tuple
+    seeds: tuple
+    fixed: dict
+    grid: dict
+    zip: dict
+    raw: dict
+
+    @property
+    def swept(self) -> tuple:
+        return tuple(self.grid) + tuple(self.zip)
+
+    @property
+    def parameters(self) -> tuple:
+        """Every parameter column of the results: swept ones first, then the fixed ones."""
+        return self.swept + tuple(k for k in self.fixed if k not in self.swept)
+
+    def cells(self) -> list[Cell]:
+        """All cells, typed per scene (SweepSpecError on a parameter a scene does not take)."""
+        grid_rows = list(itertools.product(*self.grid.values())) if self.grid else [()]
+        zip_rows = list(zip(*self.zip.values(), strict=True)) if self.zip else [()]
+        out = []
+        for name in self.scenes:
+            source = _resolve(self.path, name)
+            for grid_values in grid_rows:
+                for zip_values in zip_rows:
+                    raw = {
+                        **self.fixed,
+                        **dict(zip(self.grid, grid_values, strict=True)),
+                        **dict(zip(self.zip, zip_values, strict=True)),
+                    }
+                    params = _typed(self.path, source, raw)
+                    for seed in self.seeds:
+                        out.append(Cell(name, params, self.swept, seed))
+        return out
+
+
+def _fail(path: Path, message: str) -> SweepSpecError:
+    return SweepSpecError(f"{path}: {message}")
+
+
+def _resolve(path: Path, name: str) -> scenes.SceneSource:
+    try:
+        return scenes.resolve(name)
+    except scenes.SceneError as exc:
+        raise _fail(path, f"scenes: {exc}") from None
+
+
+def _typed(path: Path, source: scenes.SceneSource, raw: dict) -> dict:
+    """Type ``raw`` for one scene; render settings are checked as integers >= 1."""
+    settings = {k: raw[k] for k in RENDER_SETTINGS if k in raw}
+    try:
+        params = scenes.typed_overrides(source, {k: v for k, v in raw.items() if k not in settings})
+    except scenes.SceneError as exc:
+        raise _fail(path, str(exc).removeprefix(f"{source.path}: ") + f" (scene {source.name})") from None
+    for key, value in settings.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise _fail(path, f"'{key}' must be an integer >= 1, got {value!r}")
+        params[key] = value
+    return params
+
+
+def _scalar(value: Any) -> bool:
+    return isinstance(value, bool | int | float | str)
+
+
+def _string_list(path: Path, doc: dict, key: str) -> tuple:
+    value = doc.get(key)
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v.strip() for v in value):
+        raise _fail(path, f"'{key}' must be a non-empty list of strings, got {value!r}")
+    return tuple(dict.fromkeys(v.strip() for v in value))
+
+
+def _axes(path: Path, doc: dict, table: str) -> dict:
+    axes = doc.get(table, {})
+    if not isinstance(axes, dict):
+        raise _fail(path, f"[{table}] must be a table of parameter = [values]")
+    if table in doc and not axes:
+        raise _fail(path, f"[{table}] is empty; give at least one parameter = [values]")
+    for key, values in axes.items():
+        if not isinstance(values, list):
+            raise _fail(path, f"{table}.{key} must be a list of values, got {values!r}")
+        if not values:
+            raise _fail(path, f"{table}.{key} is an empty list")
+        if not all(_scalar(v) for v in values):
+            raise _fail(path, f"{table}.{key} must hold numbers, booleans or strings, got {values!r}")
+        if len({repr(v) for v in values}) != len(values):
+            raise _fail(path, f"{table}.{key} repeats a value: {values!r}")
+    return dict(axes)
+
+
+def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
+    """Parse and check a spec (SweepSpecError, one line, on the first mistake)."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(path, f"not valid TOML: {exc}") from None
+    unknown = [k for k in doc if k not in SPEC_KEYS]
+    if unknown:
+        raise _fail(path, f"unknown key(s) {', '.join(unknown)}; a spec has: {', '.join(SPEC_KEYS)}")
+    names = _string_list(path, doc, "scenes")
+    extractors = _string_list(path, doc, "extractors")
+    installed = registry.available()
+    for text_ in extractors:
+        try:
+            name, _ = registry.parse_spec(text_)
+        except registry.UnknownExtractorError as exc:
+            raise _fail(path, f"extractors: {exc}") from None
+        if name not in installed:
+            raise _fail(path, f"extractors: unknown extractor {name!r}; installed: {', '.join(installed)}")
+    seeds = doc.get("seeds", [0])
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+    ):
+        raise _fail(path, f"'seeds' must be a non-empty list of integers >= 0, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise _fail(path, f"'seeds' repeats a seed: {seeds!r}")
+    fixed = doc.get("set", {})
+    if not isinstance(fixed, dict) or not all(_scalar(v) for v in fixed.values()):
+        raise _fail(path, "[set] must be a table of parameter = value (numbers, booleans or strings)")
+    grid, zipped = _axes(path, doc, "grid"), _axes(path, doc, "zip")
+    for table, axes in (("set", fixed), ("grid", grid), ("zip", zipped)):
+        if "seed" in axes:
+            raise _fail(path, f"{table}.seed: seeds are given by the top-level 'seeds' list")
+    both = [k for k in grid if k in zipped] + [k for k in fixed if k in grid or k in zipped]
+    if both:
+        raise _fail(path, f"parameter '{both[0]}' appears in more than one of [set], [grid], [zip]")
+    lengths = {k: len(v) for k, v in zipped.items()}
+    if len(set(lengths.values())) > 1:
+        sizes = ", ".join(f"{k} has {n}" for k, n in lengths.items())
+        raise _fail(path, f"[zip] axes must have equal lengths ({sizes})")
+    spec = SweepSpec(path, names, extractors, tuple(seeds), dict(fixed), grid, zipped, doc)
+    spec.cells()  # types every value for every scene now, so a bad one fails before anything runs
+    return spec
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and check the spec file at ``path``."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SweepSpecError(f"{path}: spec file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepSpecError(f"{path}: cannot read the spec: {exc}") from None
+    return parse_spec_text(text, path)
