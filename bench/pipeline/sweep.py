@@ -44,7 +44,7 @@ from bench.pipeline import score
 from bench.pipeline.sweep_cell import cell_task, run_cell
 
 #: Seconds to wait for an external scheduler before giving up.
-CONNECT_TIMEOUT_S = 15
+CONNECT_TIMEOUT_S = 10
 #: Folder of per-cell records inside the output folder.
 CELLS_DIR = "cells"
 #: Columns after the score columns: per-cell timings (s), cache use, where it ran, its error.

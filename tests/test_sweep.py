@@ -1,0 +1,300 @@
+"""Sweeps: the TOML spec, the cell expansion, the engine (in-process and on a Dask LocalCluster),
+resuming, a failing cell, a killed worker, and the command's one-line refusals.
+
+The cells are the analytic ``textbook_profile`` (no Mitsuba, ~0.1 s a frame) so the sweeps stay
+tiny on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bench.pipeline import sweep
+from bench.pipeline.sweep_spec import SweepSpecError, parse_spec_text
+from bench.render import scene as scenes
+from extractors import registry
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TEXTBOOK = """
+scenes = ["textbook_profile"]
+extractors = ["cog", "cog[half_width=4]"]
+seeds = [0, 1]
+[set]
+background = 30.0
+[grid]
+speckle_contrast = [0.0, 0.3]
+"""
+
+
+def spec_of(text: str, tmp_path: Path):
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    return parse_spec_text(text, path)
+
+
+# ------------------------------------------------------------------------ overrides and specs
+
+
+def test_parse_overrides_types_from_the_scene_defaults():
+    xml = scenes.resolve("profile_target")
+    got = scenes.parse_overrides(xml, ["laser_power=0.02", "spp=4", "speckle_contrast=0"])
+    assert got == {"laser_power": 0.02, "spp": 4, "speckle_contrast": 0.0}
+    assert isinstance(got["speckle_contrast"], float) and isinstance(got["spp"], int)
+    analytic = scenes.resolve("textbook_profile")
+    assert scenes.parse_overrides(analytic, ["noise=false", "peak=200"]) == {"noise": False, "peak": 200.0}
+
+
+@pytest.mark.parametrize(
+    "pairs, words",
+    [
+        (["lasr_power=1"], ["lasr_power", "laser_power", "speckle_contrast"]),  # lists the parameters
+        (["spp=four"], ["spp", "integer"]),
+        (["laser_power=bright"], ["laser_power", "number"]),
+        (["laser_power"], ["KEY=VALUE"]),
+    ],
+)
+def test_parse_overrides_refuses_in_one_line(pairs, words):
+    with pytest.raises(scenes.SceneError) as info:
+        scenes.parse_overrides(scenes.resolve("profile_target"), pairs)
+    message = str(info.value)
+    assert "\n" not in message
+    for w in words:
+        assert w in message
+
+
+def test_parse_spec_reads_name_and_typed_parameters():
+    assert registry.parse_spec("cog") == ("cog", {})
+    assert registry.parse_spec("cog[half_width=4, threshold=2.5, policy=strongest]") == (
+        "cog",
+        {"half_width": 4, "threshold": 2.5, "policy": "strongest"},
+    )
+    for bad in ("cog[half_width=4", "cog[half_width]", "[x=1]", "cog[a=1,a=2]"):
+        with pytest.raises(registry.UnknownExtractorError):
+            registry.parse_spec(bad)
+
+
+def test_overrides_change_the_frame_and_its_cache_key():
+    from bench.pipeline.frame import frame_key, produce_frame
+
+    source = scenes.resolve("textbook_profile")
+    plain = produce_frame(source, seed=0)
+    brighter = produce_frame(source, seed=0, params={"peak": 240.0})
+    assert brighter.meta["overrides"] == {"peak": 240.0}
+    assert brighter.frame.mean() > plain.frame.mean()
+    assert frame_key(source, seed=0) != frame_key(source, seed=0, params={"peak": 240.0})
+    xml = scenes.resolve("profile_target")
+    k = frame_key(xml, variant="llvm_ad_mono", seed=0, params={"laser_power": 0.02})
+    assert k != frame_key(xml, variant="llvm_ad_mono", seed=0)
+    # The scene's own default value is the same frame as no override: same key.
+    assert frame_key(xml, variant="llvm_ad_mono", seed=0, params={"laser_power": 0.01}) == frame_key(
+        xml, variant="llvm_ad_mono", seed=0
+    )
+
+
+def test_spec_expands_grid_zip_and_seeds(tmp_path):
+    spec = spec_of(
+        TEXTBOOK.replace("[grid]", "[zip]\npeak = [200.0, 220.0, 240.0]\nsigma_px = [1.5, 2, 2.5]\n[grid]"),
+        tmp_path,
+    )
+    cells = spec.cells()
+    assert len(cells) == 2 * 3 * 2  # speckle values x zip rows x seeds
+    assert spec.swept == ("speckle_contrast", "peak", "sigma_px")
+    assert spec.parameters == ("speckle_contrast", "peak", "sigma_px", "background")
+    assert {(c.params["peak"], c.params["sigma_px"]) for c in cells} == {
+        (200.0, 1.5),
+        (220.0, 2.0),
+        (240.0, 2.5),
+    }
+    assert all(isinstance(c.params["sigma_px"], float) for c in cells)  # typed from the default
+    assert [c.seed for c in cells[:2]] == [0, 1]
+
+
+@pytest.mark.parametrize(
+    "edit, words",
+    [
+        (("[grid]", "[grdi]"), ["grdi"]),
+        (("speckle_contrast =", "speckle_contrats ="), ["speckle_contrats", "textbook_profile"]),
+        (("[0.0, 0.3]", '["a", "b"]'), ["speckle_contrast", "number"]),
+        (("[0.0, 0.3]", "[]"), ["grid.speckle_contrast", "empty"]),
+        (("speckle_contrast = [0.0, 0.3]\n", ""), ["[grid]", "empty"]),
+        (("[grid]", "[zip]\npeak = [200.0, 220.0]\nsigma_px = [2.0]\n[grid]"), ["zip", "equal"]),
+        (("seeds = [0, 1]", "seeds = [0, -1]"), ["seeds"]),
+        (("seeds = [0, 1]", "seeds = 3"), ["seeds"]),
+        (('"cog[half_width=4]"', '"nope"'), ["nope", "installed"]),
+        (('"cog[half_width=4]"', '"cog[half_width=4"'), ["cog[half_width=4"]),
+        (("background = 30.0", "seed = 3"), ["seed"]),
+        (("background = 30.0", "speckle_contrast = 0.1"), ["speckle_contrast", "more than one"]),
+        (("[set]", "spp = 0\n[set]"), ["spp"]),  # a top-level key the spec does not have
+    ],
+)
+def test_bad_specs_fail_in_one_line_naming_the_key(tmp_path, edit, words):
+    old, new = edit
+    assert old in TEXTBOOK
+    with pytest.raises(SweepSpecError) as info:
+        spec_of(TEXTBOOK.replace(old, new), tmp_path)
+    message = str(info.value)
+    assert "\n" not in message and str(tmp_path / "spec.toml") in message
+    for w in words:
+        assert w in message, message
+
+
+def test_spp_is_a_render_setting_checked_for_every_scene(tmp_path):
+    spec = spec_of(TEXTBOOK.replace("[set]", "[set]\nspp = 4"), tmp_path)
+    assert all(c.params["spp"] == 4 for c in spec.cells())
+    with pytest.raises(SweepSpecError, match="spp"):
+        spec_of(TEXTBOOK.replace("[set]", "[set]\nspp = 0"), tmp_path)
+
+
+# ----------------------------------------------------------------------------------- the engine
+
+
+def normal_rows(rows):
+    return [r for r in rows if r["segment"] == "normal"]
+
+
+def test_sweep_in_process_tables_resume_and_failures(tmp_path, monkeypatch):
+    monkeypatch.setenv("LASERBENCH_CACHE", str(tmp_path / "cache"))
+    spec = spec_of(TEXTBOOK, tmp_path)
+    out = tmp_path / "out"
+    summary, rows = sweep.run_sweep(spec, out, workers=0)
+    assert summary["cells"] == {"total": 4, "done": 4, "failed": 0, "computed_now": 4, "reused": 0}
+    for name in ("sweep.csv", "sweep.parquet", "sweep.json"):
+        assert (out / name).is_file()
+    # One row per cell x extractor x segment, a column per parameter, seed and every score column.
+    assert len(rows) == 4 * 2 * 3
+    from bench.pipeline.score import SCORE_COLUMNS
+
+    header = (out / "sweep.csv").read_text().splitlines()[0].split(",")
+    assert header[:4] == ["scene", "speckle_contrast", "background", "seed"]
+    assert set(SCORE_COLUMNS) <= set(header) and {"cell_s", "worker", "cache"} <= set(header)
+    keys = {(r["speckle_contrast"], r["seed"], r["extractor"]) for r in normal_rows(rows)}
+    assert len(keys) == len(normal_rows(rows)) == 8
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "sweep.parquet")
+    assert table.num_rows == len(rows) and table.column_names == header
+    assert table.schema.field("speckle_contrast").type == "double"
+    # Speckle makes cog's error larger (per seed and extractor).
+    err = {(r["speckle_contrast"], r["seed"], r["extractor"]): r["mean_abs_px"] for r in normal_rows(rows)}
+    for seed in (0, 1):
+        assert err[(0.3, seed, "cog")] > err[(0.0, seed, "cog")]
+    assert json.loads((out / "sweep.json").read_text())["cells"]["done"] == 4
+
+    # Re-run: nothing computed, same table.
+    before = (out / "sweep.csv").read_text()
+    again, _ = sweep.run_sweep(spec, out, workers=0)
+    assert again["cells"]["computed_now"] == 0 and again["cells"]["reused"] == 4
+    assert (out / "sweep.csv").read_text() == before  # the rows come from the stored cell records
+
+    # An interrupted sweep (here: one cell's record gone) computes only what is missing.
+    records = sorted((out / sweep.CELLS_DIR).glob("*.json"))
+    records[0].unlink()
+    resumed, _ = sweep.run_sweep(spec, out, workers=0)
+    assert resumed["cells"]["computed_now"] == 1
+
+    # A cell that fails (peak below the background: the scene refuses it) is recorded; the rest go on.
+    bad = spec_of(TEXTBOOK.replace("speckle_contrast = [0.0, 0.3]", "peak = [220.0, 10.0]"), tmp_path)
+    summary, rows = sweep.run_sweep(bad, tmp_path / "bad", workers=0)
+    assert summary["cells"]["failed"] == 2 and summary["cells"]["done"] == 2
+    assert all("peak" in f["error"] for f in summary["failed"])
+    failed = [r for r in rows if r["status"] == "cell_failed"]
+    assert len(failed) == 2 * 2 * 3 and all(r["peak"] == 10.0 and r["error"] for r in failed)
+    assert all(
+        math.isnan(r["mean_abs_px"]) for r in rows if r["peak"] == 220.0 and r["segment"] == "shadowed"
+    )
+
+
+def test_sweep_report_has_a_band_figure_per_swept_parameter(tmp_path, monkeypatch):
+    from bench.reporting.sweep_report import error_vs_parameter, write_sweep_report
+
+    monkeypatch.setenv("LASERBENCH_CACHE", str(tmp_path / "cache"))
+    spec = spec_of(TEXTBOOK, tmp_path)
+    summary, rows = sweep.run_sweep(spec, tmp_path / "out", workers=0)
+    series = error_vs_parameter(rows, "speckle_contrast")
+    cog = series["cog"]
+    assert list(cog["x"]) == [0.0, 0.3]
+    assert (cog["low"] <= cog["mean"]).all() and (cog["mean"] <= cog["high"]).all()
+    assert (cog["high"] > cog["low"]).any()  # two seeds: a band, not a line
+    pages = write_sweep_report(tmp_path / "out", rows, summary)
+    assert (tmp_path / "out" / "figures" / "sweep_error_vs_speckle_contrast.png").is_file()
+    assert (tmp_path / "out" / "figures" / "sweep_time_vs_error.png").is_file()
+    assert "data:image/png;base64" in pages[0].read_text()
+
+
+@pytest.mark.slow  # ~40-80 s on 2 busy cores: two worker processes start, one is killed and restarted
+def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_path, monkeypatch):
+    """Kill one worker process of a 2-worker LocalCluster after the first result: Dask re-runs its
+    task on the other worker and the table has every cell exactly once."""
+    monkeypatch.setenv("LASERBENCH_CACHE", str(tmp_path / "cache"))
+    spec = spec_of(TEXTBOOK.replace("seeds = [0, 1]", "seeds = [0, 1, 2, 3, 4, 5]"), tmp_path)
+    killed = []
+    with sweep.dask_client(workers=2) as client:
+        pids = client.run(os.getpid)  # worker address -> pid
+        assert len(pids) == 2
+
+        def progress(done, total):
+            if done >= 1 and not killed:
+                pid = sorted(pids.values())[0]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+
+        summary, rows = sweep.run_sweep(spec, tmp_path / "out", client=client, on_progress=progress)
+    assert killed
+    assert summary["cells"]["done"] == 12 and summary["cells"]["failed"] == 0
+    keys = [(r["speckle_contrast"], r["seed"], r["extractor"]) for r in normal_rows(rows)]
+    assert len(keys) == len(set(keys)) == 12 * 2
+    assert len(list((tmp_path / "out" / sweep.CELLS_DIR).glob("*.json"))) == 12
+
+
+# ---------------------------------------------------------------------------------- the command
+
+
+def laserbench(*args, env=None, timeout=300):
+    e = {**os.environ, **(env or {})}
+    e.pop("CI", None)
+    p = subprocess.run(
+        [sys.executable, "-m", "bench.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=e,
+        cwd=ROOT,
+    )
+    return p.returncode, p.stdout, p.stderr
+
+
+@pytest.mark.parametrize(
+    "text, word",
+    [
+        (TEXTBOOK.replace("[grid]", "[grdi]"), "grdi"),
+        (TEXTBOOK.replace("[0.0, 0.3]", "[]"), "grid.speckle_contrast"),
+        (TEXTBOOK.replace("[0.0, 0.3]", "[0.0, true]"), "speckle_contrast"),
+    ],
+)
+def test_command_refuses_a_bad_spec_in_one_line_and_writes_nothing(tmp_path, text, word):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    rc, out, err = laserbench("sweep", path, "--out", tmp_path / "o")
+    assert rc == 2 and "Traceback" not in out + err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and word in lines[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
+    path = tmp_path / "a.toml"
+    path.write_text(TEXTBOOK)
+    rc, out, err = laserbench("sweep", path, "--out", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1")
+    assert rc == 2 and "Traceback" not in out + err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "tcp://127.0.0.1:1" in lines[0], err
+    assert not (tmp_path / "o").exists()
