@@ -298,3 +298,16 @@ def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "tcp://127.0.0.1:1" in lines[0], err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow  # starts a 2-worker LocalCluster (~20 s on 2 busy cores)
+def test_exposure_experiment_on_dask_equals_in_process():
+    """`experiment exposure` is a sweep on the same engine: its cells on a cluster give the same table."""
+    from bench.pipeline.experiments import exposure_experiment
+    from bench.pipeline.frame import produce_frame
+
+    frame = produce_frame(scenes.resolve("textbook_profile"), seed=0)
+    here = exposure_experiment(frame, ["cog"], factors=[0.5, 1.0, 4.0])
+    with sweep.dask_client(workers=2) as client:
+        there = exposure_experiment(frame, ["cog"], factors=[0.5, 1.0, 4.0], client=client)
+    assert there["exposure"] == here["exposure"]

@@ -247,9 +247,16 @@ def experiment(
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="repeatability/exposure: run the cells on a local Dask cluster of N workers."),
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="repeatability/exposure: run the cells on this Dask scheduler.")
+    ] = None,
 ):
     """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
-    from bench.pipeline.experiments import EXPERIMENTS, run_experiment
+    from bench.pipeline.experiments import EXPERIMENTS
     from bench.pipeline.frame import produce_frame
     from bench.render import scene as scenes
     from extractors import registry
@@ -263,8 +270,26 @@ def experiment(
         progress(f"{source.name}: frame")
         frame = produce_frame(source, seed=seed, variant=variant)
         progress(f"{name}: running")
-        rows = run_experiment(name, frame, names, target)
+        rows = _experiment_on_engine(name, frame, names, target, workers, scheduler)
     typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
+
+
+def _experiment_on_engine(name, frame, names, target, workers, scheduler):
+    """The re-exposure experiments are sweeps: their cells run here or on a Dask cluster."""
+    import contextlib
+
+    from bench.pipeline.experiments import run_experiment
+    from bench.pipeline.sweep import SweepError, dask_client
+
+    _positive("--workers", workers)
+    if name == "segments" or (workers is None and scheduler is None):
+        return run_experiment(name, frame, names, target)
+    with contextlib.ExitStack() as stack:
+        try:
+            client = stack.enter_context(dask_client(scheduler, workers))
+        except SweepError as exc:
+            raise UserError(str(exc)) from None
+        return run_experiment(name, frame, names, target, client=client)
 
 
 @app.command()

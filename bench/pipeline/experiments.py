@@ -100,6 +100,78 @@ FIRST_SEED = 1000
 SPECKLE_SEED = 7
 
 
+# ------------------------------------------------------------------------ cells of the sweep engine
+
+
+def _extract_all(runner, names: Sequence[str], image: np.ndarray, level: float) -> tuple[dict, dict]:
+    """Statuses and (W,) rows (None unless ok) of every extractor on one re-exposure."""
+    status, rows = {}, {}
+    for name in names:
+        outcome = runner.run(name, image, saturation_level=level)
+        status[name], rows[name] = outcome.status, _lines_of(outcome)
+    return status, rows
+
+
+def _cell_runner(shared: Mapping):
+    from bench.pipeline.sweep_cell import worker_runner
+
+    return shared.get("runner") or worker_runner(shared["names"])
+
+
+def exposure_cell(task: Mapping, shared: Mapping) -> dict:
+    """One exposure cell: the frame re-exposed at ``task["factor"]`` with ``task["seed"]``."""
+    f, settings = task["factor"], shared["settings"]
+    image = sensor.apply_electrons(
+        f * shared["speckled_e"], f * shared["ambient_e"], settings, seed=task["seed"]
+    )
+    level = float(sensor.full_scale(settings))
+    status, rows = _extract_all(_cell_runner(shared), shared["names"], image, level)
+    return {"key": task["key"], "status": status, "rows": rows}
+
+
+def repeatability_cell(task: Mapping, shared: Mapping) -> dict:
+    """One repeatability cell: laser scaled by ``task["scale"]``, noise seed ``task["seed"]``;
+    rows and read peaks on the flat columns only."""
+    settings, cols = shared["settings"], shared["cols"]
+    image = sensor.apply_electrons(
+        task["scale"] * shared["speckled_e"], shared["ambient_e"], settings, seed=task["seed"]
+    )
+    level = float(sensor.full_scale(settings))
+    status, rows = _extract_all(_cell_runner(shared), shared["names"], image, level)
+    return {
+        "key": task["key"],
+        "status": status,
+        "rows": {n: (None if r is None else r[cols]) for n, r in rows.items()},
+        "read_peaks": image[:, cols].max(axis=0),
+    }
+
+
+def _run_sweep_cells(tasks: list[dict], cell, shared: dict, client) -> dict[str, dict]:
+    """Run experiment cells on the sweep engine; results by key.
+
+    In-process the cells share one runner, closed at the end. A cell the engine reports failed
+    (its Dask worker kept dying) counts as ``crashed`` for every extractor.
+    """
+    from bench.pipeline.sweep import run_cells
+
+    if client is None:
+        with ExtractorRunner(shared["names"]) as runner:
+            results = run_cells(tasks, cell, shared={**shared, "runner": runner})
+    else:
+        results = run_cells(tasks, cell, client=client, shared=shared)
+    out = {}
+    for r in results:
+        if not isinstance(r.get("status"), dict):
+            r = {
+                **r,
+                "status": dict.fromkeys(shared["names"], "crashed"),
+                "rows": dict.fromkeys(shared["names"]),
+            }
+            r["read_peaks"] = np.full(len(shared.get("cols", ())), np.nan)
+        out[r["key"]] = r
+    return out
+
+
 # ------------------------------------------------------------------------------------ helpers
 
 
@@ -425,6 +497,7 @@ def repeatability_experiment(
     n_columns: int = 100,
     peaks: Sequence[float] = (220.0, 100.0),
     frozen_speckle: bool = True,
+    client=None,
 ) -> dict[str, list[dict[str, Any]]]:
     """Std of the extracted row over sensor-noise seeds on flat columns, per peak level.
 
@@ -443,6 +516,9 @@ def repeatability_experiment(
         Target median noise-free peaks, counts.
     frozen_speckle : bool
         True: one speckle pattern for all seeds (static target); False: fresh speckle per seed.
+    client : distributed.Client or None
+        Run the (peak, seed) cells on this Dask cluster; None: in this process. Either way the
+        cells go through the sweep engine (:func:`bench.pipeline.sweep.run_cells`).
 
     Returns
     -------
@@ -467,41 +543,48 @@ def repeatability_experiment(
     laser_e, ambient_e = _electrons(frame)
     # Noise-free levels (peak targets, saturation) come from the speckle-free mean, as in the truth.
     speckled_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
-    level = float(sensor.full_scale(settings))
     colsf = cols.astype(np.float64)
 
+    scales = [_laser_scale_for_peak(laser_e[:, cols], ambient_e[:, cols], settings, t) for t in peaks]
+    # One sweep cell per (peak, seed): a re-exposure and every extractor on it.
+    tasks = [
+        {"key": f"repeatability-{p}-{i}", "peak": p, "scale": scales[p], "seed": FIRST_SEED + i}
+        for p in range(len(peaks))
+        for i in range(n_seeds)
+    ]
+    shared = {"names": list(names), "speckled_e": speckled_e, "ambient_e": ambient_e, "settings": settings}
+    shared["cols"] = cols
+    results = _run_sweep_cells(tasks, repeatability_cell, shared, client)
+
     out, failures = [], {}
-    with ExtractorRunner(list(names)) as runner:
-        for target in peaks:
-            scale = _laser_scale_for_peak(laser_e[:, cols], ambient_e[:, cols], settings, target)
-            lines = {name: np.full((n_seeds, cols.size), np.nan) for name in names}
-            read_peaks = np.empty((n_seeds, cols.size))
-            for i in range(n_seeds):
-                image = sensor.apply_electrons(scale * speckled_e, ambient_e, settings, seed=FIRST_SEED + i)
-                read_peaks[i] = image[:, cols].max(axis=0)
-                for name in names:
-                    outcome = runner.run(name, image, saturation_level=level)
-                    _count_failure(failures, name, outcome.status)
-                    if outcome.status == "ok":
-                        lines[name][i] = outcome.result.rows[cols]
+    for p, target in enumerate(peaks):
+        lines = {name: np.full((n_seeds, cols.size), np.nan) for name in names}
+        read_peaks = np.empty((n_seeds, cols.size))
+        for i in range(n_seeds):
+            cell = results[f"repeatability-{p}-{i}"]
+            read_peaks[i] = cell["read_peaks"]
             for name in names:
-                rows = lines[name]
-                heights = np.asarray(frame.calibration.height_mm(colsf[None, :], rows), dtype=np.float64)
-                enough = np.isfinite(rows).sum(axis=0) >= 2
-                std_px = np.nanstd(rows[:, enough], axis=0, ddof=1)
-                std_mm = np.nanstd(heights[:, enough], axis=0, ddof=1)
-                out.append(
-                    {
-                        "extractor": name,
-                        "peak": target,
-                        "std_px": float(std_px.mean()) if enough.any() else math.nan,
-                        "std_mm": float(std_mm.mean()) if enough.any() else math.nan,
-                        "n_columns": int(cols.size),
-                        "n_seeds": int(n_seeds),
-                        "detect_rate": float(np.isfinite(rows).mean()),
-                        "measured_peak": float(np.median(read_peaks)),
-                    }
-                )
+                _count_failure(failures, name, cell["status"][name])
+                if cell["rows"][name] is not None:
+                    lines[name][i] = cell["rows"][name]
+        for name in names:
+            rows = lines[name]
+            heights = np.asarray(frame.calibration.height_mm(colsf[None, :], rows), dtype=np.float64)
+            enough = np.isfinite(rows).sum(axis=0) >= 2
+            std_px = np.nanstd(rows[:, enough], axis=0, ddof=1)
+            std_mm = np.nanstd(heights[:, enough], axis=0, ddof=1)
+            out.append(
+                {
+                    "extractor": name,
+                    "peak": target,
+                    "std_px": float(std_px.mean()) if enough.any() else math.nan,
+                    "std_mm": float(std_mm.mean()) if enough.any() else math.nan,
+                    "n_columns": int(cols.size),
+                    "n_seeds": int(n_seeds),
+                    "detect_rate": float(np.isfinite(rows).mean()),
+                    "measured_peak": float(np.median(read_peaks)),
+                }
+            )
     return {"repeatability": out, "_failures": failures, "_frozen_speckle": bool(frozen_speckle)}
 
 
@@ -538,6 +621,7 @@ def exposure_experiment(
     factors: Sequence[float] | None = None,
     n_seeds: int = 2,
     frozen_speckle: bool = True,
+    client=None,
 ) -> dict[str, list[dict[str, Any]]]:
     """Errors of every extractor vs an exposure scale factor on laser and ambient light alike.
 
@@ -549,6 +633,8 @@ def exposure_experiment(
         Exposures per factor (>= 1), seeds ``FIRST_SEED + i``; errors are pooled over them.
     frozen_speckle : bool
         True: one speckle pattern for every factor and seed; False: fresh speckle per exposure.
+    client : distributed.Client or None
+        Run the (factor, seed) cells on this Dask cluster; None: in this process (sweep engine).
 
     Returns
     -------
@@ -576,35 +662,42 @@ def exposure_experiment(
     speckled_e, settings = _frozen_speckle(frame, laser_e, frozen_speckle)
     fs = float(sensor.full_scale(settings))
 
+    # One sweep cell per (factor, seed): a re-exposure and every extractor on it.
+    tasks = [
+        {"key": f"exposure-{k}-{i}", "factor": f, "seed": FIRST_SEED + i}
+        for k, f in enumerate(factors)
+        for i in range(n_seeds)
+    ]
+    shared = {"names": list(names), "speckled_e": speckled_e, "ambient_e": ambient_e, "settings": settings}
+    results = _run_sweep_cells(tasks, exposure_cell, shared, client)
+
     out, failures = [], {}
-    with ExtractorRunner(list(names)) as runner:
-        for f in factors:
-            expected = sensor.expected_counts_from_electrons(f * laser_e, f * ambient_e, settings)
-            peaks = _crossing_peaks(frame, expected, normal)
-            errors = {name: [] for name in names}
-            for i in range(n_seeds):
-                image = sensor.apply_electrons(f * speckled_e, f * ambient_e, settings, seed=FIRST_SEED + i)
-                for name in names:
-                    outcome = runner.run(name, image, saturation_level=fs)
-                    _count_failure(failures, name, outcome.status)
-                    rows = _lines_of(outcome)
-                    err = np.full(valid.sum(), np.nan) if rows is None else _row_errors(frame, rows)[valid]
-                    errors[name].append(err)
+    for k, f in enumerate(factors):
+        expected = sensor.expected_counts_from_electrons(f * laser_e, f * ambient_e, settings)
+        peaks = _crossing_peaks(frame, expected, normal)
+        errors = {name: [] for name in names}
+        for i in range(n_seeds):
+            cell = results[f"exposure-{k}-{i}"]
             for name in names:
-                err = np.concatenate(errors[name])
-                hit = err[np.isfinite(err)]
-                out.append(
-                    {
-                        "extractor": name,
-                        "exposure_factor": f,
-                        "peak_counts": float(np.median(peaks)),
-                        "saturated_fraction": float(np.mean(peaks >= fs - 0.5)),
-                        "mean_abs_px": float(np.abs(hit).mean()) if hit.size else math.nan,
-                        "bias_px": float(hit.mean()) if hit.size else math.nan,
-                        "rms_px": float(np.sqrt(np.mean(hit * hit))) if hit.size else math.nan,
-                        "valid_rate": float(hit.size / err.size),
-                    }
-                )
+                _count_failure(failures, name, cell["status"][name])
+                rows = cell["rows"][name]
+                err = np.full(valid.sum(), np.nan) if rows is None else _row_errors(frame, rows)[valid]
+                errors[name].append(err)
+        for name in names:
+            err = np.concatenate(errors[name])
+            hit = err[np.isfinite(err)]
+            out.append(
+                {
+                    "extractor": name,
+                    "exposure_factor": f,
+                    "peak_counts": float(np.median(peaks)),
+                    "saturated_fraction": float(np.mean(peaks >= fs - 0.5)),
+                    "mean_abs_px": float(np.abs(hit).mean()) if hit.size else math.nan,
+                    "bias_px": float(hit.mean()) if hit.size else math.nan,
+                    "rms_px": float(np.sqrt(np.mean(hit * hit))) if hit.size else math.nan,
+                    "valid_rate": float(hit.size / err.size),
+                }
+            )
     return {"exposure": out, "_failures": failures, "_frozen_speckle": bool(frozen_speckle)}
 
 

@@ -48,7 +48,9 @@ def cell_task(cell, *, extractors, variant: str | None, cache: str | None, key: 
     }
 
 
-def _runner(names: tuple):
+def worker_runner(names):
+    """This thread's extractor runner for ``names``, started on first use and kept for later cells."""
+    names = tuple(names)
     from bench.pipeline.runner import ExtractorRunner
 
     slot = (threading.get_ident(), names)
@@ -107,7 +109,7 @@ def score_extractors(frame, specs, *, scene_name: str, frame_key: str | None, ca
         if hit is not None:
             status, line, ms = hit
         else:
-            status, line, ms = _timed_run(_runner(names), name, frame.frame, level, params)
+            status, line, ms = _timed_run(worker_runner(names), name, frame.frame, level, params)
             results_cache.store(cache_root, key, status, line, ms)
         rows += score.score_line(
             frame.truth,
