@@ -311,3 +311,33 @@ def test_exposure_experiment_on_dask_equals_in_process():
     with sweep.dask_client(workers=2) as client:
         there = exposure_experiment(frame, ["cog"], factors=[0.5, 1.0, 4.0], client=client)
     assert there["exposure"] == here["exposure"]
+
+
+@pytest.mark.slow  # a local cluster in a child process (~30-60 s on 2 busy cores)
+def test_ctrl_c_leaves_complete_records_and_the_rerun_finishes_the_rest(tmp_path):
+    import time
+
+    spec = tmp_path / "a.toml"
+    spec.write_text(TEXTBOOK.replace("seeds = [0, 1]", f"seeds = {list(range(12))}"))
+    out = tmp_path / "out"
+    env = {**os.environ, "LASERBENCH_CACHE": str(tmp_path / "cache")}
+    env.pop("CI", None)
+    command = [sys.executable, "-m", "bench.cli", "sweep", str(spec), "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT
+    )
+    deadline = time.time() + 240
+    while time.time() < deadline and len(list((out / sweep.CELLS_DIR).glob("*.json"))) < 3:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    records = list((out / sweep.CELLS_DIR).glob("*.json"))
+    assert 3 <= len(records) < 24
+    assert all(json.loads(p.read_text())["status"] == "ok" for p in records)  # every record whole
+    assert not (out / "sweep.csv").exists() and not (out / "sweep.parquet").exists()
+    rc, _, err = laserbench("sweep", spec, "--out", out, "--workers", "1", env=env, timeout=600)
+    assert rc == 0, err
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["cells"]["reused"] >= len(records) and summary["cells"]["done"] == 24

@@ -65,7 +65,7 @@ __all__ = [
     "summary_line",
 ]
 
-SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "main_job", "growth")
+SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "main_job", "growth", "sweep")
 #: Extractors whose cost growth is measured (the ones with speed targets).
 GROWTH_EXTRACTORS = ("cog", "gaussian", "steger")
 #: Extractor used by the scan measurement.
@@ -961,6 +961,16 @@ def run_perf(
             stage("main_job")
             doc["main_job"] = measure_main_job(mitsuba_scene.name)
             done("main_job")
+
+    if "sweep" in sections:
+        if mitsuba_scene is None:
+            doc["sweep"] = {"skipped": "no Mitsuba scene among the scenes"}
+        else:
+            from bench.harness.perf_sweep import measure_sweep
+
+            stage("sweep")
+            doc["sweep"] = measure_sweep(mitsuba_scene.name, seeds=2 if quick else 6)
+            done("sweep")
 
     if "growth" in sections:
         stage("growth")

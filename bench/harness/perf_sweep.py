@@ -1,0 +1,168 @@
+"""The ``sweep`` section of perf.json: the sweep engine's scaling and overhead, measured in one run,
+and a projection to large sweeps from those measurements.
+
+``speedup``     the same 24-cell sweep (``laserbench sweep``, a fresh process and a fresh render
+                cache each) with 1 and with 2 local workers: wall times and their ratio.
+``overhead``    the same cells (fresh caches, Mitsuba warmed in both) called directly in this
+                process, then through a 1-worker ``LocalCluster``: the difference per cell against
+                the cell's own time; plus the round trip of an empty Dask task.
+``projection``  on paper, a 10,000-cell sweep on 1, 8 and 64 machines of this machine's cores:
+                compute, scheduler, client-side writes and a shared cache filesystem, each as a
+                wall time from the measured per-cell figures; the largest is the bottleneck.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+#: The benchmark's sweep: 6 seeds x 2 speckle contrasts x 2 laser powers = 24 cells.
+SPEC = """scenes = ["{scene}"]
+extractors = ["cog", "gaussian"]
+seeds = [{seeds}]
+[set]
+spp = {spp}
+[grid]
+speckle_contrast = [0.0, 0.1]
+laser_power = [0.005, 0.01]
+"""
+#: Shared-cache bandwidth assumed for the projection (1 GbE NFS), bytes/s: an assumption, not measured.
+SHARED_FS_BYTES_PER_S = 110e6
+PROJECTED_CELLS = 10_000
+PROJECTED_MACHINES = (1, 8, 64)
+
+
+def _noop(x):
+    return x
+
+
+def _write_spec(folder: Path, scene: str, seeds: range, spp: int) -> Path:
+    path = folder / "bench.toml"
+    path.write_text(SPEC.format(scene=scene, seeds=", ".join(map(str, seeds)), spp=spp))
+    return path
+
+
+def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int) -> float:
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "LASERBENCH_CACHE": str(cache), "CI": "1"}
+    command = [sys.executable, "-m", "bench.cli", "sweep", str(spec), "--out", str(out)]
+    command += ["--workers", str(workers), "--no-report"]
+    t0 = time.perf_counter()
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=1800, env=env, cwd=root)
+    if proc.returncode != 0:
+        raise RuntimeError(f"sweep benchmark failed: {(proc.stderr.strip().splitlines() or ['?'])[-1]}")
+    return time.perf_counter() - t0
+
+
+def measure_sweep(scene: str = "profile_target", *, seeds: int = 6, spp: int = 16) -> dict[str, Any]:
+    """Measure the sweep engine (see the module docstring); returns the perf.json section."""
+    from bench.pipeline import sweep
+    from bench.pipeline.sweep_cell import run_cell
+    from bench.pipeline.sweep_spec import load_spec
+
+    doc: dict[str, Any] = {"scene": scene, "spp": spp}
+    with tempfile.TemporaryDirectory(prefix="laserbench-perf-sweep-") as tmp:
+        tmp = Path(tmp)
+        spec_path = _write_spec(tmp, scene, range(seeds), spp)
+        spec = load_spec(spec_path)
+        n = len(spec.cells())
+        doc["cells"] = n
+
+        wall = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
+        doc["speedup"] = {"workers_1_s": wall[1], "workers_2_s": wall[2], "ratio": wall[1] / wall[2]}
+
+        # Overhead: the same cells, fresh caches; Mitsuba, JIT kernels and extractors warmed on a
+        # cell outside the sweep (another seed) in both places first.
+        (tmp / "warm").mkdir()
+        warm_spec = load_spec(_write_spec(tmp / "warm", scene, range(100, 101), spp))
+        warm = [t for _, t in sweep.sweep_tasks(warm_spec, cache=str(tmp / "cache-warm"))][:1]
+        tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-direct"))]
+        run_cell(warm[0])
+        t0 = time.perf_counter()
+        direct = sweep.run_cells(tasks, run_cell)
+        direct_s = time.perf_counter() - t0
+        tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-dask"))]
+        with sweep.dask_client(workers=1) as client:
+            client.submit(run_cell, {**warm[0], "cache": str(tmp / "cache-warm2")}, pure=False).result()
+            t0 = time.perf_counter()
+            via = sweep.run_cells(tasks, run_cell, client=client)
+            dask_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            client.gather([client.submit(_noop, i, pure=False) for i in range(200)])
+            noop_s = (time.perf_counter() - t0) / 200
+            t0 = time.perf_counter()
+            for i in range(50):
+                client.submit(_noop, i, key=f"noop-serial-{i}", pure=False).result()
+            roundtrip_s = (time.perf_counter() - t0) / 50
+        cell_s = direct_s / n
+        per_cell = (dask_s - direct_s) / n
+        doc["overhead"] = {
+            "direct_s": direct_s,
+            "dask_1_worker_s": dask_s,
+            "cell_s": cell_s,
+            "dask_cell_s_worker_side": sum(r["timings_s"]["cell"] for r in via) / n,
+            "overhead_per_cell_s": per_cell,
+            "overhead_share": per_cell / cell_s,
+            "noop_task_s": noop_s,
+            "noop_roundtrip_s": roundtrip_s,
+            "failed": sum(r["status"] != "ok" for r in direct + via),
+        }
+
+        # Per-cell costs for the projection.
+        entries = [p for p in (tmp / "cache-direct").iterdir() if p.is_dir() and len(p.name) == 64]
+        entry_bytes = sum(f.stat().st_size for e in entries for f in e.iterdir()) / max(len(entries), 1)
+        records = list((tmp / "out1" / sweep.CELLS_DIR).glob("*.json"))
+        record_bytes = sum(p.stat().st_size for p in records) / max(len(records), 1)
+        store = sweep.CellStore(tmp / "store-test")
+        sample = json.loads(records[0].read_text())
+        t0 = time.perf_counter()
+        for i in range(50):
+            store.put({**sample, "key": f"k{i}"})
+        client_write_s = (time.perf_counter() - t0) / 50
+    # A machine's measured pace: the 2-worker sweep (this machine's 2 cores), start-up included.
+    machine_cells_per_s = n / wall[2]
+    doc["per_cell"] = {
+        "cell_s": cell_s,
+        "machine_cells_per_s": machine_cells_per_s,
+        "cache_entry_bytes": entry_bytes,
+        "record_bytes": record_bytes,
+        "client_write_s": client_write_s,
+        "scheduler_task_s": noop_s,
+    }
+    doc["projection"] = project(machine_cells_per_s, noop_s, client_write_s, entry_bytes)
+    return doc
+
+
+def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, entry_bytes: float) -> dict:
+    """Wall time of :data:`PROJECTED_CELLS` cells on each of :data:`PROJECTED_MACHINES` machines.
+
+    Four limits, each a wall time; the sweep takes about the largest: ``compute`` (cells spread
+    over the machines, each at the pace measured here with one worker per core), ``scheduler``
+    (one task at a time through the scheduler, measured empty-task cost), ``client`` (the
+    client writes each cell's record),
+    ``shared_cache_fs`` (only if the render cache is on a shared filesystem: every frame written
+    to it once, at :data:`SHARED_FS_BYTES_PER_S`). Our default keeps caches local, so the last
+    applies only to that option.
+    """
+    out = {"cells": PROJECTED_CELLS, "machine_cells_per_s": machine_cells_per_s, "machines": {}}
+    for m in PROJECTED_MACHINES:
+        limits = {
+            "compute_s": PROJECTED_CELLS / (m * machine_cells_per_s),
+            "scheduler_s": PROJECTED_CELLS * scheduler_s,
+            "client_s": PROJECTED_CELLS * client_s,
+            "shared_cache_fs_s": PROJECTED_CELLS * entry_bytes / SHARED_FS_BYTES_PER_S,
+        }
+        local = {k: v for k, v in limits.items() if k != "shared_cache_fs_s"}
+        out["machines"][str(m)] = {
+            **limits,
+            "wall_s": max(local.values()),
+            "bottleneck": max(local, key=local.get).removesuffix("_s"),
+            "bottleneck_with_shared_cache": max(limits, key=limits.get).removesuffix("_s"),
+        }
+    return out
