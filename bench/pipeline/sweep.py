@@ -82,7 +82,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         return
     n = workers or os.cpu_count() or 1
     # For the whole life of the cluster: a nanny reads it again when it restarts a dead worker.
-    with dask.config.set({"distributed.worker.daemon": False}):
+    with dask.config.set({"distributed.worker.daemon": False}), _workers_ignore_ctrl_c():
         cluster = LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -90,11 +90,30 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
             dashboard_address=":0",  # a free port: several sweeps may run side by side
             silence_logs=logging.ERROR,
         )
+    with dask.config.set({"distributed.worker.daemon": False}):
         try:
             with Client(cluster) as client:
                 yield client
         finally:
             cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start worker processes with SIGINT ignored (inherited through exec): a Ctrl-C in the
+    terminal reaches the whole process group, and only the client should act on it, closing the
+    cluster in order; workers interrupted on their own print pages of tracebacks."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _one_line(exc: BaseException) -> str:

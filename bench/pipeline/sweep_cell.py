@@ -9,6 +9,7 @@ one-line ``error``, so one bad cell never stops the sweep.
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import platform
@@ -55,9 +56,20 @@ def worker_runner(names):
 
     slot = (threading.get_ident(), names)
     with _RUNNERS_LOCK:
+        if not _RUNNERS:
+            atexit.register(_close_runners)
         if slot not in _RUNNERS:
             _RUNNERS[slot] = ExtractorRunner(list(names))
         return _RUNNERS[slot]
+
+
+def _close_runners() -> None:
+    """Close and drop this process's runners while the interpreter is still whole (a runner left
+    to the garbage collector at shutdown complains on stderr)."""
+    with _RUNNERS_LOCK:
+        for runner in _RUNNERS.values():
+            runner.close()
+        _RUNNERS.clear()
 
 
 def frame_from_cache(source, *, spp, seed, variant, params, root):
