@@ -2,7 +2,8 @@
 and a projection to large sweeps from those measurements.
 
 ``speedup``     the same 24-cell sweep (``laserbench sweep``, a fresh process and a fresh render
-                cache each) with 1 and with 2 local workers: wall times and their ratio.
+                cache each) with 1 and with 2 local workers: wall times and their ratio; again
+                with one Dr.Jit render thread per worker, and on the analytic scene.
 ``overhead``    the same cells (fresh caches, Mitsuba warmed in both) called directly in this
                 process, then through a 1-worker ``LocalCluster``: the difference per cell against
                 the cell's own time; plus the round trip of an empty Dask task.
@@ -48,9 +49,9 @@ def _write_spec(folder: Path, scene: str, seeds: range, spp: int) -> Path:
     return path
 
 
-def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int) -> float:
+def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int, extra_env: dict | None = None) -> float:
     root = Path(__file__).resolve().parents[2]
-    env = {**os.environ, "LASERBENCH_CACHE": str(cache), "CI": "1"}
+    env = {**os.environ, "LASERBENCH_CACHE": str(cache), "CI": "1", **(extra_env or {})}
     command = [sys.executable, "-m", "bench.cli", "sweep", str(spec), "--out", str(out)]
     command += ["--workers", str(workers), "--no-report"]
     t0 = time.perf_counter()
@@ -76,6 +77,31 @@ def measure_sweep(scene: str = "profile_target", *, seeds: int = 6, spp: int = 1
 
         wall = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
         doc["speedup"] = {"workers_1_s": wall[1], "workers_2_s": wall[2], "ratio": wall[1] / wall[2]}
+        # The same with one Dr.Jit render thread per worker (engine scaling alone: with its default
+        # threads one worker's render already uses every core), and on the analytic scene, whose
+        # cells are single-threaded numpy.
+        one = {"LASERBENCH_RENDER_THREADS": "1"}
+        t1 = {w: _cli_sweep(spec_path, tmp / f"o1-{w}", tmp / f"c1-{w}", w, one) for w in (1, 2)}
+        doc["speedup_one_render_thread"] = {
+            "workers_1_s": t1[1],
+            "workers_2_s": t1[2],
+            "ratio": t1[1] / t1[2],
+        }
+        (tmp / "analytic").mkdir()
+        analytic = _write_spec(tmp / "analytic", "textbook_profile", range(seeds), spp).read_text()
+        analytic_path = tmp / "analytic" / "bench.toml"
+        analytic_path.write_text(
+            analytic.replace("laser_power = [0.005, 0.01]", "sigma_px = [1.5, 2.5]").replace(
+                f"spp = {spp}", ""
+            )
+        )
+        ta = {w: _cli_sweep(analytic_path, tmp / f"oa-{w}", tmp / f"ca-{w}", w) for w in (1, 2)}
+        doc["speedup_analytic"] = {
+            "scene": "textbook_profile",
+            "workers_1_s": ta[1],
+            "workers_2_s": ta[2],
+            "ratio": ta[1] / ta[2],
+        }
 
         # Overhead: the same cells, fresh caches; Mitsuba, JIT kernels and extractors warmed on a
         # cell outside the sweep (another seed) in both places first.

@@ -30,6 +30,23 @@ _RUNNERS_LOCK = threading.Lock()
 TIMING_REPEATS = 3
 
 
+#: Environment variable, opt-in: Dr.Jit render threads per process running cells (default: Dr.Jit's,
+#: one per core). ``1`` suits a machine shared by as many workers as it has cores.
+RENDER_THREADS_ENV = "LASERBENCH_RENDER_THREADS"
+_threads_set = False
+
+
+def _apply_render_threads() -> None:
+    global _threads_set
+    value = os.environ.get(RENDER_THREADS_ENV, "")
+    if _threads_set or not value.isdigit() or int(value) < 1:
+        return
+    import drjit
+
+    drjit.set_thread_count(int(value))
+    _threads_set = True
+
+
 def worker_name() -> str:
     """Where a cell ran: host and process id."""
     return f"{platform.node()}:{os.getpid()}"
@@ -155,6 +172,7 @@ def run_cell(task: dict) -> dict:
     from bench.pipeline import cache
     from bench.render import scene as scenes
 
+    _apply_render_threads()
     t0 = time.perf_counter()
     result = {"key": task["key"], "worker": worker_name(), "rows": [], "cache": None, "error": None}
     timings = {}
