@@ -230,7 +230,6 @@ def test_sweep_report_has_a_band_figure_per_swept_parameter(tmp_path, monkeypatc
     assert "data:image/png;base64" in pages[0].read_text()
 
 
-@pytest.mark.slow  # ~40-80 s on 2 busy cores: two worker processes start, one is killed and restarted
 def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_path, monkeypatch):
     """Kill one worker process of a 2-worker LocalCluster after the first result: Dask re-runs its
     task on the other worker and the table has every cell exactly once."""
@@ -249,6 +248,7 @@ def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_pat
 
         summary, rows = sweep.run_sweep(spec, tmp_path / "out", client=client, on_progress=progress)
     assert killed
+    assert summary["cluster"]["machines"][0]["workers"] == 2
     assert summary["cells"]["done"] == 12 and summary["cells"]["failed"] == 0
     keys = [(r["speckle_contrast"], r["seed"], r["extractor"]) for r in normal_rows(rows)]
     assert len(keys) == len(set(keys)) == 12 * 2
@@ -300,7 +300,6 @@ def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.slow  # starts a 2-worker LocalCluster (~20 s on 2 busy cores)
 def test_exposure_experiment_on_dask_equals_in_process():
     """`experiment exposure` is a sweep on the same engine: its cells on a cluster give the same table."""
     from bench.pipeline.experiments import exposure_experiment
@@ -341,3 +340,18 @@ def test_ctrl_c_leaves_complete_records_and_the_rerun_finishes_the_rest(tmp_path
     assert rc == 0, err
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["cells"]["reused"] >= len(records) and summary["cells"]["done"] == 24
+
+
+def test_projection_moves_the_bottleneck_from_compute_to_the_scheduler():
+    from bench.harness.perf_sweep import project
+
+    slow = project(0.5, scheduler_s=0.01, client_s=0.005, entry_bytes=7e5)["machines"]
+    assert slow["1"]["bottleneck"] == "compute" and slow["1"]["wall_s"] == pytest.approx(20_000)
+    assert slow["64"]["compute_s"] == pytest.approx(10_000 / (64 * 0.5))
+    fast = project(10.0, scheduler_s=0.01, client_s=0.005, entry_bytes=7e5)["machines"]
+    assert fast["1"]["bottleneck"] == "compute" and fast["64"]["bottleneck"] == "scheduler"
+    assert fast["64"]["bottleneck_with_shared_cache"] == "scheduler"  # 63.6 s of NFS < 100 s
+    assert (
+        project(10.0, 0.001, 0.0005, 7e5)["machines"]["64"]["bottleneck_with_shared_cache"]
+        == "shared_cache_fs"
+    )

@@ -969,7 +969,7 @@ def run_perf(
             from bench.harness.perf_sweep import measure_sweep
 
             stage("sweep")
-            doc["sweep"] = measure_sweep(mitsuba_scene.name, seeds=2 if quick else 6)
+            doc["sweep"] = measure_sweep(mitsuba_scene.name, seeds=2 if quick else 6, variants=not quick)
             done("sweep")
 
     if "growth" in sections:

@@ -61,8 +61,14 @@ def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int, extra_env: dict
     return time.perf_counter() - t0
 
 
-def measure_sweep(scene: str = "profile_target", *, seeds: int = 6, spp: int = 16) -> dict[str, Any]:
-    """Measure the sweep engine (see the module docstring); returns the perf.json section."""
+def measure_sweep(
+    scene: str = "profile_target", *, seeds: int = 6, spp: int = 16, variants: bool = True
+) -> dict[str, Any]:
+    """Measure the sweep engine (see the module docstring); returns the perf.json section.
+
+    ``seeds`` x 4 cells per sweep (6: the 24-cell sweep); ``variants=False`` skips the
+    one-render-thread and analytic speed-ups (``perf --quick``).
+    """
     from bench.pipeline import sweep
     from bench.pipeline.sweep_cell import run_cell
     from bench.pipeline.sweep_spec import load_spec
@@ -77,31 +83,32 @@ def measure_sweep(scene: str = "profile_target", *, seeds: int = 6, spp: int = 1
 
         wall = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
         doc["speedup"] = {"workers_1_s": wall[1], "workers_2_s": wall[2], "ratio": wall[1] / wall[2]}
-        # The same with one Dr.Jit render thread per worker (engine scaling alone: with its default
-        # threads one worker's render already uses every core), and on the analytic scene, whose
-        # cells are single-threaded numpy.
-        one = {"LASERBENCH_RENDER_THREADS": "1"}
-        t1 = {w: _cli_sweep(spec_path, tmp / f"o1-{w}", tmp / f"c1-{w}", w, one) for w in (1, 2)}
-        doc["speedup_one_render_thread"] = {
-            "workers_1_s": t1[1],
-            "workers_2_s": t1[2],
-            "ratio": t1[1] / t1[2],
-        }
-        (tmp / "analytic").mkdir()
-        analytic = _write_spec(tmp / "analytic", "textbook_profile", range(seeds), spp).read_text()
-        analytic_path = tmp / "analytic" / "bench.toml"
-        analytic_path.write_text(
-            analytic.replace("laser_power = [0.005, 0.01]", "sigma_px = [1.5, 2.5]").replace(
-                f"spp = {spp}", ""
+        if variants:
+            # The same with one Dr.Jit render thread per worker (engine scaling alone: with its default
+            # threads one worker's render already uses every core), and on the analytic scene, whose
+            # cells are single-threaded numpy.
+            one = {"LASERBENCH_RENDER_THREADS": "1"}
+            t1 = {w: _cli_sweep(spec_path, tmp / f"o1-{w}", tmp / f"c1-{w}", w, one) for w in (1, 2)}
+            doc["speedup_one_render_thread"] = {
+                "workers_1_s": t1[1],
+                "workers_2_s": t1[2],
+                "ratio": t1[1] / t1[2],
+            }
+            (tmp / "analytic").mkdir()
+            analytic = _write_spec(tmp / "analytic", "textbook_profile", range(seeds), spp).read_text()
+            analytic_path = tmp / "analytic" / "bench.toml"
+            analytic_path.write_text(
+                analytic.replace("laser_power = [0.005, 0.01]", "sigma_px = [1.5, 2.5]").replace(
+                    f"spp = {spp}", ""
+                )
             )
-        )
-        ta = {w: _cli_sweep(analytic_path, tmp / f"oa-{w}", tmp / f"ca-{w}", w) for w in (1, 2)}
-        doc["speedup_analytic"] = {
-            "scene": "textbook_profile",
-            "workers_1_s": ta[1],
-            "workers_2_s": ta[2],
-            "ratio": ta[1] / ta[2],
-        }
+            ta = {w: _cli_sweep(analytic_path, tmp / f"oa-{w}", tmp / f"ca-{w}", w) for w in (1, 2)}
+            doc["speedup_analytic"] = {
+                "scene": "textbook_profile",
+                "workers_1_s": ta[1],
+                "workers_2_s": ta[2],
+                "ratio": ta[1] / ta[2],
+            }
 
         # Overhead: the same cells, fresh caches; Mitsuba, JIT kernels and extractors warmed on a
         # cell outside the sweep (another seed) in both places first.

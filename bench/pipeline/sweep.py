@@ -294,6 +294,17 @@ def write_parquet(path: Path, rows: list[dict], columns: list[str]) -> Path:
     return path
 
 
+def _worker_machines(client) -> list[dict]:
+    """The distinct machines of the cluster's workers (node, cpus, system), with worker counts."""
+    from bench.pipeline.suite import machine
+
+    seen: dict[str, dict] = {}
+    for m in client.run(machine).values():
+        entry = seen.setdefault(m["node"], {**m, "workers": 0})
+        entry["workers"] += 1
+    return list(seen.values())
+
+
 def _dependency_versions() -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -380,6 +391,7 @@ def run_sweep(
                 scheduler=client.scheduler.address,
                 dashboard=client.dashboard_link,
                 workers=len(client.scheduler_info()["workers"]),
+                machines=_worker_machines(client),
             )
             if on_start:
                 on_start(info)
