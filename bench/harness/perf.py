@@ -1431,6 +1431,10 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
                 ]
             )
         lines.append(_table(["series", "slope", "slope, 3 largest", "points"], rows))
+    if doc.get("sweep"):
+        from bench.harness.perf_sweep import sweep_markdown
+
+        lines += sweep_markdown(doc["sweep"])
     lines.append("## Comparing runs\n")
     lines.append(SIGNIFICANCE_RULE + "\n")
     if doc.get("plots"):

@@ -135,13 +135,18 @@ def measure_sweep(
             roundtrip_s = (time.perf_counter() - t0) / 50
         cell_s = direct_s / n
         per_cell = (dask_s - direct_s) / n
+        # Dispatch alone: wall per cell through Dask less the cell's own time inside the worker
+        # (free of the run-to-run noise of the cell itself on a shared machine).
+        worker_cell_s = sum(r["timings_s"]["cell"] for r in via) / n
         doc["overhead"] = {
             "direct_s": direct_s,
             "dask_1_worker_s": dask_s,
             "cell_s": cell_s,
-            "dask_cell_s_worker_side": sum(r["timings_s"]["cell"] for r in via) / n,
+            "dask_cell_s_worker_side": worker_cell_s,
             "overhead_per_cell_s": per_cell,
             "overhead_share": per_cell / cell_s,
+            "dispatch_per_cell_s": dask_s / n - worker_cell_s,
+            "dispatch_share": (dask_s / n - worker_cell_s) / worker_cell_s,
             "noop_task_s": noop_s,
             "noop_roundtrip_s": roundtrip_s,
             "failed": sum(r["status"] != "ok" for r in direct + via),
@@ -199,3 +204,36 @@ def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, ent
             "bottleneck_with_shared_cache": max(limits, key=limits.get).removesuffix("_s"),
         }
     return out
+
+
+def sweep_markdown(section: dict) -> list[str]:
+    """perf.md lines for the ``sweep`` section."""
+    if "speedup" not in section:
+        return []
+    lines = [f"## Sweep engine: {section['scene']}, {section['cells']} cells, spp {section['spp']}\n"]
+    rows = [("default render threads", section["speedup"])]
+    rows += [("one render thread per worker", section.get("speedup_one_render_thread"))]
+    rows += [("analytic scene", section.get("speedup_analytic"))]
+    lines.append("| sweep | 1 worker s | 2 workers s | speed-up |\n| --- | ---: | ---: | ---: |")
+    for label, r in rows:
+        if r:
+            lines.append(
+                f"| {label} | {r['workers_1_s']:.1f} | {r['workers_2_s']:.1f} | {r['ratio']:.2f} x |"
+            )
+    o = section["overhead"]
+    lines.append(
+        f"\nDask against direct calls: {o['direct_s']:.1f} s direct, {o['dask_1_worker_s']:.1f} s through a "
+        f"1-worker cluster ({100 * o['overhead_share']:+.1f} % of a {o['cell_s']:.2f} s cell); "
+        "dispatch alone (wall per cell less the cell's time in the worker) "
+        f"{1e3 * o['dispatch_per_cell_s']:.1f} ms = "
+        f"{100 * o['dispatch_share']:.1f} %; an empty task {1e3 * o['noop_task_s']:.1f} ms.\n"
+    )
+    lines.append("| machines | compute s | scheduler s | client s | shared cache FS s | bottleneck |")
+    lines.append("| ---: | ---: | ---: | ---: | ---: | --- |")
+    for m, r in section["projection"]["machines"].items():
+        lines.append(
+            f"| {m} | {r['compute_s']:.0f} | {r['scheduler_s']:.0f} | {r['client_s']:.0f} | "
+            f"{r['shared_cache_fs_s']:.0f} | {r['bottleneck']} "
+            f"(shared cache: {r['bottleneck_with_shared_cache']}) |"
+        )
+    return lines + [""]
