@@ -355,3 +355,11 @@ def test_projection_moves_the_bottleneck_from_compute_to_the_scheduler():
         project(10.0, 0.001, 0.0005, 7e5)["machines"]["64"]["bottleneck_with_shared_cache"]
         == "shared_cache_fs"
     )
+
+
+def test_projection_says_where_compute_meets_each_other_limit():
+    from bench.harness.perf_sweep import project
+
+    meets = project(10.0, scheduler_s=0.01, client_s=0.005, entry_bytes=7e5)["compute_meets_at_machines"]
+    assert meets["scheduler"] == pytest.approx(10.0)  # 10,000 / (m x 10 cells/s) = 100 s at m = 10
+    assert meets["client"] == pytest.approx(20.0)

@@ -203,6 +203,15 @@ def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, ent
             "bottleneck": max(local, key=local.get).removesuffix("_s"),
             "bottleneck_with_shared_cache": max(limits, key=limits.get).removesuffix("_s"),
         }
+    # Where the bottleneck moves: the machine count at which compute falls to each other limit.
+    per_cell = {
+        "scheduler": scheduler_s,
+        "client": client_s,
+        "shared_cache_fs": entry_bytes / SHARED_FS_BYTES_PER_S,
+    }
+    out["compute_meets_at_machines"] = {
+        k: (1.0 / (machine_cells_per_s * v) if v > 0 else None) for k, v in per_cell.items()
+    }
     return out
 
 
@@ -235,5 +244,12 @@ def sweep_markdown(section: dict) -> list[str]:
             f"| {m} | {r['compute_s']:.0f} | {r['scheduler_s']:.0f} | {r['client_s']:.0f} | "
             f"{r['shared_cache_fs_s']:.0f} | {r['bottleneck']} "
             f"(shared cache: {r['bottleneck_with_shared_cache']}) |"
+        )
+    meets = section["projection"].get("compute_meets_at_machines", {})
+    if meets:
+        lines.append(
+            "\nCompute falls to the other limits at about "
+            + ", ".join(f"{v:.0f} machines ({k})" for k, v in meets.items() if v)
+            + "."
         )
     return lines + [""]
