@@ -24,6 +24,7 @@ import numpy as np
 __all__ = [
     "read_exr",
     "read_png",
+    "safe_filename",
     "write_csv_rows",
     "write_exr",
     "write_json",
@@ -240,30 +241,34 @@ def write_csv_rows(
     return _write_bytes_atomic(path, buf.getvalue().encode("utf-8"))
 
 
-def _jsonable(obj: Any) -> Any:
-    """Plain-JSON view of ``obj``: numpy to Python, non-finite floats to null, paths to str."""
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"write_json: cannot serialise {type(obj).__name__}")
+def to_jsonable(obj: Any) -> Any:
+    """Plain-JSON view of ``obj`` for result files: NaN and inf become null (``bench.jsonutil``)."""
+    from bench import jsonutil
+
+    return jsonutil.to_json(obj, nonfinite="null", where="write_json")
+
+
+def safe_filename(name: str, limit: int = 80) -> str:
+    """A file name made from an arbitrary label (an extractor's name): no folder separators, no
+    leading dot, no ``..``, nothing but letters, digits, ``-``, ``_`` and ``.``.
+
+    A name that had to change gets a short hash of the original, so two labels never share a
+    file (``a/b`` and ``a_b`` stay apart); a plain name stays as it is.
+    """
+    import hashlib
+    import re
+
+    text = str(name)
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", text).lstrip(".")[:limit] or "_"
+    if safe == text:
+        return safe
+    return f"{safe}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
 
 
 def writable_dir(path: str | os.PathLike) -> Path:
     """Create the directory ``path`` and prove it writable; ValueError with one line otherwise."""
+    if str(path) == "":
+        raise ValueError("output directory is empty (''): name a folder")
     path = Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -277,7 +282,7 @@ def writable_dir(path: str | os.PathLike) -> Path:
 
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
     """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
-    text = json.dumps(_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+    text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
     return _write_bytes_atomic(path, text.encode("utf-8"))
 
 
@@ -286,3 +291,96 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     if not isinstance(text, str):
         raise ValueError(f"write_text: text must be str, got {type(text).__name__}")
     return _write_bytes_atomic(path, text.encode("utf-8"))
+
+
+# ------------------------------------------------------------------------ camera images (extract)
+
+#: File endings ``read_frames`` understands (a folder is scanned for these).
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
+
+
+class ImageReadError(ValueError):
+    """An image that cannot be read as frames (one line naming the file)."""
+
+
+def _plain_frame(arr: np.ndarray, where: str) -> np.ndarray:
+    """A 2-D frame as uint8, uint16 or float (other integer types widened to float64)."""
+    if arr.ndim != 2 or arr.size == 0:
+        raise ImageReadError(f"{where}: expected a 2-D grayscale frame, got shape {arr.shape}")
+    if arr.dtype in (np.uint8, np.uint16) or np.issubdtype(arr.dtype, np.floating):
+        return np.ascontiguousarray(arr)
+    if np.issubdtype(arr.dtype, np.integer) or arr.dtype == bool:
+        return arr.astype(np.float64)
+    raise ImageReadError(f"{where}: pixel type {arr.dtype} is not a grayscale intensity")
+
+
+def read_frames(
+    path: str | os.PathLike, *, channel: str | None = None
+) -> list[tuple[str, np.ndarray, int | None]]:
+    """Read the frames of one camera image file.
+
+    Formats: 8/16-bit grayscale PNG; TIFF (tifffile: 8/16-bit, 12 bits stored in 16, multi-page
+    stacks, one frame per page); OpenEXR (``channel``, default the first channel); NPY ((H, W) or a
+    (N, H, W) stack).
+
+    Returns
+    -------
+    list of (label, frame, bits)
+        ``label``: the file name, with ``#page`` for the pages of a stack; ``frame``: (H, W)
+        uint8, uint16 or float; ``bits``: significant bits per pixel where the file says so
+        (TIFF BitsPerSample, the dtype for PNG and integer NPY), None for float data.
+
+    Raises
+    ------
+    ImageReadError
+        Unreadable, wrong kind of content, or an unknown ending; the message names the file.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    name = p.name
+    if not p.is_file():
+        raise ImageReadError(f"{p}: no such image file")
+    try:
+        if suffix == ".png":
+            frame = read_png(p)
+            return [(name, frame, 8 * frame.dtype.itemsize)]
+        if suffix in (".tif", ".tiff"):
+            import tifffile
+
+            out = []
+            with tifffile.TiffFile(p) as tif:
+                pages = list(tif.pages)
+                for i, page in enumerate(pages):
+                    if int(page.samplesperpixel) > 1:
+                        raise ImageReadError(
+                            f"{p}: page {i} has {page.samplesperpixel} samples per pixel (colour); "
+                            "extract reads grayscale frames"
+                        )
+                    arr = np.squeeze(page.asarray())
+                    label = name if len(pages) == 1 else f"{name}#{i}"
+                    bits = int(page.bitspersample) if arr.dtype.kind == "u" else None
+                    out.append((label, _plain_frame(arr, f"{p} page {i}"), bits))
+            return out
+        if suffix == ".exr":
+            channels = read_exr(p)
+            if not channels:
+                raise ImageReadError(f"{p}: no channels")
+            pick = channel if channel is not None else next(iter(channels))
+            if pick not in channels:
+                raise ImageReadError(f"{p}: no channel {pick!r}; it has {', '.join(channels)}")
+            label = name if channel is None else f"{name}[{pick}]"
+            return [(label, _plain_frame(np.asarray(channels[pick]), str(p)), None)]
+        if suffix == ".npy":
+            arr = np.load(p, allow_pickle=False)
+            bits = 8 * arr.dtype.itemsize if arr.dtype in (np.uint8, np.uint16) else None
+            if arr.ndim == 3:
+                return [(f"{name}#{k}", _plain_frame(a, f"{p}[{k}]"), bits) for k, a in enumerate(arr)]
+            return [(name, _plain_frame(arr, str(p)), bits)]
+    except ImageReadError:
+        raise
+    except Exception as exc:  # Pillow, tifffile, OpenEXR and numpy each fail their own way
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        raise ImageReadError(f"{p}: not a readable {suffix[1:].upper()} image ({text})") from None
+    raise ImageReadError(
+        f"{p}: unknown image type {suffix or '(no ending)'}; known: {', '.join(IMAGE_SUFFIXES)}"
+    )

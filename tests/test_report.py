@@ -17,11 +17,14 @@ import pytest
 from bench import imageio
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
+from bench.pipeline import derived, score
+from bench.pipeline.chapter import CHAPTER_COLUMNS
 from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
 from bench.pipeline.frame import analytic_frame, write_frame
 from bench.pipeline.rangeimage import RangeImage
+from bench.pipeline.rows import write_rows
 from bench.pipeline.runner import ExtractorRunner
-from bench.pipeline.suite import score_frame, write_scene_scores
+from bench.pipeline.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
 from bench.reporting import figures, report
 
@@ -34,9 +37,11 @@ def _results(root: Path) -> Path:
     """A results folder as `laserbench run textbook_profile --extractors cog,gaussian,max` leaves it."""
     frame = analytic_frame(scene.resolve(SCENE))
     folder = write_frame(frame, root / SCENE)
+    lines, results = {}, {}
     with ExtractorRunner(NAMES) as runner:
-        rows, outcomes = score_frame(frame, NAMES, runner, SCENE)
-    write_scene_scores(folder, rows, frame, outcomes)
+        rows, outcomes = score_frame(frame, NAMES, runner, SCENE, lines=results, lines_out=lines)
+    write_scene_scores(folder, rows, frame, outcomes, comparisons(frame, lines))
+    write_rows(folder / "rows.csv", results, frame.calibration)
     return root
 
 
@@ -59,9 +64,10 @@ def _add_optionals(root: Path) -> None:
     exp = root / "experiments" / SCENE
     exp.mkdir(parents=True)
     rep = [
-        {"extractor": n, "peak": p, "std_px": 0.01 * (i + 1) * (250 / p), "std_mm": 0.01, "n_columns": 10,
-         "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
-        for i, n in enumerate(NAMES) for p in (220.0, 100.0)
+        {"extractor": n, "speckle": sp, "peak": p,
+         "std_px": 0.01 * (i + 1) * (250 / p) * (4 if sp == "fresh" else 1), "std_mm": 0.01,
+         "n_columns": 10, "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
+        for i, n in enumerate(NAMES) for sp in ("fresh", "frozen") for p in (220.0, 100.0)
     ]  # fmt: skip
     imageio.write_csv_rows(exp / "repeatability.csv", REPEATABILITY_COLUMNS, rep)
     sweep = [
@@ -70,6 +76,13 @@ def _add_optionals(root: Path) -> None:
         for i, n in enumerate(NAMES) for f in (0.3, 1.0, 3.0)
     ]  # fmt: skip
     imageio.write_csv_rows(exp / "exposure.csv", EXPOSURE_COLUMNS, sweep)
+    chapter = [
+        {"quantity": q, "extractor": n, "value": v, "unit": "px"}
+        for q, vals in (("saturated_bias_px", (-0.005, -0.308)), ("repeat_std_px_peak220", (0.101, 0.063)))
+        for n, v in zip(("gaussian", "cog_window"), vals, strict=True)
+    ]
+    (root / "experiments" / "chapter").mkdir()
+    imageio.write_csv_rows(root / "experiments" / "chapter" / "chapter.csv", CHAPTER_COLUMNS, chapter)
     broken = root / "experiments" / "broken"
     broken.mkdir()
     (broken / "exposure.csv").write_text("extractor,factor\ncog,1\n")  # not the experiment's columns
@@ -125,6 +138,7 @@ FULL_FIGURES = {
     f"{SCENE}-repeatability",
     f"{SCENE}-exposure",
     "perf-pareto",
+    "summary-pareto",
 }
 
 
@@ -162,6 +176,40 @@ def test_markdown_links_existing_figures_and_has_tables(full):
     assert len(links) == len(FULL_FIGURES)
     assert all((full / link).is_file() for link in links)
     assert "| extractor | status | segment |" in text and "| --- |" in text
+
+
+def test_report_opens_with_the_summary(full, bare):
+    page = (full / "report.html").read_text()
+    heads = re.findall(r"<h2[^>]*>(.*?)</h2>", page, re.S)
+    assert heads[0] == "Summary" and heads[1] == f"Scene {SCENE}"
+    md = (full / "report.md").read_text()
+    summary = md[md.index("## Summary") : md.index(f"## Scene {SCENE}")]
+    for part in (
+        "Inlier error: normal columns",
+        "Time against error",
+        "The textbook chapter beside the bench",
+    ):
+        assert part in summary
+    scores = {(r["extractor"], r["segment"]): r for r in score.read_scores(full / SCENE / "scores.csv")}
+    cog = scores[("cog", "normal")]
+    assert f"| cog | {cog['inlier_rms_px']:.3f} ({cog['gross_errors']:.0f})" in summary.replace("**", "")
+    # The chapter's CoG beside the bench's, read from chapter.csv and the scene's scores.
+    row = next(line for line in summary.splitlines() if line.startswith("| saturated_bias_px"))
+    assert "-0.308" in row and f"{scores[('cog', 'saturated')]['bias_px']:.3f}" in row
+    bare_md = (bare[0] / "report.md").read_text()
+    assert "experiments/chapter/chapter.csv" in bare_md  # absent: a note, not an error
+
+
+def test_experiments_say_which_speckle_mode_to_quote(full):
+    md = (full / "report.md").read_text()
+    experiments = md[md.index("## Experiments") :]
+    assert "peak 220 counts, fresh speckle" not in experiments  # in the figure, not the text
+    assert "speckle correlation length" in experiments
+
+
+def test_scene_table_names_the_gross_threshold(full):
+    md = (full / "report.md").read_text()
+    assert "gross_errors (>1 px)" in md
 
 
 def test_bare_folder_gets_notes_not_errors(bare):
@@ -300,7 +348,7 @@ def test_column_errors_use_the_nearest_valid_crossing():
         state=np.array(["valid", "valid", "valid", "laser_shadow"]),
         saturated=np.zeros(4, dtype=bool),
     )
-    err = report.column_errors(truth, np.array([19.0, np.nan, 4.0]))
+    err = derived.column_errors(truth, np.array([19.0, np.nan, 4.0]))
     np.testing.assert_allclose(err[0], -1.0)
     assert np.isnan(err[1]) and np.isnan(err[2])  # no report; no valid truth
 
@@ -315,11 +363,20 @@ def test_sections_pick_a_full_gaussian_and_a_clipped_plateau(base):
     assert s.image[:, picks["normal"]].max() < s.full_scale
 
 
-def test_uninstalled_extractor_is_reported_not_run(base):
+def test_the_report_reads_the_rows_run_wrote_and_runs_nothing(base, tmp_path):
+    import shutil
+
     s = report.load_scene(base / SCENE)
-    lines = report.extract_columns(s.image, ["cog", "no_such_extractor"], saturation_level=s.full_scale)
+    lines = report.read_columns(s)
     assert lines["cog"].status == "ok" and lines["cog"].rows.shape == (s.truth.width,)
-    assert lines["no_such_extractor"].status == "not installed" and lines["no_such_extractor"].rows is None
+    written = {r["extractor"]: r for r in s.scores}
+    assert set(lines) == set(written)
+    # Without rows.csv (a results folder older than it) the lines are missing, not recomputed.
+    copy = tmp_path / SCENE
+    shutil.copytree(base / SCENE, copy)
+    (copy / "rows.csv").unlink()
+    bare = report.read_columns(report.load_scene(copy))
+    assert all(line.rows is None and line.status == "no rows" for line in bare.values())
 
 
 def test_segment_spans_cover_whole_pixels():

@@ -20,7 +20,6 @@ import pytest
 from bench.pipeline import sweep
 from bench.pipeline.sweep_spec import SweepSpecError, parse_spec_text
 from bench.render import scene as scenes
-from extractors import registry
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -42,44 +41,6 @@ def spec_of(text: str, tmp_path: Path):
 
 
 # ------------------------------------------------------------------------ overrides and specs
-
-
-def test_parse_overrides_types_from_the_scene_defaults():
-    xml = scenes.resolve("profile_target")
-    got = scenes.parse_overrides(xml, ["laser_power=0.02", "spp=4", "speckle_contrast=0"])
-    assert got == {"laser_power": 0.02, "spp": 4, "speckle_contrast": 0.0}
-    assert isinstance(got["speckle_contrast"], float) and isinstance(got["spp"], int)
-    analytic = scenes.resolve("textbook_profile")
-    assert scenes.parse_overrides(analytic, ["noise=false", "peak=200"]) == {"noise": False, "peak": 200.0}
-
-
-@pytest.mark.parametrize(
-    "pairs, words",
-    [
-        (["lasr_power=1"], ["lasr_power", "laser_power", "speckle_contrast"]),  # lists the parameters
-        (["spp=four"], ["spp", "integer"]),
-        (["laser_power=bright"], ["laser_power", "number"]),
-        (["laser_power"], ["KEY=VALUE"]),
-    ],
-)
-def test_parse_overrides_refuses_in_one_line(pairs, words):
-    with pytest.raises(scenes.SceneError) as info:
-        scenes.parse_overrides(scenes.resolve("profile_target"), pairs)
-    message = str(info.value)
-    assert "\n" not in message
-    for w in words:
-        assert w in message
-
-
-def test_parse_spec_reads_name_and_typed_parameters():
-    assert registry.parse_spec("cog") == ("cog", {})
-    assert registry.parse_spec("cog[half_width=4, threshold=2.5, policy=strongest]") == (
-        "cog",
-        {"half_width": 4, "threshold": 2.5, "policy": "strongest"},
-    )
-    for bad in ("cog[half_width=4", "cog[half_width]", "[x=1]", "cog[a=1,a=2]"):
-        with pytest.raises(registry.UnknownExtractorError):
-            registry.parse_spec(bad)
 
 
 def test_overrides_change_the_frame_and_its_cache_key():

@@ -26,16 +26,22 @@ app = typer.Typer(
 def _register_groups() -> None:
     import bench.cli.sweep  # noqa: F401  (registers `laserbench sweep` on this app)
     from bench.cli.perf import perf_app
+    from bench.cli.regression import regression_app
 
     app.add_typer(perf_app, name="perf")
+    app.add_typer(regression_app, name="regression")
 
 
 class UserError(Exception):
     """A mistake in the user's input: printed as one line, exit code 2."""
 
 
+_failed: list[str] = []  # messages already printed (main must not print an interrupt twice)
+
+
 def _fail(message: str, code: int = 2):
     typer.echo(f"laserbench: error: {message}", err=True)
+    _failed.append(message)
     raise typer.Exit(code)
 
 
@@ -90,12 +96,21 @@ def _guard(func):
         try:
             return func(*args, **kwargs)
         except (UserError, SceneError, BackendError, UnknownExtractorError, ExtractorInputError) as exc:
+            if os.environ.get("LASERBENCH_DEBUG"):  # e.g. the traceback inside a user's scene
+                import traceback
+
+                traceback.print_exception(exc, file=sys.stderr)
             _fail(str(exc))
         except KeyboardInterrupt:
             _fail("interrupted; outputs written so far are complete files", code=130)
         except (typer.Exit, typer.Abort):
             raise
         except Exception as exc:  # a bench bug: one line for the user, the traceback on request
+            if _interrupted(exc):  # Ctrl-C inside an extension's import (Mitsuba) arrives wrapped
+                _fail("interrupted; outputs written so far are complete files", code=130)
+            environment = _environment_error(exc)
+            if environment:
+                _fail(environment)
             if os.environ.get("LASERBENCH_DEBUG"):
                 raise
             from bench.render.scene import one_line
@@ -107,6 +122,86 @@ def _guard(func):
             )
 
     return wrapper
+
+
+#: ``--set KEY=VALUE`` (repeatable), shared by render, run, scan and experiment.
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override a scene parameter (its <default> / DEFAULTS), typed from the default; repeatable.",
+    ),
+]
+#: Defaults of the isolation limits (also ExtractorRunner's): seconds per call, MiB per call.
+DEFAULT_TIMEOUT_S = 30.0
+DEFAULT_MEMORY_MB = 2048
+
+
+def _extractor_names(extractors: str | None, exclude: str | None = None) -> list[str]:
+    """The extractor list of a command: the named specs (default: all installed) minus --exclude."""
+    from extractors import registry
+
+    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    if exclude:
+        dropped = set(registry.split_specs(exclude))
+        unknown = dropped - set(names)
+        if unknown:
+            raise UserError(
+                f"--exclude {', '.join(sorted(unknown))}: not in the extractor list {', '.join(names)}"
+            )
+        names = [n for n in names if n not in dropped]
+        if not names:
+            raise UserError("--exclude leaves no extractor to run")
+    return names
+
+
+def _runner_options(timeout: float, memory_limit: float | None) -> dict:
+    if not timeout > 0:
+        raise UserError(f"--timeout must be > 0 s, got {timeout}")
+    if memory_limit is not None and not memory_limit > 0:
+        raise UserError(f"--memory-limit must be > 0 MB, got {memory_limit}")
+    return {"timeout_s": float(timeout), "memory_mb": memory_limit}
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is anywhere in the exception's cause/context chain."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+#: errno values that mean the machine or the user's folders, not the bench: a full disk, a
+#: read-only or foreign folder, a folder where a file should go.
+_ENVIRONMENT_ERRNOS = (
+    "ENOSPC",
+    "EDQUOT",
+    "EROFS",
+    "EACCES",
+    "EPERM",
+    "EISDIR",
+    "ENOTDIR",
+    "EFBIG",
+    "ENAMETOOLONG",
+)
+
+
+def _environment_error(exc: BaseException) -> str:
+    """One line for an OSError caused by the environment (exit 2), "" for anything else."""
+    import errno
+
+    if not isinstance(exc, OSError) or exc.errno is None:
+        return ""
+    if errno.errorcode.get(exc.errno) not in _ENVIRONMENT_ERRNOS:
+        return ""
+    # A rename names its temporary file first and the target second: the user wants the target.
+    target = exc.filename2 or exc.filename
+    where = f"{target}: " if target else ""
+    return f"cannot write {where}{exc.strerror or exc}"
 
 
 def _positive(name: str, value: int | None):
@@ -124,19 +219,32 @@ def render(
     variant: Annotated[
         str | None, typer.Option(help="Mitsuba variant (default: env LASERBENCH_VARIANT, GPU, llvm_ad_mono).")
     ] = None,
+    cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    set_: SetOption = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
-    from bench.pipeline.frame import produce_frame, write_frame
+    from bench.pipeline import cache as render_cache
+    from bench.pipeline import cached_frames
+    from bench.pipeline.frame import write_frame
     from bench.render import scene as scenes
 
     _positive("--spp", spp)
     if seed is not None and seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
     source = scenes.resolve(scene)
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     with Progress() as progress:
         progress(f"loading {source.name}")
-        frame = produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress)
+        frame, _, _ = cached_frames.scene_frame(
+            source,
+            root=render_cache.cache_dir(cache),
+            spp=spp,
+            seed=seed,
+            variant=variant,
+            progress=progress,
+            params=overrides,
+        )
         progress("writing")
         write_frame(frame, out)
     t = frame.meta.get("timings_s", {})
@@ -149,11 +257,20 @@ def render(
 
 @app.command("extractors")
 @_guard
-def list_extractors():
-    """List installed extractors: name, description, reference."""
+def list_extractors(
+    params: Annotated[
+        bool, typer.Option("--params", help="Also list every parameter: default, type and meaning.")
+    ] = False,
+):
+    """List installed extractors: name, how they run (in-process or isolated), description, reference.
+
+    Built-ins run in the bench's process; third-party plugins and ad-hoc ``file.py:function``
+    extractors run isolated in a worker process (timeout, memory limit, crash containment).
+    """
     import warnings
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from extractors import registry
@@ -163,12 +280,26 @@ def list_extractors():
         rows = registry.describe_all()
     for w in caught:
         typer.echo(f"laserbench: warning: {w.message}", err=True)
-    table = Table("name", "kind", "description", "reference", show_lines=False)
+    # Piped output: no box characters, so each row starts with the extractor's name (grep, cut).
+    box = Table().box if sys.stdout.isatty() else None
+    table = Table("name", "kind", "runs", "description", "reference", show_lines=False, box=box)
     for r in rows:
         kind = "built-in" if r["builtin"] else "plugin"
+        runs = "in-process" if r["builtin"] else "isolated"
         desc = r["description"] if not r["error"] else f"BROKEN: {r['error']}"
-        table.add_row(r["name"], kind, desc, r["reference"])
-    Console(width=200 if not sys.stdout.isatty() else None).print(table)
+        table.add_row(escape(r["name"]), kind, runs, escape(desc), escape(r["reference"]))
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if params:
+        ptable = Table("extractor", "parameter", "default", "type", "meaning", show_lines=False)
+        for r in rows:
+            for p in r["parameters"]:
+                ptable.add_row(escape(r["name"]), p["name"], repr(p["default"]), p["type"], escape(p["doc"]))
+        console.print(ptable)
+        console.print(
+            "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'",
+            markup=False,
+        )
 
 
 @app.command()
@@ -184,18 +315,49 @@ def run(
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md at the end.")] = True,
+    gross_px: Annotated[
+        float, typer.Option(help="Gross-error threshold: |err| above it counts in gross_errors, px.")
+    ] = 1.0,
+    seed: Annotated[
+        int | None, typer.Option(help="Render seed of every scene (default: the scene's).")
+    ] = None,
+    set_: SetOption = None,
+    exclude: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors to leave out of the list.")
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds an isolated extractor may take per frame before it is stopped.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None,
+        typer.Option(help="MiB of address space an isolated extractor call may add (default 2048)."),
+    ] = DEFAULT_MEMORY_MB,
 ):
-    """The main job: render each scene, run every extractor, score, write tables, print a summary."""
+    """The main job: render each scene, run every extractor, score, write tables, print a summary.
+
+    Extractors: names or specs, ``cog[half_width=3]`` (parameters; its own row) or
+    ``path/to/file.py:function`` (an ad-hoc plain function, run isolated).
+    """
     from bench.pipeline.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
-    from extractors import registry
+    from extractors import accelerator_notice
 
+    if accelerator_notice():
+        typer.echo(f"laserbench: note: {accelerator_notice()}", err=True)
+    if not gross_px > 0 or gross_px == float("inf"):
+        raise UserError(f"--gross-px must be a finite number > 0 px, got {gross_px}")
+
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
-    names = registry.resolve_list(extractors) if extractors else list(registry.available())
+    overrides = {s.name: scenes.parse_overrides(s, set_) for s in sources}
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
     out = _output_dir(out)
-    get_frame = _frame_getter(variant, cache)
+    get_frame = _frame_getter(variant, cache, seed=seed, overrides=overrides)
     from bench.pipeline import cache as render_cache
 
+    outcomes: dict = {}
     with Progress() as progress:
         results = run_suite(
             sources,
@@ -204,49 +366,191 @@ def run(
             get_frame=get_frame,
             progress=progress,
             cache_root=render_cache.cache_dir(cache),
+            gross_px=gross_px,
+            runner_options=options,
+            outcomes_by_scene=outcomes,
         )
-    _print_summary(results)
+    _print_summary(results, gross_px)
+    _print_reasons(outcomes)
+    for scene_name, rows in results.items():
+        if rows and all(not r.get("n") for r in rows):
+            typer.echo(
+                f"laserbench: warning: {scene_name}: no laser line in view (the ground truth has no "
+                "valid crossing), so every score is empty",
+                err=True,
+            )
     if all(r["status"] != "ok" for rows in results.values() for r in rows):
         _fail("no extractor produced a result", code=1)
     if report:
         _write_report_if_changed(out)
 
 
+@app.command()
+@_guard
+def extract(
+    images: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="IMAGE...",
+            help="Image files (PNG, TIFF, EXR, NPY), folders or glob patterns; several frames are a scan.",
+        ),
+    ],
+    extractors: Annotated[
+        str | None, typer.Option(help="Comma-separated extractors or specs (default: all installed).")
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see README)."),
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option(help="truth.csv (col,row,height_mm,state,saturated): scores as `run`.")
+    ] = None,
+    roi: Annotated[str | None, typer.Option(help="Search rows R0:R1 (half-open, image rows).")] = None,
+    step: Annotated[float, typer.Option(help="Scan step between frames, mm (range image y).")] = 1.0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/extract"),
+    channel: Annotated[str | None, typer.Option(help="EXR channel (default: the first).")] = None,
+    bits: Annotated[
+        int | None,
+        typer.Option(
+            help="Significant bits per pixel (e.g. 12 for 12-bit data in 16-bit files): full scale."
+        ),
+    ] = None,
+    exclude: Annotated[str | None, typer.Option(help="Comma-separated extractors to leave out.")] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds per frame for an isolated extractor.")
+    ] = DEFAULT_TIMEOUT_S,
+    memory_limit: Annotated[
+        float | None, typer.Option(help="MiB an isolated extractor call may add (default 2048).")
+    ] = DEFAULT_MEMORY_MB,
+    report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
+):
+    """Run the extractors on camera images: profiles.csv, detection and agreement, scores with
+    --truth, a range image for a scan with --calibration, and a report."""
+    from bench.model.truthtable import TruthTable
+    from bench.model.user_calibration import CalibrationFileError, load_calibration
+    from bench.pipeline import extract as ex
+
+    if not step > 0:
+        raise UserError(f"--step must be > 0 mm, got {step}")
+    if bits is not None and not 1 <= bits <= 32:
+        raise UserError(f"--bits must be 1..32, got {bits}")
+    names = _extractor_names(extractors, exclude)
+    options = _runner_options(timeout, memory_limit)
+    try:
+        cal = load_calibration(calibration) if calibration is not None else None
+        table = None
+        if truth is not None:
+            try:
+                table = TruthTable.read(truth)
+            except (OSError, ValueError) as exc:
+                raise UserError(f"--truth {truth}: {exc}") from None
+        frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
+        region = ex.parse_roi(roi)
+        out = _output_dir(out)
+        with Progress() as progress:
+            result = ex.run_extract(
+                frames,
+                names,
+                calibration=cal,
+                truth=table,
+                roi=region,
+                step_mm=step,
+                runner_options=options,
+                progress=progress,
+            )
+    except (ex.ExtractInputError, CalibrationFileError) as exc:
+        raise UserError(str(exc)) from None
+    inputs = {
+        "images": [str(p) for p in images],
+        "frames": len(frames),
+        "calibration": str(calibration) if calibration else None,
+        "truth": str(truth) if truth else None,
+        "roi": roi,
+        "step_mm": step,
+        "bits": bits,
+    }
+    ex.write_extract(result, out, calibration=cal, inputs=inputs, step_mm=step)
+    _print_detection(result)
+    if result.scores is not None:
+        _print_summary({"extract": result.scores})
+    _print_reasons(result.outcomes)
+    for note in result.notes:
+        typer.echo(f"note: {note}", err=True)
+    if report:
+        from bench.reporting.extract_report import write_extract_report
+
+        paths = write_extract_report(out, result, truth=table, inputs=inputs)
+        typer.echo(f"report: {paths[0]}", err=True)
+    typer.echo(f"extract: {len(frames)} frame(s), {len(names)} extractor(s) -> {out}", err=True)
+    if all(o["status"] != "ok" for by in result.outcomes.values() for o in by.values()):
+        _fail("no extractor produced a result", code=1)
+
+
+def _print_detection(result) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table("image", "extractor", "status", "detected", "clipped cols", "ms/frame")
+    for r in result.detection:
+        rate = r["detection_rate"]
+        table.add_row(
+            escape(r["image"]),
+            escape(r["extractor"]),
+            r["status"],
+            "" if rate != rate else f"{rate:.1%} ({r['detected']}/{r['columns']})",
+            str(r["clipped_columns"]),
+            "" if r["ms_per_frame"] != r["ms_per_frame"] else f"{r['ms_per_frame']:.2f}",
+        )
+    console = Console(width=200 if not sys.stdout.isatty() else None)
+    console.print(table)
+    if result.agreement:
+        agree = Table("image", "extractor a", "extractor b", "columns both", "median |Δrow| px")
+        for r in result.agreement:
+            m = r["median_abs_drow_px"]
+            agree.add_row(
+                escape(r["image"]),
+                escape(r["extractor_a"]),
+                escape(r["extractor_b"]),
+                str(r["columns_both"]),
+                "" if m != m else f"{m:.3f}",
+            )
+        console.print(agree)
+
+
 def _write_report_if_changed(out: Path) -> None:
     """Draw OUT/report.{html,md} unless its inputs are exactly those of the existing report."""
-    from bench import imageio
-    from bench.pipeline.suite import report_inputs_digest
-
-    stamp = out / ".report-inputs.sha256"
-    digest = report_inputs_digest(out)
-    current = all((out / n).is_file() for n in ("report.html", "report.md"))
-    if current and stamp.is_file() and stamp.read_text().strip() == digest:
-        typer.echo(f"report: {out / 'report.html'} (inputs unchanged)", err=True)
-        return
-    from bench.reporting.report import ReportError, write_report
+    from bench.reporting.freshness import write_report_if_changed
+    from bench.reporting.report import ReportError
 
     try:
-        paths = write_report(out)
+        state, path = write_report_if_changed(out)
     except ReportError as exc:  # the tables stand on their own
         typer.echo(f"laserbench: warning: no report: {exc}", err=True)
         return
-    imageio.write_text(stamp, digest + "\n")
-    typer.echo(f"report: {paths[0]}", err=True)
+    typer.echo(f"report: {path}" + (" (inputs unchanged)" if state == "unchanged" else ""), err=True)
 
 
 @app.command()
 @_guard
 def experiment(
-    name: Annotated[str, typer.Argument(help="segments, repeatability or exposure.")],
-    scene_: Annotated[str, typer.Argument(metavar="SCENE", help="Scene file or name.")],
-    out: Annotated[Path, typer.Option(help="Output folder (tables go to OUT/<scene>/).")] = Path(
-        "results/experiments"
-    ),
+    name: Annotated[str, typer.Argument(help="segments, repeatability, exposure or chapter.")],
+    scene_: Annotated[
+        str | None, typer.Argument(metavar="[SCENE]", help="Scene file or name (not for chapter).")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Output folder (default results/experiments; tables go to OUT/<scene>/; "
+            "chapter: OUT itself, default results/experiments/chapter)."
+        ),
+    ] = None,
     extractors: Annotated[
         str | None, typer.Option(help="Comma-separated extractor names (default: all).")
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     seed: Annotated[int | None, typer.Option(help="Render seed.")] = None,
+    set_: SetOption = None,
     workers: Annotated[
         int | None,
         typer.Option(help="repeatability/exposure: run the cells on a local Dask cluster of N workers."),
@@ -255,20 +559,38 @@ def experiment(
         str | None, typer.Option(help="repeatability/exposure: run the cells on this Dask scheduler.")
     ] = None,
 ):
-    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep."""
+    """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep, or
+    the textbook chapter's experiments with its own methods (chapter.csv, chapter.md)."""
     from bench.pipeline.experiments import EXPERIMENTS
     from bench.pipeline.frame import produce_frame
     from bench.render import scene as scenes
     from extractors import registry
 
-    if name not in EXPERIMENTS:
-        raise UserError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
+    known = (*EXPERIMENTS, "chapter")
+    if name not in known:
+        raise UserError(f"unknown experiment {name!r}; known: {', '.join(known)}")
+    if name == "chapter":
+        if scene_ is not None or extractors is not None:
+            raise UserError(
+                "experiment chapter takes no SCENE or --extractors: it runs the chapter's methods "
+                "(cog_window, gaussian) on the textbook frame and scan"
+            )
+        from bench.pipeline.chapter import run_chapter
+
+        target = _output_dir(out or Path("results/experiments/chapter"))
+        with Progress() as progress:
+            rows = run_chapter(target, progress=progress)
+        typer.echo(f"chapter: {len(rows)} rows -> {target / 'chapter.csv'}", err=True)
+        return
+    if scene_ is None:
+        raise UserError(f"experiment {name} needs a SCENE")
     source = scenes.resolve(scene_)
+    overrides = scenes.parse_overrides(source, set_)
     names = registry.resolve_list(extractors) if extractors else list(registry.available())
-    target = _output_dir(out / source.name)
+    target = _output_dir((out or Path("results/experiments")) / source.name)
     with Progress() as progress:
         progress(f"{source.name}: frame")
-        frame = produce_frame(source, seed=seed, variant=variant)
+        frame = produce_frame(source, seed=seed, variant=variant, params=overrides)
         progress(f"{name}: running")
         rows = _experiment_on_engine(name, frame, names, target, workers, scheduler)
     typer.echo(f"{name} on {source.name}: {len(rows)} rows -> {target}", err=True)
@@ -312,22 +634,24 @@ def scan(
     spp: Annotated[int | None, typer.Option(help="Samples per pixel (default: the scene's).")] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant.")] = None,
     cache: Annotated[Path | None, typer.Option(help="Render cache folder (env LASERBENCH_CACHE).")] = None,
+    set_: SetOption = None,
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
     from bench.pipeline import cache as render_cache
-    from bench.pipeline.scan import ScanError, run_scan, write_scan
+    from bench.pipeline.scan import ScanError, check_scan_args, run_scan, write_scan
     from bench.render import scene as scenes
     from extractors import registry
 
-    if frames <= 0:
-        raise UserError(f"--frames must be > 0, got {frames}")
-    if step is not None and not step > 0:
-        raise UserError(f"--step must be > 0 mm, got {step}")
+    try:
+        check_scan_args(frames=frames, step_mm=step, start_mm=start, threshold=threshold)
+    except ScanError as exc:
+        raise UserError(str(exc)) from None
     _positive("--spp", spp)
     (name,) = registry.resolve_list(extractor)[:1]
     source = scenes.resolve(scene_)
     if source.kind == "analytic":
         raise UserError(f"{source.name} is an analytic single-frame scene; scans need a Mitsuba scene")
+    overrides = scenes.parse_overrides(source, set_)
     out = _output_dir(out)
     root = render_cache.cache_dir(cache)
     try:
@@ -343,28 +667,45 @@ def scan(
                 spp=spp,
                 cache_root=root,
                 progress=advance,
+                params=overrides,
             )
     except ScanError as exc:
         raise UserError(str(exc)) from None
-    write_scan(result, out, source=source, extractor=name, step_mm=step or result.range_image.resolution_y)
+    write_scan(
+        result,
+        out,
+        source=source,
+        extractor=name,
+        step_mm=step or result.range_image.resolution_y,
+        overrides=overrides,
+    )
     s = result.scores
     typer.echo(
         f"{source.name}: {frames} frames in {result.timings['total_s']:.1f} s "
-        f"({result.timings['cache_hits']} cached); mean |err| {s['mean_abs_mm']:.3f} mm, "
+        f"({result.timings['cache_hits']} cached); mean |err| {_mm(s['mean_abs_mm'], 3)}, "
         f"false holes {s['false_holes']}, filled holes {s['filled_holes']}"
         + "".join(
-            f"; {name} top {o['top_mm']:.2f} mm (true {o['truth_top_mm']:.2f})"
+            f"; {name} top {_mm(o['top_mm'], 2)} (true {o['truth_top_mm']:.2f})"
             for name, o in s["objects"].items()
         )
         + f" -> {out}",
         err=True,
     )
+    failed = s.get("extractor_failures", {})
+    if failed.get("by_status"):
+        counts = ", ".join(f"{n} {status}" for status, n in sorted(failed["by_status"].items()))
+        typer.echo(
+            f"laserbench: warning: {name} gave no profile on {counts} of {frames} frames "
+            f"({failed['first_message']}); those rows of the range image are invalid",
+            err=True,
+        )
     probe = s.get("interreflection")
     if probe and probe["declared_depth"] == 1 and not probe["negligible"]:
         typer.echo(
             f"warning: {source.name} renders direct light only (max_depth 1); a depth-{probe['compared'][1]} "
             f"probe finds interreflected laser light of up to {probe['max_counts']:.0f} counts in "
-            f"{probe['pixels_over']} px, which this scan leaves out",
+            f"{probe['pixels_over']} px, which this scan leaves out; to include it, "
+            + _max_depth_advice(source, probe["compared"][1]),
             err=True,
         )
     elif probe and probe["depth"] < probe["declared_depth"]:
@@ -373,6 +714,21 @@ def scan(
             "direct light only, in the laser band",
             err=True,
         )
+
+
+def _max_depth_advice(source, depth: int) -> str:
+    """What to change so a scan renders ``depth`` bounces: --set when the scene declares
+    max_depth, else the integrator line of its file."""
+    from bench.render import scene as scenes
+
+    if "max_depth" in scenes.scene_defaults(source):
+        return f"rerun with --set max_depth={depth}"
+    return f"set the laser_split integrator's max_depth to {depth} in {source.path}"
+
+
+def _mm(value: float, digits: int) -> str:
+    """A height for the summary line; NaN (nothing measured) says so instead of printing nan."""
+    return f"{value:.{digits}f} mm" if value == value else "none (no valid point)"
 
 
 class _scan_progress:
@@ -406,30 +762,26 @@ class _scan_progress:
             self._progress.__exit__(*exc)
 
 
-def _frame_getter(variant, cache_dir):
-    """Frames from the render cache when present (no Mitsuba import), else rendered and stored."""
-    from bench.pipeline import cache
-    from bench.pipeline.frame import frame_key, produce_frame
+def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
+    """``source -> (frame, content key)`` through the render cache (no Mitsuba import on a hit).
+
+    ``overrides``: ``{scene name: parse_overrides(...)}`` (``--set``); ``seed``: ``--seed``.
+    """
+    from bench.pipeline import cache, cached_frames
 
     root = cache.cache_dir(cache_dir)
 
     def get(source):
-        key = frame_key(source, variant=variant)
-        frame = cache.load(key, root=root)
-        if frame is None:
-            frame = produce_frame(source, variant=variant)
-            try:
-                cache.store(key, frame, root=root)
-            except OSError as exc:  # an unwritable cache costs speed, not results
-                typer.echo(
-                    f"laserbench: warning: render cache {root} not writable ({exc.strerror})", err=True
-                )
+        params = (overrides or {}).get(source.name) or None
+        frame, key, _ = cached_frames.scene_frame(
+            source, root=root, variant=variant, seed=seed, params=params
+        )
         return frame, key
 
     return get
 
 
-def _print_summary(results: dict) -> None:
+def _print_summary(results: dict, gross_px: float = 1.0) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -441,10 +793,16 @@ def _print_summary(results: dict) -> None:
         "n",
         "mean |err| px",
         "bias px",
+        "median |err| px",
+        f"gross (>{gross_px:g} px)",
+        "inlier rms px",
+        "inlier bias px",
         "valid",
         "false det",
         "ms/frame",
     )
+
+    from rich.markup import escape
 
     def cell(r: dict, key: str, fmt: str = "{:.3f}") -> str:
         v = r.get(key)
@@ -455,17 +813,33 @@ def _print_summary(results: dict) -> None:
             f = functools.partial(cell, r)
             table.add_row(
                 r["scene"],
-                r["extractor"],
+                escape(r["extractor"]),  # "cog[half_width=3]" is not rich markup
                 r["status"],
                 r["segment"],
                 str(r["n"]),
                 f("mean_abs_px"),
                 f("bias_px"),
+                f("median_abs_px"),
+                f("gross_errors", "{:.0f}"),
+                f("inlier_rms_px"),
+                f("inlier_bias_px"),
                 f("valid_rate", "{:.0%}"),
                 f("false_detect_rate", "{:.0%}"),
                 f("ms_per_frame", "{:.2f}"),
             )
     Console(width=200 if not sys.stdout.isatty() else None).print(table)
+
+
+def _print_reasons(outcomes: dict) -> None:
+    """Under the table: why every extractor that is not ``ok`` is not (signal, exception, limit)."""
+    lines = [
+        f"  {scene} / {name}: {o['status']}: {o.get('message') or 'no reason recorded'}"
+        for scene, by_name in outcomes.items()
+        for name, o in by_name.items()
+        if o.get("status") != "ok"
+    ]
+    if lines:
+        typer.echo("not ok:\n" + "\n".join(lines))
 
 
 @app.command()
@@ -496,24 +870,52 @@ def calibrate(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
-    from bench.pipeline.calibrate import calibrate_scene
+    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
     from bench.render import scene as scenes
 
     source = scenes.resolve(scene_)
     out = _output_dir(out)
-    result = calibrate_scene(source, out)
+    try:
+        result = calibrate_scene(source, out)
+    except CalibrationError as exc:  # a scene without a target, a line not found: the user's input
+        raise UserError(str(exc)) from None
     typer.echo(f"calibrate {source.name}: {result}", err=True)
 
 
 _register_groups()
 
 
+#: Options whose value is a folder: an empty value is a mistake, never "the current folder".
+_PATH_OPTIONS = ("--out", "--cache")
+
+
+def _empty_path_option(argv: list[str]) -> str:
+    """The first folder option given an empty value (``--out ''`` or ``--out=``), else ""."""
+    for i, arg in enumerate(argv):
+        if arg == "--":
+            break
+        for option in _PATH_OPTIONS:
+            if arg == f"{option}=" or (arg == option and i + 1 < len(argv) and argv[i + 1] == ""):
+                return option
+    return ""
+
+
 def main() -> None:
     """Console entry point: usage mistakes (bad option values, unknown options) as one line too."""
     # typer vendors click; its UsageError is the public BadParameter's base class.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # see bench/cli/__init__.py
     usage_error = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+    empty = _empty_path_option(sys.argv[1:])
+    if empty:
+        # Path('') is '.': an empty --out would write into the current folder.
+        typer.echo(f"laserbench: error: {empty} needs a folder, got ''", err=True)
+        sys.exit(2)
     try:
         result = app(standalone_mode=False)
+    except KeyboardInterrupt:  # while typer builds the command, before any command runs
+        result = 130
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except usage_error as exc:
@@ -527,6 +929,8 @@ def main() -> None:
     except typer.Abort:
         typer.echo("laserbench: error: aborted", err=True)
         sys.exit(130)
+    if result == 130 and not _failed:  # typer turns Ctrl-C while parsing into a silent 130
+        typer.echo("laserbench: error: interrupted", err=True)
     sys.exit(result if isinstance(result, int) else 0)
 
 

@@ -65,12 +65,37 @@ def perf(
         except ValueError as exc:
             _fail(f"--extractors: {exc}")
     from bench.harness import perf as harness
+    from bench.reporting import perf_report
 
     try:
-        doc = harness.run_perf(out, quick=quick, frames=frames, extractors=names, progress=_say)
+        doc = harness.run_perf(
+            out,
+            quick=quick,
+            frames=frames,
+            extractors=names,
+            progress=_say,
+            report=perf_report.write_perf_report,
+        )
     except (ValueError, RuntimeError) as exc:
         _fail(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
-    typer.echo(harness.summary_line(doc, out))
+    typer.echo(perf_report.summary_line(doc, out))
+
+
+@perf_app.command("extractors")
+def extractors_speed(
+    names: Annotated[str | None, typer.Option(help="Comma-separated extractors (default: all).")] = None,
+    repeats: Annotated[int, typer.Option(help="Timed calls per extractor.")] = 50,
+):
+    """Time every extractor on the 640 x 480 synthetic frame against one memory pass."""
+    from bench.harness import extractor_speed
+    from extractors import registry
+
+    chosen = registry.resolve_list(names) if names else None
+    try:
+        rows = extractor_speed.measure(chosen, repeats=repeats)
+    except ValueError as exc:
+        _fail(str(exc))
+    typer.echo(extractor_speed.format_table(rows))
 
 
 @perf_app.command("compare")
@@ -83,12 +108,13 @@ def compare(
 ) -> None:
     """Ratios NEW / OLD per figure; significant only when outside run-to-run noise."""
     from bench.harness import perf as harness
+    from bench.reporting import perf_report
 
     try:
         a, b = harness.load_perf(old), harness.load_perf(new)
     except ValueError as exc:
         _fail(str(exc))
-    text = harness.compare_markdown(
+    text = perf_report.compare_markdown(
         harness.compare(a, b),
         only_significant=only_significant,
         differing=harness.parameter_differences(a, b),

@@ -17,12 +17,18 @@ Entry layout (one frame per entry, a folder named by the 64-hex key)::
     KEY/manifest.json   format, key, sha256 + size of both files, array dtypes/shapes,
                         calibration, sensor settings, meta; plus a sha256 of itself
 
-An entry is built in ``KEY.tmp-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
+An entry is built in ``KEY.tmp-HOST.PID-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
 see a complete entry or none. Two writers of one key both build privately; the second rename
 fails on the existing folder and, if that entry verifies, the second writer keeps it (same key,
 same content). :func:`load` verifies every checksum before use; a missing file, truncated or
 flipped byte, unparsable JSON or an older format is a miss, and the entry is renamed aside and
 deleted so the next :func:`store` can write it afresh.
+
+Faults: an unusable cache (read-only, full, its root a file) costs speed, never results: writers
+go through :func:`store_or_warn`, which says so once per process (:func:`warn_unusable`) and goes
+on. Damage is discarded and rewritten: a file or link where one of the cache's own folders should
+be is removed (:func:`own_dir`). Unfinished entries of writers that no longer run (killed scans)
+are removed the first time a process stores into the cache (:func:`sweep_abandoned`).
 
 Compression: ``np.savez_compressed``. Measured on 640x480 8-bit frames (2 CPU cores): a Mitsuba
 ``profile_target`` frame is 0.69 MB compressed vs 2.80 MB plain, load + verify 16 ms vs 9 ms, store
@@ -36,10 +42,10 @@ import hashlib
 import io
 import json
 import logging
-import math
 import os
 import re
 import shutil
+import socket
 import tempfile
 import time
 import zipfile
@@ -49,13 +55,26 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, jsonutil
 from bench.model.calibration import Calibration
 from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
 from bench.pipeline.frame import Frame
 
-__all__ = ["ENV_VAR", "FORMAT", "cache_dir", "cache_key", "entry_path", "load", "store"]
+__all__ = [
+    "ENV_VAR",
+    "FORMAT",
+    "cache_dir",
+    "cache_key",
+    "discard",
+    "entry_path",
+    "load",
+    "own_dir",
+    "store",
+    "store_or_warn",
+    "sweep_abandoned",
+    "warn_unusable",
+]
 
 #: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
 FORMAT = 1
@@ -105,32 +124,6 @@ def cache_dir(explicit: str | os.PathLike | None = None) -> Path:
     return Path.home() / ".cache" / "laserbench"
 
 
-def _plain(obj: Any, where: str) -> Any:
-    """JSON-plain copy for hashing: numpy scalars to Python, tuples to lists; NaN/inf rejected."""
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        if not math.isfinite(float(obj)):
-            raise ValueError(f"{where} is {float(obj)!r}; a cache key needs finite numbers")
-        return float(obj)
-    if isinstance(obj, Mapping):
-        out = {}
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise ValueError(f"{where} has a non-string key {k!r}")
-            out[k] = _plain(v, f"{where}[{k!r}]")
-        return out
-    if isinstance(obj, list | tuple):
-        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise ValueError(f"{where} holds a {type(obj).__name__}, which has no canonical JSON form")
-
-
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode("utf-8")
 
@@ -161,8 +154,8 @@ def cache_key(scene_hash: str, params: Mapping, versions: Mapping, seed: int | N
     document = {
         "format": FORMAT,
         "scene_hash": scene_hash,
-        "params": _plain(params, "cache_key: params"),
-        "versions": _plain(versions, "cache_key: versions"),
+        "params": jsonutil.to_json(params, nonfinite="reject", where="cache_key: params"),
+        "versions": jsonutil.to_json(versions, nonfinite="reject", where="cache_key: versions"),
         "seed": None if seed is None else int(seed),
     }
     return hashlib.sha256(_canonical(document)).hexdigest()
@@ -180,54 +173,7 @@ def entry_path(key: str, root: str | os.PathLike | None = None) -> Path:
     return cache_dir(root) / _check_key(key, "entry_path")
 
 
-# ------------------------------------------------------------------------------------ meta codec
-# Frame.meta must come back equal, but JSON has no tuples and no NaN/inf: tag them.
-
-_TAGS = ("__tuple__", "__float__", "__dict__")
-
-
-def _encode(obj: Any, where: str) -> Any:
-    if obj is None or isinstance(obj, str | bool):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else {"__float__": repr(v)}
-    if isinstance(obj, tuple):
-        return {"__tuple__": [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]}
-    if isinstance(obj, list):
-        return [_encode(v, f"{where}[{i}]") for i, v in enumerate(obj)]
-    if isinstance(obj, Mapping):
-        out = {}
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise ValueError(f"{where} has a non-string key {k!r}")
-            out[k] = _encode(v, f"{where}[{k!r}]")
-        # A user dict that looks like a tag is wrapped so it decodes as a dict.
-        return {"__dict__": out} if len(out) == 1 and next(iter(out)) in _TAGS else out
-    raise ValueError(
-        f"{where} holds a {type(obj).__name__}; meta must be JSON-like (dict/list/tuple/str/number)"
-    )
-
-
-def _decode(obj: Any) -> Any:
-    if isinstance(obj, list):
-        return [_decode(v) for v in obj]
-    if isinstance(obj, dict):
-        if len(obj) == 1:
-            ((tag, value),) = obj.items()
-            if tag == "__tuple__":
-                return tuple(_decode(v) for v in value)
-            if tag == "__float__":
-                return float(value)
-            if tag == "__dict__":
-                return {k: _decode(v) for k, v in value.items()}
-        return {k: _decode(v) for k, v in obj.items()}
-    return obj
-
+# Frame.meta must come back equal, but JSON has no tuples and no NaN/inf: bench.jsonutil tags them.
 
 # ----------------------------------------------------------------------------------------- store
 
@@ -251,6 +197,36 @@ def _check_frame(frame: Any) -> None:
         raise ValueError("cache.store: frame.calibration / frame.truth have the wrong type")
 
 
+def writer_tag() -> str:
+    """``HOST.PID`` of this process, put into temporary names so a later run can tell an
+    abandoned one (its writer is gone) from one being written right now."""
+    host = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:40] or "host"
+    return f"{host}.{os.getpid()}"
+
+
+_TMP_RE = re.compile(r"\.tmp-(?P<host>\w+)\.(?P<pid>\d+)-")
+
+
+def _abandoned(name: str, mtime: float, now: float) -> bool:
+    """True for a temporary name whose writer no longer runs on this host, or older than
+    STALE_TMP_S (a writer on another host, or a name without a writer tag)."""
+    if now - mtime > STALE_TMP_S:
+        return True
+    match = _TMP_RE.search(name)
+    if match is None or match["host"] != writer_tag().rsplit(".", 1)[0]:
+        return False
+    pid = int(match["pid"])
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:
+        return False  # alive, another user's
+    return False
+
+
 def _sweep_stale(root: Path, key: str) -> None:
     """Remove unfinished entries of crashed writers of ``key`` (older than STALE_TMP_S)."""
     now = time.time()
@@ -260,6 +236,85 @@ def _sweep_stale(root: Path, key: str) -> None:
                 shutil.rmtree(tmp, ignore_errors=True)
         except FileNotFoundError:
             pass
+
+
+_swept: set[str] = set()
+
+
+def sweep_abandoned(root: str | os.PathLike | None = None) -> int:
+    """Remove, once per process and cache folder, the temporary entries and result files of
+    writers that no longer run (a scan or run killed mid-write). Returns how many went."""
+    directory = cache_dir(root)
+    if str(directory) in _swept:
+        return 0
+    _swept.add(str(directory))
+    now = time.time()
+    removed = 0
+    for folder in (directory, directory / "results", directory / "probes"):
+        try:
+            names = list(os.scandir(folder))
+        except OSError:
+            continue
+        for item in names:
+            if ".tmp" not in item.name and ".bad-" not in item.name:
+                continue
+            try:
+                if not _abandoned(item.name, item.stat(follow_symlinks=False).st_mtime, now):
+                    continue
+                if item.is_dir(follow_symlinks=False):
+                    shutil.rmtree(item.path)
+                else:
+                    os.unlink(item.path)
+                removed += 1
+            except OSError:
+                pass  # gone already, or not ours to remove
+    return removed
+
+
+def own_dir(root: str | os.PathLike | None, name: str) -> Path:
+    """The cache's sub-folder ``name`` (``results``, ``probes``), created if needed.
+
+    A file or symlink where it should be is damage and is removed first. The cache root itself is
+    the user's path and is never removed: when it is not a usable folder, the OSError propagates
+    (callers warn once and go on uncached).
+    """
+    directory = cache_dir(root)
+    directory.mkdir(parents=True, exist_ok=True)
+    sub = directory / name
+    if sub.is_symlink() or (sub.exists() and not sub.is_dir()):
+        _log.warning("cache: replaced damaged folder %s (it was not a folder)", sub)
+        sub.unlink()
+    sub.mkdir(exist_ok=True)
+    return sub
+
+
+_warned: set[str] = set()
+
+
+def warn_unusable(root: str | os.PathLike | None, exc: OSError) -> None:
+    """Say once per process and cache folder that the cache cannot be written; the caller goes
+    on without it (an unusable cache costs speed, not results)."""
+    directory = str(cache_dir(root))
+    if directory in _warned:
+        return
+    _warned.add(directory)
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+    _log.warning(
+        "laserbench: warning: cache %s is not writable: %s%s; going on without it", directory, reason, where
+    )
+
+
+def store_or_warn(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True):
+    """:func:`store`, but an unusable cache is one warning (per process) instead of an error.
+
+    Returns the entry folder, or None when nothing could be stored.
+    """
+    try:
+        return store(key, frame, root=root, compress=compress)
+    except OSError as exc:
+        warn_unusable(root, exc)
+        return None
 
 
 def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True) -> Path:
@@ -292,8 +347,10 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
             n: {"dtype": getattr(frame, n).dtype.str, "shape": list(getattr(frame, n).shape)} for n in ARRAYS
         },
         "calibration": frame.calibration.to_json(),
-        "settings": _encode(dataclasses.asdict(frame.settings), "cache.store: frame.settings"),
-        "meta": _encode(frame.meta, "cache.store: frame.meta"),
+        "settings": jsonutil.to_json(
+            dataclasses.asdict(frame.settings), nonfinite="tag", where="cache.store: frame.settings"
+        ),
+        "meta": jsonutil.to_json(frame.meta, nonfinite="tag", where="cache.store: frame.meta"),
     }
     buffer = io.BytesIO()
     (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS})
@@ -301,8 +358,9 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
 
     directory = cache_dir(root)
     directory.mkdir(parents=True, exist_ok=True)
+    sweep_abandoned(directory)
     final = directory / key
-    tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-"))
+    tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-{writer_tag()}-"))
     try:
         imageio._write_bytes_atomic(tmp / NPZ_NAME, npz)
         frame.truth.write(tmp / TRUTH_NAME)
@@ -333,7 +391,7 @@ def _publish(tmp: Path, final: Path, key: str) -> None:
             os.replace(tmp, final)  # atomic; refuses a non-empty target folder
             return
         except OSError:
-            if not final.exists():
+            if not final.exists() and not final.is_symlink():
                 continue  # it vanished (quarantined by a reader): try again
         try:
             _read_entry(final, key)
@@ -355,6 +413,21 @@ def _quarantine(entry: Path, identity: tuple[int, int] | None, why: Exception) -
     except OSError:
         return  # someone else moved it first
     _log.warning("cache: discarded corrupt entry %s (%s)", entry.name[:12], why)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def discard(key: str, *, root: str | os.PathLike | None = None) -> None:
+    """Remove the entry for ``key`` if there is one (its scene inputs changed: stale, not corrupt).
+
+    Renamed aside first, so a concurrent reader sees the whole entry or none."""
+    entry = cache_dir(root) / _check_key(key, "cache.discard")
+    if not entry.exists():
+        return
+    try:
+        aside = Path(tempfile.mkdtemp(dir=entry.parent, prefix=f"{entry.name}.stale-"))
+        os.replace(entry, aside / "entry")
+    except OSError:
+        return  # gone already, or an unwritable cache: the caller renders anyway
     shutil.rmtree(aside, ignore_errors=True)
 
 
@@ -403,8 +476,8 @@ def _read_entry(entry: Path, key: str) -> Frame:
                 )
         truth = TruthTable.read(entry / TRUTH_NAME)
         calibration = Calibration.from_json(body["calibration"])
-        settings = SensorSettings(**_decode(body["settings"]))
-        meta = _decode(body["meta"])
+        settings = SensorSettings(**jsonutil.from_tagged(body["settings"]))
+        meta = jsonutil.from_tagged(body["meta"])
     except _CorruptEntry:
         raise
     except (OSError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile, EOFError) as exc:
@@ -432,10 +505,14 @@ def load(key: str, *, root: str | os.PathLike | None = None) -> Frame | None:
         Arrays bit-exact, truth/calibration/settings/meta equal to what was stored.
     """
     _check_key(key, "cache.load")
+    sweep_abandoned(root)
     entry = cache_dir(root) / key
     try:
         st = entry.stat()
     except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as why:  # a symlink loop in the entry's place: damage
+        _quarantine(entry, None, why)
         return None
     try:
         return _read_entry(entry, key)

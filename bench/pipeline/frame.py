@@ -75,15 +75,14 @@ def render_frame(
     The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
     laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
     for callers that then search only those rows (scans pass them as the extractors' ROI).
-    ``params``: scene parameter overrides (``scene.parse_overrides``), recorded as ``"overrides"``.
+    ``params`` overrides scene parameters (``bench.render.scene.parse_overrides``).
     """
     from bench.render import radiance as render
     from bench.render import scene, truth
 
     t0 = time.perf_counter()
     overrides = dict(params or {})
-    explicit = {k: v for k, v in (("spp", spp), ("seed", seed)) if v is not None}
-    loaded = scene.load(source, variant=variant, **{**overrides, **explicit})
+    loaded = scene.load(source, variant=variant, spp=spp, seed=seed, **overrides)
     t_load = time.perf_counter() - t0
     # Sensor electronics and calibration are checked before anything is rendered.
     try:
@@ -107,8 +106,11 @@ def render_frame(
 
     meta = {
         "scene": source.name,
-        "scene_file": str(source.path),
-        "scene_hash": scene.scene_hash(source, {**overrides, "spp": loaded.spp, "seed": loaded.seed}),
+        "scene_file": source.path.name,
+        "scene_hash": scene.scene_hash(
+            source, {"spp": loaded.spp, "seed": loaded.seed, **overrides}, loaded.inputs
+        ),
+        "inputs": loaded.inputs,
         "kind": source.kind,
         "variant": mi.variant(),
         "spp": loaded.spp,
@@ -143,7 +145,7 @@ def _digests(out: Path) -> dict[str, str] | None:
     import hashlib
 
     found = {}
-    for name in FRAME_FILES:
+    for name in FRAME_FILES[:-1]:  # meta.json is compared by content (it says hit or miss)
         try:
             found[name] = hashlib.sha256((out / name).read_bytes()).hexdigest()
         except OSError:
@@ -162,6 +164,17 @@ def _already_written(out: Path, key: str) -> bool:
     return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
 
 
+def _write_meta_if_changed(path: Path, meta: dict) -> None:
+    import json
+
+    try:
+        if json.loads(path.read_text()) == json.loads(json.dumps(imageio.to_jsonable(meta))):
+            return
+    except (OSError, ValueError):
+        pass
+    imageio.write_json(path, meta)
+
+
 def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) -> Path:
     """Write a frame's files into ``out_dir`` (created if needed); returns the folder.
 
@@ -171,6 +184,7 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     """
     out = Path(out_dir)
     if key is not None and _already_written(out, key):
+        _write_meta_if_changed(out / "meta.json", frame.meta)
         return out
     out.mkdir(parents=True, exist_ok=True)
     (out / WRITTEN_RECORD).unlink(missing_ok=True)  # stale until every file is rewritten
@@ -186,36 +200,47 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
 
 def analytic_frame(source, *, seed=None, params=None) -> Frame:
     """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`;
-    ``params`` are keyword overrides of its ``render`` (typed by ``scene.parse_overrides``)."""
-    from bench.render.scene import load_module
+    ``params`` are keyword overrides of its ``render`` function."""
+    from bench.render import scene_inputs
+    from bench.render.scene import SceneError, inputs_manifest, load_module, scene_exception_line
 
-    module = load_module(source.path)
-    t0 = time.perf_counter()
     overrides = dict(params or {})
-    tf = module.render(seed=0 if seed is None else int(seed), **overrides)
+    if seed is None and "seed" in overrides:
+        seed = overrides.pop("seed")
+    overrides.pop("seed", None)
+    t0 = time.perf_counter()
+    with scene_inputs.recording() as opened:
+        module = load_module(source.path)
+        try:
+            tf = module.render(seed=0 if seed is None else int(seed), **overrides)
+        except (ValueError, TypeError) as exc:  # a bad override value, reported by the scene itself
+            raise SceneError(scene_exception_line(source.path, exc)) from exc
+    inputs = inputs_manifest(source, opened)
     seconds = time.perf_counter() - t0
     k = sensor.electrons_per_radiance(tf.settings)
     meta = dict(tf.meta)
     meta.update(
         {
             "scene": source.name,
-            "scene_file": str(source.path),
+            "scene_file": source.path.name,
+            "inputs": inputs,
             "kind": "analytic",
             "variant": None,
             "spp": None,
             "seed": 0 if seed is None else int(seed),
+            "params": {"seed": 0 if seed is None else int(seed), **overrides},
+            "overrides": dict(params or {}),
             "width": int(tf.frame.shape[1]),
             "height": int(tf.frame.shape[0]),
             "bits": tf.settings.bits,
             "full_scale": sensor.full_scale(tf.settings),
             "versions": versions(),
             "timings_s": {"render": seconds},
-            "overrides": overrides,
         }
     )
     from bench.render.scene import scene_hash
 
-    meta["scene_hash"] = scene_hash(source, {**overrides, "seed": meta["seed"]})
+    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"], **overrides}, inputs)
     laser = (tf.laser_e / k).astype(np.float32)
     ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
@@ -226,8 +251,8 @@ def produce_frame(
 ) -> Frame:
     """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones).
 
-    ``params``: scene parameter overrides (dict from ``scene.parse_overrides``), in meta.json as
-    ``"overrides"`` and, through :func:`frame_key`, in the cache key.
+    ``params``: scene parameter overrides from ``bench.render.scene.parse_overrides`` (recorded in
+    ``meta.json`` as ``overrides``; :func:`frame_key` takes the same dict).
     """
     if source.kind == "analytic":
         return analytic_frame(source, seed=seed, params=params)
@@ -268,19 +293,20 @@ def render_code_hash() -> str:
 def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None, params=None) -> str:
     """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba.
 
-    ``params`` (scene parameter overrides) replace the scene's defaults in the key.
+    ``params`` are the scene overrides given to ``produce_frame`` (they replace the defaults).
     """
     from bench.pipeline import cache
     from bench.render import scene
 
     overrides = dict(params or {})
+
     if source.kind == "xml":
         params = dict(scene.xml_defaults(source.path))
     elif source.kind == "python":
         params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
     else:
         params = {}
-    params.update(overrides)
+    params.update(overrides or {})
     for name, value in (("spp", spp), ("seed", seed)):
         if value is not None:
             params[name] = value

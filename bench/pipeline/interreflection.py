@@ -18,6 +18,7 @@ The result is cached as JSON beside the render cache, keyed like a frame.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -91,13 +92,21 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         return None
     from bench.pipeline import cache
     from bench.pipeline.frame import frame_key
+    from bench.render import scene_inputs
 
     key = frame_key(
         source,
         variant=variant,
         spp=PROBE_SPP,
         seed=PROBE_SEED,
-        extra={"probe": "interreflection", "format": FORMAT, "probe_depth": PROBE_DEPTH},
+        extra={
+            "probe": "interreflection",
+            "format": FORMAT,
+            "probe_depth": PROBE_DEPTH,
+            # The key starts from the scene file; the files it read decide what the probe sees.
+            "inputs": scene_inputs.manifest_digest(loaded.inputs),
+        },
+        params=getattr(loaded, "overrides", None),
     )
     path = Path(cache.cache_dir(cache_root)) / "probes" / f"{key}.json"
     try:
@@ -108,8 +117,10 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         pass  # missing or damaged: measure again
     result = measure(loaded)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        cache.own_dir(cache_root, "probes")
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)  # damage in the entry's place
         imageio.write_json(path, result)
-    except OSError:
-        pass  # an unwritable cache only costs the probe next time
+    except OSError as exc:
+        cache.warn_unusable(cache_root, exc)  # an unwritable cache only costs the probe next time
     return result

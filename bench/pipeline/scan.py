@@ -11,6 +11,12 @@ Frames are cached (band-sized, uncompressed) under the render cache, keyed by ev
 changes their pixels, so an interrupted scan resumes where it stopped and a re-run with another
 extractor renders nothing. Outputs are written only at the end, each atomically.
 
+A scan always completes: frames where the extractor fails, crashes or returns garbage are
+invalid rows of the range image (counted in ``scan_scores.json`` ``"extractor_failures"``), a
+scan with no valid point writes an empty cloud. Bad arguments fail in one line before anything
+is rendered or written (:func:`check_scan_args`); the outputs are staged beside ``out_dir`` and
+moved in together, so one folder never mixes two scans.
+
 Outputs in ``out_dir``: ``range.png`` + ``range.json`` (uint16 raw, resolutions/offsets, 0 =
 invalid), ``range.exr`` (float32 heights, NaN invalid), ``truth_range.exr``, ``cloud.ply``
 (valid points only), ``scan_scores.json``.
@@ -20,6 +26,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +37,7 @@ import numpy as np
 
 from bench import imageio
 from bench.model import sensor
-from bench.pipeline import cache
+from bench.pipeline import cache, cached_frames, derived
 from bench.pipeline.frame import Frame, frame_key, versions
 from bench.pipeline.rangeimage import RangeImage, compare, top_height
 
@@ -62,6 +71,24 @@ class ScanError(ValueError):
     """Bad scan input (one line)."""
 
 
+def check_scan_args(
+    *,
+    frames: int,
+    step_mm: float | None = None,
+    start_mm: float | None = None,
+    threshold: float | None = None,
+) -> None:
+    """ScanError (one line) unless every scan argument is usable; checked before any work."""
+    if frames <= 0:
+        raise ScanError(f"--frames must be > 0, got {frames}")
+    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
+        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    if start_mm is not None and not math.isfinite(start_mm):
+        raise ScanError(f"--start must be a finite number of mm, got {start_mm}")
+    if threshold is not None and not (math.isfinite(threshold) and threshold >= 0):
+        raise ScanError(f"--threshold must be a finite number of counts >= 0, got {threshold}")
+
+
 def _moving_shapes(loaded):
     """{traverse key: (N, 3) float64 initial vertex positions} of the shapes riding the belt."""
     import mitsuba as mi
@@ -72,14 +99,6 @@ def _moving_shapes(loaded):
         if key.endswith(".vertex_positions") and "belt" not in key.split(".")[0]:
             moving[key] = np.array(params[key], dtype=np.float64).reshape(-1, 3)
     return params, moving
-
-
-def _truth_profile(table, width: int) -> np.ndarray:
-    """(W,) true height per column: the highest valid crossing, NaN where none."""
-    out = np.full(width, np.nan)
-    valid = table.state == "valid"
-    np.fmax.at(out, table.cols[valid], table.height_mm[valid])
-    return out
 
 
 #: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
@@ -119,6 +138,7 @@ def run_scan(
     cache_root=None,
     full_frame: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    params: dict | None = None,
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
@@ -130,19 +150,18 @@ def run_scan(
     then report the visible half of the line where the ray-cast truth (chief ray of the line
     centre) says occluded, a real edge artefact of triangulation sensors.
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
-    the benchmark to measure what the skips save.
+    the benchmark to measure what the skips save. ``params``: scene parameter overrides
+    (``bench.render.scene.parse_overrides``), part of every frame's cache key.
     """
-    if frames <= 0:
-        raise ScanError(f"--frames must be > 0, got {frames}")
-    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
-        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    check_scan_args(frames=frames, step_mm=step_mm, start_mm=start_mm, threshold=threshold)
     from bench.pipeline import interreflection
     from bench.pipeline.runner import ExtractorRunner
     from bench.render import radiance as render
     from bench.render import scene, truth
 
     t_start = time.perf_counter()
-    loaded = scene.load(source, variant=variant, spp=spp)
+    overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
+    loaded = scene.load(source, variant=variant, spp=spp, **overrides)
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
     if not moving:
@@ -181,6 +200,10 @@ def run_scan(
     extract_params = {}
     if threshold is not None and registry.is_trusted(extractor):
         extract_params["threshold"] = float(threshold)
+        # A parameter the extractor rejects is the user's one-line error, not one per frame.
+        registry.load(extractor).resolve_params(extract_params)
+    failures: dict[str, int] = {}
+    first_failure = ""
     from concurrent.futures import ThreadPoolExecutor
 
     # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
@@ -190,20 +213,9 @@ def run_scan(
         for k in range(frames):
             shift = start + k * step
             seed = loaded.seed + k
-            key = None
-            frame = None
-            if not full_frame:
-                key = frame_key(
-                    source,
-                    variant=variant,
-                    spp=loaded.spp,
-                    seed=seed,
-                    band=True,
-                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
-                )
-                frame = cache.load(key, root=cache_root)
-                hits += frame is not None
-            if frame is None:
+
+            def build(k=k, shift=shift, seed=seed):
+                nonlocal t_render, t_truth
                 for name, v0 in moving.items():
                     params[name] = (v0 + np.array([0.0, shift, 0.0])).astype(np.float32).ravel()
                 params.update()
@@ -219,10 +231,39 @@ def run_scan(
                 counts = sensor.expose(laser, ambient, settings, seed=seed)
                 t_render += t1 - t0
                 t_truth += t2 - t1
-                meta = {"scene": source.name, "scan_shift_mm": shift, "band_rows": [row0, row1], "seed": seed}
-                frame = Frame(counts, laser, ambient, table, calibration, settings, meta)
-                if key is not None:
-                    pending.append(writer.submit(cache.store, key, frame, root=cache_root, compress=False))
+                meta = {
+                    "scene": source.name,
+                    "scan_shift_mm": shift,
+                    "band_rows": [row0, row1],
+                    "seed": seed,
+                    "inputs": loaded.inputs,
+                }
+                return Frame(counts, laser, ambient, table, calibration, settings, meta)
+
+            if full_frame:
+                frame = build()
+            else:
+                key = frame_key(
+                    source,
+                    variant=variant,
+                    spp=loaded.spp,
+                    seed=seed,
+                    band=True,
+                    params=overrides,
+                    extra={"scan_shift_mm": f"{shift:.9g}", "band": f"{row0}:{row1}", "max_depth": depth},
+                )
+
+                def store_async(fn, *args, **kwargs):
+                    pending.append(writer.submit(fn, *args, **kwargs))
+
+                frame, _, hit = cached_frames.obtain(
+                    source.path,
+                    key,
+                    build,
+                    root=cache.cache_dir(cache_root),
+                    store_async=store_async,
+                )
+                hits += hit
             t3 = time.perf_counter()
             outcome = runner.run(
                 extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
@@ -232,11 +273,14 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
-            truth_heights[k] = _truth_profile(frame.truth, W)
+            else:  # the frame's profile stays invalid (NaN): missing data stays missing
+                failures[outcome.status] = failures.get(outcome.status, 0) + 1
+                first_failure = first_failure or outcome.message
+            truth_heights[k] = derived.true_top_heights(frame.truth)
             if progress:
                 progress(k + 1, frames)
         for job in pending:
-            job.result()  # surface a failed cache write
+            job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
     # A height the range image cannot represent is out of the measuring range: invalid, like a
     # real sensor reports it, never clipped to a fabricated value.
     lo = OFFSET_Z_MM + RESOLUTION_Z_MM
@@ -259,6 +303,8 @@ def run_scan(
     scores["out_of_range"] = int(out_of_range.sum())
     scores["objects"] = _object_tops(image, truth_heights, moving)
     scores["interreflection"] = probe
+    scores["scene_inputs"] = loaded.inputs
+    scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
@@ -272,24 +318,43 @@ def run_scan(
     return ScanResult(heights, truth_heights, image, scores, timings)
 
 
-def write_scan(result: ScanResult, out_dir: Path, *, source, extractor: str, step_mm: float) -> None:
-    """Write every scan output into ``out_dir`` (each file atomically)."""
+def write_scan(
+    result: ScanResult,
+    out_dir: Path,
+    *,
+    source,
+    extractor: str,
+    step_mm: float,
+    overrides: dict | None = None,
+) -> None:
+    """Write every scan output into ``out_dir``: all are written into a staging folder first and
+    then moved in, so a failure while writing leaves the previous scan's files untouched;
+    ``overrides`` (``--set``) are recorded in ``range.json`` and ``scan_scores.json``."""
     from bench.render import scene
 
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     extra = {
         "frames": int(result.heights.shape[0]),
         "step_mm": step_mm,
         "extractor": extractor,
         "scene": source.name,
-        "scene_hash": scene.scene_hash(source),
+        "scene_hash": scene.scene_hash(source, inputs=result.scores.get("scene_inputs")),
         "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
     }
-    imageio.write_json(
-        out_dir / "scan_scores.json",
-        {**result.scores, **extra, "timings": result.timings, "versions": versions()},
-    )
-    RangeImage.heights_to_exr(out_dir / "truth_range.exr", result.truth.astype(np.float32))
-    result.range_image.write_exr(out_dir / "range.exr")
-    result.range_image.write_ply(out_dir / "cloud.ply", invalid="drop")
-    result.range_image.write_png(out_dir / "range.png", out_dir / "range.json", extra=extra)
+    if overrides:
+        extra["overrides"] = dict(overrides)
+    staging = Path(tempfile.mkdtemp(dir=out_dir, prefix=".scan-staging-"))
+    try:
+        imageio.write_json(
+            staging / "scan_scores.json",
+            {**result.scores, **extra, "timings": result.timings, "versions": versions()},
+        )
+        RangeImage.heights_to_exr(staging / "truth_range.exr", result.truth.astype(np.float32))
+        result.range_image.write_exr(staging / "range.exr")
+        result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
+        result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
+        for name in sorted(os.listdir(staging)):
+            os.replace(staging / name, out_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -13,8 +13,10 @@ import statistics
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from bench import imageio
-from bench.pipeline import score
+from bench.pipeline import derived, score
 from bench.pipeline.frame import Frame, versions
 
 #: Scenes of the default suite (names under scenes/).
@@ -61,14 +63,17 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
-def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS):
-    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms)."""
+def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS, roi=None):
+    """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms).
+
+    ``roi``: (row_min, row_max) half-open search rows passed to the extractor (None: all rows).
+    """
     level = frame.meta.get("full_scale")
-    outcome = runner.run(name, frame.frame, saturation_level=level)
+    outcome = runner.run(name, frame.frame, saturation_level=level, roi=roi)
     times = [outcome.seconds]
     if outcome.status == "ok":
         for _ in range(repeats - 1):
-            again = runner.run(name, frame.frame, saturation_level=level)
+            again = runner.run(name, frame.frame, saturation_level=level, roi=roi)
             if again.status != "ok":
                 break
             times.append(again.seconds)
@@ -85,12 +90,21 @@ def score_frame(
     *,
     frame_key: str | None = None,
     cache_root: Path | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
+    lines: dict | None = None,
+    lines_out: dict | None = None,
 ):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
 
+    ``lines``, when given, receives each extractor's ``LineResult`` by name (None when it did not
+    finish; a memoised result stored without peak/width comes back with those NaN); ``lines_out``
+    each extractor's (W,) extracted rows (None unless ok), for :func:`comparisons`; ``gross_px`` is
+    the gross-error threshold of the scores (px).
+
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
-    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``.
+    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``
+    (the name made a safe file name, ``bench.imageio.safe_filename``).
     """
     from bench.pipeline import results_cache
 
@@ -100,17 +114,34 @@ def score_frame(
         hit = results_cache.load(cache_root, key) if key else None
         if hit is not None:
             status, line, ms = hit
-            outcomes[name] = {"status": status, "message": "memoised result", "memoised": True}
+            outcomes[name] = {
+                "status": status,
+                "message": "memoised result",
+                "memoised": True,
+                "result_cache": "hit",
+            }
+            if lines is not None:
+                from extractors.base import LineResult
+
+                lines[name] = results_cache.load_line(cache_root, key) or LineResult.from_rows(line)
         else:
             active = runner() if callable(runner) else runner
             outcome, ms = extract_and_time(active, name, frame)
             status = outcome.status
             line = outcome.result.rows if status == "ok" else None
-            outcomes[name] = {"status": status, "message": outcome.message, "memoised": False}
+            outcomes[name] = {
+                "status": status,
+                "message": outcome.message,
+                "memoised": False,
+                "result_cache": "miss",
+            }
+            if lines is not None:
+                lines[name] = outcome.result if status == "ok" else None
             if key:
-                results_cache.store(cache_root, key, status, line, ms)
+                results_cache.store(cache_root, key, status, line, ms, result=outcome.result)
             if log_dir is not None and status != "ok" and outcome.log:
-                imageio.write_text(log_dir / f"{name}.log", outcome.log)
+                # The name is the plugin's own choice: never a path (``../x``, ``a/b``).
+                imageio.write_text(log_dir / f"{imageio.safe_filename(name)}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,
@@ -119,12 +150,41 @@ def score_frame(
             extractor=name,
             status=status,
             ms_per_frame=ms,
+            gross_px=gross_px,
         )
+        if lines_out is not None:
+            lines_out[name] = line if status == "ok" else None
     return rows, outcomes
 
 
-def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: dict | None = None) -> None:
-    """``scores.csv``, ``scores.json`` (with provenance) and ``scores.md`` for one scene."""
+def comparisons(frame: Frame, lines: dict) -> list[dict]:
+    """Paired bootstrap comparisons of mean |error| per segment (:mod:`bench.pipeline.statistics`)
+    between the extractors that returned a line on the frame."""
+    from bench.pipeline import statistics
+
+    masks = frame.truth.segment_masks()
+    errors = {}
+    for name, line in lines.items():
+        if line is None:
+            continue
+        err, _ = derived.signed_errors(frame.truth, line, frame.calibration)
+        errors[name] = {seg: np.where(masks[seg], err, np.nan) for seg in statistics.COMPARED_SEGMENTS}
+    return statistics.compare_extractors(errors)
+
+
+def write_scene_scores(
+    out_dir: Path,
+    rows: list[dict],
+    frame: Frame,
+    outcomes: dict | None = None,
+    comparisons: list[dict] | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
+) -> None:
+    """``scores.csv``, ``scores.json`` (with provenance, the gross-error threshold and the paired
+    ``comparisons``) and ``scores.md`` for one scene."""
+    from bench.pipeline.statistics import best_not_significant
+
+    comparisons = comparisons or []
     score.write_scores(out_dir / "scores.csv", rows)
     imageio.write_json(
         out_dir / "scores.json",
@@ -138,11 +198,15 @@ def write_scene_scores(out_dir: Path, rows: list[dict], frame: Frame, outcomes: 
             "commit": git_commit(),
             "versions": versions(),
             "outcomes": outcomes or {},
+            "gross_error_px": gross_px,
             "rows": rows,
+            "comparisons": comparisons,
         },
     )
+    ties = best_not_significant(rows, comparisons)
     imageio.write_text(
-        out_dir / "scores.md", f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows) + "\n"
+        out_dir / "scores.md",
+        f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows, gross_px=gross_px, ties=ties) + "\n",
     )
 
 
@@ -154,11 +218,17 @@ def run_suite(
     get_frame: Callable,
     progress: Callable[[str], None] | None = None,
     cache_root: Path | None = None,
+    gross_px: float = score.GROSS_ERROR_PX,
+    runner_options: dict | None = None,
+    outcomes_by_scene: dict | None = None,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
     ``get_frame(source) -> (Frame, cache key or None)`` renders or reuses a frame (the CLI wires
     the render cache in); with ``cache_root`` extractor results are memoised too.
+    ``runner_options`` go to :class:`ExtractorRunner` (``timeout_s``, ``memory_mb``);
+    ``outcomes_by_scene``, when given, receives each scene's outcomes (status and reason by name).
+    Besides the scores, every scene gets ``rows.csv`` (``bench.pipeline.rows``).
     """
     from bench.pipeline.frame import write_frame
     from bench.pipeline.runner import ExtractorRunner
@@ -169,7 +239,7 @@ def run_suite(
     def get_runner():
         nonlocal runner
         if runner is None:
-            runner = ExtractorRunner(list(names))
+            runner = ExtractorRunner(list(names), **(runner_options or {}))
         return runner
 
     try:
@@ -181,40 +251,30 @@ def run_suite(
             write_frame(frame, scene_dir, key=key)
             if progress:
                 progress(f"{source.name}: extracting")
+            lines: dict = {}
+            line_rows: dict = {}
             rows, outcomes = score_frame(
-                frame, names, get_runner, source.name, log_dir=scene_dir, frame_key=key, cache_root=cache_root
+                frame,
+                names,
+                get_runner,
+                source.name,
+                log_dir=scene_dir,
+                frame_key=key,
+                cache_root=cache_root,
+                gross_px=gross_px,
+                lines=lines,
+                lines_out=line_rows,
             )
-            write_scene_scores(scene_dir, rows, frame, outcomes)
+            if progress:
+                progress(f"{source.name}: paired comparisons")
+            write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, line_rows), gross_px)
+            from bench.pipeline.rows import write_rows
+
+            write_rows(scene_dir / "rows.csv", lines, frame.calibration)
+            if outcomes_by_scene is not None:
+                outcomes_by_scene[source.name] = outcomes
             results[source.name] = rows
     finally:
         if runner is not None:
             runner.close()
     return results
-
-
-def report_inputs_digest(out: Path) -> str:
-    """Hash of everything the report reads (tables, frames, truth, experiments, perf, scan) and of
-    the report code, so an unchanged results folder does not have its report drawn again."""
-    import hashlib
-
-    h = hashlib.sha256()
-    code = Path(__file__).resolve().parent
-    for name in ("report.py", "figures.py"):
-        if (code / name).is_file():
-            h.update((code / name).read_bytes())
-    patterns = (
-        "*/scores.csv",
-        "*/frame.png",
-        "*/truth.csv",
-        "*/calibration.json",
-        "experiments/**/*.csv",
-        "perf/perf.json",
-        "scan/range.*",
-        "scan/truth_range.exr",
-        "scan/scan_scores.json",
-    )
-    for pattern in patterns:
-        for path in sorted(out.glob(pattern)):
-            h.update(str(path.relative_to(out)).encode())
-            h.update(path.read_bytes())
-    return h.hexdigest()

@@ -211,9 +211,8 @@ class CellStore:
 def cell_key(frame_key: str, extractors: Sequence[str]) -> str:
     """Key of a scene cell: its frame's cache key and each extractor spec with its code hash."""
     from bench.pipeline.results_cache import extractor_code_hash
-    from extractors.registry import parse_spec
 
-    parts = [(text, extractor_code_hash(parse_spec(text)[0])) for text in extractors]
+    parts = [(text, extractor_code_hash(text)) for text in extractors]
     blob = json.dumps({"frame": frame_key, "extractors": parts}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 

@@ -14,8 +14,8 @@
 
 A cell is (scene, parameters, seed): every combination of the grid axes (cartesian, in the order
 written), times every row of the zip axes, times every seed, for every scene. Every parameter must
-be declared by every scene of the spec and is typed from the scene's default
-(:func:`bench.render.scene.typed_overrides`); ``spp`` is a render setting every scene takes
+be declared by every scene of the spec and is typed from the scene's default as ``--set`` is
+(:func:`bench.render.scene.parse_overrides`); ``spp`` is a render setting every scene takes
 (analytic scenes ignore it). Any mistake is a :class:`SweepSpecError` with one line naming the
 file and the key, raised before a cell runs or a file is written.
 """
@@ -138,15 +138,23 @@ def _resolve(path: Path, name: str) -> scenes.SceneSource:
 def _typed(path: Path, source: scenes.SceneSource, raw: dict) -> dict:
     """Type ``raw`` for one scene; render settings are checked as integers >= 1."""
     settings = {k: raw[k] for k in RENDER_SETTINGS if k in raw}
+    # Typed as `--set KEY=VALUE` is (bench.render.scene.parse_overrides): TOML values as text.
+    pairs = [f"{k}={_text(v)}" for k, v in raw.items() if k not in settings]
     try:
-        params = scenes.typed_overrides(source, {k: v for k, v in raw.items() if k not in settings})
+        params = scenes.parse_overrides(source, pairs)
     except scenes.SceneError as exc:
-        raise _fail(path, str(exc).removeprefix(f"{source.path}: ") + f" (scene {source.name})") from None
+        message = str(exc).removeprefix("--set: ").removeprefix("--set ")
+        raise _fail(path, f"{message} (scene {source.name})") from None
     for key, value in settings.items():
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise _fail(path, f"'{key}' must be an integer >= 1, got {value!r}")
         params[key] = value
     return params
+
+
+def _text(value: Any) -> str:
+    """A TOML value as ``--set`` text (``true``/``false`` for booleans)."""
+    return str(value).lower() if isinstance(value, bool) else str(value)
 
 
 def _scalar(value: Any) -> bool:
@@ -196,7 +204,7 @@ def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
             name, _ = registry.parse_spec(text_)
         except registry.UnknownExtractorError as exc:
             raise _fail(path, f"extractors: {exc}") from None
-        if name not in installed:
+        if not registry.is_runnable(text_, installed):
             raise _fail(path, f"extractors: unknown extractor {name!r}; installed: {', '.join(installed)}")
     seeds = doc.get("seeds", [0])
     if (

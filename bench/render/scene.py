@@ -10,17 +10,39 @@ Loading errors become :class:`SceneError` with one line that keeps Mitsuba's fil
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib.util
 import json
+import os
 import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
-SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
+from bench.render import scene_checks
+
+#: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
+SCENE_PATH_ENV = "LASERBENCH_SCENE_PATH"
+
+
+def _builtin_scenes_dir() -> Path:
+    """The bench's own ``scenes/`` folder: package data of the ``scenes`` package, so it is found in
+    a checkout, an editable install and a plain ``pip install`` alike."""
+    import importlib.resources
+
+    return Path(str(importlib.resources.files("scenes")))
+
+
+SCENES_DIR = _builtin_scenes_dir()
+
+
+def scene_search_path() -> list[Path]:
+    """Folders searched for a scene given by name: ``$LASERBENCH_SCENE_PATH``, then the bench's own."""
+    extra = [Path(p) for p in os.environ.get(SCENE_PATH_ENV, "").split(os.pathsep) if p]
+    return [*extra, SCENES_DIR]
 
 
 class SceneError(ValueError):
@@ -51,10 +73,16 @@ def resolve(spec: str | Path) -> SceneSource:
     spec_str = str(spec)
     candidates = [Path(spec_str)]
     if not spec_str.endswith((".xml", ".py")):
-        candidates = [SCENES_DIR / f"{spec_str}.xml", SCENES_DIR / f"{spec_str}.py", Path(spec_str)]
+        candidates = [d / f"{spec_str}{ext}" for d in scene_search_path() for ext in (".xml", ".py")]
+        candidates.append(Path(spec_str))
     for path in candidates:
         if path.is_file():
             path = path.resolve()
+            if not path.stem.strip("."):
+                # The stem names the output folder: '...xml' would make it '..', outside --out.
+                raise SceneError(
+                    f"{spec_str}: a scene file needs a name before its suffix (got {path.name!r})"
+                )
             if path.suffix == ".xml":
                 return SceneSource(path.stem, path, "xml")
             if path.suffix == ".py":
@@ -63,7 +91,7 @@ def resolve(spec: str | Path) -> SceneSource:
     if spec_str.endswith((".xml", ".py")):
         raise SceneError(f"scene file not found: {spec_str}")
     known = sorted(
-        {p.stem for p in SCENES_DIR.glob("*.xml")} | {p.stem for p in SCENES_DIR.glob("*.py")} - {"__init__"}
+        {p.stem for d in scene_search_path() for p in [*d.glob("*.xml"), *d.glob("*.py")]} - {"__init__"}
     )
     raise SceneError(f"unknown scene '{spec_str}'; available: {', '.join(known)}")
 
@@ -80,19 +108,56 @@ def xml_defaults(path: Path) -> dict[str, str]:
     return {d.get("name"): d.get("value") for d in root.iter("default") if d.get("name")}
 
 
+def _module_name(path: Path) -> str:
+    return f"laserbench_scene_{Path(path).stem}"
+
+
 def load_module(path: Path):
-    """Import a scene module from its file path (as ``laserbench_scene_<stem>``)."""
-    name = f"laserbench_scene_{path.stem}"
+    """Import a scene module from its file path (as ``laserbench_scene_<stem>``).
+
+    The scene's folder is on ``sys.path`` while it runs, so a scene can import helper modules
+    that sit beside it (they become scene inputs, see ``bench.render.scene_inputs``).
+    """
+    path = Path(path)
+    name = _module_name(path)
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
         raise SceneError(f"{path}: cannot import as a Python scene")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
+    folder = str(path.resolve().parent)
+    added = folder not in sys.path
+    if added:
+        sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
     except (Exception, SystemExit) as exc:  # a broken scene file is the user's error, not ours
-        raise SceneError(f"{path}: {type(exc).__name__}: {one_line(str(exc))}") from None
+        # Chained (not `from None`) so LASERBENCH_DEBUG=1 can show the scene's own traceback.
+        raise SceneError(scene_exception_line(path, exc)) from exc
+    finally:
+        if added:
+            with contextlib.suppress(ValueError):
+                sys.path.remove(folder)
     return module
+
+
+def scene_exception_line(path: Path, exc: BaseException) -> str:
+    """One line for an exception raised by a user's Python scene: type, message and the file and
+    line where it was raised (the deepest frame inside the scenes' folder, else the deepest)."""
+    import traceback
+
+    where = None
+    if isinstance(exc, SyntaxError) and exc.filename:
+        where = (exc.filename, exc.lineno)
+    else:
+        frames = traceback.extract_tb(exc.__traceback__)
+        inside = [f for f in frames if Path(f.filename).resolve().parent == Path(path).resolve().parent]
+        pick = (inside or frames)[-1:] if frames else []
+        if pick:
+            where = (pick[0].filename, pick[0].lineno)
+    at = f" (at {where[0]}:{where[1]})" if where else ""
+    text = one_line(str(exc))
+    return f"{path}: {type(exc).__name__}{': ' + text if text else ''}{at}"
 
 
 def one_line(message: str) -> str:
@@ -105,23 +170,39 @@ def one_line(message: str) -> str:
     return "; ".join(p for p in parts if p and not p.startswith("^"))
 
 
-def scene_hash(source: SceneSource, params: dict[str, Any] | None = None) -> str:
-    """Content hash of a scene: its file, the mesh files it references, and the parameters."""
+def scene_hash(source: SceneSource, params: dict[str, Any] | None = None, inputs: dict | None = None) -> str:
+    """Content hash of a scene and its parameters.
+
+    With ``inputs`` (the manifest recorded while loading, ``bench.render.scene_inputs``) it covers
+    every file the scene read and nothing else; without, the scene file alone (the key a cache
+    lookup starts from before anything is loaded; the entry's manifest is then checked).
+    """
+    from bench.render import scene_inputs
+
     h = hashlib.sha256()
-    h.update(source.path.read_bytes())
-    if source.kind == "xml":
-        for match in re.finditer(rb'name="filename"\s+value="([^"]+)"', source.path.read_bytes()):
-            mesh = source.path.parent / match.group(1).decode()
-            if mesh.is_file():
-                h.update(mesh.read_bytes())
-    if source.kind in ("python", "analytic"):
-        # Python scenes build meshes with the bench's geometry code and may build on sibling
-        # scene modules (e.g. a variant of profile_target): include all of them.
-        h.update((Path(__file__).parent / "geometry.py").read_bytes())
-        for sibling in sorted(source.path.parent.glob("*.py")):
-            h.update(sibling.name.encode() + sibling.read_bytes())
+    if inputs:
+        h.update(scene_inputs.manifest_digest(inputs).encode())
+    else:
+        h.update(source.path.read_bytes())
     h.update(json.dumps(params or {}, sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
+
+
+def inputs_manifest(source: SceneSource, opened: set[str], scene_dict: dict | None = None) -> dict:
+    """The manifest of every file ``source`` read while loading (see ``bench.render.scene_inputs``):
+    the files opened inside ``scene_inputs.recording()``, an XML scene's includes and ``filename``
+    properties, the user modules the scene module reaches, a Python dict's ``filename`` entries."""
+    from bench.render import scene_inputs
+
+    files = set(opened)
+    if source.kind == "xml":
+        files |= scene_inputs.xml_files(source.path)
+    module = sys.modules.get(_module_name(source.path))
+    if module is not None and source.kind != "xml":
+        files |= scene_inputs.module_files(module)
+    if scene_dict is not None:
+        files |= scene_inputs.dict_filenames(scene_dict)
+    return scene_inputs.manifest(source.path, files)
 
 
 @dataclasses.dataclass
@@ -141,6 +222,8 @@ class LoadedScene:
         Float64 geometry of every ``laser_sheet`` (see ``LaserSheet.geometry``).
     max_depth : int
         Integrator depth (1 = direct lighting only).
+    inputs : dict
+        Every file the scene read while loading, ``{path relative to the scene: sha256}``.
     band_sensors, ambient_integrator :
         Derived Mitsuba objects built on first use by ``bench.render.radiance`` (kept so repeated frames
         reuse them).
@@ -153,8 +236,11 @@ class LoadedScene:
     electronics: dict
     lasers: list
     max_depth: int
+    inputs: dict = dataclasses.field(default_factory=dict)
     band_sensors: dict = dataclasses.field(default_factory=dict)
     ambient_integrator: Any = None
+    #: The scene-parameter overrides it was loaded with (spp and seed excluded), for cache keys.
+    overrides: dict = dataclasses.field(default_factory=dict)
 
     @property
     def spp(self) -> int:
@@ -174,18 +260,51 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     from bench.render.mitsuba_env import ensure_variant
 
     ensure_variant(variant)
-    import mitsuba as mi
-
+    from bench.render import scene_inputs
     from bench.render.plugins.laser_sheet import LaserSheet
     from bench.render.plugins.scheimpflug import ScheimpflugSensor
 
     overrides = {k: v for k, v in overrides.items() if v is not None}
     _check_render_params(source, overrides)
+    with scene_inputs.recording() as opened:
+        scene, params, scene_dict = _load_mitsuba_scene(source, overrides)
+    inputs = inputs_manifest(source, opened, scene_dict)
+    params.setdefault("spp", scene.sensors()[0].sampler().sample_count())
+    params.setdefault("seed", 0)
+    sensors = [s for s in scene.sensors() if isinstance(s, ScheimpflugSensor)]
+    if not sensors:
+        raise SceneError(f"{source.path}: the scene needs a 'scheimpflug' sensor")
+    lasers = [e.geometry() for e in scene.emitters() if isinstance(e, LaserSheet)]
+    if not lasers:
+        raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
+    integrator = scene.integrator()
+    camera = sensors[0].camera_model()
+    _checked(scene_checks.check_loaded, str(source.path), scene, camera, params)
+    return LoadedScene(
+        source=source,
+        scene=scene,
+        params={k: _number(v) for k, v in params.items()},
+        camera=camera,
+        electronics=dict(sensors[0].electronics),
+        lasers=lasers,
+        max_depth=int(getattr(integrator, "max_depth", 1)),
+        inputs=inputs,
+        overrides={k: v for k, v in overrides.items() if k not in ("spp", "seed")},
+    )
+
+
+def _load_mitsuba_scene(source: SceneSource, overrides: dict):
+    """``(mitsuba scene, parameters, the Python scene's dict or None)``; SceneError on failure."""
+    import mitsuba as mi
+
+    scene_dict = None
     if source.kind == "xml":
         defaults = xml_defaults(source.path)
         _check_overrides(source, overrides, defaults)
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
+        _checked(scene_checks.check_xml_meshes, source.path, params)
         try:
             # optimize=False keeps every shape (and its id) separate: Mitsuba would otherwise merge
             # meshes that share a material, and scans move shapes by id.
@@ -199,30 +318,26 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         defaults = getattr(module, "DEFAULTS", {})
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
+        _checked(scene_checks.check_finite_params, str(source.path), params)
         try:
-            scene = mi.load_dict(module.scene(**overrides))
+            scene_dict = module.scene(**overrides)
+        except Exception as exc:  # the user's scene code: type, file and line
+            raise SceneError(scene_exception_line(source.path, exc)) from exc
+        try:
+            scene = mi.load_dict(scene_dict)
         except Exception as exc:
             raise SceneError(f"{source.path}: {one_line(str(exc))}") from None
     else:
         raise SceneError(f"{source.path}: an analytic scene has no Mitsuba form")
-    params.setdefault("spp", scene.sensors()[0].sampler().sample_count())
-    params.setdefault("seed", 0)
-    sensors = [s for s in scene.sensors() if isinstance(s, ScheimpflugSensor)]
-    if not sensors:
-        raise SceneError(f"{source.path}: the scene needs a 'scheimpflug' sensor")
-    lasers = [e.geometry() for e in scene.emitters() if isinstance(e, LaserSheet)]
-    if not lasers:
-        raise SceneError(f"{source.path}: the scene needs at least one 'laser_sheet' emitter")
-    integrator = scene.integrator()
-    return LoadedScene(
-        source=source,
-        scene=scene,
-        params={k: _number(v) for k, v in params.items()},
-        camera=sensors[0].camera_model(),
-        electronics=dict(sensors[0].electronics),
-        lasers=lasers,
-        max_depth=int(getattr(integrator, "max_depth", 1)),
-    )
+    return scene, params, scene_dict
+
+
+def _checked(check, *args) -> None:
+    """Run one of ``bench.render.scene_checks``; its ValueError is the scene's one-line error."""
+    try:
+        check(*args)
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def _check_render_params(source: SceneSource, params: dict) -> None:
@@ -267,16 +382,16 @@ def merged_params(scene_name: str, defaults: dict, params: dict) -> dict:
     return {**defaults, **params}
 
 
-def scene_defaults(source: SceneSource) -> dict[str, Any]:
-    """The parameters a scene declares, with their default values typed (int, float, bool, str).
+# ------------------------------------------------------------------ parameter overrides (--set)
 
-    XML: the ``<default>`` entries; Python: ``DEFAULTS``; analytic: the keyword defaults of the
-    module's ``render`` (``seed`` excluded: it is passed on its own).
-    """
+
+def scene_defaults(source: SceneSource) -> dict[str, Any]:
+    """The parameters a scene declares, with their defaults: XML ``<default>`` values (str),
+    a Python scene's ``DEFAULTS``, or the keyword defaults of an analytic scene's ``render``."""
     if source.kind == "xml":
-        return {k: _number(v) for k, v in xml_defaults(source.path).items()}
+        return dict(xml_defaults(source.path))
     module = load_module(source.path)
-    if source.kind == "python":
+    if source.kind == "python" or hasattr(module, "DEFAULTS"):
         return dict(getattr(module, "DEFAULTS", {}))
     import inspect
 
@@ -284,70 +399,76 @@ def scene_defaults(source: SceneSource) -> dict[str, Any]:
     return {
         name: p.default
         for name, p in signature.parameters.items()
-        if name != "seed" and p.default is not inspect.Parameter.empty
+        if p.default is not inspect.Parameter.empty
     }
 
 
-def _typed(source: SceneSource, key: str, value: Any, default: Any) -> Any:
-    """``value`` as the type of ``default``; a TOML/--set value that cannot be that type is an error."""
-
-    def bad(why: str):
-        return SceneError(f"{source.path}: parameter '{key}' {why}, got {value!r}")
-
+def _typed_value(default: Any, text: str, xml: bool) -> Any:
+    """``text`` converted to the type of ``default`` (ValueError if it does not fit)."""
+    text = text.strip()
     if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
-        text = str(value).strip().lower()
-        if text in ("true", "1", "yes", "on"):
+        if text.lower() in ("1", "true", "yes", "on"):
             return True
-        if text in ("false", "0", "no", "off"):
+        if text.lower() in ("0", "false", "no", "off"):
             return False
-        raise bad("must be true or false")
+        raise ValueError("expected true or false")
+    if isinstance(default, str) and xml:
+        # XML has no types: an integer-looking default takes an integer (or, as Mitsuba reads
+        # most such values as floats, a number); a number-looking one a number; text anything.
+        for cast in (int, float):
+            try:
+                cast(default)
+            except ValueError:
+                continue
+            try:
+                return int(text) if cast is int and text.lstrip("+-").isdigit() else float(text)
+            except ValueError:
+                raise ValueError("expected a number") from None
+        return text
     if isinstance(default, int):
-        if isinstance(value, bool) or isinstance(value, float) and not value.is_integer():
-            raise bad("must be an integer")
         try:
-            return int(value) if not isinstance(value, str) else int(value.strip())
+            return int(text)
         except ValueError:
-            raise bad("must be an integer") from None
+            raise ValueError("expected an integer") from None
     if isinstance(default, float):
-        if isinstance(value, bool):
-            raise bad("must be a number")
         try:
-            number = float(value)
-        except (TypeError, ValueError):
-            raise bad("must be a number") from None
-        if number != number or number in (float("inf"), float("-inf")):
-            raise bad("must be a finite number")
-        return number
-    if isinstance(value, bool | int | float | str):
-        return str(value) if isinstance(default, str) else value
-    raise bad("must be a number, a boolean or a string")
+            return float(text)
+        except ValueError:
+            raise ValueError("expected a number") from None
+    if default is None:  # untyped (e.g. "tilt": None = derived): a number if it reads as one
+        value = _number(text)
+        return None if text.lower() == "none" else value
+    return text
 
 
-def typed_overrides(source: SceneSource, overrides: dict[str, Any]) -> dict[str, Any]:
-    """Check parameter overrides against the scene's declared parameters and type each value
-    from its default; SceneError (one line listing the scene's parameters) otherwise."""
-    defaults = scene_defaults(source)
-    unknown = sorted(set(overrides) - set(defaults))
-    if unknown:
-        raise SceneError(
-            f"{source.path}: unknown scene parameter(s) {', '.join(unknown)}; "
-            f"the scene declares: {', '.join(sorted(defaults)) or '(none)'}"
-        )
-    return {k: _typed(source, k, v, defaults[k]) for k, v in overrides.items()}
+def parse_overrides(source: SceneSource, pairs: list[str] | None) -> dict[str, Any]:
+    """Parse ``--set KEY=VALUE`` pairs against a scene's declared parameters.
 
+    Each value is typed from the scene's default (XML ``<default>``, Python ``DEFAULTS``, an
+    analytic scene's ``render`` keywords). An unknown key, a pair without ``=`` or a value of the
+    wrong type raises :class:`SceneError` with one line listing the scene's parameters.
 
-def parse_overrides(source: SceneSource, pairs: list[str]) -> dict[str, Any]:
-    """``["KEY=VALUE", ...]`` (as given to ``--set``) into typed overrides for ``source``.
-
-    Each value takes the type of the scene's default for that key. SceneError (one line) on a
-    pair without ``=``, an unknown key (the message lists the scene's parameters) or a bad value.
+    Returns
+    -------
+    dict
+        ``{name: typed value}`` in the order given (a repeated key keeps the last value).
     """
-    raw: dict[str, str] = {}
+    if not pairs:
+        return {}
+    defaults = scene_defaults(source)
+    listing = ", ".join(f"{k}={v}" for k, v in defaults.items()) or "(none)"
+    out: dict[str, Any] = {}
     for pair in pairs:
-        key, sep, value = str(pair).partition("=")
-        if not sep or not key.strip():
-            raise SceneError(f"{source.path}: expected KEY=VALUE, got {pair!r}")
-        raw[key.strip()] = value.strip()
-    return typed_overrides(source, raw)
+        key, sep, text = str(pair).partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise SceneError(f"--set {pair!r}: expected KEY=VALUE; {source.name} declares: {listing}")
+        if key not in defaults:
+            raise SceneError(f"--set: {source.name} has no parameter {key!r}; it declares: {listing}")
+        try:
+            out[key] = _typed_value(defaults[key], text, xml=source.kind == "xml")
+        except ValueError as exc:
+            raise SceneError(
+                f"--set {key}={text!r}: {exc} (default {defaults[key]!r}); {source.name} declares: {listing}"
+            ) from None
+    return out

@@ -28,16 +28,19 @@ import html
 import json
 import math
 import re
+import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import imageio, markdown
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 from bench.pipeline import score
+from bench.pipeline.derived import column_errors, true_top_heights
 from bench.reporting import figures
 
 __all__ = [
@@ -47,7 +50,7 @@ __all__ = [
     "SceneResults",
     "best_cells",
     "column_errors",
-    "extract_columns",
+    "read_columns",
     "find_scenes",
     "load_scene",
     "pick_sections",
@@ -61,9 +64,10 @@ TABLE_COLUMNS = score.SCORE_COLUMNS[1:]
 #: Best = lowest value.
 _LOWER_IS_BETTER = frozenset(
     {"mean_abs_px", "rms_px", "p95_px", "max_px", "mean_abs_mm", "ms_per_frame", "false_detect_rate"}
+    | {"median_abs_px", "gross_errors", "inlier_rms_px"}
 )
 #: Best = lowest magnitude (a bias is good when near zero, whatever its sign).
-_NEAR_ZERO_IS_BETTER = frozenset({"bias_px", "bias_mm"})
+_NEAR_ZERO_IS_BETTER = frozenset({"bias_px", "bias_mm", "inlier_bias_px"})
 _HIGHER_IS_BETTER = frozenset({"valid_rate"})
 #: Folders of a results directory that are not scenes.
 _NOT_SCENES = frozenset({"figures", "scan", "experiments", "perf"})
@@ -181,7 +185,7 @@ class ColumnLine:
     ----------
     name : str
     status : str
-        Runner status (``ok``, ``crashed``, ...) or ``not installed``.
+        Runner status (``ok``, ``crashed``, ...), or ``no rows`` when rows.csv lacks the line.
     message : str
         One line when not ok.
     rows : (W,) float64 or None
@@ -194,71 +198,27 @@ class ColumnLine:
     rows: np.ndarray | None
 
 
-def extract_columns(
-    image: np.ndarray, names: Sequence[str], *, saturation_level: float | None, runner=None
-) -> dict[str, ColumnLine]:
-    """Run extractors on one frame through the crash-isolating runner.
-
-    Parameters
-    ----------
-    image : (H, W) counts
-    names : sequence of str
-        Registry names; names no longer installed come back as ``not installed``.
-    saturation_level : float or None
-        Full scale, counts, passed to the extractors.
-    runner : ExtractorRunner or None
-        A runner covering ``names`` (reused across frames); None: one is made for this call.
+def read_columns(scene: SceneResults) -> dict[str, ColumnLine]:
+    """Every extractor's line on the scene's frame, as ``run`` wrote it (``rows.csv``), with its
+    status from ``scores.csv`` and reason from ``scores.json``. The report never runs an extractor:
+    an extractor without rows (not ok, or a results folder older than ``rows.csv``) has none.
     """
-    from bench.pipeline.runner import ExtractorRunner
-    from extractors import registry
+    from bench.pipeline.rows import read_rows
 
-    installed = registry.available()
-    runnable = [n for n in names if n in installed]
-    out = {
-        n: ColumnLine(n, "not installed", "no longer installed", None) for n in names if n not in installed
-    }
-    if runnable:
-        own = runner is None
-        runner = ExtractorRunner(runnable) if own else runner
-        try:
-            for name in runnable:
-                outcome = runner.run(name, image, saturation_level=saturation_level)
-                rows = np.asarray(outcome.result.rows, dtype=np.float64) if outcome.status == "ok" else None
-                out[name] = ColumnLine(name, outcome.status, outcome.message, rows)
-        finally:
-            if own:
-                runner.close()
-    return {n: out[n] for n in names}
-
-
-def column_errors(truth: TruthTable, rows: np.ndarray) -> np.ndarray:
-    """Extracted row minus the nearest valid true crossing, per column (the scorer's rule).
-
-    Parameters
-    ----------
-    truth : TruthTable
-    rows : (W,) float64
-        Extracted rows, NaN where no line.
-
-    Returns
-    -------
-    (W,) float64 px; NaN where the extractor reports nothing or the column has no valid crossing.
-    """
-    line = np.asarray(rows, dtype=np.float64)
-    if line.shape != (truth.width,):
-        raise ValueError(f"column_errors: rows has shape {line.shape}, expected ({truth.width},)")
-    true_rows, _ = truth.valid_crossings()
-    diff = line[:, None] - true_rows
-    dist = np.where(np.isnan(diff), np.inf, np.abs(diff))
-    pick = np.argmin(dist, axis=1)
-    return diff[np.arange(truth.width), pick]
-
-
-def true_top_heights(truth: TruthTable) -> np.ndarray:
-    """(W,) float64 mm: per column the highest valid true height; NaN where none (a gap)."""
-    out = np.full(truth.width, np.nan)
-    valid = truth.state == "valid"
-    np.fmax.at(out, truth.cols[valid], truth.height_mm[valid])
+    path = scene.folder / "rows.csv"
+    try:
+        found = read_rows(path, scene.truth.width) if path.is_file() else {}
+    except (OSError, ValueError) as exc:
+        raise ReportError(str(exc)) from None
+    outcomes = scene.provenance.get("outcomes", {}) if isinstance(scene.provenance, dict) else {}
+    out = {}
+    for name in scene.extractors:
+        status = next(r["status"] for r in scene.scores if r["extractor"] == name)
+        message = str((outcomes.get(name) or {}).get("message", "")) if isinstance(outcomes, dict) else ""
+        rows = found.get(name) if status == "ok" else None
+        if status == "ok" and rows is None:
+            status, message = "no rows", "rows.csv lacks this extractor (re-run `laserbench run`)"
+        out[name] = ColumnLine(name, status, message, rows)
     return out
 
 
@@ -442,14 +402,28 @@ def _figure(key: str, title: str, fig, caption: str = "") -> _Figure:
 # -------------------------------------------------------------------------------- the sections
 
 
-def _score_table(rows: Sequence[Mapping[str, Any]]) -> _Table:
+def _score_table(rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None) -> _Table:
+    """Score rows as a table; with ``scores.json``'s provenance the ``gross_errors`` header names
+    its threshold and a best mean |error| within the bootstrap noise of the runner-up gets ``≈``."""
+    from bench.pipeline.statistics import GROSS_ERROR_PX, best_not_significant
+
+    provenance = provenance or {}
     order = {s: i for i, s in enumerate(("normal", "saturated", "shadowed"))}
     ordered = sorted(rows, key=lambda r: (order.get(r["segment"], 9), r["extractor"]))
     best = best_cells(ordered)
     cols = list(TABLE_COLUMNS)
-    cells = [[score._fmt(c, r[c]) for c in cols] for r in ordered]
+    comps = provenance.get("comparisons")
+    ties = best_not_significant(ordered, comps) if isinstance(comps, list) else {}
+    cells = []
+    for r in ordered:
+        row = [score._fmt(c, r[c]) for c in cols]
+        tie = ties.get(r["segment"])
+        if tie and tie["best"] == r["extractor"]:
+            row[cols.index("mean_abs_px")] += " ≈"
+        cells.append(row)
+    gross_px = provenance.get("gross_error_px", GROSS_ERROR_PX)
     return _Table(
-        header=cols,
+        header=[score.column_header(c, gross_px) for c in cols],
         cells=cells,
         best={(i, cols.index(c)) for i, c in best},
         numeric={j for j, c in enumerate(cols) if c not in ("extractor", "status", "segment")},
@@ -470,6 +444,20 @@ def _segment_table(scene: SceneResults) -> _Table:
     return _Table(["segment", "columns", "column runs"], cells, numeric={1})
 
 
+def _status_reasons(doc: _Document, scene: SceneResults) -> None:
+    """Why each extractor that is not ``ok`` is not (from ``scores.json``'s outcomes)."""
+    outcomes = scene.provenance.get("outcomes") or {}
+    bad = [(n, o) for n, o in outcomes.items() if isinstance(o, dict) and o.get("status") != "ok"]
+    if bad:
+        doc.text("Extractors that did not finish, with the reason (signal, exception, limit hit):")
+        doc.table(
+            _Table(
+                ["extractor", "status", "reason"],
+                [[n, str(o.get("status")), str(o.get("message") or "")] for n, o in bad],
+            )
+        )
+
+
 def _scene_section(
     doc: _Document, scene: SceneResults, lines: Mapping[str, ColumnLine], pareto_here: bool
 ) -> None:
@@ -483,10 +471,13 @@ def _scene_section(
     doc.text(
         "Per-segment scores from `scores.csv` (errors: extracted row minus the nearest valid true crossing). "
         "The best value of each column within a segment is highlighted: lowest for errors, time and "
-        "false detections, smallest magnitude for biases, highest valid rate."
+        "false detections, smallest magnitude for biases, highest valid rate. `≈` marks a best mean "
+        "|error| that a paired bootstrap over the columns does not tell apart from the runner-up's "
+        "(95 % interval of the difference holds 0; scores.json `comparisons`)."
     )
-    doc.table(_score_table(scene.scores))
+    doc.table(_score_table(scene.scores, scene.provenance))
     doc.table(_segment_table(scene))
+    _status_reasons(doc, scene)
 
     doc.heading(3, "Camera view")
     doc.figure_row(
@@ -617,20 +608,26 @@ def _scene_section(
         doc.heading(3, "Time against error")
         doc.note(
             "No perf/perf.json (from `laserbench perf`): Pareto plot from the main job's timings "
-            "(`ms_per_frame`) and rms errors; no Cramér-Rao line."
+            "(`ms_per_frame`) and inlier rms errors (gross errors left out, their rate in the labels); "
+            "no Cramér-Rao line."
         )
         doc.figure_row([_figure(f"{name}-pareto", f"{name}: time against error", _scores_pareto(scene))])
 
 
 def _scores_pareto(scene: SceneResults):
+    from bench.pipeline.statistics import pareto_ranking
+
     series = {}
     for segment in ("normal", "saturated"):
         series[f"{segment} columns"] = [
-            (r["extractor"], r["ms_per_frame"], r["rms_px"])
-            for r in scene.scores
-            if r["segment"] == segment and r["status"] == "ok"
+            (f"{p['extractor']} ({100 * p['gross_rate']:.1f} % gross)", p["ms_per_frame"], p["inlier_rms_px"])
+            for p in pareto_ranking(scene.scores, segment)
         ]
-    return figures.pareto(series, title=f"{scene.name}: time against rms error (scores.csv)")
+    return figures.pareto(
+        series,
+        ylabel="inlier rms error (px)",
+        title=f"{scene.name}: time against inlier rms error (scores.csv)",
+    )
 
 
 def _scan_dirs(results_dir: Path) -> list[Path]:
@@ -646,6 +643,12 @@ def _scan_section(doc: _Document, results_dir: Path) -> None:
     from bench.pipeline.rangeimage import RangeImage, read_heights_exr
 
     doc.heading(2, "Scan: range image")
+    doc.text(
+        "Holes, pixel by pixel against the truth range image: a *true hole* is a pixel where the truth "
+        "has no surface point (laser shadow, camera occlusion, no target); a *false hole* is a pixel "
+        "where the truth has a surface point but the extractor reported no height; a *filled hole* is a "
+        "pixel where the truth has none but the extractor reported a height anyway."
+    )
     dirs = _scan_dirs(results_dir)
     if not dirs:
         doc.note(
@@ -741,14 +744,20 @@ def _num(text: str | None) -> float:
 
 def _repeatability_figure(name: str, rows: list[dict[str, str]]) -> _Figure:
     names = list(dict.fromkeys(r["extractor"] for r in rows))
-    peaks = list(dict.fromkeys(r["peak"] for r in rows))
-    by = {(r["extractor"], r["peak"]): _num(r["std_px"]) for r in rows}
+    # (speckle, peak) groups; tables written before the speckle column are one mode ("").
+    groups = list(dict.fromkeys((r.get("speckle", ""), r["peak"]) for r in rows))
+    by = {(r["extractor"], r.get("speckle", ""), r["peak"]): _num(r["std_px"]) for r in rows}
     return _figure(
         f"{name}-repeatability",
         f"{name}: repeatability",
         figures.grouped_bars(
             names,
-            {f"peak {_num(p):g} counts": [by.get((n, p), math.nan) for n in names] for p in peaks},
+            {
+                f"peak {_num(p):g} counts" + (f", {sp} speckle" if sp else ""): [
+                    by.get((n, sp, p), math.nan) for n in names
+                ]
+                for sp, p in groups
+            },
             ylabel="row std over seeds (px)",
             title=f"{name}: repeatability on flat belt columns",
         ),
@@ -806,6 +815,11 @@ def _experiments_section(doc: _Document, results_dir: Path) -> None:
             found = True
             doc.heading(3, folder.name)
             doc.figure_row(items)
+            rep = folder / "repeatability.csv"
+            if rep.is_file() and "speckle" in rep.read_text().partition("\n")[0].split(","):
+                from bench.pipeline.experiments import SPECKLE_NOTE
+
+                doc.text(SPECKLE_NOTE)
     if not found:
         doc.note(
             "No experiment tables (experiments/<scene>/repeatability.csv, exposure.csv from "
@@ -992,38 +1006,25 @@ def _render_html(doc: _Document, title: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|")
-
-
 def _render_markdown(doc: _Document, title: str, figure_dir: str) -> str:
     out = [f"# {title}", ""]
     for kind, payload in doc.blocks:
         if kind.startswith("h"):
-            out += ["#" * int(kind[1]) + " " + payload, ""]
+            out += ["#" * int(kind[1]) + " " + markdown.text(payload), ""]
         elif kind == "p":
-            out += [payload, ""]
+            out += [markdown.text(payload), ""]
         elif kind == "note":
-            out += [f"> **Note:** {payload}", ""]
+            out += [f"> **Note:** {markdown.text(payload)}", ""]
         elif kind == "table":
-            out.append("| " + " | ".join(payload.header) + " |")
             out.append(
-                "| "
-                + " | ".join("---:" if j in payload.numeric else "---" for j in range(len(payload.header)))
-                + " |"
+                markdown.table(payload.header, payload.cells, numeric=payload.numeric, bold=payload.best)
             )
-            for i, row in enumerate(payload.cells):
-                cells = [
-                    f"**{_md_cell(c)}**" if (i, j) in payload.best and c else _md_cell(c)
-                    for j, c in enumerate(row)
-                ]
-                out.append("| " + " | ".join(cells) + " |")
-            out.append("")
         elif kind == "figures":
             for f in payload:
-                out.append(f"![{f.title}]({figure_dir}/{f.key}.png)")
+                alt = markdown.text(f.title).replace("[", "\\[").replace("]", "\\]")
+                out.append(f"![{alt}]({figure_dir}/{f.key}.png)")
                 if f.caption:
-                    out.append(f"*{f.caption}*")
+                    out.append(f"*{markdown.text(f.caption)}*")
                 out.append("")
     return "\n".join(out) + "\n"
 
@@ -1049,8 +1050,6 @@ def write_report(results_dir: str | Path) -> list[Path]:
     ReportError
         The folder is missing or holds no scene with ``scores.csv``, or a scene's files are unreadable.
     """
-    from bench.pipeline.runner import ExtractorRunner
-    from extractors import registry
 
     root = Path(results_dir)
     if not root.is_dir():
@@ -1062,24 +1061,28 @@ def write_report(results_dir: str | Path) -> list[Path]:
         )
     perf = (root / "perf" / "perf.json").is_file()
 
-    installed = registry.available()
-    names = list(dict.fromkeys(n for s in scenes for n in s.extractors if n in installed))
+    from bench.reporting import summary
+
+    scenes = summary.order_scenes(scenes)
     doc = _Document()
     doc.text(
         f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
-    with ExtractorRunner(names) as runner:
+    # Matplotlib's advice (an empty legend, a log axis with nothing positive, an all-NaN plot) is
+    # about figures the data makes empty, which the report states in words: not for the user's stderr.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"matplotlib(\..*)?$")
+        warnings.filterwarnings("ignore", category=UserWarning, module=r"bench\.reporting\..*")
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"(numpy|matplotlib)(\..*)?$")
+        summary.summary_section(doc, sys.modules[__name__], scenes, root)
         for scene in scenes:
-            lines = extract_columns(
-                scene.image, scene.extractors, saturation_level=scene.full_scale, runner=runner
-            )
-            _scene_section(doc, scene, lines, pareto_here=not perf)
-    _scan_section(doc, root)
-    _experiments_section(doc, root)
-    if perf:
-        _perf_section(doc, root)
-    _provenance_section(doc, scenes, root)
+            _scene_section(doc, scene, read_columns(scene), pareto_here=not perf)
+        _scan_section(doc, root)
+        _experiments_section(doc, root)
+        if perf:
+            _perf_section(doc, root)
+        _provenance_section(doc, scenes, root)
 
     fig_dir = root / "figures"
     fig_dir.mkdir(exist_ok=True)

@@ -1,0 +1,144 @@
+"""Per-column extraction results as a table: what every extractor reported in every column.
+
+``rows.csv`` (written by ``run`` beside ``scores.csv``) and ``profiles.csv`` (written by
+``extract``, with a leading ``image`` column) hold one line per (extractor, column):
+
+``col``        image column, 0 .. W-1
+``extractor``  the extractor as named in the run (``cog``, ``cog[half_width=3]``, ``file.py:f``)
+``row``        subpixel row of the line centre, px (pixel centres at integers); empty = no line
+``width``      the extractor's line width estimate, px; empty when it gives none
+``peak``       line peak, counts; empty when no line
+``valid``      1 when the extractor reported a line in this column, else 0
+``height_mm``  the row converted through the frame's calibration, mm; empty without one
+
+An extractor that did not finish (status other than ``ok``) has no lines here: its status and
+reason are in ``scores.json`` / the console. Missing values stay empty, never interpolated.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+ROW_COLUMNS = ("col", "extractor", "row", "width", "peak", "valid", "height_mm")
+
+
+def line_records(extractor: str, line, calibration=None, *, image: str | None = None) -> Iterable[list]:
+    """One record per column of a ``LineResult`` (``ROW_COLUMNS`` order, ``image`` first if given).
+
+    ``calibration`` maps (col, row) px to height (``height_mm(cols, rows)``); None leaves
+    ``height_mm`` empty.
+    """
+    rows = np.asarray(line.rows, dtype=np.float64)
+    cols = np.arange(rows.size)
+    valid = np.isfinite(rows)
+    peak = np.where(valid, np.asarray(line.peak, dtype=np.float64), np.nan)
+    width = np.full(rows.size, np.nan) if line.width is None else np.asarray(line.width, dtype=np.float64)
+    width = np.where(valid, width, np.nan)
+    if calibration is not None:
+        height = np.asarray(calibration.height_mm(cols.astype(np.float64), rows), dtype=np.float64)
+    else:
+        height = np.full(rows.size, np.nan)
+    lead = [] if image is None else [image]
+    for c in range(rows.size):
+        yield [*lead, c, extractor, rows[c], width[c], peak[c], bool(valid[c]), height[c]]
+
+
+def _cells(values: np.ndarray) -> list[str]:
+    """Floats as ``bench.imageio`` writes them (shortest exact repr, NaN empty), in one pass."""
+    return [repr(v) if v == v else "" for v in values.tolist()]
+
+
+def _csv_text(text: str) -> str:
+    """A text cell, quoted the way the csv module quotes it when it needs to be."""
+    if any(ch in text for ch in ',"\n\r'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def rows_text(
+    lines: Mapping[str, object],
+    calibration=None,
+    *,
+    image: str | None = None,
+    header: bool = True,
+    with_height: bool = True,
+) -> str:
+    """CSV text of one frame's lines (see :func:`write_rows`); ``header=False`` for appending the
+    next image's lines, ``with_height=False`` drops the ``height_mm`` column.
+
+    Same cells as :func:`line_records` through ``bench.imageio.write_csv_rows``, formatted column
+    by column: the per-cell path costs ~0.3 s for 9 extractors x 640 columns, which every ``run``
+    would pay (measured 288 ms against 33 ms, byte-identical output).
+    """
+    names = (("image",) if image is not None else ()) + (ROW_COLUMNS if with_height else ROW_COLUMNS[:-1])
+    out = [",".join(names)] if header else []
+    lead = "" if image is None else _csv_text(image) + ","
+    for name, line in lines.items():
+        if line is None:
+            continue
+        rows = np.asarray(line.rows, dtype=np.float64)
+        valid = np.isfinite(rows)
+        peak = np.where(valid, np.asarray(line.peak, dtype=np.float64), np.nan)
+        width = np.full(rows.size, np.nan) if line.width is None else np.asarray(line.width, dtype=np.float64)
+        width = np.where(valid, width, np.nan)
+        cols = np.arange(rows.size)
+        label = _csv_text(name)
+        cells = zip(
+            cols.tolist(),
+            _cells(rows),
+            _cells(width),
+            _cells(peak),
+            ("1" if x else "0" for x in valid.tolist()),
+            strict=True,
+        )
+        if with_height:
+            if calibration is not None:
+                height = np.asarray(calibration.height_mm(cols.astype(np.float64), rows), dtype=np.float64)
+            else:
+                height = np.full(rows.size, np.nan)
+            out += [
+                f"{lead}{c},{label},{r},{w},{p},{v},{h}"
+                for (c, r, w, p, v), h in zip(cells, _cells(height), strict=True)
+            ]
+        else:
+            out += [f"{lead}{c},{label},{r},{w},{p},{v}" for c, r, w, p, v in cells]
+    return "".join(line + "\n" for line in out)
+
+
+def write_rows(
+    path: str | os.PathLike, lines: Mapping[str, object], calibration=None, *, image: str | None = None
+) -> Path:
+    """Write ``rows.csv`` for one frame: ``lines`` maps extractor name -> LineResult or None
+    (None: the extractor did not finish; it gets no lines). Atomic."""
+    from bench.imageio import write_text
+
+    return write_text(path, rows_text(lines, calibration, image=image))
+
+
+def read_rows(path: str | os.PathLike, width: int) -> dict[str, np.ndarray]:
+    """``rows.csv`` back as ``{extractor: (width,) float64 rows, NaN where no line}``, in file
+    order. ValueError naming the file and line on a malformed table."""
+    import csv
+
+    out: dict[str, np.ndarray] = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        missing = {"col", "extractor", "row"} - set(reader.fieldnames or ())
+        if missing:
+            raise ValueError(f"{path}: rows table lacks column(s) {sorted(missing)}")
+        for n, rec in enumerate(reader, start=2):
+            try:
+                col = int(rec["col"])
+                row = float(rec["row"]) if rec["row"] not in ("", None) else np.nan
+            except ValueError:
+                raise ValueError(
+                    f"{path}:{n}: col/row must be numbers, got {rec['col']!r}, {rec['row']!r}"
+                ) from None
+            if not 0 <= col < width:
+                raise ValueError(f"{path}:{n}: column {col} outside the frame's {width} columns")
+            out.setdefault(rec["extractor"], np.full(width, np.nan))[col] = row
+    return out
