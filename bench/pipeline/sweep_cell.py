@@ -24,7 +24,9 @@ _RUNNERS: dict[tuple, Any] = {}
 _RUNNERS_LOCK = threading.Lock()
 
 #: Environment variable, opt-in: Dr.Jit render threads per process running cells (default: Dr.Jit's,
-#: one per core). ``1`` suits a machine shared by as many workers as it has cores.
+#: one per core). Not the default for local clusters although 2 workers x 1 thread was faster here:
+#: Dr.Jit's frames differ in the last bits with the thread count (same scene, spp and seed), so a
+#: sweep would no longer reproduce `laserbench run`'s frame for the same cache key.
 RENDER_THREADS_ENV = "LASERBENCH_RENDER_THREADS"
 _threads_set = False
 
