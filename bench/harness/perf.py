@@ -231,6 +231,16 @@ def run_perf(
             doc["main_job"] = measure_main_job(mitsuba_scene.name)
             done("main_job")
 
+    if "sweep" in sections:
+        if mitsuba_scene is None:
+            doc["sweep"] = {"skipped": "no Mitsuba scene among the scenes"}
+        else:
+            from bench.harness.perf_sweep import measure_sweep
+
+            stage("sweep")
+            doc["sweep"] = measure_sweep(mitsuba_scene.name, seeds=2 if quick else 6, variants=not quick)
+            done("sweep")
+
     if "growth" in sections:
         stage("growth")
         doc["growth"] = measure_growth([n for n in GROWTH_EXTRACTORS if n in direct], params, scan)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "main_job", "growth")
+SECTIONS = ("throughput", "pareto", "crlb", "render", "scan", "main_job", "growth", "sweep")
 #: Extractors whose cost growth is measured (the ones with speed targets).
 GROWTH_EXTRACTORS = ("cog", "gaussian", "steger")
 #: Extractor used by the scan measurement.
