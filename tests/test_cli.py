@@ -125,7 +125,11 @@ def test_old_llvm_gives_a_one_line_fix(tmp_path):
         "profile_target",
         "--out",
         tmp_path / "o",
-        env={"DRJIT_LIBLLVM_PATH": "/lib/x86_64-linux-gnu/libLLVM-15.so.1"},
+        # An empty render cache: a cached frame needs no backend, so it would not probe LLVM at all.
+        env={
+            "DRJIT_LIBLLVM_PATH": "/lib/x86_64-linux-gnu/libLLVM-15.so.1",
+            "LASERBENCH_CACHE": str(tmp_path / "cache"),
+        },
     )
     assert_clean_failure(rc, out, err, "libllvm19")
     assert_no_outputs(tmp_path / "o")
