@@ -591,7 +591,16 @@ def test_ctrl_c_while_mitsuba_loads_exits_130(tmp_path):
         env=e,
         cwd=ROOT,
     )
-    time.sleep(1.5)  # inside the backend probe or Mitsuba's import
+    # Interrupt as soon as Dr.Jit's library is mapped into the process: inside Mitsuba's import or
+    # the first kernels (a fixed sleep raced a fast machine that had already finished).
+    deadline = time.monotonic() + 60
+    while p.poll() is None and time.monotonic() < deadline:
+        try:
+            if "drjit" in Path(f"/proc/{p.pid}/maps").read_text():
+                break
+        except OSError:
+            pass
+        time.sleep(0.005)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, err

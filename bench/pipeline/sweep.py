@@ -245,8 +245,8 @@ def sweep_columns(spec) -> list[str]:
 def sweep_rows(spec, pairs: Sequence[tuple], records: dict[str, dict]) -> list[dict]:
     """One row per cell x extractor x segment, in the spec's cell order.
 
-    A failed cell gives one row per extractor (segment empty, status ``cell_failed``, metrics
-    empty) carrying the cell's error, so it shows in the table as well as in sweep.json.
+    A failed cell gives one row per extractor and segment that every frame has (status
+    ``cell_failed``, metrics empty) carrying the cell's error, so it shows in the table as well as in sweep.json.
     """
     from bench.model.truthtable import SEGMENTS
 
@@ -270,6 +270,7 @@ def sweep_rows(spec, pairs: Sequence[tuple], records: dict[str, dict]) -> list[d
                 {**blank, "extractor": e, "status": "cell_failed", "segment": s}
                 for e in spec.extractors
                 for s in SEGMENTS
+                if s != "edge"  # scored only where a frame has step edges; a failed cell has no frame
             ]
         for r in score_rows:
             row = {**base, **{k: r.get(k) for k in score.SCORE_COLUMNS[1:]}, **tail}
