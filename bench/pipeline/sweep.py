@@ -246,7 +246,8 @@ def sweep_rows(spec, pairs: Sequence[tuple], records: dict[str, dict]) -> list[d
     """One row per cell x extractor x segment, in the spec's cell order.
 
     A failed cell gives one row per extractor and segment that every frame has (status
-    ``cell_failed``, metrics empty) carrying the cell's error, so it shows in the table as well as in sweep.json.
+    ``cell_failed``, metrics empty) carrying the cell's error, so it shows in the table as well as
+    in sweep.json.
     """
     from bench.model.truthtable import SEGMENTS
 
