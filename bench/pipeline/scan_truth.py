@@ -16,7 +16,12 @@ import numpy as np
 #: A column with crossings in several states counts as the first of these.
 STATE_ORDER = ("edge", "valid", "laser_shadow", "camera_occluded", "no_target")
 #: Meshes are split into triangles no longer than this (mm) before the nearest-triangle search.
-MAX_EDGE_MM = 4.0
+#: The search is exact at any size (the ball radius grows with the triangles); the size only trades
+#: building the tree against candidates per point. Measured on profile_target's three meshes,
+#: 60k points: 4 mm -> 1.03 M triangles, 2.46 s to build, 4.1 s to query; 20 mm -> 92 k triangles,
+#: 0.12 s and 4.5 s, distances equal to 1e-15 mm. A 20-frame scan's points query in ~1 s, so the
+#: build was most of the cost.
+MAX_EDGE_MM = 20.0
 
 
 def frame_truth(table, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,9 +96,10 @@ class _NearestTriangle:
         points = np.ascontiguousarray(points, dtype=np.float64)
         if not len(points) or not len(self.triangles):
             return np.full(len(points), np.inf)
-        _, nearest = self.tree.query(points, k=1)
+        # workers=-1: the search runs after the scan's renders, with every core free.
+        _, nearest = self.tree.query(points, k=1, workers=-1)
         d = self._pairs(points, nearest, np.arange(len(points)))
-        lists = self.tree.query_ball_point(points, d + self.r_max)
+        lists = self.tree.query_ball_point(points, d + self.r_max, workers=-1, return_sorted=False)
         counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
         owner = np.repeat(np.arange(len(points)), counts)
         tri = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
