@@ -90,6 +90,8 @@ def render_frame(
         calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     except (ValueError, TypeError) as exc:
         raise scene.SceneError(f"{source.path}: {exc}") from None
+    # Only a scene that will render is told which recorded parameters its sensor does not use.
+    param_check.warn_mismatches(loaded)
     if progress:
         progress("rendering")
     band = render.laser_band(loaded) if band else None

@@ -169,8 +169,8 @@ def run_scan(
     check_scan_args(frames=frames, step_mm=step_mm, start_mm=start_mm, threshold=threshold)
     from bench.pipeline import interreflection
     from bench.pipeline.runner import ExtractorRunner
+    from bench.render import param_check, scene, truth
     from bench.render import radiance as render
-    from bench.render import scene, truth
 
     t_start = time.perf_counter()
     overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
@@ -205,6 +205,7 @@ def run_scan(
     # recomputing the rows from the surfaces each frame.
     truth_rows = (float(row0), float(row1 - 1)) if band else None
     settings = render.sensor_settings(loaded)
+    param_check.warn_mismatches(loaded)  # recorded parameters the sensor does not use
     exposure_used = None
     if loaded.electronics.get("auto_exposure"):
         # One exposure for the whole scan (a sensor does not re-expose per profile), chosen on

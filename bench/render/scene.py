@@ -291,9 +291,6 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
         inputs=inputs,
         overrides={k: v for k, v in overrides.items() if k not in ("spp", "seed")},
     )
-    from bench.render.param_check import warn_mismatches
-
-    warn_mismatches(loaded)  # a recorded parameter the sensor does not use
     return loaded
 
 
