@@ -175,6 +175,7 @@ def run_scan(
     t_start = time.perf_counter()
     overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
     loaded = scene.load(source, variant=variant, spp=spp, **overrides)
+    param_check.warn_mismatches(loaded)  # before the band sensors change what it renders
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
     if not moving:
@@ -205,7 +206,6 @@ def run_scan(
     # recomputing the rows from the surfaces each frame.
     truth_rows = (float(row0), float(row1 - 1)) if band else None
     settings = render.sensor_settings(loaded)
-    param_check.warn_mismatches(loaded)  # recorded parameters the sensor does not use
     exposure_used = None
     if loaded.electronics.get("auto_exposure"):
         # One exposure for the whole scan (a sensor does not re-expose per profile), chosen on
