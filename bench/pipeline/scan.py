@@ -218,12 +218,39 @@ def run_scan(
     calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
-    # Measured points in the world frame of their frame (for the cloud-to-mesh distance).
-    points = np.full((frames, W, 3), np.nan)
     truth_heights = np.full((frames, W), np.nan)
     edge = np.zeros((frames, W), dtype=bool)
     states = np.zeros((frames, W), dtype=np.int64)
     rest_meshes = scan_truth.scene_meshes(params)
+    riding = {key.split(".")[0] for key in moving}
+    # A height the range image cannot represent is out of the measuring range: invalid, like a
+    # real sensor reports it, never clipped to a fabricated value.
+    lo = OFFSET_Z_MM + RESOLUTION_Z_MM
+    hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
+    laser_plane = loaded.lasers[0]["to_world"]
+    normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
+    # Cloud-to-mesh distances are measured frame by frame on the writer thread, while the next
+    # frame renders (Dr.Jit and the KD-tree both release the GIL): the same numbers as measuring
+    # them after the scan, without the wait (1.2 s of a 3.5 s 20-frame profile_target scan).
+    c2m: dict = {}
+    t_c2m = [0.0]
+
+    def c2m_start():
+        t0 = time.perf_counter()
+        c2m["d"] = scan_truth.CloudToMesh(
+            [m for name, m in rest_meshes.items() if name not in riding],
+            [m for name, m in rest_meshes.items() if name in riding],
+        )
+        t_c2m[0] += time.perf_counter() - t0
+
+    def c2m_frame(cols, rows, height, shift):
+        t0 = time.perf_counter()
+        x, z = calibration.to_plane(cols, rows)
+        y = (normal @ origin - normal[0] * x - normal[2] * z) / normal[1]
+        measured = np.isfinite(height) & (height >= lo) & (height <= hi)
+        c2m["d"].add(np.column_stack([x, y, z])[measured], shift)
+        t_c2m[0] += time.perf_counter() - t0
+
     t_render = t_truth = t_extract = 0.0
     hits = 0
     from extractors import registry
@@ -238,8 +265,8 @@ def run_scan(
     from concurrent.futures import ThreadPoolExecutor
 
     # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
-    writer = ThreadPoolExecutor(max_workers=1)
-    pending = []
+    writer = ThreadPoolExecutor(max_workers=1)  # one thread: its jobs run in submission order
+    pending = [writer.submit(c2m_start)]
     with writer, ExtractorRunner([extractor]) as runner:
         for k in range(frames):
             shift = start + k * step
@@ -309,7 +336,7 @@ def run_scan(
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
                 heights[k] = calibration.height_mm(cols, rows)
-                points[k, :, 0], points[k, :, 2] = calibration.to_plane(cols, rows)
+                pending.append(writer.submit(c2m_frame, cols, rows, heights[k].copy(), shift))
             else:  # the frame's profile stays invalid (NaN): missing data stays missing
                 failures[outcome.status] = failures.get(outcome.status, 0) + 1
                 first_failure = first_failure or outcome.message
@@ -318,16 +345,8 @@ def run_scan(
                 progress(k + 1, frames)
         for job in pending:
             job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
-    # A height the range image cannot represent is out of the measuring range: invalid, like a
-    # real sensor reports it, never clipped to a fabricated value.
-    lo = OFFSET_Z_MM + RESOLUTION_Z_MM
-    hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
     out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
     heights[out_of_range] = np.nan
-    points[out_of_range | np.isnan(heights)] = np.nan
-    laser_plane = loaded.lasers[0]["to_world"]
-    normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
-    points[..., 1] = (normal @ origin - normal[0] * points[..., 0] - normal[2] * points[..., 2]) / normal[1]
     # Image x of each column on the belt plane (the range image grid is the sensor's columns).
     x0, _ = calibration.to_plane(0.0, row1 - 1.0)
     x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
@@ -343,15 +362,7 @@ def run_scan(
     scores = compare(image, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
     scores["truth_states"] = scan_truth.truth_states(states)
-    t_c2m = time.perf_counter()
-    shifts = start + np.arange(frames) * step
-    riding = {key.split(".")[0] for key in moving}
-    scores["cloud_to_mesh_mm"] = scan_truth.cloud_to_mesh(
-        points,
-        shifts,
-        [m for name, m in rest_meshes.items() if name not in riding],
-        [m for name, m in rest_meshes.items() if name in riding],
-    )
+    scores["cloud_to_mesh_mm"] = c2m["d"].summary()
     scores["objects"] = _object_tops(image, truth_heights, moving, edge)
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
@@ -362,7 +373,7 @@ def run_scan(
         "render_s": t_render,
         "truth_s": t_truth,
         "extract_s": t_extract,
-        "cloud_to_mesh_s": time.perf_counter() - t_c2m,
+        "cloud_to_mesh_s": t_c2m[0],  # on the writer thread, overlapping the renders
         "cache_hits": hits,
         "frames": frames,
         "band_rows": [row0, row1],

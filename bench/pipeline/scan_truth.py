@@ -107,6 +107,53 @@ class _NearestTriangle:
         return d
 
 
+class CloudToMesh:
+    """Distances of measured points to the true surface, gathered frame by frame.
+
+    The trees are built once (:class:`_NearestTriangle` per mesh); :meth:`add` takes one frame's
+    points, so a scan can measure each frame while the next one renders.
+
+    Parameters
+    ----------
+    static, riding : lists of ((V, 3) vertices, (T, 3) faces) at rest
+        Meshes that stay (the belt) and meshes that ride the belt.
+    """
+
+    def __init__(self, static: list, riding: list):
+        self.meshes = [(_NearestTriangle([m]), m[0].min(axis=0), m[0].max(axis=0), False) for m in static]
+        self.meshes += [(_NearestTriangle([m]), m[0].min(axis=0), m[0].max(axis=0), True) for m in riding]
+        self.distances: list[np.ndarray] = []
+
+    def add(self, points: np.ndarray, shift_mm: float) -> None:
+        """One frame's (N, 3) world points, mm (NaN rows are skipped); the riding meshes are
+        ``shift_mm`` along y from their rest position in that frame."""
+        pts = points[np.isfinite(points).all(axis=1)]
+        if not len(pts):
+            return
+        rest = pts - np.array([0.0, shift_mm, 0.0])
+        d = np.full(len(pts), np.inf)
+        for tree, lo, hi, rides in self.meshes:
+            frame_points = rest if rides else pts
+            # Only points that could be nearer this mesh than to what they have (bounding box test).
+            gap = np.linalg.norm(np.maximum(np.maximum(lo - frame_points, frame_points - hi), 0.0), axis=1)
+            near = np.nonzero(gap < d)[0]
+            if near.size:
+                d[near] = np.minimum(d[near], tree.distance(frame_points[near]))
+        self.distances.append(d)
+
+    def summary(self) -> dict[str, float | int]:
+        """``mean``, ``p95``, ``max`` (mm; NaN without points) and ``points`` (count)."""
+        d = np.concatenate(self.distances) if self.distances else np.zeros(0)
+        if not len(d):
+            return {"mean": math.nan, "p95": math.nan, "max": math.nan, "points": 0}
+        return {
+            "mean": float(d.mean()),
+            "p95": float(np.percentile(d, 95)),
+            "max": float(d.max()),
+            "points": int(len(d)),
+        }
+
+
 def cloud_to_mesh(
     points_by_frame: np.ndarray,
     shifts_mm: np.ndarray,
@@ -128,26 +175,7 @@ def cloud_to_mesh(
     -------
     dict: ``mean``, ``p95``, ``max`` (mm; NaN without points), ``points`` (count).
     """
-    valid = np.isfinite(points_by_frame).all(axis=2)
-    frames = np.nonzero(valid)[0]
-    pts = points_by_frame[valid]
-    # Riding meshes are searched in their rest frame: subtract each frame's shift along y.
-    rest = pts - np.column_stack([np.zeros(len(pts)), shifts_mm[frames], np.zeros(len(pts))])
-    d = np.full(len(pts), np.inf)
-    for mesh, frame_points in [(m, pts) for m in static] + [(m, rest) for m in riding]:
-        if not len(pts):
-            break
-        # Only points that could be nearer this mesh than to what they have (bounding box test).
-        lo, hi = mesh[0].min(axis=0), mesh[0].max(axis=0)
-        gap = np.linalg.norm(np.maximum(np.maximum(lo - frame_points, frame_points - hi), 0.0), axis=1)
-        near = np.nonzero(gap < d)[0]
-        if near.size:
-            d[near] = np.minimum(d[near], _NearestTriangle([mesh]).distance(frame_points[near]))
-    if not len(pts):
-        return {"mean": math.nan, "p95": math.nan, "max": math.nan, "points": 0}
-    return {
-        "mean": float(d.mean()),
-        "p95": float(np.percentile(d, 95)),
-        "max": float(d.max()),
-        "points": int(len(pts)),
-    }
+    c2m = CloudToMesh(static, riding)
+    for frame_points, shift in zip(points_by_frame, shifts_mm, strict=True):
+        c2m.add(frame_points, float(shift))
+    return c2m.summary()

@@ -13,12 +13,12 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def dot(ux, uy, uz, vx, vy, vz):  # pragma: no cover - compiled
     return ux * vx + uy * vy + uz * vz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pair_distances(triangles, points, tri, pt):  # pragma: no cover - compiled
     """(M,) distance (mm) of ``points[pt[i]]`` (N, 3) to ``triangles[tri[i]]`` (T, 3, 3)."""
     out = np.empty(tri.shape[0])
