@@ -96,10 +96,9 @@ class _NearestTriangle:
         points = np.ascontiguousarray(points, dtype=np.float64)
         if not len(points) or not len(self.triangles):
             return np.full(len(points), np.inf)
-        # workers=-1: the search runs after the scan's renders, with every core free.
-        _, nearest = self.tree.query(points, k=1, workers=-1)
+        _, nearest = self.tree.query(points, k=1)
         d = self._pairs(points, nearest, np.arange(len(points)))
-        lists = self.tree.query_ball_point(points, d + self.r_max, workers=-1, return_sorted=False)
+        lists = self.tree.query_ball_point(points, d + self.r_max, return_sorted=False)
         counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
         owner = np.repeat(np.arange(len(points)), counts)
         tri = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
