@@ -521,12 +521,17 @@ def _print_detection(result) -> None:
 def _write_report_if_changed(out: Path) -> None:
     """Draw OUT/report.{html,md} unless its inputs are exactly those of the existing report."""
     from bench.reporting.freshness import write_report_if_changed
-    from bench.reporting.report import ReportError
 
     try:
         state, path = write_report_if_changed(out)
-    except ReportError as exc:  # the tables stand on their own
-        typer.echo(f"laserbench: warning: no report: {exc}", err=True)
+    except Exception as exc:
+        # Imported only here: the report module pulls in matplotlib, which a warm run whose
+        # report is unchanged never needs.
+        from bench.reporting.report import ReportError
+
+        if not isinstance(exc, ReportError):
+            raise
+        typer.echo(f"laserbench: warning: no report: {exc}", err=True)  # the tables stand alone
         return
     typer.echo(f"report: {path}" + (" (inputs unchanged)" if state == "unchanged" else ""), err=True)
 

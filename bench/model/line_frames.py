@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.special import erf
 
 
 def gaussian_line(
@@ -43,6 +42,8 @@ def gaussian_line(
     sigma = np.broadcast_to(np.asarray(sigma, dtype=np.float64), centre.shape[1:])[None, :]
     r = np.arange(height, dtype=np.float64)[:, None]
     if pixel_integrated:
+        from scipy.special import erf  # here, not at import: the runner's probe needs no scipy
+
         s = sigma * np.sqrt(2.0)
         # Mean over the pixel of a unit-peak Gaussian: sqrt(pi/2) sigma [erf(b) - erf(a)].
         prof = np.sqrt(np.pi / 2.0) * sigma * (erf((r + 0.5 - centre) / s) - erf((r - 0.5 - centre) / s))

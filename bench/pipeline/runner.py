@@ -61,7 +61,6 @@ from typing import Any
 
 import numpy as np
 
-from bench.model import line_frames
 from extractors.base import Extractor, FunctionExtractor, LineResult, check_image
 
 STATUSES = ("ok", "failed", "crashed", "timeout", "oom", "invalid_output")
@@ -816,6 +815,8 @@ class ExtractorRunner:
 
     def _probe(self, names: list[str]) -> None:
         """Run the probe frame through all live workers in parallel; quarantine hard failures."""
+        from bench.model import line_frames  # only when plugins are probed (scipy import)
+
         frame = line_frames.probe_frame()
         pending = []
         for name in names:

@@ -28,13 +28,14 @@ def write_report_if_changed(out: Path) -> tuple[str, Path | None]:
     is nothing to report.
     """
     from bench import imageio
-    from bench.reporting.report import write_report
 
     stamp = out / ".report-inputs.sha256"
     digest = report_inputs_digest(out)
     # The report itself is checked too: an emptied or edited report.html is drawn again.
     if stamp.is_file() and stamp.read_text().split() == [digest, report_digest(out)]:
         return "unchanged", out / "report.html"
+    from bench.reporting.report import write_report  # matplotlib: only when drawing
+
     paths = write_report(out)
     imageio.write_text(stamp, f"{digest}\n{report_digest(out)}\n")
     return "written", paths[0]
