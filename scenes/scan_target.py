@@ -30,14 +30,9 @@ from bench.render.scene import load_module, merged_params
 
 _BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
 
+# profile_target's sensor and laser (its Scheimpflug tilt is fixed here), plus the sheet's waist.
 DEFAULTS = {
-    "spp": 16,
-    "seed": 0,
-    "exposure_time_us": 1102.0,
-    "laser_power": 0.01,
-    "speckle_contrast": 0.1,
-    "ambient_radiance": 6.23e-7,
-    "f_number": 4.0,
+    **{k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"},
     "waist": 1.2,  # the sheet's 1/e² half-thickness (mm): the width that straddles step edges
 }
 

@@ -2,31 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from tests.cli import laserbench
+
 ROOT = Path(__file__).resolve().parent.parent
 XML = (ROOT / "scenes" / "profile_target.xml").read_text()
-
-
-def laserbench(*args, env=None, timeout=300):
-    e = dict(os.environ)
-    e.pop("CI", None)
-    if env:
-        e.update(env)
-    p = subprocess.run(
-        [sys.executable, "-m", "bench.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=e,
-        cwd=ROOT,
-    )
-    return p.returncode, p.stdout, p.stderr
 
 
 def assert_clean_failure(rc, out, err, *words):

@@ -25,26 +25,12 @@ from bench import imageio
 from bench.pipeline import cache, results_cache
 from bench.pipeline.runner import CallOutcome, ExtractorRunner, _Worker
 from extractors.base import ExtractorInputError, FunctionExtractor, check_image
+from tests.cli import laserbench
 from tests.hostile_plugins import faults
 from tests.hostile_plugins.good import centroid_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 KEY = "ab" * 32
-
-
-def laserbench(*args, env=None, cwd=ROOT, timeout=600):
-    e = dict(os.environ)
-    e.pop("CI", None)
-    e.update(env or {})
-    p = subprocess.run(
-        [sys.executable, "-m", "bench.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=e,
-        cwd=cwd,
-    )
-    return p.returncode, p.stdout, p.stderr
 
 
 def one_line_error(rc, out, err, code=2):

@@ -20,6 +20,7 @@ import pytest
 from bench.pipeline import sweep
 from bench.pipeline.sweep_spec import SweepSpecError, parse_spec_text
 from bench.render import scene as scenes
+from tests.cli import laserbench
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -217,20 +218,6 @@ def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_pat
 
 
 # ---------------------------------------------------------------------------------- the command
-
-
-def laserbench(*args, env=None, timeout=300):
-    e = {**os.environ, **(env or {})}
-    e.pop("CI", None)
-    p = subprocess.run(
-        [sys.executable, "-m", "bench.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=e,
-        cwd=ROOT,
-    )
-    return p.returncode, p.stdout, p.stderr
 
 
 @pytest.mark.parametrize(
