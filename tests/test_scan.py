@@ -251,7 +251,8 @@ def test_pinhole_skip_gives_the_same_lines_as_a_vanishing_aperture(variant, prof
     assert ok.sum() > 500
     diff = rows[0][ok] - rows[1][ok]
     assert np.median(np.abs(diff)) < 0.03
-    assert abs(diff.mean()) < 4 * diff.std() / np.sqrt(ok.sum())
+    # No bias beyond the noise; identical lines (diff all 0, seen on one machine) also pass.
+    assert abs(diff.mean()) <= 4 * diff.std() / np.sqrt(ok.sum())
 
 
 def test_no_speckle_pass_when_the_contrast_is_zero(monkeypatch):

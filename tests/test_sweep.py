@@ -217,6 +217,49 @@ def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_pat
     assert len(list((tmp_path / "out" / sweep.CELLS_DIR).glob("*.json"))) == 12
 
 
+def test_workers_render_with_their_own_thread_count(monkeypatch):
+    """A one-thread worker renders with one Dr.Jit thread (N workers = N cores, no
+    oversubscription); $LASERBENCH_RENDER_THREADS overrides it; outside a worker: Dr.Jit's default."""
+    from bench.pipeline.sweep_cell import RENDER_THREADS_ENV, render_threads
+
+    monkeypatch.delenv(RENDER_THREADS_ENV, raising=False)
+    assert render_threads() is None
+    with sweep.dask_client(workers=1) as client:
+        assert client.submit(render_threads, pure=False).result() == 1
+    monkeypatch.setenv(RENDER_THREADS_ENV, "3")
+    assert render_threads() == 3
+    monkeypatch.setenv(RENDER_THREADS_ENV, "two")
+    with pytest.raises(ValueError, match=RENDER_THREADS_ENV):
+        render_threads()
+
+
+def test_a_frame_does_not_depend_on_the_render_thread_count():
+    """Radiance, counts and truth of the same scene, spp and seed with 1 and 2 Dr.Jit threads are
+    identical, so a sweep worker (1 thread) and `laserbench run` (all cores) may share a cache
+    entry. Before the render's flush of negligible radiance this case differed by up to 10 counts."""
+    import drjit as dr
+    import numpy as np
+
+    from bench.pipeline.frame import produce_frame
+
+    source = scenes.resolve("profile_target")
+    before = dr.thread_count()
+    frames = []
+    try:
+        for threads in (1, 2):
+            dr.set_thread_count(threads)
+            frames.append(
+                produce_frame(source, spp=4, seed=1, params={"speckle_contrast": 0.2, "laser_power": 0.005})
+            )
+    finally:
+        dr.set_thread_count(before)
+    one, two = frames
+    np.testing.assert_array_equal(one.laser, two.laser)
+    np.testing.assert_array_equal(one.frame, two.frame)
+    np.testing.assert_array_equal(one.truth.rows, two.truth.rows)
+    np.testing.assert_array_equal(one.truth.state, two.truth.state)
+
+
 # ---------------------------------------------------------------------------------- the command
 
 

@@ -71,6 +71,7 @@ def sweep(
 ):
     """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
     from bench.pipeline.sweep import SweepError, run_sweep
+    from bench.pipeline.sweep_cell import render_threads
     from bench.pipeline.sweep_spec import SweepSpecError, load_spec
 
     if workers is not None and workers <= 0:
@@ -78,8 +79,9 @@ def sweep(
     if workers is not None and scheduler is not None:
         raise UserError("--workers sizes the local cluster; it cannot be combined with --scheduler")
     try:
+        render_threads()  # a bad $LASERBENCH_RENDER_THREADS stops here, not in every cell
         spec = load_spec(spec_file)
-    except SweepSpecError as exc:
+    except (SweepSpecError, ValueError) as exc:
         raise UserError(str(exc)) from None
 
     def started(info: dict) -> None:

@@ -3,10 +3,12 @@ and a projection to large sweeps from those measurements.
 
 ``speedup``     the same 24-cell sweep (``laserbench sweep``, a fresh process and a fresh render
                 cache each) with 1 and with 2 local workers: wall times and their ratio; again
-                with one Dr.Jit render thread per worker, and on the analytic scene.
+                with every worker rendering on all cores (Dr.Jit's default thread pool instead of
+                one render thread per worker thread), and on the analytic scene.
 ``overhead``    the same cells (fresh caches, Mitsuba warmed in both) called directly in this
-                process, then through a 1-worker ``LocalCluster``: the difference per cell against
-                the cell's own time; plus the round trip of an empty Dask task.
+                process, then through a 1-worker ``LocalCluster``, both with one render thread:
+                the difference per cell against the cell's own time; plus the round trip of an
+                empty Dask task.
 ``projection``  on paper, a 10,000-cell sweep on 1, 8 and 64 machines of this machine's cores:
                 compute, scheduler, client-side writes and a shared cache filesystem, each as a
                 wall time from the measured per-cell figures; the largest is the bottleneck.
@@ -14,6 +16,7 @@ and a projection to large sweeps from those measurements.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -22,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from bench.pipeline.sweep_cell import RENDER_THREADS_ENV
 
 #: The benchmark's sweep: 6 seeds x 2 speckle contrasts x 2 laser powers = 24 cells.
 SPEC = """scenes = ["{scene}"]
@@ -41,6 +46,23 @@ PROJECTED_MACHINES = (1, 8, 64)
 
 def _noop(x):
     return x
+
+
+@contextlib.contextmanager
+def _one_render_thread():
+    """This process's cells render with one Dr.Jit thread, as in a one-thread worker; restored after."""
+    import drjit
+
+    before_env, before_threads = os.environ.get(RENDER_THREADS_ENV), drjit.thread_count()
+    os.environ[RENDER_THREADS_ENV] = "1"
+    try:
+        yield
+    finally:
+        if before_env is None:
+            os.environ.pop(RENDER_THREADS_ENV, None)
+        else:
+            os.environ[RENDER_THREADS_ENV] = before_env
+        drjit.set_thread_count(before_threads)
 
 
 def _write_spec(folder: Path, scene: str, seeds: range, spp: int) -> Path:
@@ -67,7 +89,7 @@ def measure_sweep(
     """Measure the sweep engine (see the module docstring); returns the perf.json section.
 
     ``seeds`` x 4 cells per sweep (6: the 24-cell sweep); ``variants=False`` skips the
-    one-render-thread and analytic speed-ups (``perf --quick``).
+    all-core-render and analytic speed-ups (``perf --quick``).
     """
     from bench.pipeline import sweep
     from bench.pipeline.sweep_cell import run_cell
@@ -84,15 +106,15 @@ def measure_sweep(
         wall = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
         doc["speedup"] = {"workers_1_s": wall[1], "workers_2_s": wall[2], "ratio": wall[1] / wall[2]}
         if variants:
-            # The same with one Dr.Jit render thread per worker (engine scaling alone: with its default
-            # threads one worker's render already uses every core), and on the analytic scene, whose
-            # cells are single-threaded numpy.
-            one = {"LASERBENCH_RENDER_THREADS": "1"}
-            t1 = {w: _cli_sweep(spec_path, tmp / f"o1-{w}", tmp / f"c1-{w}", w, one) for w in (1, 2)}
-            doc["speedup_one_render_thread"] = {
-                "workers_1_s": t1[1],
-                "workers_2_s": t1[2],
-                "ratio": t1[1] / t1[2],
+            # The same with every worker's render on all cores (Dr.Jit's default pool): what one
+            # render thread per worker thread avoids; and on the analytic scene, whose cells are
+            # single-threaded numpy.
+            every = {RENDER_THREADS_ENV: str(os.cpu_count() or 1)}
+            tc = {w: _cli_sweep(spec_path, tmp / f"oc-{w}", tmp / f"cc-{w}", w, every) for w in (1, 2)}
+            doc["speedup_all_core_renders"] = {
+                "workers_1_s": tc[1],
+                "workers_2_s": tc[2],
+                "ratio": tc[1] / tc[2],
             }
             (tmp / "analytic").mkdir()
             analytic = _write_spec(tmp / "analytic", "textbook_profile", range(seeds), spp).read_text()
@@ -110,16 +132,18 @@ def measure_sweep(
                 "ratio": ta[1] / ta[2],
             }
 
-        # Overhead: the same cells, fresh caches; Mitsuba, JIT kernels and extractors warmed on a
-        # cell outside the sweep (another seed) in both places first.
+        # Overhead: the same cells, fresh caches, one render thread in both places (as a 1-thread
+        # worker renders); Mitsuba, JIT kernels and extractors warmed on a cell outside the sweep
+        # (another seed) in both places first.
         (tmp / "warm").mkdir()
         warm_spec = load_spec(_write_spec(tmp / "warm", scene, range(100, 101), spp))
         warm = [t for _, t in sweep.sweep_tasks(warm_spec, cache=str(tmp / "cache-warm"))][:1]
         tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-direct"))]
-        run_cell(warm[0])
-        t0 = time.perf_counter()
-        direct = sweep.run_cells(tasks, run_cell)
-        direct_s = time.perf_counter() - t0
+        with _one_render_thread():
+            run_cell(warm[0])
+            t0 = time.perf_counter()
+            direct = sweep.run_cells(tasks, run_cell)
+            direct_s = time.perf_counter() - t0
         tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-dask"))]
         with sweep.dask_client(workers=1) as client:
             client.submit(run_cell, {**warm[0], "cache": str(tmp / "cache-warm2")}, pure=False).result()
@@ -220,8 +244,8 @@ def sweep_markdown(section: dict) -> list[str]:
     if "speedup" not in section:
         return []
     lines = [f"## Sweep engine: {section['scene']}, {section['cells']} cells, spp {section['spp']}\n"]
-    rows = [("default render threads", section["speedup"])]
-    rows += [("one render thread per worker", section.get("speedup_one_render_thread"))]
+    rows = [("one render thread per worker thread (default)", section["speedup"])]
+    rows += [("every worker renders on all cores", section.get("speedup_all_core_renders"))]
     rows += [("analytic scene", section.get("speedup_analytic"))]
     lines.append("| sweep | 1 worker s | 2 workers s | speed-up |\n| --- | ---: | ---: | ---: |")
     for label, r in rows:

@@ -23,23 +23,43 @@ from typing import Any
 _RUNNERS: dict[tuple, Any] = {}
 _RUNNERS_LOCK = threading.Lock()
 
-#: Environment variable, opt-in: Dr.Jit render threads per process running cells (default: Dr.Jit's,
-#: one per core). Not the default for local clusters although 2 workers x 1 thread was faster here:
-#: Dr.Jit's frames differ in the last bits with the thread count (same scene, spp and seed), so a
-#: sweep would no longer reproduce `laserbench run`'s frame for the same cache key.
+#: Environment variable: Dr.Jit render threads per process running cells, overriding the default
+#: below (e.g. 2 on a worker that runs one cell at a time on a 2-core machine).
 RENDER_THREADS_ENV = "LASERBENCH_RENDER_THREADS"
-_threads_set = False
+
+
+def render_threads() -> int | None:
+    """Dr.Jit render threads for this process's cells, or None for Dr.Jit's default (every core).
+
+    ``$LASERBENCH_RENDER_THREADS`` when set; else, inside a Dask worker, the worker's own thread
+    count. That is Dask's convention for code with its own thread pool: a worker thread is one
+    core's share (its nanny likewise starts workers with ``OMP_NUM_THREADS=1``), so N one-thread
+    workers use N cores and do not oversubscribe them. With Dr.Jit's default instead, one worker's
+    render already took both cores of this machine and a second worker added 1.1x, not 2x.
+    The frame does not depend on the choice (``bench.render.radiance.flush_negligible``: the same
+    radiance, counts and truth with 1 and 2 threads), so sweep cells and ``laserbench run`` share
+    cache entries.
+    """
+    value = os.environ.get(RENDER_THREADS_ENV, "").strip()
+    if value:
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"{RENDER_THREADS_ENV} must be a whole number >= 1, got {value!r}")
+        return int(value)
+    try:
+        from distributed import get_worker
+
+        return max(1, int(get_worker().state.nthreads))
+    except (ImportError, ValueError, AttributeError):  # not in a Dask worker
+        return None
 
 
 def _apply_render_threads() -> None:
-    global _threads_set
-    value = os.environ.get(RENDER_THREADS_ENV, "")
-    if _threads_set or not value.isdigit() or int(value) < 1:
-        return
-    import drjit
+    threads = render_threads()
+    if threads is not None:
+        import drjit
 
-    drjit.set_thread_count(int(value))
-    _threads_set = True
+        if drjit.thread_count() != threads:
+            drjit.set_thread_count(threads)
 
 
 def worker_name() -> str:
@@ -104,11 +124,11 @@ def run_cell(task: dict) -> dict:
     from bench.pipeline import cache, cached_frames, suite
     from bench.render import scene as scenes
 
-    _apply_render_threads()
     t0 = time.perf_counter()
     result = {"key": task["key"], "worker": worker_name(), "rows": [], "cache": None, "error": None}
     timings = {}
     try:
+        _apply_render_threads()
         source = scenes.resolve(task["scene"])
         root = cache.cache_dir(task.get("cache"))
         frame, content_key, hit = cached_frames.scene_frame(

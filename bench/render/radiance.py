@@ -78,8 +78,29 @@ def render_radiance(
             image[a:b] = part
     dr.sync_thread()
     seconds = time.perf_counter() - start
+    flush_negligible(image)
     # AOVs come last: (..., laser, ambient).
     return image[..., -2].copy(), image[..., -1].copy(), seconds
+
+
+#: Radiance below this is zero, W/(mm² sr): ~1e-21 photo-electrons in any exposure the sensor
+#: model accepts.
+NEGLIGIBLE_RADIANCE = 1e-30
+
+
+def flush_negligible(image: np.ndarray) -> np.ndarray:
+    """Set |radiance| < :data:`NEGLIGIBLE_RADIANCE` to zero, in place; returns ``image``.
+
+    Far Gaussian tails of the laser come out as 0 or as ~1e-38 depending on Dr.Jit's thread count
+    (measured, same scene, spp and seed: max difference 1.4e-38 between 1 and 2 threads). Both are
+    zero photons, but the sensor's Poisson draw consumes a random number for a mean > 0 and none
+    for 0, so one such pixel shifted the noise of every later pixel (up to 10 counts at spp 4).
+    Flushed, a frame is the same whatever the thread count of the process that renders it (a
+    sweep worker renders with one thread, ``laserbench run`` on all cores), and equal to the
+    frames rendered before this flush existed on all cores.
+    """
+    image[np.abs(image) < NEGLIGIBLE_RADIANCE] = 0.0
+    return image
 
 
 def _band_sensor(loaded, band):
