@@ -69,3 +69,25 @@ def test_cloud_to_mesh_is_exact_and_follows_the_riding_meshes():
     assert got["max"] == pytest.approx(brute.max(), abs=1e-9)
     empty = scan_truth.cloud_to_mesh(np.full((1, 2, 3), np.nan), np.zeros(1), [], [])
     assert empty["points"] == 0 and np.isnan(empty["mean"])
+
+
+def test_nearest_triangle_is_exact_on_many_long_thin_triangles():
+    """A finely tessellated arc extruded 200 mm (long slivers, many nodes of the search) against
+    brute force over every triangle, for points on, near and far from it."""
+    arc = trimesh.creation.cylinder(radius=15.0, height=200.0, sections=256)
+    arc.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (0, 1, 0)))
+    assert len(arc.faces) > 20 * scan_truth.NODE_TRIANGLES
+    rng = np.random.default_rng(7)
+    on = arc.sample(150, seed=3) + rng.normal(0.0, 0.05, (150, 3))
+    pts = np.concatenate([on, rng.uniform(-120, 120, (150, 3))])
+    tris = arc.triangles
+    brute = np.array(
+        [
+            np.linalg.norm(
+                trimesh.triangles.closest_point(tris, np.repeat(p[None], len(tris), 0)) - p, axis=1
+            ).min()
+            for p in pts
+        ]
+    )
+    got = scan_truth._NearestTriangle([(arc.vertices, arc.faces)]).distance(pts)
+    np.testing.assert_allclose(got, brute, rtol=0, atol=1e-9)

@@ -230,8 +230,8 @@ def run_scan(
     laser_plane = loaded.lasers[0]["to_world"]
     normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
     # Cloud-to-mesh distances are measured frame by frame on the writer thread, while the next
-    # frame renders (Dr.Jit and the KD-tree both release the GIL): the same numbers as measuring
-    # them after the scan, without the wait (1.2 s of a 3.5 s 20-frame profile_target scan).
+    # frame renders (Dr.Jit and the distance kernel both release the GIL): the same numbers as
+    # measuring them after the scan, without the wait (~3 ms a profile_target frame).
     c2m: dict = {}
     t_c2m = [0.0]
 

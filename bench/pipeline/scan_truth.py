@@ -8,20 +8,15 @@ the moved meshes (exact point-to-triangle distances; see the function).
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 
 #: A column with crossings in several states counts as the first of these.
 STATE_ORDER = ("edge", "valid", "laser_shadow", "camera_occluded", "no_target")
-#: Meshes are split into triangles no longer than this (mm) before the nearest-triangle search.
-#: The search is exact at any size (the ball radius grows with the triangles); the size only trades
-#: building the tree against candidates per point. Measured on profile_target's three meshes,
-#: 60k points: 4 mm -> 1.03 M triangles, 2.46 s to build, 4.1 s to query; 20 mm -> 92 k triangles,
-#: 0.12 s and 4.5 s, distances equal to 1e-15 mm. A 20-frame scan's points query in ~1 s, so the
-#: build was most of the cost.
-MAX_EDGE_MM = 20.0
+#: Triangles per node of the nearest-triangle search: neighbours in a KD-tree's leaf order, so a
+#: node's bounding box is small and a point skips most nodes with one box test.
+NODE_TRIANGLES = 32
 
 
 def frame_truth(table, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -67,43 +62,42 @@ def scene_meshes(params) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 class _NearestTriangle:
     """Exact distance from points to a triangle soup.
 
-    Triangles are subdivided to at most :data:`MAX_EDGE_MM`. For each point the triangle of the
-    nearest centroid gives an upper bound ``d``; the true nearest triangle's centroid lies within
-    ``d + r_max`` of the point (``r_max`` the largest centroid-to-vertex distance), so every
-    centroid within that radius is examined and the smallest distance is exact.
+    Triangles are kept as they are, ordered as the leaves of a KD-tree over their centroids and
+    grouped into nodes of :data:`NODE_TRIANGLES` with one bounding box each. A point's distance to
+    the triangle of its nearest centroid is an upper bound; every node and triangle whose box is
+    nearer than the best distance so far is then examined (a box is never farther than what it
+    holds), so the smallest distance is exact. Replaced a ball search over centroids of meshes
+    subdivided to 20 mm: long thin triangles (a tessellated arc extruded across the belt) became
+    44 k slivers, ~900 candidates a point, 54 ms of every scan frame.
     """
 
     def __init__(self, meshes: list[tuple[np.ndarray, np.ndarray]]):
-        import trimesh
         from scipy.spatial import cKDTree
 
-        tris = []
-        for vertices, faces in meshes:
-            v, f = trimesh.remesh.subdivide_to_size(vertices, faces, max_edge=MAX_EDGE_MM, max_iter=20)
-            tris.append(v[f])
-        self.triangles = np.ascontiguousarray(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
-        centroids = self.triangles.mean(axis=1)
-        self.r_max = float(np.linalg.norm(self.triangles - centroids[:, None], axis=2).max(initial=0.0))
-        self.tree = cKDTree(centroids)
-
-    def _pairs(self, points: np.ndarray, tri: np.ndarray, pt: np.ndarray) -> np.ndarray:
-        from bench.pipeline.triangle_distance import pair_distances
-
-        return pair_distances(self.triangles, points, tri.astype(np.int64), pt.astype(np.int64))
+        tris = [np.asarray(v, dtype=np.float64)[np.asarray(f, dtype=np.int64)] for v, f in meshes]
+        triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
+        centroids = triangles.mean(axis=1)
+        order = cKDTree(centroids, leafsize=NODE_TRIANGLES).indices if len(triangles) else np.zeros(0, int)
+        self.triangles = np.ascontiguousarray(triangles[order])
+        self.centroids = cKDTree(centroids[order]) if len(triangles) else None
+        self.lo = np.ascontiguousarray(self.triangles.min(axis=1))
+        self.hi = np.ascontiguousarray(self.triangles.max(axis=1))
+        starts = np.arange(0, len(self.triangles), NODE_TRIANGLES)
+        self.node_lo = np.ascontiguousarray(np.minimum.reduceat(self.lo, starts)) if len(starts) else self.lo
+        self.node_hi = np.ascontiguousarray(np.maximum.reduceat(self.hi, starts)) if len(starts) else self.hi
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N,) float64 distances (mm) of (N, 3) points to the nearest triangle."""
+        from bench.pipeline.triangle_distance import nearest_distances, pair_distances
+
         points = np.ascontiguousarray(points, dtype=np.float64)
         if not len(points) or not len(self.triangles):
             return np.full(len(points), np.inf)
-        _, nearest = self.tree.query(points, k=1)
-        d = self._pairs(points, nearest, np.arange(len(points)))
-        lists = self.tree.query_ball_point(points, d + self.r_max, return_sorted=False)
-        counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-        owner = np.repeat(np.arange(len(points)), counts)
-        tri = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum()))
-        np.minimum.at(d, owner, self._pairs(points, tri, owner))
-        return d
+        _, nearest = self.centroids.query(points, k=1)
+        bound = pair_distances(self.triangles, points, nearest.astype(np.int64), np.arange(len(points)))
+        return nearest_distances(
+            self.triangles, self.lo, self.hi, self.node_lo, self.node_hi, NODE_TRIANGLES, points, bound
+        )
 
 
 class CloudToMesh:

@@ -71,7 +71,9 @@ def test_continuity_prefers_long_segment_over_brighter_glint():
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32, np.float64])
-@pytest.mark.parametrize("shape", [(480, 64), (33, 7), (1, 5), (40, 1)])
+@pytest.mark.parametrize(
+    "shape", [(480, 64), (33, 7), (1, 5), (40, 1), (257, 3), (1000, 9)]
+)  # uint8 blocks: 256 rows
 def test_argmax_kernels_match_numpy(dtype, shape):
     rng = np.random.default_rng(3)
     a = rng.integers(0, 40, size=shape).astype(dtype)  # many ties: first maximum must win
