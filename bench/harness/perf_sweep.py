@@ -6,9 +6,9 @@ and a projection to large sweeps from those measurements.
                 with every worker rendering on all cores (Dr.Jit's default thread pool instead of
                 one render thread per worker thread), and on the analytic scene.
 ``overhead``    the same cells (fresh caches, Mitsuba warmed in both) called directly in this
-                process, then through a 1-worker ``LocalCluster``, both with one render thread:
-                the difference per cell against the cell's own time; plus the round trip of an
-                empty Dask task.
+                process and through a 1-worker ``LocalCluster``, alternating cell by cell, both
+                with one render thread: the difference per cell against the cell's own time;
+                plus the round trip of an empty Dask task.
 ``projection``  on paper, a 10,000-cell sweep on 1, 8 and 64 machines of this machine's cores:
                 compute, scheduler, client-side writes and a shared cache filesystem, each as a
                 wall time from the measured per-cell figures; the largest is the bottleneck.
@@ -134,22 +134,25 @@ def measure_sweep(
 
         # Overhead: the same cells, fresh caches, one render thread in both places (as a 1-thread
         # worker renders); Mitsuba, JIT kernels and extractors warmed on a cell outside the sweep
-        # (another seed) in both places first.
+        # (another seed) in both places first. Cell by cell, alternating direct and Dask, so a
+        # change of machine speed during the measurement (+-30 % here within minutes) falls on
+        # both sides alike; run one after the other, the two halves differed by up to 18 %.
         (tmp / "warm").mkdir()
         warm_spec = load_spec(_write_spec(tmp / "warm", scene, range(100, 101), spp))
         warm = [t for _, t in sweep.sweep_tasks(warm_spec, cache=str(tmp / "cache-warm"))][:1]
-        tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-direct"))]
-        with _one_render_thread():
+        direct_tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-direct"))]
+        dask_tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-dask"))]
+        direct_cell, dask_cell, via, direct = [], [], [], []
+        with sweep.dask_client(workers=1) as client, _one_render_thread():
             run_cell(warm[0])
-            t0 = time.perf_counter()
-            direct = sweep.run_cells(tasks, run_cell)
-            direct_s = time.perf_counter() - t0
-        tasks = [t for _, t in sweep.sweep_tasks(spec, cache=str(tmp / "cache-dask"))]
-        with sweep.dask_client(workers=1) as client:
             client.submit(run_cell, {**warm[0], "cache": str(tmp / "cache-warm2")}, pure=False).result()
-            t0 = time.perf_counter()
-            via = sweep.run_cells(tasks, run_cell, client=client)
-            dask_s = time.perf_counter() - t0
+            for here, there in zip(direct_tasks, dask_tasks, strict=True):
+                t0 = time.perf_counter()
+                direct += sweep.run_cells([here], run_cell)
+                t1 = time.perf_counter()
+                via += sweep.run_cells([there], run_cell, client=client)
+                direct_cell.append(t1 - t0)
+                dask_cell.append(time.perf_counter() - t1)
             t0 = time.perf_counter()
             client.gather([client.submit(_noop, i, pure=False) for i in range(200)])
             noop_s = (time.perf_counter() - t0) / 200
@@ -157,11 +160,13 @@ def measure_sweep(
             for i in range(50):
                 client.submit(_noop, i, key=f"noop-serial-{i}", pure=False).result()
             roundtrip_s = (time.perf_counter() - t0) / 50
+        direct_s, dask_s = sum(direct_cell), sum(dask_cell)
         cell_s = direct_s / n
         per_cell = (dask_s - direct_s) / n
         # Dispatch alone: wall per cell through Dask less the cell's own time inside the worker
         # (free of the run-to-run noise of the cell itself on a shared machine).
         worker_cell_s = sum(r["timings_s"]["cell"] for r in via) / n
+        pair_shares = sorted((b - a) / a for a, b in zip(direct_cell, dask_cell, strict=True))
         doc["overhead"] = {
             "direct_s": direct_s,
             "dask_1_worker_s": dask_s,
@@ -169,6 +174,7 @@ def measure_sweep(
             "dask_cell_s_worker_side": worker_cell_s,
             "overhead_per_cell_s": per_cell,
             "overhead_share": per_cell / cell_s,
+            "overhead_share_median_pair": pair_shares[len(pair_shares) // 2],
             "dispatch_per_cell_s": dask_s / n - worker_cell_s,
             "dispatch_share": (dask_s / n - worker_cell_s) / worker_cell_s,
             "noop_task_s": noop_s,
@@ -256,7 +262,8 @@ def sweep_markdown(section: dict) -> list[str]:
     o = section["overhead"]
     lines.append(
         f"\nDask against direct calls: {o['direct_s']:.1f} s direct, {o['dask_1_worker_s']:.1f} s through a "
-        f"1-worker cluster ({100 * o['overhead_share']:+.1f} % of a {o['cell_s']:.2f} s cell); "
+        f"1-worker cluster, cell by cell in turn ({100 * o['overhead_share']:+.1f} % of a "
+        f"{o['cell_s']:.2f} s cell; median pair {100 * o.get('overhead_share_median_pair', 0.0):+.1f} %); "
         "dispatch alone (wall per cell less the cell's time in the worker) "
         f"{1e3 * o['dispatch_per_cell_s']:.1f} ms = "
         f"{100 * o['dispatch_share']:.1f} %; an empty task {1e3 * o['noop_task_s']:.1f} ms.\n"
