@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from extractors import kernels
 from extractors.columns import Band, ColumnExtractor
 
 
@@ -45,7 +46,15 @@ class CentreOfGravity(ColumnExtractor):
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
         vals, valid, offs = band.window(params["half_width"])
-        w = vals - band.background[None, :]
+        if kernels.HAVE_NUMBA:  # one fused pass; the numpy form below gives the same values (tested)
+            mean, width = kernels.cog_moments(vals, valid, offs, band.background)
+            return {"offset": mean, "width": width}
+        return self.estimate_numpy(vals, valid, offs, band.background)
+
+    @staticmethod
+    def estimate_numpy(vals, valid, offs, background) -> dict[str, np.ndarray]:
+        """The estimate on the window ``vals``/``valid`` (K, W) at row offsets ``offs`` (K,)."""
+        w = vals - background[None, :]
         np.maximum(w, 0.0, out=w)
         w *= valid
         # The three moments in one small matrix product: rows of `powers` are k^0, k^1, k^2.

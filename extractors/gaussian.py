@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from extractors import kernels
 from extractors.base import ExtractorInputError, Parameter
 from extractors.columns import COMMON_PARAMETERS, Band, ColumnExtractor
 
@@ -63,6 +64,23 @@ class GaussianFit(ColumnExtractor):
             raise ExtractorInputError(f"gaussian: floor must be in [0, 1), got {params['floor']!r}")
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
+        if kernels.HAVE_NUMBA:  # one fused pass; the numpy form below gives the same values (tested)
+            vals, valid, offs = band.window(params["half_width"])
+            off, sigma, peak, saturated = kernels.gaussian_fit(
+                vals,
+                valid,
+                offs,
+                band.background,
+                band.peak_value,
+                band.saturation,
+                params["floor"],
+                params["half_width"],
+            )
+            return {"offset": off, "width": sigma, "peak": peak, "saturated": saturated}
+        return self.estimate_numpy(band, params)
+
+    def estimate_numpy(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The fit with numpy (no numba): normal equations solved for all columns at once."""
         vals, valid, offs = band.window(params["half_width"])
         bg = band.background[None, :]
         y = vals - bg

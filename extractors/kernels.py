@@ -1,10 +1,12 @@
-"""Hot loops shared by the built-ins: column argmax and the band gather.
+"""Hot loops shared by the built-ins: column argmax, the band gather, the cog and Gaussian fits.
 
 Both are single passes over memory. numpy cannot express "argmax along a strided axis" or "gather a
 band, convert, average its ends" without several passes and temporaries (the numpy fallback costs
 ~0.45 ms more per 640 x 480 uint8 frame than compiled), so they are compiled with numba when
 it is installed (``cache=True``: compiled once per machine, ~1 s, then loaded from the cache).
-Without numba the numpy versions below are used; both give identical results (tested).
+The two fits fuse the extractors' numpy estimates into one pass per column (~60 numpy calls on
+small (K, W) arrays cost more than the data). Without numba the numpy versions are used; both
+give the same results (identical columns, rows within 1e-9 px; tested).
 """
 
 from __future__ import annotations
@@ -137,6 +139,102 @@ if HAVE_NUMBA:
                         b = values[j, c]
             background[c] = b
         return values, valid, background
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _cog_kernel(vals, valid, offs, background):  # pragma: no cover - compiled
+        k_n, w = vals.shape
+        mean = np.empty(w)
+        width = np.empty(w)
+        for c in range(w):
+            s0 = s1 = s2 = 0.0
+            for j in range(k_n):
+                if valid[j, c]:
+                    y = max(vals[j, c] - background[c], 0.0)
+                    k = offs[j]
+                    s0 += y
+                    s1 += y * k
+                    s2 += y * k * k
+            m = s1 / s0
+            var = s2 / s0 - m * m
+            mean[c] = m if s0 > 0 else np.nan
+            width[c] = np.sqrt(max(var, 0.0)) if var == var else np.nan
+        return mean, width
+
+    @numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _gaussian_kernel(vals, valid, offs, background, peak_value, saturation, floor, half_width):  # noqa: PLR0913  # pragma: no cover
+        k_n, w = vals.shape
+        offset = np.full(w, np.nan)
+        sigma = np.full(w, np.nan)
+        peak = np.full(w, np.nan)
+        saturated = np.zeros(w, dtype=np.bool_)
+        for c in range(w):
+            bg = background[c]
+            height = max(peak_value[c] - bg, 0.0)
+            s0 = s1 = s2 = s3 = s4 = t0 = t1 = t2 = 0.0
+            n = 0
+            for j in range(k_n):
+                v = vals[j, c]
+                if not valid[j, c]:
+                    continue
+                if v >= saturation:
+                    saturated[c] = True
+                    continue
+                y = v - bg
+                if not (y > floor * height and y > 0):
+                    continue
+                k = offs[j]
+                wt = y * y
+                ly = np.log(y)
+                s0 += wt
+                s1 += wt * k
+                s2 += wt * k * k
+                s3 += wt * k * k * k
+                s4 += wt * k * k * k * k
+                t0 += wt * ly
+                t1 += wt * ly * k
+                t2 += wt * ly * k * k
+                n += 1
+            det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s2 * s3) + s2 * (s1 * s3 - s2 * s2)
+            a0 = (t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)) / det
+            a1 = (s0 * (t1 * s4 - s3 * t2) - t0 * (s1 * s4 - s2 * s3) + s2 * (s1 * t2 - t1 * s2)) / det
+            a2 = (s0 * (s2 * t2 - t1 * s3) - s1 * (s1 * t2 - t1 * s2) + t0 * (s1 * s3 - s2 * s2)) / det
+            off = -a1 / (2.0 * a2)
+            if n >= 3 and a2 < 0 and abs(off) <= half_width and det != 0:
+                offset[c] = off
+                sigma[c] = np.sqrt(-1.0 / (2.0 * a2))
+                peak[c] = bg + np.exp(a0 - a1 * a1 / (4.0 * a2))
+        return offset, sigma, peak, saturated
+
+
+def cog_moments(vals, valid, offs, background):
+    """Centre of gravity of the background-subtracted window, per column, compiled (numba).
+
+    The fused form of :meth:`extractors.cog.CentreOfGravity.estimate`'s numpy path (one pass,
+    no (K, W) temporaries); returns ``(offset, width)`` (W,) px, NaN where the window holds no
+    signal. Only called when :data:`HAVE_NUMBA`.
+    """
+    return _cog_kernel(
+        np.ascontiguousarray(vals, dtype=np.float64),
+        np.ascontiguousarray(valid),
+        offs.astype(np.float64),
+        np.ascontiguousarray(background, dtype=np.float64),
+    )
+
+
+def gaussian_fit(vals, valid, offs, background, peak_value, saturation, floor, half_width):
+    """Weighted log-parabola fit per column, compiled (numba): the fused form of
+    :meth:`extractors.gaussian.GaussianFit.estimate`'s numpy path. Returns ``(offset, sigma, peak,
+    saturated)`` (W,), NaN where the fit is rejected. Only called when :data:`HAVE_NUMBA`."""
+    return _gaussian_kernel(
+        np.ascontiguousarray(vals, dtype=np.float64),
+        np.ascontiguousarray(valid),
+        offs.astype(np.float64),
+        np.ascontiguousarray(background, dtype=np.float64),
+        np.ascontiguousarray(peak_value, dtype=np.float64),
+        float(saturation),
+        float(floor),
+        float(half_width),
+    )
 
 
 def column_argmax(a: np.ndarray) -> np.ndarray:

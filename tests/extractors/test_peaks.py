@@ -104,5 +104,11 @@ def test_numpy_fallback_gives_identical_results(name, monkeypatch):
     fast = registry.load(name).extract(image)
     monkeypatch.setattr(kernels, "HAVE_NUMBA", False)
     slow = registry.load(name).extract(image)
-    np.testing.assert_array_equal(fast.rows, slow.rows)
+    # Same columns found; rows equal up to summation order (the fused fits add samples one by
+    # one, numpy's matrix products pairwise: 7e-15 px seen).
+    np.testing.assert_array_equal(np.isnan(fast.rows), np.isnan(slow.rows))
+    np.testing.assert_allclose(fast.rows, slow.rows, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(fast.saturated, slow.saturated)
+    for fast_v, slow_v in ((fast.width, slow.width), (fast.peak, slow.peak)):
+        if fast_v is not None:
+            np.testing.assert_allclose(fast_v, slow_v, rtol=1e-9, atol=1e-9)
