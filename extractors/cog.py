@@ -45,16 +45,16 @@ class CentreOfGravity(ColumnExtractor):
     reference = "Fisher & Naidu 1996, A comparison of algorithms for subpixel peak detection"
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
-        vals, valid, offs = band.window(params["half_width"])
         if kernels.HAVE_NUMBA:  # one fused pass; the numpy form below gives the same values (tested)
+            vals, valid, offs = band.window(params["half_width"])
             mean, width = kernels.cog_moments(vals, valid, offs, band.background)
             return {"offset": mean, "width": width}
-        return self.estimate_numpy(vals, valid, offs, band.background)
+        return self.estimate_numpy(band, params)
 
-    @staticmethod
-    def estimate_numpy(vals, valid, offs, background) -> dict[str, np.ndarray]:
-        """The estimate on the window ``vals``/``valid`` (K, W) at row offsets ``offs`` (K,)."""
-        w = vals - background[None, :]
+    def estimate_numpy(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The estimate with numpy (no numba): three moments by one small matrix product."""
+        vals, valid, offs = band.window(params["half_width"])
+        w = vals - band.background[None, :]
         np.maximum(w, 0.0, out=w)
         w *= valid
         # The three moments in one small matrix product: rows of `powers` are k^0, k^1, k^2.

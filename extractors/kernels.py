@@ -1,9 +1,10 @@
 """Hot loops shared by the built-ins: column argmax, the band gather, the cog and Gaussian fits.
 
-Both are single passes over memory. numpy cannot express "argmax along a strided axis" or "gather a
-band, convert, average its ends" without several passes and temporaries (the numpy fallback costs
-~0.45 ms more per 640 x 480 uint8 frame than compiled), so they are compiled with numba when
-it is installed (``cache=True``: compiled once per machine, ~1 s, then loaded from the cache).
+Argmax and gather are single passes over memory. numpy cannot express "argmax along a strided
+axis" or "gather a band, convert, average its ends" without several passes and temporaries (the
+numpy fallback costs ~0.45 ms more per 640 x 480 uint8 frame than compiled), so they are
+compiled with numba when it is installed (``cache=True``: compiled once per machine, ~1 s,
+then loaded from the cache).
 The two fits fuse the extractors' numpy estimates into one pass per column (~60 numpy calls on
 small (K, W) arrays cost more than the data). Without numba the numpy versions are used; both
 give the same results (identical columns, rows within 1e-9 px; tested).
@@ -161,7 +162,9 @@ if HAVE_NUMBA:
         return mean, width
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
-    def _gaussian_kernel(vals, valid, offs, background, peak_value, saturation, floor, half_width):  # noqa: PLR0913  # pragma: no cover
+    def _gaussian_kernel(
+        vals, valid, offs, background, peak_value, saturation, floor, half_width
+    ):  # pragma: no cover
         k_n, w = vals.shape
         offset = np.full(w, np.nan)
         sigma = np.full(w, np.nan)

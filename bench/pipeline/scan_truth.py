@@ -76,15 +76,21 @@ class _NearestTriangle:
 
         tris = [np.asarray(v, dtype=np.float64)[np.asarray(f, dtype=np.int64)] for v, f in meshes]
         triangles = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
-        centroids = triangles.mean(axis=1)
-        order = cKDTree(centroids, leafsize=NODE_TRIANGLES).indices if len(triangles) else np.zeros(0, int)
+        self.triangles = triangles
+        if not len(triangles):
+            return
+        # One tree: its leaf order sorts the triangles into nodes, and it finds each point's
+        # nearest centroid (an index of the input order, mapped to the sorted one by ``rank``).
+        self.centroids = cKDTree(triangles.mean(axis=1), leafsize=NODE_TRIANGLES)
+        order = self.centroids.indices
+        self.rank = np.empty_like(order)
+        self.rank[order] = np.arange(len(order))
         self.triangles = np.ascontiguousarray(triangles[order])
-        self.centroids = cKDTree(centroids[order]) if len(triangles) else None
         self.lo = np.ascontiguousarray(self.triangles.min(axis=1))
         self.hi = np.ascontiguousarray(self.triangles.max(axis=1))
         starts = np.arange(0, len(self.triangles), NODE_TRIANGLES)
-        self.node_lo = np.ascontiguousarray(np.minimum.reduceat(self.lo, starts)) if len(starts) else self.lo
-        self.node_hi = np.ascontiguousarray(np.maximum.reduceat(self.hi, starts)) if len(starts) else self.hi
+        self.node_lo = np.ascontiguousarray(np.minimum.reduceat(self.lo, starts))
+        self.node_hi = np.ascontiguousarray(np.maximum.reduceat(self.hi, starts))
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N,) float64 distances (mm) of (N, 3) points to the nearest triangle."""
@@ -94,7 +100,9 @@ class _NearestTriangle:
         if not len(points) or not len(self.triangles):
             return np.full(len(points), np.inf)
         _, nearest = self.centroids.query(points, k=1)
-        bound = pair_distances(self.triangles, points, nearest.astype(np.int64), np.arange(len(points)))
+        bound = pair_distances(
+            self.triangles, points, self.rank[nearest].astype(np.int64), np.arange(len(points))
+        )
         return nearest_distances(
             self.triangles, self.lo, self.hi, self.node_lo, self.node_hi, NODE_TRIANGLES, points, bound
         )

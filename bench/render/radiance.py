@@ -96,8 +96,8 @@ def flush_negligible(image: np.ndarray) -> np.ndarray:
     zero photons, but the sensor's Poisson draw consumes a random number for a mean > 0 and none
     for 0, so one such pixel shifted the noise of every later pixel (up to 10 counts at spp 4).
     Flushed, a frame is the same whatever the thread count of the process that renders it (a
-    sweep worker renders with one thread, ``laserbench run`` on all cores), and equal to the
-    frames rendered before this flush existed on all cores.
+    sweep worker renders with one thread, ``laserbench run`` on all cores). The noise of frames
+    rendered before the flush existed differs (other zero pixels), not their statistics.
     """
     image[np.abs(image) < NEGLIGIBLE_RADIANCE] = 0.0
     return image
