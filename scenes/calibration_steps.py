@@ -5,9 +5,9 @@ blocks on the belt, 32 mm wide along x and 200 mm long along y, stepping up from
 (toward the camera's side away from the laser, so no riser shadows a tread): heights 5, 10, 20,
 30 and 40 mm, plus the belt itself (0 mm) left of the staircase and right of its 40 mm tread's
 laser shadow. ``STEPS`` lists the treads as (x_left, x_right, height) in mm: that is the known
-geometry ``bench.pipeline.calibrate.calibrate_scene`` pairs the extracted line with.
+geometry ``bench.pipeline.jobs.calibrate.calibrate_scene`` pairs the extracted line with.
 
-Measured finding (``bench.pipeline.calibrate.calibrate_scene``, CPU ``llvm_ad_mono``, gaussian extractor,
+Measured finding (``bench.pipeline.jobs.calibrate.calibrate_scene``, CPU ``llvm_ad_mono``, gaussian extractor,
 default 16 spp frame, seed 0; ``results/findings/calibration_steps.md``): 489 columns pair with a
 tread (3 mm kept clear of every edge), no outliers; the fitted homography reproduces the known
 heights to 0.116 mm rms (max 0.56 mm; per-tread mean residual within ±0.006 mm, i.e. the rms is
@@ -44,7 +44,7 @@ STEPS = (
     *((a, b, h) for a, b, h in zip(STEP_EDGES_MM[:-1], STEP_EDGES_MM[1:], STEP_HEIGHTS_MM, strict=True)),
     (STEP_EDGES_MM[-1] + 25.0, 200.0, 0.0),
 )
-#: What ``bench.pipeline.calibrate`` reads: the treads of the target.
+#: What ``bench.pipeline.jobs.calibrate`` reads: the treads of the target.
 CALIBRATION_TARGET = STEPS
 
 MATERIAL = {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.4}}

@@ -15,7 +15,7 @@ the belt, so the belt line lies 120 mm behind the focal plane:
   apex 1.772 vs 1.803 px. That is the predicted F/4 blur disc (0.63 mm object-side, 1.7 px on the
   sensor, +0.42 px RMS in quadrature); the 1.2 mm laser waist dominates. At F/1.4 the untilted
   belt line is 2.02 px wide (+25 %), the tilted one still 1.62 px.
-* extraction error (default frame, ``bench.pipeline.score``, ``normal`` segment, mean |error| tilted ->
+* extraction error (default frame, ``bench.metrics.score``, ``normal`` segment, mean |error| tilted ->
   untilted): cog 0.056 -> 0.060 px, gaussian 0.077 -> 0.079, steger 0.071 -> 0.074, parabola
   0.208 -> 0.224, max 0.352 -> 0.425; biases stay below 0.01 px for the sub-pixel estimators (a
   symmetric blur widens the line without moving its centre).

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
-from bench.imageio import write_exr, write_json, write_png
+from bench.fileio import write_exr, write_json, write_png
 from bench.model.calibration import Calibration
 from bench.model.sensor import (
     SensorSettings,

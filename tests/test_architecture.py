@@ -16,8 +16,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "bench"
 
-#: Bottom to top. Modules at the package root (``bench/imageio.py``...) are the leaves.
-LAYERS = ("<leaf>", "model", "render", "pipeline", "harness", "reporting", "cli")
+#: Bottom to top. Modules at the package root (``bench/fileio.py``...) are the leaves.
+LAYERS = ("<leaf>", "model", "metrics", "render", "pipeline", "harness", "reporting", "cli")
 #: ``import bench`` registers the Mitsuba plugins when Mitsuba is imported (a hook, not a layer).
 EXEMPT = {"bench/__init__.py"}
 MITSUBA = ("mitsuba", "drjit")
@@ -100,9 +100,9 @@ def test_extractors_never_import_the_bench_above_its_leaves():
 @pytest.mark.parametrize(
     "source, importing, expected",
     [
-        ("bench/pipeline/scan.py", "bench.reporting.figures", ["pipeline -> reporting"]),
+        ("bench/pipeline/jobs/scan.py", "bench.reporting.figures", ["pipeline -> reporting"]),
         ("bench/model/sensor.py", "bench.render.scene", ["model -> render"]),
-        ("bench/reporting/report.py", "bench.pipeline.score", []),
+        ("bench/reporting/report.py", "bench.metrics.score", []),
     ],
 )
 def test_the_checker_catches_an_upward_import(tmp_path, monkeypatch, source, importing, expected):
@@ -124,6 +124,6 @@ def test_the_reporting_layer_never_runs_an_extractor():
         f"{p.relative_to(ROOT)}:{line} imports {name}"
         for p in sorted((BENCH / "reporting").rglob("*.py"))
         for line, name in imports(p)
-        if name.startswith("bench.pipeline.runner") or name.split(".")[0] == "extractors"
+        if name.startswith("bench.pipeline.isolation.runner") or name.split(".")[0] == "extractors"
     ]
     assert bad == []

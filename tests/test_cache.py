@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.cache: keys, exact round trip, corruption handling, concurrency, warm path."""
+"""Tests of bench.pipeline.frames.render_cache: keys, exact round trip, corruption handling, concurrency, warm path."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.pipeline import cache
-from bench.pipeline.frame import Frame, analytic_frame
+from bench.pipeline.frames import render_cache as cache
+from bench.pipeline.frames.frame import Frame, analytic_frame
 from bench.render.scene import resolve
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -283,7 +283,7 @@ def test_concurrent_stores_from_processes(tmp_path, frame):
 
 
 def test_write_frame_skips_an_identical_folder_and_repairs_a_damaged_one(tmp_path):
-    from bench.pipeline.frame import FRAME_FILES, WRITTEN_RECORD, write_frame
+    from bench.pipeline.frames.frame import FRAME_FILES, WRITTEN_RECORD, write_frame
 
     f = analytic_frame(resolve("textbook_profile"))
     out = write_frame(f, tmp_path / "scene", key=KEY)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.pipeline import cached_frames
+from bench.pipeline.frames import cached_frames
 from bench.render import scene as scenes
 from bench.render import scene_inputs
 
@@ -147,7 +147,7 @@ def test_an_xml_scene_covers_its_includes_and_meshes_only(tmp_path):
 
 def test_a_stale_entry_is_discarded_and_rebuilt(tmp_path):
     """obtain(): a cached frame whose recorded input changed is rebuilt, never served."""
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.frames.frame import produce_frame
 
     scene_file = tmp_path / "scene.py"
     scene_file.write_text("# v1\n")
@@ -189,11 +189,11 @@ def _in_copy(copy: Path, code: str) -> str:
     return out.stdout.strip()
 
 
-RENDER_HASH = "from bench.pipeline.frame import render_code_hash; print(render_code_hash())"
+RENDER_HASH = "from bench.pipeline.frames.frame import render_code_hash; print(render_code_hash())"
 REPORT_FILES = "from bench.reporting.freshness import report_code_files; print(len(report_code_files()))"
 EXTRACTOR_HASHES = """
 import json
-from bench.pipeline.results_cache import extractor_code_hash
+from bench.pipeline.isolation.result_cache import extractor_code_hash
 print(json.dumps({n: extractor_code_hash(n) for n in ("cog", "gaussian", "robust")}))
 """
 

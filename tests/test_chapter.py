@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from bench.pipeline import chapter
-from bench.pipeline.rangeimage import RangeImage
+from bench.metrics.rangeimage import RangeImage
+from bench.pipeline.experiments import chapter
 from tests.test_cli import assert_clean_failure, laserbench
 
 
@@ -85,7 +85,7 @@ def test_scan_truth_has_a_round_bump_and_a_shadow_band():
 
 
 def test_ridge_top_reads_a_sharp_ridge_that_a_5x5_window_straddles():
-    from bench.pipeline.rangeimage import top_height
+    from bench.metrics.rangeimage import top_height
 
     cols = np.arange(41)
     ridge = np.tile(50.0 - 0.625 * np.abs(cols - 20), (30, 1))

@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 from bench.model.camera_model import CameraModel
-from bench.pipeline.design import Datasheet, DesignError, design
+from bench.pipeline.jobs.design import Datasheet, DesignError, design
 
 
 def _part(path, scale=1.0):
@@ -61,7 +61,7 @@ def test_design_rejects_what_cannot_be_built(tmp_path):
 
 def test_designed_scenes_render_the_stated_sensitivity(variant, tmp_path):
     """scene.xml and scene.py give the same truth; belt and part land at the designed rows."""
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene
 
     sheet = Datasheet(_part(tmp_path / "part_m.stl", 0.001), units="m", angle_deg=30.0, standoff_mm=300.0)

@@ -36,7 +36,7 @@ def test_the_guide_documents_every_plugin_parameter():
 
 
 def test_worked_example_renders_both_forms(variant, tmp_path):
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene
 
     files = _example_files()
@@ -61,7 +61,7 @@ def test_worked_example_renders_both_forms(variant, tmp_path):
 
 def test_a_recorded_parameter_the_sensor_does_not_use_warns(variant, tmp_path):
     """DEFAULTS records speckle 0.2, the sensor is built with 0.1: a warning, meta.json says 0.1."""
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene
     from bench.render.param_check import ParamWarning
 

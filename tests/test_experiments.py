@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.experiments: segments + heights, repeatability, exposure sweep (textbook frame)."""
+"""Tests of bench.pipeline.experiments.catalog: segments + heights, repeatability, exposure sweep (textbook frame)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from bench.metrics.score import SCORE_COLUMNS
 from bench.model.truthtable import TruthTable
-from bench.pipeline.experiments import (
+from bench.pipeline.experiments.catalog import (
     EXPERIMENTS,
     EXPOSURE_COLUMNS,
     HEIGHT_COLUMNS,
@@ -20,8 +21,7 @@ from bench.pipeline.experiments import (
     run_experiment,
     run_experiment_tables,
 )
-from bench.pipeline.frame import Frame, produce_frame
-from bench.pipeline.score import SCORE_COLUMNS
+from bench.pipeline.frames.frame import Frame, produce_frame
 from bench.render import scene
 
 NAMES = ["cog", "max"]
@@ -60,7 +60,7 @@ def test_unknown_option_and_bad_names_are_value_errors(frame, tmp_path):
         run_experiment("repeatability", frame, NAMES, tmp_path, n_sedes=3)
     with pytest.raises(ValueError, match="names must be a non-empty list"):
         run_experiment("segments", frame, [], tmp_path)
-    with pytest.raises(ValueError, match="frame must be a bench.pipeline.frame.Frame"):
+    with pytest.raises(ValueError, match="frame must be a bench.pipeline.frames.frame.Frame"):
         run_experiment("segments", "frame.png", NAMES, tmp_path)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from bench import imageio
+from bench import fileio
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
 from bench.model.user_calibration import (
@@ -18,7 +18,7 @@ from bench.model.user_calibration import (
     PolynomialCalibration,
     load_calibration,
 )
-from bench.pipeline import extract as ex
+from bench.pipeline.jobs import extract as ex
 from tests.test_cli import assert_clean_failure, laserbench
 
 W, H = 160, 96
@@ -45,7 +45,7 @@ def rows_of(result, label, name):
 
 def test_png16_and_tiff_give_the_same_rows_and_score(tmp_path):
     img, rows = line_image()
-    imageio.write_png(tmp_path / "a.png", img)
+    fileio.write_png(tmp_path / "a.png", img)
     import tifffile
 
     tifffile.imwrite(tmp_path / "a.tif", img)
@@ -78,7 +78,7 @@ def test_twelve_bit_tiff_stack_clips_at_4095_and_is_a_scan(tmp_path):
     assert meta["resolution_y"] == 0.25 and meta["frames"] == 3 and meta["extractor"] == "gaussian"
     for name in ("range.png", "range.exr", "cloud.ply", "profiles.csv", "detection.csv", "agreement.csv"):
         assert (tmp_path / "out" / name).is_file()
-    raw = imageio.read_png(tmp_path / "out" / "range.png")
+    raw = fileio.read_png(tmp_path / "out" / "range.png")
     assert raw.dtype == np.uint16 and raw.shape == (3, W)
     # One row lower per frame = 1.25 mm lower (0.8 px/mm).
     heights = result.range_image.heights_mm
@@ -87,7 +87,7 @@ def test_twelve_bit_tiff_stack_clips_at_4095_and_is_a_scan(tmp_path):
 
 def test_folder_is_read_in_name_order_and_text_files_are_skipped(tmp_path):
     for k in (2, 0, 1):
-        imageio.write_png(tmp_path / f"f{k}.png", line_image(30.0 + k)[0])
+        fileio.write_png(tmp_path / f"f{k}.png", line_image(30.0 + k)[0])
     (tmp_path / "notes.txt").write_text("not a frame")
     assert [p.name for p in ex.collect_paths([tmp_path])] == ["f0.png", "f1.png", "f2.png"]
     assert [p.name for p in ex.collect_paths([str(tmp_path / "f*.png")])] == ["f0.png", "f1.png", "f2.png"]
@@ -97,7 +97,7 @@ def test_folder_is_read_in_name_order_and_text_files_are_skipped(tmp_path):
 
 def test_exr_channel_and_npy(tmp_path):
     img, rows = line_image()
-    imageio.write_exr(
+    fileio.write_exr(
         tmp_path / "r.exr", {"a_dark": np.zeros_like(img, np.float32), "b_laser": img.astype(np.float32)}
     )
     with pytest.raises(ex.ExtractInputError, match="no channel 'nope'"):
@@ -124,9 +124,9 @@ def test_unreadable_file_names_it(tmp_path):
 
 
 def test_extract_scores_a_rendered_frame_exactly_as_run(tmp_path):
-    from bench.pipeline.frame import produce_frame, write_frame
-    from bench.pipeline.runner import ExtractorRunner
-    from bench.pipeline.suite import score_frame
+    from bench.pipeline.frames.frame import produce_frame, write_frame
+    from bench.pipeline.isolation.runner import ExtractorRunner
+    from bench.pipeline.jobs.suite import score_frame
     from bench.render import scene
 
     frame = produce_frame(scene.resolve("textbook_profile"), seed=3)
@@ -150,7 +150,7 @@ def test_extract_scores_a_rendered_frame_exactly_as_run(tmp_path):
 def test_a_crashing_ad_hoc_plugin_does_not_stop_the_others(tmp_path):
     plug = tmp_path / "plug.py"
     plug.write_text("import os\n\ndef boom(image):\n    os.abort()\n")
-    imageio.write_png(tmp_path / "a.png", line_image()[0])
+    fileio.write_png(tmp_path / "a.png", line_image()[0])
     result = ex.run_extract(ex.load_images([tmp_path / "a.png"]), ["cog", f"{plug}:boom"])
     outcome = result.outcomes["a.png"][f"{plug}:boom"]
     assert outcome["status"] == "crashed" and "SIGABRT" in outcome["message"]
@@ -204,7 +204,7 @@ def test_bad_calibration_is_one_line(tmp_path, text):
 
 def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
     img, rows = line_image()
-    imageio.write_png(tmp_path / "a.png", img)
+    fileio.write_png(tmp_path / "a.png", img)
     (tmp_path / "cal.txt").write_text("1 0 0\n0 -1.25 75\n0 0 1\n")
     out = tmp_path / "x"
     rc, stdout, err = laserbench(
@@ -237,7 +237,7 @@ def test_cli_extract_bad_image_is_one_line(tmp_path):
 
 
 def test_fast_rows_writer_matches_the_generic_csv_writer(tmp_path):
-    from bench.pipeline.rows import ROW_COLUMNS, line_records, write_rows
+    from bench.metrics.rows import ROW_COLUMNS, line_records, write_rows
     from extractors.base import LineResult
 
     rows = np.linspace(10, 400, 64)
@@ -250,14 +250,14 @@ def test_fast_rows_writer_matches_the_generic_csv_writer(tmp_path):
     cal = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=60.0, px_per_mm=0.8)
     write_rows(tmp_path / "fast.csv", lines, cal)
     recs = [r for n, line in lines.items() if line is not None for r in line_records(n, line, cal)]
-    imageio.write_csv_rows(tmp_path / "ref.csv", ROW_COLUMNS, recs)
+    fileio.write_csv_rows(tmp_path / "ref.csv", ROW_COLUMNS, recs)
     assert (tmp_path / "fast.csv").read_text() == (tmp_path / "ref.csv").read_text()
 
 
 def test_a_hanging_ad_hoc_plugin_times_out_and_the_others_land(tmp_path):
     plug = tmp_path / "slow.py"
     plug.write_text("import time\n\ndef stuck(image):\n    time.sleep(60)\n")
-    imageio.write_png(tmp_path / "a.png", line_image()[0])
+    fileio.write_png(tmp_path / "a.png", line_image()[0])
     result = ex.run_extract(
         ex.load_images([tmp_path / "a.png"]), ["gaussian", f"{plug}:stuck"], runner_options={"timeout_s": 1.0}
     )

@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import imageio
-from bench.pipeline import cache, results_cache
-from bench.pipeline.runner import CallOutcome, ExtractorRunner, _Worker
+from bench import fileio
+from bench.pipeline.frames import render_cache as cache
+from bench.pipeline.isolation import result_cache as results_cache
+from bench.pipeline.isolation.runner import CallOutcome, ExtractorRunner, _Worker
 from extractors.base import ExtractorInputError, FunctionExtractor, check_image
 from tests.cli import laserbench
 from tests.hostile_plugins import faults
@@ -63,7 +64,7 @@ def _frame(height=48, width=64):
 
 
 def _range_image(heights):
-    from bench.pipeline.rangeimage import RangeImage
+    from bench.metrics.rangeimage import RangeImage
 
     return RangeImage.from_heights(
         heights,
@@ -78,7 +79,7 @@ def _range_image(heights):
 
 def make_frame():
     """The textbook frame (analytic, no Mitsuba)."""
-    from bench.pipeline.frame import analytic_frame
+    from bench.pipeline.frames.frame import analytic_frame
     from bench.render.scene import resolve
 
     return analytic_frame(resolve("textbook_profile"))
@@ -92,7 +93,7 @@ def _load_fixture(name: str):
 
 
 def test_scan_arguments_are_checked_before_any_work():
-    from bench.pipeline.scan import ScanError, check_scan_args
+    from bench.pipeline.jobs.scan import ScanError, check_scan_args
 
     for kwargs, word in (
         ({"threshold": math.nan}, "--threshold"),
@@ -123,8 +124,8 @@ def test_empty_cloud_is_a_valid_ply(tmp_path):
 
 
 def test_write_scan_failing_midway_keeps_the_previous_scan(tmp_path, monkeypatch):
-    from bench.pipeline import scan
-    from bench.pipeline.rangeimage import RangeImage
+    from bench.metrics.rangeimage import RangeImage
+    from bench.pipeline.jobs import scan
     from bench.render import scene
 
     source = scene.resolve("profile_target")
@@ -294,7 +295,7 @@ def test_render_cache_entry_replaced_is_rewritten(tmp_path, damage):
 
 
 def test_worker_log_is_read_as_its_tail_only(tmp_path, monkeypatch):
-    from bench.pipeline import runner as runner_module
+    from bench.pipeline.isolation import runner as runner_module
 
     worker = _Worker(None, "flood")
     worker.log_fd = os.open(tmp_path / "log", os.O_RDWR | os.O_CREAT)
@@ -323,16 +324,16 @@ def test_flooding_plugin_is_scored_and_its_log_capped():
 
 
 def test_safe_filename():
-    assert imageio.safe_filename("cog") == "cog"
-    assert imageio.safe_filename("fir_peak-2.0") == "fir_peak-2.0"
+    assert fileio.safe_filename("cog") == "cog"
+    assert fileio.safe_filename("fir_peak-2.0") == "fir_peak-2.0"
     for hostile in ("../../escaped", "sl/ash", "..", ".hidden", "a\\b", "", "x" * 300):
-        name = imageio.safe_filename(hostile)
+        name = fileio.safe_filename(hostile)
         assert "/" not in name and "\\" not in name and not name.startswith(".") and 0 < len(name) <= 90
-    assert imageio.safe_filename("a/b") != imageio.safe_filename("a_b")
+    assert fileio.safe_filename("a/b") != fileio.safe_filename("a_b")
 
 
 def test_failing_plugin_logs_stay_inside_out(tmp_path):
-    from bench.pipeline.suite import score_frame
+    from bench.pipeline.jobs.suite import score_frame
 
     class Failing:
         def run(self, name, image, **kwargs):
@@ -411,7 +412,7 @@ def test_caller_gets_eof_soon_after_a_run_with_a_forking_plugin(tmp_path):
 
 
 def test_dangling_editor_lock_beside_python_scenes(tmp_path):
-    from bench.pipeline.frame import analytic_frame, frame_key
+    from bench.pipeline.frames.frame import analytic_frame, frame_key
     from bench.render import scene
 
     folder = tmp_path / "scenes"
@@ -454,7 +455,7 @@ def test_empty_out_is_a_user_error(tmp_path, args):
     assert "--out" in one_line_error(rc, o, e)
     assert not any(tmp_path.iterdir())
     with pytest.raises(ValueError, match="empty"):
-        imageio.writable_dir("")
+        fileio.writable_dir("")
 
 
 # ---------------------------------------------------- 10-11. values and mistakes, one line

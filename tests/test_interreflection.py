@@ -8,7 +8,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from bench.pipeline import interreflection
+from bench.pipeline.frames import interreflection
 from bench.render import radiance as render
 from bench.render import scene
 
@@ -107,7 +107,7 @@ def test_probe_results_are_cached_and_a_damaged_entry_is_measured_again(variant,
 def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypatch):
     """ghost_corner declares 2 bounces, so it scans the full frame; told by the probe that they
     add nothing, the scan renders direct light in the laser band instead."""
-    from bench.pipeline.scan import run_scan
+    from bench.pipeline.jobs.scan import run_scan
 
     source = scene.resolve("ghost_corner")
     kept = run_scan(source, frames=2, step_mm=5.0, extractor="cog", cache_root=tmp_path / "a")

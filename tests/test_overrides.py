@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bench.pipeline.frame import frame_key, produce_frame
+from bench.pipeline.frames.frame import frame_key, produce_frame
 from bench.render import scene
 from tests.test_cli import assert_clean_failure, laserbench
 

@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.rangeimage: quantisation, accessors, exact file round trips, scan scores."""
+"""Tests of bench.metrics.rangeimage: quantisation, accessors, exact file round trips, scan scores."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.pipeline.rangeimage import GEOMETRY_KEYS, RangeImage, compare, read_heights_exr
+from bench.metrics.rangeimage import GEOMETRY_KEYS, RangeImage, compare, read_heights_exr
 
 GEOM = {"resolution_x": 1.25, "offset_x": -399.375, "resolution_y": 0.5, "offset_y": 10.0}
 

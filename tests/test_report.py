@@ -14,17 +14,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import imageio
+from bench import fileio
+from bench.metrics import derived, score
+from bench.metrics.rangeimage import RangeImage
+from bench.metrics.rows import write_rows
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
-from bench.pipeline import derived, score
-from bench.pipeline.chapter import CHAPTER_COLUMNS
-from bench.pipeline.experiments import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
-from bench.pipeline.frame import analytic_frame, write_frame
-from bench.pipeline.rangeimage import RangeImage
-from bench.pipeline.rows import write_rows
-from bench.pipeline.runner import ExtractorRunner
-from bench.pipeline.suite import comparisons, score_frame, write_scene_scores
+from bench.pipeline.experiments.catalog import EXPOSURE_COLUMNS, REPEATABILITY_COLUMNS
+from bench.pipeline.experiments.chapter import CHAPTER_COLUMNS
+from bench.pipeline.frames.frame import analytic_frame, write_frame
+from bench.pipeline.isolation.runner import ExtractorRunner
+from bench.pipeline.jobs.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
 from bench.reporting import figures, report
 
@@ -59,7 +59,7 @@ def _add_optionals(root: Path) -> None:
     ri = RangeImage.from_heights(measured, resolution_z=1 / 64, offset_z=-64.0, **geometry)
     ri.write_png(scan / "range.png", scan / "range.json", extra={"scene": "synthetic", "extractor": "cog"})
     RangeImage.heights_to_exr(scan / "truth_range.exr", truth.astype(np.float32))
-    imageio.write_json(scan / "scan_scores.json", {"mean_abs_mm": 0.04, "false_holes": 1, "filled_holes": 1})
+    fileio.write_json(scan / "scan_scores.json", {"mean_abs_mm": 0.04, "false_holes": 1, "filled_holes": 1})
 
     exp = root / "experiments" / SCENE
     exp.mkdir(parents=True)
@@ -69,20 +69,20 @@ def _add_optionals(root: Path) -> None:
          "n_columns": 10, "n_seeds": 5, "detect_rate": 1.0, "measured_peak": p}
         for i, n in enumerate(NAMES) for sp in ("fresh", "frozen") for p in (220.0, 100.0)
     ]  # fmt: skip
-    imageio.write_csv_rows(exp / "repeatability.csv", REPEATABILITY_COLUMNS, rep)
+    fileio.write_csv_rows(exp / "repeatability.csv", REPEATABILITY_COLUMNS, rep)
     sweep = [
         {"extractor": n, "exposure_factor": f, "peak_counts": 200 * f, "saturated_fraction": min(f / 4, 1.0),
          "mean_abs_px": 0.05 * f + 0.01 * i, "bias_px": 0.0, "rms_px": 0.07 * f + 0.01 * i, "valid_rate": 1.0}
         for i, n in enumerate(NAMES) for f in (0.3, 1.0, 3.0)
     ]  # fmt: skip
-    imageio.write_csv_rows(exp / "exposure.csv", EXPOSURE_COLUMNS, sweep)
+    fileio.write_csv_rows(exp / "exposure.csv", EXPOSURE_COLUMNS, sweep)
     chapter = [
         {"quantity": q, "extractor": n, "value": v, "unit": "px"}
         for q, vals in (("saturated_bias_px", (-0.005, -0.308)), ("repeat_std_px_peak220", (0.101, 0.063)))
         for n, v in zip(("gaussian", "cog_window"), vals, strict=True)
     ]
     (root / "experiments" / "chapter").mkdir()
-    imageio.write_csv_rows(root / "experiments" / "chapter" / "chapter.csv", CHAPTER_COLUMNS, chapter)
+    fileio.write_csv_rows(root / "experiments" / "chapter" / "chapter.csv", CHAPTER_COLUMNS, chapter)
     broken = root / "experiments" / "broken"
     broken.mkdir()
     (broken / "exposure.csv").write_text("extractor,factor\ncog,1\n")  # not the experiment's columns
@@ -93,7 +93,7 @@ def _add_optionals(root: Path) -> None:
          "rms_normal_px": 0.05 / (i + 1), "rms_saturated_px": 0.08, "crlb_ratio": 1.25 / (i + 1)}
         for i, n in enumerate(NAMES)
     ]  # fmt: skip
-    imageio.write_json(root / "perf" / "perf.json", {"extractors": perf})
+    fileio.write_json(root / "perf" / "perf.json", {"extractors": perf})
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import csv
 import json
 
-from bench.pipeline.frame import produce_frame
-from bench.pipeline.suite import run_suite
+from bench.pipeline.frames.frame import produce_frame
+from bench.pipeline.jobs.suite import run_suite
 from bench.render import scene
 
 

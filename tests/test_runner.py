@@ -1,4 +1,4 @@
-"""Tests for bench/pipeline/runner.py: hostile plugins in spawned workers, each labelled correctly.
+"""Tests for bench/pipeline/isolation/runner.py: hostile plugins in spawned workers, each labelled correctly.
 
 One module-scoped runner holds (almost) all fixture plugins so the spawn start-up and the probe
 timeout are paid once; tests that need a fresh runner keep it to one or two workers.
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from bench.model.line_frames import probe_frame as probe_image
-from bench.pipeline.runner import STATUSES, CallOutcome, ExtractorRunner
+from bench.pipeline.isolation.runner import STATUSES, CallOutcome, ExtractorRunner
 from extractors.base import ExtractorInputError, LineResult
 from tests.hostile_plugins import BIG_WIDTH, PLUGINS, load, trust_good_only
 from tests.hostile_plugins.good import centroid_rows
@@ -331,7 +331,7 @@ def test_workers_die_with_a_killed_parent(tmp_path):
             """
             import sys
             import numpy as np
-            from bench.pipeline.runner import ExtractorRunner
+            from bench.pipeline.isolation.runner import ExtractorRunner
             from tests.hostile_plugins import load, trust_good_only
 
             if __name__ == "__main__":
@@ -370,7 +370,7 @@ def test_real_registry_runs_entry_point_plugins_isolated(tmp_path):
         """
         import json
         import numpy as np
-        from bench.pipeline.runner import ExtractorRunner
+        from bench.pipeline.isolation.runner import ExtractorRunner
 
         if __name__ == "__main__":
             with ExtractorRunner(["fixture_segv", "fixture_good", "cog"], timeout_s=20) as r:

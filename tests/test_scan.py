@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from bench.metrics.rangeimage import RangeImage, read_heights_exr
 from bench.model import sensor
-from bench.pipeline.rangeimage import RangeImage, read_heights_exr
-from bench.pipeline.scan import run_scan, write_scan
+from bench.pipeline.jobs.scan import run_scan, write_scan
 from bench.render import radiance as render
 from bench.render import scene
 
@@ -78,7 +78,7 @@ def test_object_tops_read_from_the_range_image(short_scan):
 
 
 def test_top_height_ignores_lone_readings_and_invalid_pixels():
-    from bench.pipeline.rangeimage import top_height
+    from bench.metrics.rangeimage import top_height
 
     flat = np.full((9, 9), 10.0)
     flat[4, 4] = 99.0  # a lone outlier
@@ -145,7 +145,7 @@ def test_band_holds_every_true_line_of_the_scan(variant, source):
     underside and everything else no laser light can reach."""
     import mitsuba as mi
 
-    from bench.pipeline.scan import _moving_shapes
+    from bench.pipeline.jobs.scan import _moving_shapes
     from bench.render import truth
 
     loaded = scene.load(source)
@@ -294,7 +294,7 @@ def test_bad_scan_input(tmp_path, args, words):
 
 
 def test_cache_key_changes_with_anything_that_changes_pixels(source):
-    from bench.pipeline.frame import frame_key
+    from bench.pipeline.frames.frame import frame_key
 
     base = frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=True)
     assert frame_key(source, variant="llvm_ad_mono", spp=16, seed=1, band=True) == base
@@ -317,7 +317,7 @@ def test_ctrl_c_mid_scan_leaves_no_outputs_and_the_rerun_resumes(tmp_path):
     import sys
     import time
 
-    from bench.pipeline import cache
+    from bench.pipeline.frames import render_cache as cache
     from tests.test_cli import ROOT, assert_clean_failure, laserbench
 
     out, root = tmp_path / "scan", tmp_path / "cache"

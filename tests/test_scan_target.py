@@ -30,7 +30,7 @@ def test_dome_and_prism_tops_from_the_range_image(variant, tmp_path):
     30 mm from the range image; every measured point lies near the moved meshes. At the scene's
     16 spp (at 4 spp the ambient light's Monte Carlo noise in the laser shadows beside the dome
     reads as lines 35 mm high, and the dome's 5 x 5 median top with them)."""
-    from bench.pipeline.scan import run_scan
+    from bench.pipeline.jobs.scan import run_scan
     from bench.render import scene
 
     # Object-frame y seen by the sheet is -shift: 8 .. -9.5 mm covers the dome's apex (y = 0) and

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from bench.metrics import scan_truth
+from bench.metrics.rangeimage import compare
 from bench.model.truthtable import TruthTable
-from bench.pipeline import scan_truth
-from bench.pipeline.rangeimage import compare
 
 
 def test_frame_truth_heights_edges_and_states():

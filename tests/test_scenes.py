@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from bench.pipeline.frame import render_frame
+from bench.pipeline.frames.frame import render_frame
 from bench.render import radiance as render
 from bench.render import scene, truth
 
@@ -64,7 +64,7 @@ def test_calibration_steps_truth_has_the_known_heights(variant):
 
 
 def test_calibrate_scene_agrees_with_the_camera_model(variant, tmp_path):
-    from bench.pipeline.calibrate import calibrate_scene
+    from bench.pipeline.jobs.calibrate import calibrate_scene
 
     result = calibrate_scene("calibration_steps", tmp_path, spp=4)
     saved = json.loads((tmp_path / "calibration_fit.json").read_text())
@@ -80,20 +80,20 @@ def test_calibrate_scene_agrees_with_the_camera_model(variant, tmp_path):
 
 
 def test_calibrate_scene_rejects_a_scene_without_a_target(variant, tmp_path):
-    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
+    from bench.pipeline.jobs.calibrate import CalibrationError, calibrate_scene
 
     with pytest.raises(CalibrationError, match="CALIBRATION_TARGET"):
         calibrate_scene("profile_target_untilted", tmp_path)
 
 
 def test_pair_columns_excludes_edges_and_pairs_known_heights(variant):
-    from bench.pipeline.calibrate import pair_columns
+    from bench.pipeline.jobs.calibrate import pair_columns
 
     loaded = scene.load(scene.resolve("calibration_steps"), spp=1)
     cols, rows, _ = _valid(truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0]))
     line = np.full(loaded.camera.width, np.nan)
     line[cols] = rows  # (a column with two crossings keeps the last: a riser, excluded anyway)
-    from bench.pipeline.calibrate import target_treads
+    from bench.pipeline.jobs.calibrate import target_treads
 
     treads = target_treads(loaded.source)  # the XML scene's treads come from its .py
     pc, pr, px, ph, k = pair_columns(loaded.camera, line, treads)

@@ -75,7 +75,7 @@ def test_translucent_block_xml_and_python_give_the_same_truth_and_radiance(varia
 
 
 def test_xml_calibration_target_comes_from_the_python_scene_beside_it(variant, tmp_path):
-    from bench.pipeline.calibrate import CalibrationError, target_treads
+    from bench.pipeline.jobs.calibrate import CalibrationError, target_treads
 
     treads = target_treads(scene.resolve("calibration_steps"))
     assert scene.resolve("calibration_steps").kind == "xml"

@@ -1,4 +1,4 @@
-"""Tests of bench.model.truthtable (truth file, segments) and bench.pipeline.score (per-segment metrics)."""
+"""Tests of bench.model.truthtable (truth file, segments) and bench.metrics.score (per-segment metrics)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.model.calibration import Calibration
-from bench.model.truthtable import HEADER, TruthTable
-from bench.pipeline.score import (
+from bench.metrics.score import (
     SCORE_COLUMNS,
     read_scores,
     score_line,
@@ -19,6 +17,8 @@ from bench.pipeline.score import (
     write_scores,
     write_scores_json,
 )
+from bench.model.calibration import Calibration
+from bench.model.truthtable import HEADER, TruthTable
 
 CAL = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=100.0, px_per_mm=2.0)  # h = (100 - row) / 2
 

@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.statistics (robust per-segment errors, paired bootstrap, Pareto ranking)
+"""Tests of bench.metrics.robust_stats (robust per-segment errors, paired bootstrap, Pareto ranking)
 and how scoring, scores.json and the tables carry them."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
+from bench.metrics import robust_stats
+from bench.metrics.score import SCORE_COLUMNS, read_scores, score_line, scores_markdown, write_scores
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
-from bench.pipeline import statistics
-from bench.pipeline.score import SCORE_COLUMNS, read_scores, score_line, scores_markdown, write_scores
 
 CAL = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=100.0, px_per_mm=2.0)
 
@@ -31,9 +31,9 @@ def test_one_gross_column_leaves_the_inlier_statistics_alone():
     """The issue's case: one column on the belt 35.6 px away turns the rms to ~1.4 px."""
     rng = np.random.default_rng(1)
     err = rng.normal(0.0, 0.05, 640)
-    clean = statistics.robust_error_stats(err)
+    clean = robust_stats.robust_error_stats(err)
     err[100] = 35.6
-    hit = statistics.robust_error_stats(err)
+    hit = robust_stats.robust_error_stats(err)
     assert np.sqrt(np.mean(err**2)) > 1.3
     assert hit["gross_errors"] == 1 and clean["gross_errors"] == 0
     assert hit["inlier_rms_px"] == pytest.approx(np.sqrt(np.mean(np.delete(err, 100) ** 2)))
@@ -44,11 +44,11 @@ def test_one_gross_column_leaves_the_inlier_statistics_alone():
 
 def test_gross_threshold_and_empty_segments():
     err = np.array([0.2, -0.6, 1.5, -3.0])
-    assert statistics.robust_error_stats(err, 1.0)["gross_errors"] == 2
-    assert statistics.robust_error_stats(err, 0.5)["gross_errors"] == 3
-    all_gross = statistics.robust_error_stats(np.array([2.0, -4.0]))
+    assert robust_stats.robust_error_stats(err, 1.0)["gross_errors"] == 2
+    assert robust_stats.robust_error_stats(err, 0.5)["gross_errors"] == 3
+    all_gross = robust_stats.robust_error_stats(np.array([2.0, -4.0]))
     assert all_gross["gross_errors"] == 2 and math.isnan(all_gross["inlier_rms_px"])
-    assert all(math.isnan(v) for v in statistics.robust_error_stats(np.array([])).values())
+    assert all(math.isnan(v) for v in robust_stats.robust_error_stats(np.array([])).values())
 
 
 def test_score_line_writes_the_robust_fields_and_takes_the_threshold():
@@ -77,7 +77,7 @@ def test_scores_csv_round_trip_and_older_tables(tmp_path):
     back = read_scores(tmp_path / "scores.csv")
     assert back[0]["gross_errors"] == 0 and back[0]["inlier_rms_px"] == pytest.approx(0.2)
     # A table from before the robust columns: readable, the new fields NaN.
-    older = [k for k in SCORE_COLUMNS if k not in statistics.ROBUST_COLUMNS]
+    older = [k for k in SCORE_COLUMNS if k not in robust_stats.ROBUST_COLUMNS]
     with open(tmp_path / "old.csv", "w", newline="") as f:
         w = csv.DictWriter(f, older)
         w.writeheader()
@@ -93,14 +93,14 @@ def test_paired_bootstrap_separates_a_real_difference_from_noise():
     shared = np.abs(rng.normal(0, 0.1, 500))  # the scene's difficulty, common to both
     better = shared + 0.01
     worse = shared + 0.03 + np.abs(rng.normal(0, 0.005, 500))
-    diff, lo, hi = statistics.paired_bootstrap(better, worse)
+    diff, lo, hi = robust_stats.paired_bootstrap(better, worse)
     assert lo < diff < hi < 0  # significant: better by ~0.024 px
     assert diff == pytest.approx((better - worse).mean())
     jitter = rng.normal(0, 0.01, 250)
     twin = shared + rng.permutation(np.concatenate([jitter, -jitter]))  # differs by zero-mean noise
-    diff, lo, hi = statistics.paired_bootstrap(shared, twin)
+    diff, lo, hi = robust_stats.paired_bootstrap(shared, twin)
     assert lo < 0 < hi and abs(diff) < 1e-12  # the same estimator up to noise
-    assert all(math.isnan(v) for v in statistics.paired_bootstrap(np.array([]), np.array([])))
+    assert all(math.isnan(v) for v in robust_stats.paired_bootstrap(np.array([]), np.array([])))
 
 
 def test_compare_extractors_and_the_not_significant_best():
@@ -112,7 +112,7 @@ def test_compare_extractors_and_the_not_significant_best():
         "c": {"normal": 3 * base},
     }
     errors["b"]["normal"][:10] = np.nan  # b misses 10 columns: only shared columns are compared
-    comps = statistics.compare_extractors(errors)
+    comps = robust_stats.compare_extractors(errors)
     assert {(c["a"], c["b"]) for c in comps} == {("a", "b"), ("a", "c"), ("b", "c")}
     for c in comps:
         assert {"a", "b", "segment", "diff_mean_abs_px", "ci95"} <= set(c) and c["segment"] == "normal"
@@ -129,12 +129,12 @@ def test_compare_extractors_and_the_not_significant_best():
         }
         for n, e in errors.items()
     ]
-    ties = statistics.best_not_significant(rows, comps)
+    ties = robust_stats.best_not_significant(rows, comps)
     assert set(ties) == {"normal"} and {ties["normal"]["best"], ties["normal"]["runner_up"]} == {"a", "b"}
     lo, hi = ties["normal"]["ci95"]
     assert lo <= 0 <= hi
     # Without b, a's lead over c is real: nothing is marked.
-    assert statistics.best_not_significant([r for r in rows if r["extractor"] != "b"], comps) == {}
+    assert robust_stats.best_not_significant([r for r in rows if r["extractor"] != "b"], comps) == {}
     json.dumps(comps)  # plain JSON types
 
 
@@ -149,7 +149,7 @@ def test_pareto_ranks_by_inlier_rms_with_the_gross_rate():
         {"extractor": "bad", "segment": "normal", "status": "crashed", "n": 100, "valid_rate": math.nan,
          "gross_errors": math.nan, "inlier_rms_px": math.nan, "ms_per_frame": math.nan},
     ]  # fmt: skip
-    ranking = statistics.pareto_ranking(rows)
+    ranking = robust_stats.pareto_ranking(rows)
     assert [p["extractor"] for p in ranking] == ["good", "slow", "fast"]
     assert [p["on_front"] for p in ranking] == [True, False, True]
     assert ranking[0]["gross_rate"] == pytest.approx(0.02)  # 1 of the 50 reported columns

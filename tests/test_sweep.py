@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from bench.pipeline import sweep
-from bench.pipeline.sweep_spec import SweepSpecError, parse_spec_text
+from bench.pipeline.sweep import engine as sweep
+from bench.pipeline.sweep.spec import SweepSpecError, parse_spec_text
 from bench.render import scene as scenes
 from tests.cli import laserbench
 
@@ -45,7 +45,7 @@ def spec_of(text: str, tmp_path: Path):
 
 
 def test_overrides_change_the_frame_and_its_cache_key():
-    from bench.pipeline.frame import frame_key, produce_frame
+    from bench.pipeline.frames.frame import frame_key, produce_frame
 
     source = scenes.resolve("textbook_profile")
     plain = produce_frame(source, seed=0)
@@ -133,7 +133,7 @@ def test_sweep_in_process_tables_resume_and_failures(tmp_path, monkeypatch):
         assert (out / name).is_file()
     # One row per cell x extractor x segment, a column per parameter, seed and every score column.
     assert len(rows) == 4 * 2 * 3
-    from bench.pipeline.score import SCORE_COLUMNS
+    from bench.metrics.score import SCORE_COLUMNS
 
     header = (out / "sweep.csv").read_text().splitlines()[0].split(",")
     assert header[:4] == ["scene", "speckle_contrast", "background", "seed"]
@@ -220,7 +220,7 @@ def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_pat
 def test_workers_render_with_their_own_thread_count(monkeypatch):
     """A one-thread worker renders with one Dr.Jit thread (N workers = N cores, no
     oversubscription); $LASERBENCH_RENDER_THREADS overrides it; outside a worker: Dr.Jit's default."""
-    from bench.pipeline.sweep_cell import RENDER_THREADS_ENV, render_threads
+    from bench.pipeline.sweep.cell import RENDER_THREADS_ENV, render_threads
 
     monkeypatch.delenv(RENDER_THREADS_ENV, raising=False)
     assert render_threads() is None
@@ -240,7 +240,7 @@ def test_a_frame_does_not_depend_on_the_render_thread_count():
     import drjit as dr
     import numpy as np
 
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.frames.frame import produce_frame
 
     source = scenes.resolve("profile_target")
     before = dr.thread_count()
@@ -293,8 +293,8 @@ def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
 
 def test_exposure_experiment_on_dask_equals_in_process():
     """`experiment exposure` is a sweep on the same engine: its cells on a cluster give the same table."""
-    from bench.pipeline.experiments import exposure_experiment
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.experiments.catalog import exposure_experiment
+    from bench.pipeline.frames.frame import produce_frame
 
     frame = produce_frame(scenes.resolve("textbook_profile"), seed=0)
     here = exposure_experiment(frame, ["cog"], factors=[0.5, 1.0, 4.0])

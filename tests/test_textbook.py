@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.imageio import read_exr, read_png
+from bench.fileio import read_exr, read_png
 from bench.model.calibration import Calibration
 from bench.model.sensor import electrons_per_radiance
 from bench.model.truthtable import TruthTable
@@ -37,7 +37,7 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def test_module_marker_and_no_mitsuba_on_warm_path():
     assert tp.SCENE_KIND == "analytic"
     code = (
-        "import sys, bench.model.sensor, bench.imageio, bench.pipeline.score, bench.model.truthtable; "
+        "import sys, bench.model.sensor, bench.fileio, bench.metrics.score, bench.model.truthtable; "
         "import scenes.textbook_profile as t; "
         "t.render(0); print(sorted(m for m in sys.modules if m.split('.')[0] in ('mitsuba', 'drjit')))"
     )

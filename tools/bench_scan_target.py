@@ -43,7 +43,7 @@ def main() -> None:
     args = parser.parse_args()
     naive_frames = args.naive_frames or args.frames
 
-    from bench.pipeline.scan import run_scan
+    from bench.pipeline.jobs.scan import run_scan
     from bench.render import scene
 
     source = scene.resolve("scan_target")

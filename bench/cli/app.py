@@ -75,10 +75,10 @@ class Progress:
 
 def _output_dir(path: Path) -> Path:
     """Create ``path`` and check it is writable (one-line error otherwise)."""
-    from bench import imageio
+    from bench import fileio
 
     try:
-        return imageio.writable_dir(path)
+        return fileio.writable_dir(path)
     except ValueError as exc:
         raise UserError(str(exc)) from None
 
@@ -223,9 +223,8 @@ def render(
     set_: SetOption = None,
 ):
     """Render one frame: frame.png, radiance.exr, truth.csv, calibration.json, meta.json."""
-    from bench.pipeline import cache as render_cache
-    from bench.pipeline import cached_frames
-    from bench.pipeline.frame import write_frame
+    from bench.pipeline.frames import cached_frames, render_cache
+    from bench.pipeline.frames.frame import write_frame
     from bench.render import scene as scenes
 
     _positive("--spp", spp)
@@ -338,7 +337,7 @@ def run(
     Extractors: names or specs, ``cog[half_width=3]`` (parameters; its own row) or
     ``path/to/file.py:function`` (an ad-hoc plain function, run isolated).
     """
-    from bench.pipeline.suite import DEFAULT_SUITE, run_suite
+    from bench.pipeline.jobs.suite import DEFAULT_SUITE, run_suite
     from bench.render import scene as scenes
     from extractors import accelerator_notice
 
@@ -355,7 +354,7 @@ def run(
     options = _runner_options(timeout, memory_limit)
     out = _output_dir(out)
     get_frame = _frame_getter(variant, cache, seed=seed, overrides=overrides)
-    from bench.pipeline import cache as render_cache
+    from bench.pipeline.frames import render_cache
 
     outcomes: dict = {}
     with Progress() as progress:
@@ -428,7 +427,7 @@ def extract(
     --truth, a range image for a scan with --calibration, and a report."""
     from bench.model.truthtable import TruthTable
     from bench.model.user_calibration import CalibrationFileError, load_calibration
-    from bench.pipeline import extract as ex
+    from bench.pipeline.jobs import extract as ex
 
     if not step > 0:
         raise UserError(f"--step must be > 0 mm, got {step}")
@@ -566,8 +565,8 @@ def experiment(
 ):
     """Rerun an experiment (CSV + Markdown): per-segment table, repeatability, exposure sweep, or
     the textbook chapter's experiments with its own methods (chapter.csv, chapter.md)."""
-    from bench.pipeline.experiments import EXPERIMENTS
-    from bench.pipeline.frame import produce_frame
+    from bench.pipeline.experiments.catalog import EXPERIMENTS
+    from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene as scenes
     from extractors import registry
 
@@ -580,7 +579,7 @@ def experiment(
                 "experiment chapter takes no SCENE or --extractors: it runs the chapter's methods "
                 "(cog_window, gaussian) on the textbook frame and scan"
             )
-        from bench.pipeline.chapter import run_chapter
+        from bench.pipeline.experiments.chapter import run_chapter
 
         target = _output_dir(out or Path("results/experiments/chapter"))
         with Progress() as progress:
@@ -605,8 +604,8 @@ def _experiment_on_engine(name, frame, names, target, workers, scheduler):
     """The re-exposure experiments are sweeps: their cells run here or on a Dask cluster."""
     import contextlib
 
-    from bench.pipeline.experiments import run_experiment
-    from bench.pipeline.sweep import SweepError, dask_client
+    from bench.pipeline.experiments.catalog import run_experiment
+    from bench.pipeline.sweep.engine import SweepError, dask_client
 
     _positive("--workers", workers)
     if name == "segments" or (workers is None and scheduler is None):
@@ -642,8 +641,8 @@ def scan(
     set_: SetOption = None,
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
-    from bench.pipeline import cache as render_cache
-    from bench.pipeline.scan import ScanError, check_scan_args, run_scan, write_scan
+    from bench.pipeline.frames import render_cache
+    from bench.pipeline.jobs.scan import ScanError, check_scan_args, run_scan, write_scan
     from bench.render import scene as scenes
     from extractors import registry
 
@@ -773,7 +772,8 @@ def _frame_getter(variant, cache_dir, *, seed=None, overrides=None):
 
     ``overrides``: ``{scene name: parse_overrides(...)}`` (``--set``); ``seed``: ``--seed``.
     """
-    from bench.pipeline import cache, cached_frames
+    from bench.pipeline.frames import cached_frames
+    from bench.pipeline.frames import render_cache as cache
 
     root = cache.cache_dir(cache_dir)
 
@@ -890,8 +890,8 @@ def design(
     """Design a sensor scene from datasheet figures and a part: scene.xml, scene.py, design.json."""
     import warnings
 
-    from bench.pipeline.design import Datasheet, DesignError
-    from bench.pipeline.design import design as make_design
+    from bench.pipeline.jobs.design import Datasheet, DesignError
+    from bench.pipeline.jobs.design import design as make_design
 
     sheet = Datasheet(part, units, angle, standoff, fov, range_, focal, pixel, width, height)
     out = _output_dir(out)
@@ -924,7 +924,7 @@ def calibrate(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/calibrate"),
 ):
     """Fit the image <-> laser-plane mapping from a step target; report the back-projection error."""
-    from bench.pipeline.calibrate import CalibrationError, calibrate_scene
+    from bench.pipeline.jobs.calibrate import CalibrationError, calibrate_scene
     from bench.render import scene as scenes
 
     source = scenes.resolve(scene_)

@@ -50,10 +50,10 @@ def perf(
         return
     if frames is not None and frames < 3:
         _fail(f"--frames must be >= 3, got {frames}")
-    from bench import imageio
+    from bench import fileio
 
     try:
-        imageio.writable_dir(out)
+        fileio.writable_dir(out)
     except ValueError as exc:
         _fail(str(exc))
     names = None

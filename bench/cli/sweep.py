@@ -1,4 +1,4 @@
-"""``laserbench sweep SPEC.toml --out DIR``: parse, call :func:`bench.pipeline.sweep.run_sweep`, print."""
+"""``laserbench sweep SPEC.toml --out DIR``: parse, call :func:`bench.pipeline.sweep.engine.run_sweep`, print."""
 
 from __future__ import annotations
 
@@ -70,9 +70,9 @@ def sweep(
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
 ):
     """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
-    from bench.pipeline.sweep import SweepError, run_sweep
-    from bench.pipeline.sweep_cell import render_threads
-    from bench.pipeline.sweep_spec import SweepSpecError, load_spec
+    from bench.pipeline.sweep.cell import render_threads
+    from bench.pipeline.sweep.engine import SweepError, run_sweep
+    from bench.pipeline.sweep.spec import SweepSpecError, load_spec
 
     if workers is not None and workers <= 0:
         raise UserError(f"--workers must be > 0, got {workers}")
@@ -125,7 +125,7 @@ def _report(out: Path, rows: list, summary: dict) -> list[Path]:
     re-run of a finished sweep then costs only start-up)."""
     import hashlib
 
-    from bench import imageio
+    from bench import fileio
     from bench.reporting import sweep_report
 
     h = hashlib.sha256((out / "sweep.csv").read_bytes())
@@ -135,5 +135,5 @@ def _report(out: Path, rows: list, summary: dict) -> list[Path]:
     if all(p.is_file() for p in pages) and stamp.is_file() and stamp.read_text().strip() == digest:
         return pages
     pages = sweep_report.write_sweep_report(out, rows, summary)
-    imageio.write_text(stamp, digest + "\n")
+    fileio.write_text(stamp, digest + "\n")
     return pages

@@ -14,7 +14,7 @@ throughput
     memory pass ``frame.sum(axis=0)`` over the same frame, timed right before it.
 pareto
     Per scene and extractor, RMS row error on the ``normal`` and ``saturated`` segments against ms
-    per frame (run through :class:`bench.pipeline.runner.ExtractorRunner`), with the Pareto front.
+    per frame (run through :class:`bench.pipeline.isolation.runner.ExtractorRunner`), with the Pareto front.
 crlb
     The Cramér–Rao bound (:mod:`bench.model.crlb`) of the row on flat belt columns, and each
     extractor's efficiency: the row's std over re-exposures (speckle off, geometry frozen) over
@@ -22,9 +22,9 @@ crlb
 render
     Render convergence (spp vs Monte Carlo row error vs time, :mod:`bench.harness.perf_render`), full
     frame vs laser band, cold (fresh process, empty Dr.Jit kernel cache) vs first call in a
-    process vs warm vs a cached frame loaded from :mod:`bench.pipeline.cache`.
+    process vs warm vs a cached frame loaded from :mod:`bench.pipeline.frames.render_cache`.
 scan
-    Frames per second of :func:`bench.pipeline.scan.run_scan` (band, per-frame cache) against the naive
+    Frames per second of :func:`bench.pipeline.jobs.scan.run_scan` (band, per-frame cache) against the naive
     path (``full_frame=True``), with both paths' height errors.
 main_job
     ``laserbench run`` of the Mitsuba scene in fresh processes: cold (new render cache) then warm
@@ -46,7 +46,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from bench import imageio
+from bench import fileio
 from bench.harness.perf_common import (
     DETERMINISTIC_TOLERANCE,
     FULL,
@@ -124,8 +124,8 @@ def run_perf(
     dict
         The document written to ``perf.json``.
     """
-    from bench.pipeline.frame import produce_frame, versions
-    from bench.pipeline.suite import git_commit, machine
+    from bench.pipeline.frames.frame import produce_frame, versions
+    from bench.pipeline.jobs.suite import git_commit, machine
     from bench.render import scene as scene_mod
 
     t_start = time.perf_counter()
@@ -192,7 +192,7 @@ def run_perf(
     mitsuba_scene = next((s for s in sources if s.kind != "analytic"), None)
 
     if {"pareto", "crlb"} & set(sections):
-        from bench.pipeline.runner import ExtractorRunner
+        from bench.pipeline.isolation.runner import ExtractorRunner
 
         with ExtractorRunner(names) as runner:
             if "pareto" in sections:
@@ -254,7 +254,7 @@ def run_perf(
     say("writing")
     if report is not None:
         doc["plots"] = report(out, doc)
-    imageio.write_json(out / "perf.json", _public(doc))
+    fileio.write_json(out / "perf.json", _public(doc))
     return _public(doc)
 
 

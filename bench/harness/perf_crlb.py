@@ -34,7 +34,7 @@ def column_bounds(frame, cols: np.ndarray, settings: sensor.SensorSettings) -> d
 
     Parameters
     ----------
-    frame : bench.pipeline.frame.Frame
+    frame : bench.pipeline.frames.frame.Frame
     cols : (N,) int
         Columns with exactly one valid crossing.
     settings : SensorSettings
@@ -127,14 +127,14 @@ def measure_crlb(
 ) -> dict[str, Any]:
     """Efficiency of every extractor against the Cramér–Rao bound, per scene.
 
-    On up to ``crlb_columns`` flat belt columns (:func:`bench.pipeline.experiments.flat_columns`) the
+    On up to ``crlb_columns`` flat belt columns (:func:`bench.pipeline.experiments.catalog.flat_columns`) the
     frame's radiance is re-exposed ``crlb_seeds`` times with speckle off (shot and read noise only,
     geometry frozen). ``ratio`` = sqrt(mean over columns of the row's variance over seeds) /
     sqrt(mean bound); ``ratio_rms_truth`` uses the rms error against the true row instead (bias
     included). With speckle on (a fresh pattern per seed) the same std is reported beside the
     speckle-limited uncertainty.
     """
-    from bench.pipeline.experiments import flat_columns
+    from bench.pipeline.experiments.catalog import flat_columns
 
     out = {}
     for scene_name, frame in frames.items():

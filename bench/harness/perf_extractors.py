@@ -107,7 +107,7 @@ def measure_pareto(frames: Mapping[str, Any], names: Sequence[str], runner) -> d
         ``rms_saturated_px``, ``mean_abs_normal_mm``, ``valid_normal``, ``valid_saturated``) and
         ``front_normal`` / ``front_saturated`` (extractor names, fastest first).
     """
-    from bench.pipeline.suite import score_frame
+    from bench.pipeline.jobs.suite import score_frame
 
     out = {}
     for scene_name, frame in frames.items():

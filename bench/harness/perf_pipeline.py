@@ -31,7 +31,7 @@ def measure_scan(source, frames: int) -> dict[str, Any]:
     load included). A path that fails after its frames (e.g. a height the range image cannot hold)
     keeps its time, with its error recorded instead of its scores.
     """
-    from bench.pipeline.scan import run_scan
+    from bench.pipeline.jobs.scan import run_scan
 
     def scan(cache_root, n=frames, **kw):
         return run_scan(

@@ -142,8 +142,8 @@ def _fresh_process_render(scene_name: str, cold: bool) -> dict[str, Any]:
 
 def measure_render(scene_name: str, loaded, frame, params: PerfParams, first_render_s: float | None) -> dict:
     """Convergence, full frame vs band, cold / first / warm / cached times of one Mitsuba scene."""
-    from bench.pipeline import cache
-    from bench.pipeline.frame import frame_key
+    from bench.pipeline.frames import render_cache as cache
+    from bench.pipeline.frames.frame import frame_key
     from bench.render import radiance as render
     from bench.render.scene import resolve
 

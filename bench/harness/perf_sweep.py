@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.pipeline.sweep_cell import RENDER_THREADS_ENV
+from bench.pipeline.sweep.cell import RENDER_THREADS_ENV
 
 #: The benchmark's sweep: 6 seeds x 2 speckle contrasts x 2 laser powers = 24 cells.
 SPEC = """scenes = ["{scene}"]
@@ -91,9 +91,9 @@ def measure_sweep(
     ``seeds`` x 4 cells per sweep (6: the 24-cell sweep); ``variants=False`` skips the
     all-core-render and analytic speed-ups (``perf --quick``).
     """
-    from bench.pipeline import sweep
-    from bench.pipeline.sweep_cell import run_cell
-    from bench.pipeline.sweep_spec import load_spec
+    from bench.pipeline.sweep import engine as sweep
+    from bench.pipeline.sweep.cell import run_cell
+    from bench.pipeline.sweep.spec import load_spec
 
     doc: dict[str, Any] = {"scene": scene, "spp": spp}
     with tempfile.TemporaryDirectory(prefix="laserbench-perf-sweep-") as tmp:

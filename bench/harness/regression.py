@@ -419,7 +419,7 @@ class Golden:
 
     def save(self, path: str | Path) -> Path:
         """Write ``path`` (.npz, compressed) and a ``.json`` sidecar with the provenance."""
-        from bench.imageio import _write_bytes_atomic, write_json
+        from bench.fileio import _write_bytes_atomic, write_json
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -483,7 +483,7 @@ def _file_hash(path: Path) -> str:
 
 
 def _provenance(case, **extra) -> dict:
-    from bench.pipeline.frame import versions
+    from bench.pipeline.frames.frame import versions
 
     out = {
         "format": GOLDEN_FORMAT,
@@ -896,7 +896,7 @@ def write_diagnostics(result: CaseResult, folder: str | Path) -> Path:
     summary; returns the folder (also stored on ``result.diagnostics``)."""
     from PIL import Image
 
-    from bench.imageio import write_exr, write_text
+    from bench.fileio import write_exr, write_text
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

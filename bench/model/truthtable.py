@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.imageio import write_csv_rows
+from bench.fileio import write_csv_rows
 
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 

@@ -164,10 +164,10 @@ def load_part(
 
 def write_ply(mesh, path) -> Path:
     """Write a part (mm) as binary PLY for an XML scene, atomically."""
-    from bench import imageio
+    from bench import fileio
 
     data = mesh.export(file_type="ply", encoding="binary")
-    return imageio._write_bytes_atomic(path, data)
+    return fileio._write_bytes_atomic(path, data)
 
 
 # ------------------------------------------------------------------------------- XML scenes

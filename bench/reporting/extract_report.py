@@ -5,7 +5,7 @@ frame with every extractor's line drawn over it, the per-column agreement (each 
 minus the median row of all extractors, px) and, when a truth was given, the per-column error
 against it (the scorer's rule: extracted row minus the nearest valid true crossing). Tables:
 detection per extractor, pairwise agreement, scores (with truth) and every non-``ok`` status with
-its reason. Built from the in-memory :class:`bench.pipeline.extract.ExtractResult`.
+its reason. Built from the in-memory :class:`bench.pipeline.jobs.extract.ExtractResult`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 from bench.reporting import figures
 from bench.reporting.report import (
     _Document,
@@ -203,9 +203,9 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     for f in doc.figures:
-        imageio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
+        fileio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
     title = "laserbench extract"
     return [
-        imageio.write_text(out / "report.html", _render_html(doc, title)),
-        imageio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
+        fileio.write_text(out / "report.html", _render_html(doc, title)),
+        fileio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
     ]

@@ -27,7 +27,7 @@ def write_report_if_changed(out: Path) -> tuple[str, Path | None]:
     Returns ``("unchanged" | "written", path of report.html)``; raises ``ReportError`` when there
     is nothing to report.
     """
-    from bench import imageio
+    from bench import fileio
 
     stamp = out / ".report-inputs.sha256"
     digest = report_inputs_digest(out)
@@ -37,7 +37,7 @@ def write_report_if_changed(out: Path) -> tuple[str, Path | None]:
     from bench.reporting.report import write_report  # matplotlib: only when drawing
 
     paths = write_report(out)
-    imageio.write_text(stamp, f"{digest}\n{report_digest(out)}\n")
+    fileio.write_text(stamp, f"{digest}\n{report_digest(out)}\n")
     return "written", paths[0]
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio, markdown
+from bench import fileio, markdown
 from bench.harness.perf_common import CRLB_TARGET, DETERMINISTIC_TOLERANCE
 
 # ----------------------------------------------------------------------------------------- report
@@ -269,7 +269,7 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
         for mode, samples in r["cached_load_s"].items():
             rows.append(
                 [
-                    f"cached frame ({mode}), bench.pipeline.cache.load",
+                    f"cached frame ({mode}), bench.pipeline.frames.render_cache.load",
                     _f(statistics.median(samples), 4),
                     "no render",
                 ]
@@ -379,7 +379,7 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
 def _save(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    imageio._write_bytes_atomic(path, buf.getvalue())
+    fileio._write_bytes_atomic(path, buf.getvalue())
 
 
 def _write_plots(out: Path, doc: Mapping[str, Any]) -> list[str]:
@@ -516,7 +516,7 @@ def _write_plots(out: Path, doc: Mapping[str, Any]) -> list[str]:
 def write_perf_report(out: Path, doc: Mapping[str, Any]) -> list[str]:
     """Draw the plots and ``perf.md`` of a perf document into ``out``; returns the plot paths."""
     plots = _write_plots(Path(out), doc)
-    imageio.write_text(Path(out) / "perf.md", perf_markdown({**doc, "plots": plots}))
+    fileio.write_text(Path(out) / "perf.md", perf_markdown({**doc, "plots": plots}))
     return plots
 
 

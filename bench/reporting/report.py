@@ -36,11 +36,11 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio, markdown
+from bench import fileio, markdown
+from bench.metrics import score
+from bench.metrics.derived import column_errors, true_top_heights
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
-from bench.pipeline import score
-from bench.pipeline.derived import column_errors, true_top_heights
 from bench.reporting import figures
 
 __all__ = [
@@ -102,7 +102,7 @@ class SceneResults:
     meta : dict
         ``meta.json``.
     scores : list of dict
-        ``scores.csv`` rows (:data:`bench.pipeline.score.SCORE_COLUMNS`).
+        ``scores.csv`` rows (:data:`bench.metrics.score.SCORE_COLUMNS`).
     provenance : dict
         ``scores.json`` without its rows ({} if absent).
     """
@@ -155,7 +155,7 @@ def load_scene(folder: Path) -> SceneResults:
     if missing:
         raise ReportError(f"scene folder {folder} lacks {', '.join(missing)}")
     try:
-        image = imageio.read_png(folder / "frame.png")
+        image = fileio.read_png(folder / "frame.png")
         truth = TruthTable.read(folder / "truth.csv")
         calibration = Calibration.from_json(_read_json(folder / "calibration.json"))
         rows = score.read_scores(folder / "scores.csv")
@@ -203,7 +203,7 @@ def read_columns(scene: SceneResults) -> dict[str, ColumnLine]:
     status from ``scores.csv`` and reason from ``scores.json``. The report never runs an extractor:
     an extractor without rows (not ok, or a results folder older than ``rows.csv``) has none.
     """
-    from bench.pipeline.rows import read_rows
+    from bench.metrics.rows import read_rows
 
     path = scene.folder / "rows.csv"
     try:
@@ -317,7 +317,7 @@ def best_cells(
     Parameters
     ----------
     rows : sequence of dict
-        Score rows (keys of :data:`bench.pipeline.score.SCORE_COLUMNS`).
+        Score rows (keys of :data:`bench.metrics.score.SCORE_COLUMNS`).
     columns : sequence of str
         Columns to judge.
 
@@ -405,7 +405,7 @@ def _figure(key: str, title: str, fig, caption: str = "") -> _Figure:
 def _score_table(rows: Sequence[Mapping[str, Any]], provenance: Mapping[str, Any] | None = None) -> _Table:
     """Score rows as a table; with ``scores.json``'s provenance the ``gross_errors`` header names
     its threshold and a best mean |error| within the bootstrap noise of the runner-up gets ``≈``."""
-    from bench.pipeline.statistics import GROSS_ERROR_PX, best_not_significant
+    from bench.metrics.robust_stats import GROSS_ERROR_PX, best_not_significant
 
     provenance = provenance or {}
     order = {s: i for i, s in enumerate(("normal", "saturated", "shadowed"))}
@@ -615,7 +615,7 @@ def _scene_section(
 
 
 def _scores_pareto(scene: SceneResults):
-    from bench.pipeline.statistics import pareto_ranking
+    from bench.metrics.robust_stats import pareto_ranking
 
     series = {}
     for segment in ("normal", "saturated"):
@@ -640,7 +640,7 @@ def _scan_dirs(results_dir: Path) -> list[Path]:
 
 
 def _scan_section(doc: _Document, results_dir: Path) -> None:
-    from bench.pipeline.rangeimage import RangeImage, read_heights_exr
+    from bench.metrics.rangeimage import RangeImage, read_heights_exr
 
     doc.heading(2, "Scan: range image")
     doc.text(
@@ -817,7 +817,7 @@ def _experiments_section(doc: _Document, results_dir: Path) -> None:
             doc.figure_row(items)
             rep = folder / "repeatability.csv"
             if rep.is_file() and "speckle" in rep.read_text().partition("\n")[0].split(","):
-                from bench.pipeline.experiments import SPECKLE_NOTE
+                from bench.pipeline.experiments.catalog import SPECKLE_NOTE
 
                 doc.text(SPECKLE_NOTE)
     if not found:
@@ -887,8 +887,8 @@ def _plain(v: Any) -> str:
 def _provenance_section(doc: _Document, scenes: Sequence[SceneResults], results_dir: Path) -> None:
     import matplotlib
 
-    from bench.pipeline.frame import versions
-    from bench.pipeline.suite import git_commit
+    from bench.pipeline.frames.frame import versions
+    from bench.pipeline.jobs.suite import git_commit
 
     doc.heading(2, "Provenance")
     fields = [
@@ -1088,12 +1088,12 @@ def write_report(results_dir: str | Path) -> list[Path]:
     fig_dir.mkdir(exist_ok=True)
     written = set()
     for f in doc.figures:
-        imageio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
+        fileio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
         written.add(f"{f.key}.png")
     for stale in fig_dir.glob("*.png"):
         if stale.name not in written:
             stale.unlink()
     title = "laserbench: extractor comparison"
-    html_path = imageio.write_text(root / "report.html", _render_html(doc, title))
-    md_path = imageio.write_text(root / "report.md", _render_markdown(doc, title, "figures"))
+    html_path = fileio.write_text(root / "report.html", _render_html(doc, title))
+    md_path = fileio.write_text(root / "report.md", _render_markdown(doc, title, "figures"))
     return [html_path, md_path]

@@ -1,7 +1,7 @@
 """The report's opening section: the answer first, the scenes after.
 
 ``Summary`` holds, all read from the results folder (nothing is re-run or re-scored here; the
-statistics come from :mod:`bench.pipeline.statistics` through ``scores.csv`` / ``scores.json``):
+statistics come from :mod:`bench.metrics.robust_stats` through ``scores.csv`` / ``scores.json``):
 
 1. a scene x extractor matrix of inlier rms error with the gross-error counts, per segment;
 2. the time/error Pareto ranked by inlier rms, with the gross-error rate beside each extractor;
@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from bench.pipeline import statistics
-from bench.pipeline.suite import DEFAULT_SUITE
+from bench.metrics import robust_stats
+from bench.pipeline.jobs.suite import DEFAULT_SUITE
 
 __all__ = ["CHAPTER_CSV", "order_scenes", "summary_section"]
 
@@ -49,7 +49,7 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
 
 def _ties(scene) -> dict[str, dict]:
     comps = scene.provenance.get("comparisons") if isinstance(scene.provenance, dict) else None
-    return statistics.best_not_significant(scene.scores, comps) if isinstance(comps, list) else {}
+    return robust_stats.best_not_significant(scene.scores, comps) if isinstance(comps, list) else {}
 
 
 def _matrix(doc, report, scenes: Sequence[Any], segment: str) -> None:
@@ -88,13 +88,13 @@ def _matrix(doc, report, scenes: Sequence[Any], segment: str) -> None:
 def _gross_px(scenes: Sequence[Any]) -> float:
     values = {s.provenance.get("gross_error_px") for s in scenes if isinstance(s.provenance, dict)}
     values.discard(None)
-    return float(values.pop()) if len(values) == 1 else statistics.GROSS_ERROR_PX
+    return float(values.pop()) if len(values) == 1 else robust_stats.GROSS_ERROR_PX
 
 
 def _pareto(doc, report, scene) -> None:
     from bench.reporting import figures
 
-    ranking = {seg: statistics.pareto_ranking(scene.scores, seg) for seg in ("normal", "saturated")}
+    ranking = {seg: robust_stats.pareto_ranking(scene.scores, seg) for seg in ("normal", "saturated")}
     series = {
         f"{seg} columns": [
             (f"{p['extractor']} ({100 * p['gross_rate']:.1f} % gross)", p["ms_per_frame"], p["inlier_rms_px"])

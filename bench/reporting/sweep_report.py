@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from bench import imageio
+from bench import fileio
 from bench.reporting.report import _Document, _figure, _render_html, _render_markdown, _Table
 
 #: Error column plotted against the parameters, and its label.
@@ -193,11 +193,11 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     for f in doc.figures:
-        imageio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
+        fileio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
     title = f"laserbench sweep: {Path(summary['spec']['path']).name}"
     return [
-        imageio.write_text(out / "report.html", _render_html(doc, title)),
-        imageio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
+        fileio.write_text(out / "report.html", _render_html(doc, title)),
+        fileio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
     ]
 
 

@@ -87,10 +87,10 @@ def test_ad_hoc_file_missing_or_function_missing(tmp_path):
 
 
 def test_spec_names_make_plain_file_names():
-    from bench import imageio
+    from bench import fileio
 
-    assert "/" not in imageio.safe_filename("/tmp/x/quick.py:boom")
-    assert "/" not in imageio.safe_filename("cog[half_width=3]")
+    assert "/" not in fileio.safe_filename("/tmp/x/quick.py:boom")
+    assert "/" not in fileio.safe_filename("cog[half_width=3]")
 
 
 def test_describe_all_lists_parameters():

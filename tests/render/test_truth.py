@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.pipeline.frame import render_frame
+from bench.pipeline.frames.frame import render_frame
 from bench.render import radiance as render
 from bench.render import scene, truth
 

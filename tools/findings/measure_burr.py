@@ -71,7 +71,7 @@ def main() -> None:
 def _frame(src, overrides):
     """A frame with scene-parameter overrides: ``render_frame`` takes only spp/seed, so the
     loader it calls is wrapped for the duration."""
-    from bench.pipeline.frame import render_frame
+    from bench.pipeline.frames.frame import render_frame
 
     orig = scene.load
     scene.load = lambda source, **kw: orig(source, **{**kw, **overrides})

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
-from bench.pipeline.scan import run_scan
+from bench import fileio
+from bench.pipeline.jobs.scan import run_scan
 from bench.render import scene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,7 +93,7 @@ def main() -> None:
             "| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r.values()) + " |"
         )
     text = "\n".join(lines) + "\n"
-    imageio.write_text(ROOT / "results" / "findings" / "edge_artefact.md", text)
+    fileio.write_text(ROOT / "results" / "findings" / "edge_artefact.md", text)
     print(text)
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from bench.pipeline.frame import render_frame
+from bench.pipeline.frames.frame import render_frame
 from bench.render import scene
 from extractors import registry
 

@@ -2,14 +2,14 @@
 
 Run: ``.venv/bin/python tools/findings/measure_translucent.py`` (a few minutes on 2 cores).
 Line shape per column on the block top: noise-free laser radiance, RMS width and centroid offset
-(±25 rows of the true row); extractor errors from ``bench.pipeline.score`` on the block-top columns.
+(±25 rows of the true row); extractor errors from ``bench.metrics.score`` on the block-top columns.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from bench.pipeline.frame import render_frame
+from bench.pipeline.frames.frame import render_frame
 from bench.render import scene
 from extractors import registry
 

@@ -2,15 +2,15 @@
 
 Run: ``.venv/bin/python tools/findings/measure_untilted.py`` (about a minute on 2 cores).
 Line width = per-column RMS width (second moment) of the noise-free laser radiance within
-``WINDOW_PX`` rows of the true row; errors from ``bench.pipeline.score`` on the default-spp frame.
+``WINDOW_PX`` rows of the true row; errors from ``bench.metrics.score`` on the default-spp frame.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from bench.pipeline import score
-from bench.pipeline.frame import render_frame
+from bench.metrics import score
+from bench.pipeline.frames.frame import render_frame
 from bench.render import radiance as render
 from bench.render import scene
 from extractors import registry

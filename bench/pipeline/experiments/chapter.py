@@ -27,11 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
+from bench.metrics import derived, score
+from bench.metrics.rangeimage import RangeImage, top_height
 from bench.model import sensor
-from bench.pipeline import derived, experiments, score
-from bench.pipeline.frame import Frame, analytic_frame
-from bench.pipeline.rangeimage import RangeImage, top_height
+from bench.pipeline.experiments import catalog as experiments
+from bench.pipeline.frames.frame import Frame, analytic_frame
 
 __all__ = [
     "CHAPTER_COLUMNS",
@@ -81,7 +82,7 @@ BUMP_CENTRE_LINE = 99.5
 #: Range image quantisation: mm per raw count and the height of raw 0, mm.
 RESOLUTION_Z_MM = 0.01
 OFFSET_Z_MM = -10.0
-#: Truth heights above this belong to an object, mm (as in bench.pipeline.scan).
+#: Truth heights above this belong to an object, mm (as in bench.pipeline.jobs.scan).
 OBJECT_MIN_HEIGHT_MM = 1.0
 #: Seeds of the scan lines start here (line i: SCAN_SEED + i); speckle is fresh on every line,
 #: as the moving part sees a new pattern in every profile.
@@ -232,7 +233,7 @@ def ridge_top(measured: np.ndarray, region: np.ndarray) -> float:
 def _apex_raw_mm(png: Path, sidecar: Path, line: int, col: int) -> float:
     """The chapter's ``GetValue``: one raw uint16 from the PNG, scaled by hand with the sidecar's
     ``resolution_z`` and ``offset_z`` (NaN for raw 0, no measurement)."""
-    raw = imageio.read_png(png)
+    raw = fileio.read_png(png)
     geometry = json.loads(sidecar.read_text(encoding="utf-8"))
     value = int(raw[line, col])
     return math.nan if value == 0 else value * float(geometry["resolution_z"]) + float(geometry["offset_z"])
@@ -282,7 +283,7 @@ def run_chapter(out_dir: str | Path, *, n_seeds: int = 50, n_columns: int = 100,
         The rows of ``chapter.csv``: every quantity of :data:`QUANTITIES` once per extractor of
         :data:`CHAPTER_EXTRACTORS`, in that order.
     """
-    from bench.pipeline.runner import ExtractorRunner
+    from bench.pipeline.isolation.runner import ExtractorRunner
     from bench.render.scene import resolve
 
     out = Path(out_dir)
@@ -340,9 +341,9 @@ def run_chapter(out_dir: str | Path, *, n_seeds: int = 50, n_columns: int = 100,
 
     order = {q: i for i, q in enumerate(QUANTITIES)}
     rows.sort(key=lambda r: (order[r["quantity"]], names.index(r["extractor"])))
-    imageio.write_csv_rows(out / "chapter.csv", CHAPTER_COLUMNS, rows)
+    fileio.write_csv_rows(out / "chapter.csv", CHAPTER_COLUMNS, rows)
     truth_invalid = int(np.isnan(truth.heights_mm).sum())
-    imageio.write_text(out / "chapter.md", chapter_markdown(rows, truth_invalid=truth_invalid))
+    fileio.write_text(out / "chapter.md", chapter_markdown(rows, truth_invalid=truth_invalid))
     return rows
 
 

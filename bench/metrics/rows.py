@@ -48,7 +48,7 @@ def line_records(extractor: str, line, calibration=None, *, image: str | None = 
 
 
 def _cells(values: np.ndarray) -> list[str]:
-    """Floats as ``bench.imageio`` writes them (shortest exact repr, NaN empty), in one pass."""
+    """Floats as ``bench.fileio`` writes them (shortest exact repr, NaN empty), in one pass."""
     return [repr(v) if v == v else "" for v in values.tolist()]
 
 
@@ -70,7 +70,7 @@ def rows_text(
     """CSV text of one frame's lines (see :func:`write_rows`); ``header=False`` for appending the
     next image's lines, ``with_height=False`` drops the ``height_mm`` column.
 
-    Same cells as :func:`line_records` through ``bench.imageio.write_csv_rows``, formatted column
+    Same cells as :func:`line_records` through ``bench.fileio.write_csv_rows``, formatted column
     by column: the per-cell path costs ~0.3 s for 9 extractors x 640 columns, which every ``run``
     would pay (measured 288 ms against 33 ms, byte-identical output).
     """
@@ -114,7 +114,7 @@ def write_rows(
 ) -> Path:
     """Write ``rows.csv`` for one frame: ``lines`` maps extractor name -> LineResult or None
     (None: the extractor did not finish; it gets no lines). Atomic."""
-    from bench.imageio import write_text
+    from bench.fileio import write_text
 
     return write_text(path, rows_text(lines, calibration, image=image))
 

@@ -3,7 +3,7 @@
 Every command that needs a frame (``render``, ``run``, ``scan``, the calibration fit) goes through
 :func:`obtain`, so the freshness rule lives in one place:
 
-1. The cache key (``bench.pipeline.frame.frame_key``) is computed before anything is loaded, from
+1. The cache key (``bench.pipeline.frames.frame.frame_key``) is computed before anything is loaded, from
    the scene file, the parameters, the package versions, the render-code hash and the seed.
 2. A cached entry carries the manifest of every file the scene read when it was rendered
    (``meta["inputs"]``, see ``bench.render.scene_inputs``). If any of them changed (an edited STL,
@@ -22,8 +22,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from bench.pipeline import cache
-from bench.pipeline.frame import Frame
+from bench.pipeline.frames import render_cache as cache
+from bench.pipeline.frames.frame import Frame
 from bench.render import scene_inputs
 
 
@@ -90,7 +90,7 @@ def scene_frame(
 ) -> tuple[Frame, str, bool]:
     """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key,
     hit)``; ``params`` are scene parameter overrides (``--set``), part of the key."""
-    from bench.pipeline.frame import frame_key, produce_frame
+    from bench.pipeline.frames.frame import frame_key, produce_frame
 
     key = frame_key(source, variant=variant, spp=spp, seed=seed, params=params)
     return obtain(

@@ -2,7 +2,7 @@
 
 A single column where an extractor picks the wrong line (the belt 35 px beside a shadow edge)
 turns every rms into ~1.4 px and hides the sub-pixel differences the bench is for. So beside the
-plain mean / rms (:mod:`bench.pipeline.score`) each segment gets
+plain mean / rms (:mod:`bench.metrics.score`) each segment gets
 
 ``median_abs_px``    median of |error| over the reported columns, px;
 ``gross_errors``     count of reported columns with |error| > ``gross_px`` (default
@@ -131,7 +131,7 @@ def compare_extractors(
     ----------
     errors : dict name -> dict segment -> (W,) float
         Per-column signed error (px) of each extractor, NaN where it reports no line or the column
-        is outside the segment (as :func:`bench.pipeline.derived.signed_errors` gives, masked).
+        is outside the segment (as :func:`bench.metrics.derived.signed_errors` gives, masked).
     gross_px : float or None
         None: every column both report is compared. A threshold: columns where either extractor
         has a gross error are left out too (then the comparison is of the inlier centres).
@@ -253,7 +253,7 @@ def pareto_ranking(rows: Sequence[Mapping[str, Any]], segment: str = "normal") -
 
     Parameters
     ----------
-    rows : score rows (:data:`bench.pipeline.score.SCORE_COLUMNS`), status ``ok`` ones used.
+    rows : score rows (:data:`bench.metrics.score.SCORE_COLUMNS`), status ``ok`` ones used.
 
     Returns
     -------

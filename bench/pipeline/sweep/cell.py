@@ -68,7 +68,7 @@ def worker_name() -> str:
 
 
 def cell_task(cell, *, extractors, variant: str | None, cache: str | None, key: str) -> dict:
-    """The picklable task of a :class:`bench.pipeline.sweep_spec.Cell`."""
+    """The picklable task of a :class:`bench.pipeline.sweep.spec.Cell`."""
     return {
         "key": key,
         "scene": cell.scene,
@@ -84,7 +84,7 @@ def cell_task(cell, *, extractors, variant: str | None, cache: str | None, key: 
 def worker_runner(names):
     """This thread's extractor runner for ``names``, started on first use and kept for later cells."""
     names = tuple(names)
-    from bench.pipeline.runner import ExtractorRunner
+    from bench.pipeline.isolation.runner import ExtractorRunner
 
     slot = (threading.get_ident(), names)
     with _RUNNERS_LOCK:
@@ -121,7 +121,9 @@ def run_cell(task: dict) -> dict:
         ``extractor`` = the spec as written), ``timings_s`` (``frame``, ``render``, ``truth``,
         ``extract``, ``cell``), ``cache`` ("hit"/"miss"), ``worker`` (host:pid).
     """
-    from bench.pipeline import cache, cached_frames, suite
+    from bench.pipeline.frames import cached_frames
+    from bench.pipeline.frames import render_cache as cache
+    from bench.pipeline.jobs import suite
     from bench.render import scene as scenes
 
     t0 = time.perf_counter()

@@ -11,7 +11,7 @@ measured when they were computed.
 
 Faults: any damaged entry (truncated, garbage, a folder or a symlink loop in its place, the
 ``results`` folder replaced by a file) is a miss and is rewritten; an unwritable cache is one
-warning and the run goes on (``bench.pipeline.cache.store_or_warn``'s rule).
+warning and the run goes on (``bench.pipeline.frames.render_cache.store_or_warn``'s rule).
 """
 
 from __future__ import annotations
@@ -241,7 +241,7 @@ def store(root, key: str | None, status: str, rows, ms: float, result=None) -> N
     """
     if key is None or status != "ok":
         return
-    from bench.pipeline import cache
+    from bench.pipeline.frames import render_cache as cache
 
     extra = {}
     if result is not None:

@@ -2,7 +2,7 @@
 
 Input: image files (PNG 8/16-bit, TIFF incl. 12-bit-in-16 and multi-page stacks, EXR, NPY), folders
 (every image file in it, ordered by name) or glob patterns. Each frame goes through the same
-crash-isolating :class:`~bench.pipeline.runner.ExtractorRunner` as ``run`` (built-ins in-process,
+crash-isolating :class:`~bench.pipeline.isolation.runner.ExtractorRunner` as ``run`` (built-ins in-process,
 plugins and ad-hoc ``file.py:function`` extractors in worker processes with a timeout and a memory
 limit), so one crashing or hanging plugin is reported while the others' results land.
 
@@ -10,7 +10,7 @@ Outputs in the output folder (each file written atomically):
 
 ``profiles.csv``
     ``image,col,extractor,row,width,peak,valid`` (+ ``height_mm`` with a calibration): one line
-    per image, extractor and column (``bench.pipeline.rows``).
+    per image, extractor and column (``bench.metrics.rows``).
 ``detection.csv``
     Per image and extractor: status, columns, detected columns, detection rate (detected /
     columns), clipped columns (found from the image: >= 2 pixels of the column at the full-scale
@@ -18,7 +18,7 @@ Outputs in the output folder (each file written atomically):
 ``agreement.csv``
     Per image and pair of extractors: columns both report and the median |row_a - row_b| (px).
 ``scores.csv`` / ``scores.json`` / ``scores.md``
-    With ``--truth``: exactly as ``run`` writes them (``bench.pipeline.score``), one ``scene``
+    With ``--truth``: exactly as ``run`` writes them (``bench.metrics.score``), one ``scene``
     label per image. Without a calibration the mm columns are empty.
 ``range.png`` / ``range.json`` / ``range.exr`` / ``cloud.ply``
     When the images form a scan (more than one frame of one width) and a calibration is given:
@@ -45,11 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
+from bench.metrics import score
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
-from bench.pipeline import score
-from bench.pipeline.frame import Frame, versions
+from bench.pipeline.frames.frame import Frame, versions
 
 #: A column counts as clipped when at least this many of its pixels sit at the full-scale level.
 CLIPPED_MIN_PIXELS = 2
@@ -107,10 +107,10 @@ def collect_paths(specs: Sequence[str | Path]) -> list[Path]:
         p = Path(text)
         if p.is_dir():
             found = sorted(
-                q for q in p.iterdir() if q.is_file() and q.suffix.lower() in imageio.IMAGE_SUFFIXES
+                q for q in p.iterdir() if q.is_file() and q.suffix.lower() in fileio.IMAGE_SUFFIXES
             )
             if not found:
-                raise ExtractInputError(f"{p}: folder holds no image ({', '.join(imageio.IMAGE_SUFFIXES)})")
+                raise ExtractInputError(f"{p}: folder holds no image ({', '.join(fileio.IMAGE_SUFFIXES)})")
             paths += found
         elif any(ch in text for ch in "*?[") and not p.exists():
             found = sorted(Path(q) for q in glob.glob(text) if Path(q).is_file())
@@ -131,8 +131,8 @@ def load_images(
     frames: list[ImageFrame] = []
     for path in paths:
         try:
-            read = imageio.read_frames(path, channel=channel)
-        except imageio.ImageReadError as exc:
+            read = fileio.read_frames(path, channel=channel)
+        except fileio.ImageReadError as exc:
             raise ExtractInputError(str(exc)) from None
         for label, frame, file_bits in read:
             use = bits if bits is not None else file_bits
@@ -227,8 +227,8 @@ def run_extract(
     more (a scan) once per frame.
     """
     from bench.model.user_calibration import NoCalibration
-    from bench.pipeline.runner import ExtractorRunner
-    from bench.pipeline.suite import TIMING_REPEATS, extract_and_time
+    from bench.pipeline.isolation.runner import ExtractorRunner
+    from bench.pipeline.jobs.suite import TIMING_REPEATS, extract_and_time
 
     if not images:
         raise ExtractInputError("no image to extract from")
@@ -310,8 +310,8 @@ def stack_range_image(
 
     Returns ((F, W) float64 mm, NaN where no line or out of the range image's span; RangeImage).
     """
-    from bench.pipeline.rangeimage import RangeImage
-    from bench.pipeline.scan import OFFSET_Z_MM, RESOLUTION_Z_MM
+    from bench.metrics.rangeimage import RangeImage
+    from bench.pipeline.jobs.scan import OFFSET_Z_MM, RESOLUTION_Z_MM
 
     h, w = shape
     cols = np.arange(w, dtype=np.float64)
@@ -361,8 +361,8 @@ def write_extract(
     step_mm: float,
 ) -> list[Path]:
     """Write every output of ``extract`` into ``out`` (see the module docstring); returns them."""
-    from bench.pipeline.rows import rows_text
-    from bench.pipeline.suite import machine, write_scene_scores
+    from bench.metrics.rows import rows_text
+    from bench.pipeline.jobs.suite import machine, write_scene_scores
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -376,14 +376,14 @@ def write_extract(
         )
         for k, image in enumerate(result.images)
     )
-    written.append(imageio.write_text(out / "profiles.csv", text))
-    written.append(imageio.write_csv_rows(out / "detection.csv", DETECTION_COLUMNS, result.detection))
-    written.append(imageio.write_csv_rows(out / "agreement.csv", AGREEMENT_COLUMNS, result.agreement))
+    written.append(fileio.write_text(out / "profiles.csv", text))
+    written.append(fileio.write_csv_rows(out / "detection.csv", DETECTION_COLUMNS, result.detection))
+    written.append(fileio.write_csv_rows(out / "agreement.csv", AGREEMENT_COLUMNS, result.agreement))
     for image in result.images:
         for name, o in result.outcomes[image.label].items():
             if o["status"] != "ok" and o.get("log"):
-                log = out / f"{imageio.safe_filename(image.label)}-{imageio.safe_filename(name)}.log"
-                written.append(imageio.write_text(log, o["log"]))
+                log = out / f"{fileio.safe_filename(image.label)}-{fileio.safe_filename(name)}.log"
+                written.append(fileio.write_text(log, o["log"]))
     outcomes = {
         label: {n: {k: v for k, v in o.items() if k != "log"} for n, o in by.items()}
         for label, by in result.outcomes.items()
@@ -408,7 +408,7 @@ def write_extract(
         result.range_image.write_ply(out / "cloud.ply", invalid="drop")
         result.range_image.write_png(out / "range.png", out / "range.json", extra=extra)
         written += [out / "range.exr", out / "cloud.ply", out / "range.png", out / "range.json"]
-    imageio.write_json(
+    fileio.write_json(
         out / "summary.json",
         {
             "inputs": inputs,

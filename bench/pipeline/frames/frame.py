@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 from bench.model import exposure, sensor
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
@@ -175,11 +175,11 @@ def _write_meta_if_changed(path: Path, meta: dict) -> None:
     import json
 
     try:
-        if json.loads(path.read_text()) == json.loads(json.dumps(imageio.to_jsonable(meta))):
+        if json.loads(path.read_text()) == json.loads(json.dumps(fileio.to_jsonable(meta))):
             return
     except (OSError, ValueError):
         pass
-    imageio.write_json(path, meta)
+    fileio.write_json(path, meta)
 
 
 def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) -> Path:
@@ -195,13 +195,13 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
         return out
     out.mkdir(parents=True, exist_ok=True)
     (out / WRITTEN_RECORD).unlink(missing_ok=True)  # stale until every file is rewritten
-    imageio.write_exr(out / "radiance.exr", {"laser": frame.laser, "ambient": frame.ambient})
+    fileio.write_exr(out / "radiance.exr", {"laser": frame.laser, "ambient": frame.ambient})
     frame.truth.write(out / "truth.csv")
-    imageio.write_json(out / "calibration.json", frame.calibration.to_json())
-    imageio.write_png(out / "frame.png", frame.frame)
-    imageio.write_json(out / "meta.json", frame.meta)
+    fileio.write_json(out / "calibration.json", frame.calibration.to_json())
+    fileio.write_png(out / "frame.png", frame.frame)
+    fileio.write_json(out / "meta.json", frame.meta)
     if key is not None:
-        imageio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
+        fileio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
     return out
 
 
@@ -302,7 +302,7 @@ def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=No
 
     ``params`` are the scene overrides given to ``produce_frame`` (they replace the defaults).
     """
-    from bench.pipeline import cache
+    from bench.pipeline.frames import render_cache as cache
     from bench.render import scene
 
     overrides = dict(params or {})

@@ -1,7 +1,7 @@
 """The main job: every extractor on every scene of the suite, scored per segment.
 
 For each scene: render (or reuse) a frame, run each extractor through the crash-isolating
-:class:`bench.pipeline.runner.ExtractorRunner`, score the rows against the ground truth and write
+:class:`bench.pipeline.isolation.runner.ExtractorRunner`, score the rows against the ground truth and write
 ``OUT/<scene>/scores.csv``, ``scores.json`` and ``scores.md`` next to the frame's own files.
 """
 
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
-from bench.pipeline import derived, score
-from bench.pipeline.frame import Frame, versions
+from bench import fileio
+from bench.metrics import derived, score
+from bench.pipeline.frames.frame import Frame, versions
 
 #: Scenes of the default suite (names under scenes/).
 DEFAULT_SUITE = (
@@ -103,10 +103,10 @@ def score_frame(
 
     ``runner`` may be a callable returning the runner, so it is only built when something runs.
     With ``frame_key`` and ``cache_root``, unchanged extractors reuse their memoised rows
-    (``bench.pipeline.results_cache``). A failing plugin's log goes to ``log_dir/<name>.log``
-    (the name made a safe file name, ``bench.imageio.safe_filename``).
+    (``bench.pipeline.isolation.result_cache``). A failing plugin's log goes to ``log_dir/<name>.log``
+    (the name made a safe file name, ``bench.fileio.safe_filename``).
     """
-    from bench.pipeline import results_cache
+    from bench.pipeline.isolation import result_cache as results_cache
 
     rows, outcomes = [], {}
     for name in names:
@@ -141,7 +141,7 @@ def score_frame(
                 results_cache.store(cache_root, key, status, line, ms, result=outcome.result)
             if log_dir is not None and status != "ok" and outcome.log:
                 # The name is the plugin's own choice: never a path (``../x``, ``a/b``).
-                imageio.write_text(log_dir / f"{imageio.safe_filename(name)}.log", outcome.log)
+                fileio.write_text(log_dir / f"{fileio.safe_filename(name)}.log", outcome.log)
         rows += score.score_line(
             frame.truth,
             line,
@@ -158,9 +158,9 @@ def score_frame(
 
 
 def comparisons(frame: Frame, lines: dict) -> list[dict]:
-    """Paired bootstrap comparisons of mean |error| per segment (:mod:`bench.pipeline.statistics`)
+    """Paired bootstrap comparisons of mean |error| per segment (:mod:`bench.metrics.robust_stats`)
     between the extractors that returned a line on the frame."""
-    from bench.pipeline import statistics
+    from bench.metrics import robust_stats
 
     masks = frame.truth.segment_masks()
     errors = {}
@@ -168,8 +168,8 @@ def comparisons(frame: Frame, lines: dict) -> list[dict]:
         if line is None:
             continue
         err, _ = derived.signed_errors(frame.truth, line, frame.calibration)
-        errors[name] = {seg: np.where(masks[seg], err, np.nan) for seg in statistics.COMPARED_SEGMENTS}
-    return statistics.compare_extractors(errors)
+        errors[name] = {seg: np.where(masks[seg], err, np.nan) for seg in robust_stats.COMPARED_SEGMENTS}
+    return robust_stats.compare_extractors(errors)
 
 
 def write_scene_scores(
@@ -182,11 +182,11 @@ def write_scene_scores(
 ) -> None:
     """``scores.csv``, ``scores.json`` (with provenance, the gross-error threshold and the paired
     ``comparisons``) and ``scores.md`` for one scene."""
-    from bench.pipeline.statistics import best_not_significant
+    from bench.metrics.robust_stats import best_not_significant
 
     comparisons = comparisons or []
     score.write_scores(out_dir / "scores.csv", rows)
-    imageio.write_json(
+    fileio.write_json(
         out_dir / "scores.json",
         {
             "scene": frame.meta.get("scene"),
@@ -204,7 +204,7 @@ def write_scene_scores(
         },
     )
     ties = best_not_significant(rows, comparisons)
-    imageio.write_text(
+    fileio.write_text(
         out_dir / "scores.md",
         f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows, gross_px=gross_px, ties=ties) + "\n",
     )
@@ -228,10 +228,10 @@ def run_suite(
     the render cache in); with ``cache_root`` extractor results are memoised too.
     ``runner_options`` go to :class:`ExtractorRunner` (``timeout_s``, ``memory_mb``);
     ``outcomes_by_scene``, when given, receives each scene's outcomes (status and reason by name).
-    Besides the scores, every scene gets ``rows.csv`` (``bench.pipeline.rows``).
+    Besides the scores, every scene gets ``rows.csv`` (``bench.metrics.rows``).
     """
-    from bench.pipeline.frame import write_frame
-    from bench.pipeline.runner import ExtractorRunner
+    from bench.pipeline.frames.frame import write_frame
+    from bench.pipeline.isolation.runner import ExtractorRunner
 
     results = {}
     runner = None
@@ -268,7 +268,7 @@ def run_suite(
             if progress:
                 progress(f"{source.name}: paired comparisons")
             write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, line_rows), gross_px)
-            from bench.pipeline.rows import write_rows
+            from bench.metrics.rows import write_rows
 
             write_rows(scene_dir / "rows.csv", lines, frame.calibration)
             if outcomes_by_scene is not None:

@@ -1,4 +1,4 @@
-"""Tests of bench.imageio: exact round-trips and atomic writes."""
+"""Tests of bench.fileio: exact round-trips and atomic writes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from bench import imageio
+from bench import fileio
 
 
 def listing(path) -> list[str]:
@@ -18,8 +18,8 @@ def listing(path) -> list[str]:
 
 def test_png8_round_trip(tmp_path):
     img = np.random.default_rng(0).integers(0, 256, size=(37, 53), dtype=np.uint8)
-    imageio.write_png(tmp_path / "a.png", img)
-    back = imageio.read_png(tmp_path / "a.png")
+    fileio.write_png(tmp_path / "a.png", img)
+    back = fileio.read_png(tmp_path / "a.png")
     assert back.dtype == np.uint8
     np.testing.assert_array_equal(back, img)
     assert listing(tmp_path) == ["a.png"]
@@ -28,8 +28,8 @@ def test_png8_round_trip(tmp_path):
 def test_png16_round_trip_is_true_16_bit(tmp_path):
     img = np.random.default_rng(1).integers(0, 65536, size=(29, 41), dtype=np.uint16)
     img[0, 0], img[0, 1] = 0, 65535
-    imageio.write_png(tmp_path / "b.png", img)
-    back = imageio.read_png(tmp_path / "b.png")
+    fileio.write_png(tmp_path / "b.png", img)
+    back = fileio.read_png(tmp_path / "b.png")
     assert back.dtype == np.uint16
     np.testing.assert_array_equal(back, img)
     from PIL import Image
@@ -46,8 +46,8 @@ def test_exr_round_trip_bit_exact_with_nan(tmp_path):
     laser[5, 6] = np.inf
     laser[7, 8] = np.float32(1e-42)  # denormal
     channels = {"laser": laser, "ambient": ambient, "R": ambient[::-1].copy()}
-    imageio.write_exr(tmp_path / "r.exr", channels)
-    back = imageio.read_exr(tmp_path / "r.exr")
+    fileio.write_exr(tmp_path / "r.exr", channels)
+    back = fileio.read_exr(tmp_path / "r.exr")
     assert set(back) == set(channels)
     for name, arr in channels.items():
         assert back[name].dtype == np.float32
@@ -55,7 +55,7 @@ def test_exr_round_trip_bit_exact_with_nan(tmp_path):
 
 
 def test_csv_json_text(tmp_path):
-    imageio.write_csv_rows(
+    fileio.write_csv_rows(
         tmp_path / "t.csv",
         ["a", "b", "c", "d"],
         [{"a": 1, "b": 0.1, "c": np.nan, "d": True}, (np.int64(2), np.float64(1 / 3), None, "x")],
@@ -65,16 +65,16 @@ def test_csv_json_text(tmp_path):
     assert rows == [["a", "b", "c", "d"], ["1", "0.1", "", "1"], ["2", repr(1 / 3), "", "x"]]
     assert float(rows[2][1]) == 1 / 3
 
-    imageio.write_json(tmp_path / "m.json", {"x": np.float32(0.5), "n": np.nan, "arr": np.arange(3)})
+    fileio.write_json(tmp_path / "m.json", {"x": np.float32(0.5), "n": np.nan, "arr": np.arange(3)})
     assert json.loads((tmp_path / "m.json").read_text()) == {"x": 0.5, "n": None, "arr": [0, 1, 2]}
 
-    imageio.write_text(tmp_path / "r.md", "héllo\n")
+    fileio.write_text(tmp_path / "r.md", "héllo\n")
     assert (tmp_path / "r.md").read_text(encoding="utf-8") == "héllo\n"
     assert listing(tmp_path) == ["m.json", "r.md", "t.csv"]
 
 
 def test_written_files_get_normal_permissions(tmp_path):
-    imageio.write_text(tmp_path / "p.txt", "x")
+    fileio.write_text(tmp_path / "p.txt", "x")
     mask = os.umask(0)
     os.umask(mask)
     assert (tmp_path / "p.txt").stat().st_mode & 0o777 == 0o666 & ~mask
@@ -83,14 +83,14 @@ def test_written_files_get_normal_permissions(tmp_path):
 @pytest.mark.parametrize(
     "call",
     [
-        lambda p: imageio.write_png(p, np.zeros((4, 4), dtype=np.float32)),
-        lambda p: imageio.write_png(p, np.zeros((4, 4, 3), dtype=np.uint8)),
-        lambda p: imageio.write_exr(p, {"x": np.zeros((4, 4), dtype=np.float64)}),
-        lambda p: imageio.write_exr(
+        lambda p: fileio.write_png(p, np.zeros((4, 4), dtype=np.float32)),
+        lambda p: fileio.write_png(p, np.zeros((4, 4, 3), dtype=np.uint8)),
+        lambda p: fileio.write_exr(p, {"x": np.zeros((4, 4), dtype=np.float64)}),
+        lambda p: fileio.write_exr(
             p, {"x": np.zeros((4, 4), np.float32), "y": np.zeros((4, 5), np.float32)}
         ),
-        lambda p: imageio.write_csv_rows(p, ["a"], [{"b": 1}]),
-        lambda p: imageio.write_json(p, {"x": object()}),
+        lambda p: fileio.write_csv_rows(p, ["a"], [{"b": 1}]),
+        lambda p: fileio.write_json(p, {"x": object()}),
     ],
 )
 def test_bad_input_leaves_target_and_dir_unchanged(tmp_path, call):
@@ -106,7 +106,7 @@ def test_failure_mid_write_removes_temp_file(tmp_path, monkeypatch):
     from PIL import Image
 
     target = tmp_path / "frame.png"
-    imageio.write_png(target, np.full((4, 4), 7, dtype=np.uint8))
+    fileio.write_png(target, np.full((4, 4), 7, dtype=np.uint8))
     before = target.read_bytes()
     seen = []
 
@@ -118,7 +118,7 @@ def test_failure_mid_write_removes_temp_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Image.Image, "save", broken_save)
     with pytest.raises(OSError, match="disk full"):
-        imageio.write_png(target, np.zeros((4, 4), dtype=np.uint8))
+        fileio.write_png(target, np.zeros((4, 4), dtype=np.uint8))
     assert seen and os.path.dirname(seen[0]) == str(tmp_path)  # the temp file was beside the target
     assert target.read_bytes() == before
     assert listing(tmp_path) == ["frame.png"]
@@ -129,4 +129,4 @@ def test_read_png_rejects_colour(tmp_path):
 
     Image.fromarray(np.zeros((4, 4, 3), dtype=np.uint8)).save(tmp_path / "c.png")
     with pytest.raises(ValueError, match="grayscale"):
-        imageio.read_png(tmp_path / "c.png")
+        fileio.read_png(tmp_path / "c.png")

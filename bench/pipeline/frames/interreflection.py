@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 
 #: Bounces of the reference render when a scene declares direct lighting only.
 PROBE_DEPTH = 3
@@ -90,8 +90,8 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
     ``laser_split`` (their light transport is their own, e.g. subsurface random walks)."""
     if type(loaded.scene.integrator()).__name__ != "LaserSplitIntegrator":
         return None
-    from bench.pipeline import cache
-    from bench.pipeline.frame import frame_key
+    from bench.pipeline.frames import render_cache as cache
+    from bench.pipeline.frames.frame import frame_key
     from bench.render import scene_inputs
 
     key = frame_key(
@@ -120,7 +120,7 @@ def probe(loaded, source, *, variant=None, cache_root=None) -> dict | None:
         cache.own_dir(cache_root, "probes")
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)  # damage in the entry's place
-        imageio.write_json(path, result)
+        fileio.write_json(path, result)
     except OSError as exc:
         cache.warn_unusable(cache_root, exc)  # an unwritable cache only costs the probe next time
     return result

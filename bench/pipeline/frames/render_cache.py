@@ -55,11 +55,11 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio, jsonutil
+from bench import fileio, jsonutil
 from bench.model.calibration import Calibration
 from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
-from bench.pipeline.frame import Frame
+from bench.pipeline.frames.frame import Frame
 
 __all__ = [
     "ENV_VAR",
@@ -140,7 +140,7 @@ def cache_key(scene_hash: str, params: Mapping, versions: Mapping, seed: int | N
         JSON text, so ``64`` and ``64.0`` give different keys (a spurious miss, never a wrong
         hit); tuples and lists are the same.
     versions : dict
-        Package versions (``bench.pipeline.frame.versions()``).
+        Package versions (``bench.pipeline.frames.frame.versions()``).
     seed : int or None
         Noise seed.
     """
@@ -185,7 +185,7 @@ def _sha256(data: bytes) -> str:
 def _check_frame(frame: Any) -> None:
     if not isinstance(frame, Frame):
         raise ValueError(
-            f"cache.store: frame must be a bench.pipeline.frame.Frame, got {type(frame).__name__}"
+            f"cache.store: frame must be a bench.pipeline.frames.frame.Frame, got {type(frame).__name__}"
         )
     for name in ARRAYS:
         arr = getattr(frame, name)
@@ -362,14 +362,14 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
     final = directory / key
     tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-{writer_tag()}-"))
     try:
-        imageio._write_bytes_atomic(tmp / NPZ_NAME, npz)
+        fileio._write_bytes_atomic(tmp / NPZ_NAME, npz)
         frame.truth.write(tmp / TRUTH_NAME)
         truth_bytes = (tmp / TRUTH_NAME).read_bytes()
         body["files"] = {
             NPZ_NAME: {"sha256": _sha256(npz), "bytes": len(npz)},
             TRUTH_NAME: {"sha256": _sha256(truth_bytes), "bytes": len(truth_bytes)},
         }
-        imageio.write_json(tmp / MANIFEST_NAME, {"body": body, "body_sha256": _sha256(_canonical(body))})
+        fileio.write_json(tmp / MANIFEST_NAME, {"body": body, "body_sha256": _sha256(_canonical(body))})
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a shared cache wants the umask
         _publish(tmp, final, key)
     finally:

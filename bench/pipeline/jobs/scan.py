@@ -37,11 +37,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
+from bench.metrics import scan_truth
+from bench.metrics.rangeimage import RangeImage, compare, top_height
 from bench.model import exposure, sensor
-from bench.pipeline import cache, cached_frames, scan_truth
-from bench.pipeline.frame import Frame, frame_key, versions
-from bench.pipeline.rangeimage import RangeImage, compare, top_height
+from bench.pipeline.frames import cached_frames
+from bench.pipeline.frames import render_cache as cache
+from bench.pipeline.frames.frame import Frame, frame_key, versions
 
 #: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
 #: -64 .. 960 mm are representable (an outlier below the belt is kept, not clipped).
@@ -58,7 +60,7 @@ class ScanResult:
     heights : (F, W) float64, mm, NaN where the extractor reported no line
     truth : (F, W) float64, mm, NaN where the truth has no valid crossing
     range_image : RangeImage
-    scores : dict (see ``bench.pipeline.rangeimage.compare``)
+    scores : dict (see ``bench.metrics.rangeimage.compare``)
     timings : dict of seconds (render, truth, extract, total) and cache hits
     states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel
     """
@@ -167,8 +169,8 @@ def run_scan(
     (``bench.render.scene.parse_overrides``), part of every frame's cache key.
     """
     check_scan_args(frames=frames, step_mm=step_mm, start_mm=start_mm, threshold=threshold)
-    from bench.pipeline import interreflection
-    from bench.pipeline.runner import ExtractorRunner
+    from bench.pipeline.frames import interreflection
+    from bench.pipeline.isolation.runner import ExtractorRunner
     from bench.render import param_check, scene, truth
     from bench.render import radiance as render
 
@@ -410,13 +412,13 @@ def write_scan(
         extra["overrides"] = dict(overrides)
     staging = Path(tempfile.mkdtemp(dir=out_dir, prefix=".scan-staging-"))
     try:
-        imageio.write_json(
+        fileio.write_json(
             staging / "scan_scores.json",
             {**result.scores, **extra, "timings": result.timings, "versions": versions()},
         )
         RangeImage.heights_to_exr(staging / "truth_range.exr", result.truth.astype(np.float32))
         if result.states is not None:
-            imageio.write_png(staging / "truth_states.png", result.states.astype(np.uint8))
+            fileio.write_png(staging / "truth_states.png", result.states.astype(np.uint8))
         result.range_image.write_exr(staging / "range.exr")
         result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
         result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 from bench.model.calibration import Calibration
 
 #: Columns whose tread x lies closer than this to a tread end are not used (mm).
@@ -155,7 +155,7 @@ def calibrate_scene(
         by the treads, all columns), ``model_diff_image_mm`` (same over the whole image),
         ``calibrated_rows``, and provenance (scene, extractor, spp, seed, variant).
     """
-    from bench.pipeline.frame import render_frame
+    from bench.pipeline.frames.frame import render_frame
     from bench.render import radiance as render
     from bench.render import scene
     from extractors import registry
@@ -208,6 +208,6 @@ def calibrate_scene(
     }
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    imageio.write_json(out / "calibration_fit.json", result)
-    imageio.write_json(out / "calibration.json", fitted.to_json())
+    fileio.write_json(out / "calibration_fit.json", result)
+    fileio.write_json(out / "calibration.json", fitted.to_json())
     return result

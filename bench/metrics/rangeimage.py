@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 
 __all__ = ["GEOMETRY_KEYS", "RAW_INVALID", "RAW_MAX", "RangeImage", "compare", "read_heights_exr"]
 
@@ -299,15 +299,15 @@ class RangeImage:
         sidecar = self._sidecar(path_png, path_json)
         document = {**self.geometry(), **self.meta, **extra}
         # Sidecar first: a reader that finds the PNG always finds matching geometry.
-        imageio.write_json(sidecar, document)
-        png = imageio.write_png(path_png, self._raw)
+        fileio.write_json(sidecar, document)
+        png = fileio.write_png(path_png, self._raw)
         return png, sidecar
 
     @classmethod
     def read_png(cls, path_png: str | os.PathLike, path_json: str | os.PathLike | None = None) -> RangeImage:
         """Read a range image written by :meth:`write_png`; non-geometry JSON keys go to ``meta``."""
         sidecar = cls._sidecar(path_png, path_json)
-        raw = imageio.read_png(path_png)
+        raw = fileio.read_png(path_png)
         if raw.dtype != np.uint16:
             raise ValueError(f"RangeImage.read_png: {path_png} is not a 16-bit PNG")
         try:
@@ -328,7 +328,7 @@ class RangeImage:
 
     def write_exr(self, path: str | os.PathLike) -> Path:
         """Write the physical heights as float32 channel ``height`` (NaN where invalid)."""
-        return imageio.write_exr(path, {EXR_CHANNEL: self.heights_mm.astype(np.float32)})
+        return fileio.write_exr(path, {EXR_CHANNEL: self.heights_mm.astype(np.float32)})
 
     @staticmethod
     def heights_to_exr(path: str | os.PathLike, heights: np.ndarray) -> Path:
@@ -343,7 +343,7 @@ class RangeImage:
         arr = _check_heights(heights, "RangeImage.heights_to_exr", "heights")
         if np.asarray(heights).dtype == np.float32:
             arr = np.asarray(heights)  # keep the caller's exact bits (NaN payloads included)
-        return imageio.write_exr(path, {EXR_CHANNEL: arr.astype(np.float32, copy=False)})
+        return fileio.write_exr(path, {EXR_CHANNEL: arr.astype(np.float32, copy=False)})
 
     # -------------------------------------------------------------------------------------- PLY
 
@@ -382,7 +382,7 @@ class RangeImage:
             data = _EMPTY_PLY
         else:
             data = trimesh.PointCloud(points).export(file_type="ply")
-        return imageio._write_bytes_atomic(path, data)
+        return fileio._write_bytes_atomic(path, data)
 
 
 #: A valid binary PLY with no vertex (x, y, z float32, as trimesh writes them): a scan in which
@@ -395,7 +395,7 @@ _EMPTY_PLY = (
 
 def read_heights_exr(path: str | os.PathLike) -> np.ndarray:
     """(F, W) float32 heights, mm, NaN where invalid, from a file of :meth:`RangeImage.write_exr`."""
-    channels = imageio.read_exr(path)
+    channels = fileio.read_exr(path)
     if EXR_CHANNEL not in channels:
         raise ValueError(f"read_heights_exr: {path} has no {EXR_CHANNEL!r} channel (has {sorted(channels)})")
     return channels[EXR_CHANNEL]

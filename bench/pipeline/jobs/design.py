@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import imageio
+from bench import fileio
 from bench.model import sensor
 from bench.model.camera_model import CameraModel, look_at, scheimpflug_setup
 
@@ -185,10 +185,10 @@ def design(sheet: Datasheet, out_dir: Path) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     user_mesh.write_ply(geometry.belt(), out_dir / "belt.ply")
     user_mesh.write_ply(part, out_dir / "part.ply")
-    imageio.write_text(out_dir / "scene.xml", _scene_xml(doc, sheet))
-    imageio.write_text(out_dir / "scene.py", _scene_py(doc, sheet))
+    fileio.write_text(out_dir / "scene.xml", _scene_xml(doc, sheet))
+    fileio.write_text(out_dir / "scene.py", _scene_py(doc, sheet))
     doc["design_s"] = time.perf_counter() - t0
-    imageio.write_json(out_dir / "design.json", doc)
+    fileio.write_json(out_dir / "design.json", doc)
     return doc
 
 

@@ -2,9 +2,9 @@
 the client.
 
 One engine serves every sweep: ``laserbench sweep`` (cells = scene x parameters x seed, see
-:mod:`bench.pipeline.sweep_spec` and :mod:`bench.pipeline.sweep_cell`) and the re-exposure
+:mod:`bench.pipeline.sweep.spec` and :mod:`bench.pipeline.sweep.cell`) and the re-exposure
 experiments (``experiment exposure`` / ``repeatability``: cells = exposure x seed on one frame,
-see :mod:`bench.pipeline.experiments`). :func:`run_cells` is the one place cells are dispatched.
+see :mod:`bench.pipeline.experiments.catalog`). :func:`run_cells` is the one place cells are dispatched.
 
 Why Dask distributed: it already does what a sweep needs from an engine -- a scheduler with a
 dashboard, worker processes on one machine (``LocalCluster``) or many (``dask scheduler`` /
@@ -39,9 +39,9 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from bench import imageio
-from bench.pipeline import score
-from bench.pipeline.sweep_cell import cell_task, run_cell
+from bench import fileio
+from bench.metrics import score
+from bench.pipeline.sweep.cell import cell_task, run_cell
 
 #: Seconds to wait for an external scheduler before giving up.
 CONNECT_TIMEOUT_S = 10
@@ -205,12 +205,12 @@ class CellStore:
 
     def put(self, record: dict) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
-        imageio.write_json(self.folder / f"{record['key']}.json", record)
+        fileio.write_json(self.folder / f"{record['key']}.json", record)
 
 
 def cell_key(frame_key: str, extractors: Sequence[str]) -> str:
     """Key of a scene cell: its frame's cache key and each extractor spec with its code hash."""
-    from bench.pipeline.results_cache import extractor_code_hash
+    from bench.pipeline.isolation.result_cache import extractor_code_hash
 
     parts = [(text, extractor_code_hash(text)) for text in extractors]
     blob = json.dumps({"frame": frame_key, "extractors": parts}, sort_keys=True)
@@ -222,7 +222,7 @@ def cell_key(frame_key: str, extractors: Sequence[str]) -> str:
 
 def sweep_tasks(spec, *, variant: str | None = None, cache: str | None = None) -> list[tuple]:
     """(cell, task) for every cell of ``spec``, keys computed here without importing Mitsuba."""
-    from bench.pipeline.frame import frame_key
+    from bench.pipeline.frames.frame import frame_key
     from bench.render import scene as scenes
     from bench.render.mitsuba_env import default_variant
 
@@ -297,7 +297,7 @@ def write_parquet(path: Path, rows: list[dict], columns: list[str]) -> Path:
 
 def _worker_machines(client) -> list[dict]:
     """The distinct machines of the cluster's workers (node, cpus, system), with worker counts."""
-    from bench.pipeline.suite import machine
+    from bench.pipeline.jobs.suite import machine
 
     seen: dict[str, dict] = {}
     for m in client.run(machine).values():
@@ -309,7 +309,7 @@ def _worker_machines(client) -> list[dict]:
 def _dependency_versions() -> dict:
     from importlib.metadata import PackageNotFoundError, version
 
-    from bench.pipeline.frame import versions
+    from bench.pipeline.frames.frame import versions
 
     out = dict(versions())
     for name in ("dask", "distributed", "pyarrow"):
@@ -336,7 +336,7 @@ def run_sweep(
 
     Parameters
     ----------
-    spec : bench.pipeline.sweep_spec.SweepSpec
+    spec : bench.pipeline.sweep.spec.SweepSpec
     out : Path
         Output folder; ``out/cells/`` holds the per-cell records that make a sweep resumable.
     scheduler, workers
@@ -356,7 +356,7 @@ def run_sweep(
     rows : list of dict
         The rows of sweep.csv (:func:`sweep_columns`).
     """
-    from bench.pipeline.suite import machine
+    from bench.pipeline.jobs.suite import machine
 
     t_start = time.perf_counter()
     pairs = sweep_tasks(spec, variant=variant, cache=cache)
@@ -379,7 +379,7 @@ def run_sweep(
 
     def writable() -> None:
         try:
-            imageio.writable_dir(out)
+            fileio.writable_dir(out)
         except ValueError as exc:
             raise SweepError(str(exc)) from None
 
@@ -434,7 +434,7 @@ def run_sweep(
         "failed": failed,
         "wall_s": time.perf_counter() - t_start,
     }
-    imageio.write_csv_rows(out / "sweep.csv", columns, rows)
+    fileio.write_csv_rows(out / "sweep.csv", columns, rows)
     write_parquet(out / "sweep.parquet", rows, columns)
-    imageio.write_json(out / "sweep.json", summary)
+    fileio.write_json(out / "sweep.json", summary)
     return summary, rows

@@ -88,7 +88,7 @@ def write_png(path: str | os.PathLike, array: np.ndarray) -> Path:
     Path
         The written path.
     """
-    from PIL import Image  # local: keeps `import bench.imageio` cheap
+    from PIL import Image  # local: keeps `import bench.fileio` cheap
 
     arr = np.asarray(array)
     if arr.ndim != 2 or arr.size == 0:

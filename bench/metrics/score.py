@@ -14,7 +14,7 @@ error (px)
 robust error (px)
     ``median_abs_px``, ``gross_errors`` (count of |error| > ``gross_px``, 1 px by default),
     ``inlier_rms_px`` and ``inlier_bias_px`` (gross errors left out): see
-    :mod:`bench.pipeline.statistics`.
+    :mod:`bench.metrics.robust_stats`.
 error (mm)
     Measured height ``calibration.height_mm(col, row)`` - true height of the same nearest crossing;
     ``mean_abs_mm`` and ``bias_mm``.
@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 
 from bench import markdown
-from bench.imageio import write_csv_rows, write_json
+from bench.fileio import write_csv_rows, write_json
+from bench.metrics import derived
+from bench.metrics.robust_stats import GROSS_ERROR_PX, ROBUST_COLUMNS, robust_error_stats
 from bench.model.calibration import Calibration
 from bench.model.truthtable import SEGMENTS, TruthTable
-from bench.pipeline import derived
-from bench.pipeline.statistics import GROSS_ERROR_PX, ROBUST_COLUMNS, robust_error_stats
 
 __all__ = [
     "GROSS_ERROR_PX",
@@ -212,7 +212,7 @@ def read_scores(path_csv: str | os.PathLike) -> list[dict[str, Any]]:
     """Read ``scores.csv`` back: text columns as str, ``n`` as int, metrics as float (empty -> NaN).
 
     A table written before the robust columns existed (header :data:`SCORE_COLUMNS` without
-    :data:`bench.pipeline.statistics.ROBUST_COLUMNS`) reads with those fields NaN.
+    :data:`bench.metrics.robust_stats.ROBUST_COLUMNS`) reads with those fields NaN.
     """
     older = tuple(k for k in SCORE_COLUMNS if k not in ROBUST_COLUMNS)
     with open(path_csv, newline="") as f:
@@ -264,7 +264,7 @@ def scores_markdown(
 ) -> str:
     """A Markdown (GitHub) table of score rows: px/mm to 3 decimals, rates in %, NaN blank.
 
-    ``ties`` (from :func:`bench.pipeline.statistics.best_not_significant`): per segment a best
+    ``ties`` (from :func:`bench.metrics.robust_stats.best_not_significant`): per segment a best
     extractor whose lead in mean |error| over the runner-up is within the bootstrap noise; its
     ``mean_abs_px`` cell gets a ``≈`` mark and a note under the table says so.
     """

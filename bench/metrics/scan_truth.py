@@ -94,7 +94,7 @@ class _NearestTriangle:
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N,) float64 distances (mm) of (N, 3) points to the nearest triangle."""
-        from bench.pipeline.triangle_distance import nearest_distances, pair_distances
+        from bench.metrics.triangle_distance import nearest_distances, pair_distances
 
         points = np.ascontiguousarray(points, dtype=np.float64)
         if not len(points) or not len(self.triangles):

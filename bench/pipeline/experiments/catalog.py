@@ -1,10 +1,10 @@
 """Experiments on one frame: per-segment scores with feature heights, repeatability, exposure sweep.
 
 Each experiment writes ``<name>.csv`` and ``<name>.md`` (a Markdown table with a paragraph on what
-was measured and how) into an output folder, every file atomically through :mod:`bench.imageio`:
+was measured and how) into an output folder, every file atomically through :mod:`bench.fileio`:
 
 ``segments``
-    The suite's per-segment score table (``segments.csv``, columns :data:`bench.pipeline.score.SCORE_COLUMNS`)
+    The suite's per-segment score table (``segments.csv``, columns :data:`bench.metrics.score.SCORE_COLUMNS`)
     plus true vs measured heights at the two highest objects' tops (``segments_heights.csv``,
     columns :data:`HEIGHT_COLUMNS`).
 ``repeatability``
@@ -20,7 +20,7 @@ maps (:func:`bench.model.sensor.apply_electrons`), never re-renders. The exposur
 speckle pattern by default (one realisation, drawn once per experiment) because speckle is set by
 the static surface and laser, not by the read-out (``frozen_speckle=False``: a moving surface);
 repeatability runs both modes (``speckle``).
-Extractors run through :class:`bench.pipeline.runner.ExtractorRunner` so third-party plugins stay
+Extractors run through :class:`bench.pipeline.isolation.runner.ExtractorRunner` so third-party plugins stay
 crash-isolated; every extractor sees the same frames.
 """
 
@@ -35,12 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from bench import imageio, markdown
+from bench import fileio, markdown
+from bench.metrics import score
 from bench.model import sensor
-from bench.pipeline import score
-from bench.pipeline.frame import Frame
-from bench.pipeline.runner import ExtractorRunner
-from bench.pipeline.suite import extract_and_time
+from bench.pipeline.frames.frame import Frame
+from bench.pipeline.isolation.runner import ExtractorRunner
+from bench.pipeline.jobs.suite import extract_and_time
 
 __all__ = [
     "EXPERIMENTS",
@@ -119,7 +119,7 @@ def _extract_all(runner, names: Sequence[str], image: np.ndarray, level: float) 
 
 
 def _cell_runner(shared: Mapping):
-    from bench.pipeline.sweep_cell import worker_runner
+    from bench.pipeline.sweep.cell import worker_runner
 
     return shared.get("runner") or worker_runner(shared["names"])
 
@@ -159,7 +159,7 @@ def _run_sweep_cells(tasks: list[dict], cell, shared: dict, client) -> dict[str,
     In-process the cells share one runner, closed at the end. A cell the engine reports failed
     (its Dask worker kept dying) counts as ``crashed`` for every extractor.
     """
-    from bench.pipeline.sweep import run_cells
+    from bench.pipeline.sweep.engine import run_cells
 
     if client is None:
         with ExtractorRunner(shared["names"]) as runner:
@@ -376,7 +376,7 @@ def segments_experiment(frame: Frame, names: Sequence[str]) -> dict[str, list[di
     Returns
     -------
     dict
-        ``segments``: score rows (:data:`bench.pipeline.score.SCORE_COLUMNS`); ``segments_heights``: rows
+        ``segments``: score rows (:data:`bench.metrics.score.SCORE_COLUMNS`); ``segments_heights``: rows
         of :data:`HEIGHT_COLUMNS`.
     """
     objects = find_objects(frame)
@@ -533,7 +533,7 @@ def repeatability_experiment(
         noise) and/or ``frozen`` (one pattern for all seeds: only shot and read noise vary).
     client : distributed.Client or None
         Run the (speckle mode, peak, seed) cells on this Dask cluster; None: in this process.
-        Either way the cells go through the sweep engine (:func:`bench.pipeline.sweep.run_cells`).
+        Either way the cells go through the sweep engine (:func:`bench.pipeline.sweep.engine.run_cells`).
 
     Returns
     -------
@@ -818,7 +818,7 @@ def run_experiment_tables(
         raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
     if not isinstance(frame, Frame):
         raise ValueError(
-            f"run_experiment: frame must be a bench.pipeline.frame.Frame, got {type(frame).__name__}"
+            f"run_experiment: frame must be a bench.pipeline.frames.frame.Frame, got {type(frame).__name__}"
         )
     names = list(names) if not isinstance(names, str) else [names]
     if not names or not all(isinstance(n, str) and n for n in names):
@@ -837,10 +837,10 @@ def run_experiment_tables(
     for stem, rows in tables.items():
         if stem.startswith("_"):
             continue
-        imageio.write_csv_rows(
+        fileio.write_csv_rows(
             out / f"{stem}.csv", _COLUMNS[stem], [{k: r[k] for k in _COLUMNS[stem]} for r in rows]
         )
-    imageio.write_text(out / f"{name}.md", _MARKDOWN[name](frame, tables))
+    fileio.write_text(out / f"{name}.md", _MARKDOWN[name](frame, tables))
     return {stem: rows for stem, rows in tables.items() if not stem.startswith("_")}
 
 
