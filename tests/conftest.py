@@ -7,11 +7,11 @@ is flushed between rendering tests so one test's kernels and buffers don't leak 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers.paths import ROOT
+
 SCENES = ROOT / "scenes"
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers.paths import ROOT
+
 BENCH = ROOT / "bench"
 
 #: Bottom to top. Modules at the package root (``bench/fileio.py``...) are the leaves.

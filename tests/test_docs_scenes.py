@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from tests.conftest import ROOT
+from tests.helpers.paths import ROOT
 
 DOC = ROOT / "docs" / "scenes.md"
 

@@ -26,11 +26,11 @@ from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.isolation import result_cache as results_cache
 from bench.pipeline.isolation.runner import CallOutcome, ExtractorRunner, _Worker
 from extractors.base import ExtractorInputError, FunctionExtractor, check_image
-from tests.cli import laserbench
+from tests.helpers.cli import laserbench
+from tests.helpers.paths import ROOT
 from tests.hostile_plugins import faults
 from tests.hostile_plugins.good import centroid_rows
 
-ROOT = Path(__file__).resolve().parents[1]
 KEY = "ab" * 32
 
 

@@ -9,7 +9,7 @@ real line shows), at :data:`TARGET_FRACTION` of full scale. Without speckle that
 The top 5 % of columns (glints, a surface facing the laser head-on) may clip; the rest stays
 below full scale. (Measured on a designed flat part, where every column's line is equally bright:
 at 90 % noise-free, 14 % of the columns clipped from speckle alone; with the speckle highs at 90 %,
-see ``tests/test_exposure.py``.)
+see ``tests/model/test_exposure.py``.)
 
 Counts are linear in the exposure time below the well's capacity (``sensor`` model: electrons =
 radiance · k · t, counts = black + gain · electrons), so one noise-free evaluation at a unit

@@ -1,4 +1,4 @@
-"""Hostile (and two well-behaved) extractor plugins for ``tests/test_runner.py``.
+"""Hostile (and two well-behaved) extractor plugins for ``tests/pipeline/isolation/test_runner.py``.
 
 Each plugin is a real module so a spawned worker can import it by name. :func:`load` is the
 loader injected into :class:`bench.pipeline.isolation.runner.ExtractorRunner` in place of the registry.

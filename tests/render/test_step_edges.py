@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from tests.conftest import SCENES
+from tests.helpers.paths import SCENES
 
 
 @pytest.fixture(scope="module")

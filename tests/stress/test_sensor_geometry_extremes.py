@@ -26,6 +26,7 @@ from hypothesis import strategies as st
 
 from bench.model import sensor
 from bench.model.sensor import SensorSettings
+from tests.stress.geometry_cases import H, W, tiny_scene, tiny_truth
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -129,46 +130,6 @@ def test_any_valid_settings_give_a_frame_in_range_stress(s, radiance, seed):
 
 # -------------------------------------------------------------------------------------- truth
 
-W, H = 64, 48
-
-
-def _scene(mi, camera_origin, laser_origin, laser_target, laser_up, shapes=None, camera_up=(0, 1, 0)):
-    """A 64x48 Scheimpflug camera looking at the origin, one laser sheet, a 600 mm plane z = 0."""
-    from bench.model.camera_model import look_at
-
-    T = mi.ScalarTransform4f
-    objects = {"plane": {"type": "rectangle", "to_world": T().scale(300), "bsdf": {"type": "diffuse"}}}
-    objects.update(shapes or {})
-    return mi.load_dict(
-        {
-            "type": "scene",
-            "integrator": {"type": "laser_split"},
-            "sensor": {
-                "type": "scheimpflug",
-                "to_world": T(look_at(camera_origin, (0, 0, 0), camera_up)),
-                "focal_length": 8.0,
-                "pixel_pitch": 20.0,
-                "film": {"type": "hdrfilm", "width": W, "height": H, "pixel_format": "luminance"},
-                "sampler": {"type": "independent", "sample_count": 4},
-            },
-            "laser": {
-                "type": "laser_sheet",
-                "to_world": T(look_at(laser_origin, laser_target, laser_up)),
-                "power": 0.01,
-                "fan_angle": 40.0,
-            },
-            **objects,
-        }
-    )
-
-
-def _truth(mi, scene):
-    from bench.render import truth
-
-    cam = scene.sensors()[0].camera_model()
-    geometry = [e.geometry() for e in scene.emitters()][0]
-    return cam, geometry, truth.compute_truth(scene, cam, geometry)
-
 
 def _assert_sane(table):
     """Rows finite inside the image for every crossing; NaN only for columns with no crossing."""
@@ -187,7 +148,7 @@ def _side_camera():
 def reference(variant):
     import mitsuba as mi
 
-    cam, geometry, table = _truth(mi, _scene(mi, _side_camera(), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
+    cam, geometry, table = tiny_truth(mi, tiny_scene(mi, _side_camera(), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
     return cam, geometry, table
 
 
@@ -212,7 +173,7 @@ def test_facet_lying_in_the_laser_plane(mi):
             "bsdf": {"type": "diffuse"},
         }
     }
-    _, _, table = _truth(mi, _scene(mi, _side_camera(), (0, 0, 400), (0, 0, 0), (0, 1, 0), box))
+    _, _, table = tiny_truth(mi, tiny_scene(mi, _side_camera(), (0, 0, 400), (0, 0, 0), (0, 1, 0), box))
     _assert_sane(table)
     valid = table.state == "valid"
     assert valid.any()
@@ -226,7 +187,9 @@ def test_grazing_incidence_keeps_the_belt_line(mi, reference, deg):
     the x axis: the same truth rows as the vertical sheet."""
     a = math.radians(deg)
     origin = (0, -400 * math.sin(a), 400 * math.cos(a))
-    _, _, table = _truth(mi, _scene(mi, _side_camera(), origin, (0, 0, 0), (0, math.cos(a), math.sin(a))))
+    _, _, table = tiny_truth(
+        mi, tiny_scene(mi, _side_camera(), origin, (0, 0, 0), (0, math.cos(a), math.sin(a)))
+    )
     _assert_sane(table)
     assert np.all(table.state == "valid")
     np.testing.assert_allclose(table.rows, reference[2].rows, atol=1e-3)
@@ -237,8 +200,8 @@ def test_grazing_calibration_is_right_or_refused(mi, reference):
 
     a = math.radians(89.9)
     origin = (0, -400 * math.sin(a), 400 * math.cos(a))
-    cam, geometry, table = _truth(
-        mi, _scene(mi, _side_camera(), origin, (0, 0, 0), (0, math.cos(a), math.sin(a)))
+    cam, geometry, table = tiny_truth(
+        mi, tiny_scene(mi, _side_camera(), origin, (0, 0, 0), (0, math.cos(a), math.sin(a)))
     )
     try:
         calib = render.laser_plane_calibration(cam, geometry)
@@ -252,7 +215,7 @@ def test_sheet_containing_the_scan_direction(mi):
     sane, and calibration refuses with a clear error."""
     from bench.render import radiance as render
 
-    cam, geometry, table = _truth(mi, _scene(mi, _side_camera(), (30, 0, 400), (30, 0, 0), (1, 0, 0)))
+    cam, geometry, table = tiny_truth(mi, tiny_scene(mi, _side_camera(), (30, 0, 400), (30, 0, 0), (1, 0, 0)))
     _assert_sane(table)
     assert 0 < np.count_nonzero(table.state == "valid") <= 3
     with pytest.raises(ValueError, match="scan direction"):
@@ -260,14 +223,14 @@ def test_sheet_containing_the_scan_direction(mi):
 
 
 def test_camera_in_the_laser_plane_truth_is_sane(mi):
-    _, _, table = _truth(mi, _scene(mi, (100, 0, 500), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
+    _, _, table = tiny_truth(mi, tiny_scene(mi, (100, 0, 500), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
     _assert_sane(table)
 
 
 def test_camera_in_the_laser_plane_cannot_triangulate(mi):
     from bench.render import radiance as render
 
-    cam, geometry, _ = _truth(mi, _scene(mi, (100, 0, 500), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
+    cam, geometry, _ = tiny_truth(mi, tiny_scene(mi, (100, 0, 500), (0, 0, 400), (0, 0, 0), (0, 1, 0)))
     with pytest.raises(ValueError):
         render.laser_plane_calibration(cam, geometry)
 
@@ -280,8 +243,8 @@ from bench.render.mitsuba_env import ensure_variant
 ensure_variant("llvm_ad_mono")
 import mitsuba as mi
 import tests.conftest  # registers the Hypothesis profiles this module uses at import
-from tests.stress.test_sensor_geometry_extremes import _scene, _truth
-_, _, table = _truth(mi, _scene(mi, (0, -300, 500), (0, 2000, 400), (0, 2000, 0), (0, 1, 0)))
+from tests.stress.geometry_cases import tiny_scene, tiny_truth
+_, _, table = tiny_truth(mi, tiny_scene(mi, (0, -300, 500), (0, 2000, 400), (0, 2000, 0), (0, 1, 0)))
 print(json.dumps(sorted(set(table.state.tolist()))))
 """
 

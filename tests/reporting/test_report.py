@@ -27,8 +27,8 @@ from bench.pipeline.isolation.runner import ExtractorRunner
 from bench.pipeline.jobs.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
 from bench.reporting import figures, report
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 NAMES = ["cog", "gaussian", "max"]
 SCENE = "textbook_profile"
 

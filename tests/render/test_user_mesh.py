@@ -117,7 +117,7 @@ def test_an_xml_scene_takes_a_user_mesh_with_units_and_pose(variant, tmp_path):
     import re
 
     from bench.render import scene, truth
-    from tests.conftest import ROOT
+    from tests.helpers.paths import ROOT
 
     _box(tmp_path / "part.stl", (1.0, 1.0, 0.5))  # inches
     doc = (ROOT / "docs" / "scenes.md").read_text()

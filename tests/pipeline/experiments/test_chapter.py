@@ -10,7 +10,7 @@ import pytest
 
 from bench.metrics.rangeimage import RangeImage
 from bench.pipeline.experiments import chapter
-from tests.test_cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench
 
 
 @pytest.fixture(scope="module")

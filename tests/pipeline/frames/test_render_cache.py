@@ -17,8 +17,8 @@ import pytest
 from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.frames.frame import Frame, analytic_frame
 from bench.render.scene import resolve
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 KEY = cache.cache_key("63dc26b1531af559", {"spp": 64, "variant": "scalar_rgb"}, {"numpy": "2.4"}, 0)
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from bench.pipeline.frames.frame import frame_key, produce_frame
 from bench.render import scene
-from tests.test_cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from tests.conftest import SCENES
+from tests.helpers.paths import SCENES
 
 
 def test_parts_are_finite_watertight_and_shorter_than_the_travel():

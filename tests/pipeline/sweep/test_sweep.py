@@ -20,9 +20,8 @@ import pytest
 from bench.pipeline.sweep import engine as sweep
 from bench.pipeline.sweep.spec import SweepSpecError, parse_spec_text
 from bench.render import scene as scenes
-from tests.cli import laserbench
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers.cli import laserbench
+from tests.helpers.paths import ROOT
 
 TEXTBOOK = """
 scenes = ["textbook_profile"]

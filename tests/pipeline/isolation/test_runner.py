@@ -14,7 +14,6 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,10 +21,10 @@ import pytest
 from bench.model.line_frames import probe_frame as probe_image
 from bench.pipeline.isolation.runner import STATUSES, CallOutcome, ExtractorRunner
 from extractors.base import ExtractorInputError, LineResult
+from tests.helpers.paths import ROOT as REPO_ROOT
 from tests.hostile_plugins import BIG_WIDTH, PLUGINS, load, trust_good_only
 from tests.hostile_plugins.good import centroid_rows
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 2.0
 MEMORY_MB = 512  # hog_1g needs 1 GiB: only this limit makes it fail
 

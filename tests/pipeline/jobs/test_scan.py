@@ -201,7 +201,7 @@ def dr_opaque(seed):
 
 def test_bounces_the_profile_target_leaves_out_barely_move_its_median_line(variant, source):
     """max_depth 1 (the scene's declaration) vs 3: the glossy prism's reflections of the line
-    (see tests/test_interreflection.py) move some columns, the median line by < 0.03 px."""
+    (see tests/pipeline/frames/test_interreflection.py) move some columns, the median line by < 0.03 px."""
     import mitsuba as mi
 
     from extractors import registry
@@ -286,7 +286,7 @@ def test_no_speckle_pass_when_the_contrast_is_zero(monkeypatch):
     ],
 )
 def test_bad_scan_input(tmp_path, args, words):
-    from tests.test_cli import assert_clean_failure, laserbench
+    from tests.helpers.cli import assert_clean_failure, laserbench
 
     rc, out, err = laserbench("scan", "profile_target", "--out", tmp_path / "o", *args)
     assert_clean_failure(rc, out, err, *words)
@@ -318,7 +318,8 @@ def test_ctrl_c_mid_scan_leaves_no_outputs_and_the_rerun_resumes(tmp_path):
     import time
 
     from bench.pipeline.frames import render_cache as cache
-    from tests.test_cli import ROOT, assert_clean_failure, laserbench
+    from tests.helpers.cli import assert_clean_failure, laserbench
+    from tests.helpers.paths import ROOT
 
     out, root = tmp_path / "scan", tmp_path / "cache"
     args = ["scan", "profile_target", "--frames", "24", "--step", "1", "--out", out, "--cache", root]

@@ -22,8 +22,7 @@ import pytest
 from bench.pipeline.frames import cached_frames
 from bench.render import scene as scenes
 from bench.render import scene_inputs
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers.paths import ROOT
 
 USER_SCENE = '''
 """A user's part read from parts/part.stl with trimesh, on a belt, under a vertical sheet."""

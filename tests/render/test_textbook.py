@@ -41,7 +41,7 @@ def test_module_marker_and_no_mitsuba_on_warm_path():
         "import scenes.textbook_profile as t; "
         "t.render(0); print(sorted(m for m in sys.modules if m.split('.')[0] in ('mitsuba', 'drjit')))"
     )
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

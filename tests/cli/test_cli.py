@@ -6,19 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli import laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench
+from tests.helpers.paths import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 XML = (ROOT / "scenes" / "profile_target.xml").read_text()
-
-
-def assert_clean_failure(rc, out, err, *words):
-    assert rc != 0
-    assert "Traceback" not in out + err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    for w in words:
-        assert w.lower() in lines[0].lower(), lines[0]
 
 
 def assert_no_outputs(folder: Path):

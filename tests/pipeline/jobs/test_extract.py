@@ -19,7 +19,7 @@ from bench.model.user_calibration import (
     load_calibration,
 )
 from bench.pipeline.jobs import extract as ex
-from tests.test_cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench
 
 W, H = 160, 96
 

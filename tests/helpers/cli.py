@@ -5,9 +5,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.helpers.paths import ROOT
 
 
 def laserbench(*args, env=None, cwd=ROOT, timeout=600):
@@ -25,3 +24,13 @@ def laserbench(*args, env=None, cwd=ROOT, timeout=600):
         cwd=cwd,
     )
     return p.returncode, p.stdout, p.stderr
+
+
+def assert_clean_failure(rc, out, err, *words):
+    """A user mistake: non-zero exit, no traceback, one stderr line naming every word."""
+    assert rc != 0
+    assert "Traceback" not in out + err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    for w in words:
+        assert w.lower() in lines[0].lower(), lines[0]

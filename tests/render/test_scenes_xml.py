@@ -12,7 +12,7 @@ import pytest
 
 from bench.render import radiance as render
 from bench.render import scene, truth
-from tests.conftest import SCENES
+from tests.helpers.paths import SCENES
 
 
 def _truth(loaded):

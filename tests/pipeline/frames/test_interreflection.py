@@ -36,7 +36,7 @@ BELT_ONLY = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def belt_only(variant, tmp_path_factory):
-    from tests.conftest import SCENES
+    from tests.helpers.paths import SCENES
 
     path = tmp_path_factory.mktemp("scenes") / "belt_only.py"
     path.write_text(BELT_ONLY.format(scenes=str(SCENES)))
@@ -131,7 +131,7 @@ def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypat
 
 
 def test_the_scan_cli_warns_about_light_the_scene_leaves_out(tmp_path):
-    from tests.test_cli import laserbench
+    from tests.helpers.cli import laserbench
 
     rc, _, err = laserbench(
         "scan", "profile_target", "--frames", "2", "--out", tmp_path / "s", "--cache", tmp_path / "c"
