@@ -113,7 +113,7 @@ def _guard(func):
                 _fail(environment)
             if os.environ.get("LASERBENCH_DEBUG"):
                 raise
-            from bench.render.scene import one_line
+            from bench.errors import one_line
 
             _fail(
                 f"internal error: {type(exc).__name__}: {one_line(str(exc))} "

@@ -16,12 +16,12 @@ import hashlib
 import importlib.util
 import json
 import os
-import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from bench.errors import one_line
 from bench.render import scene_checks
 
 #: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
@@ -158,16 +158,6 @@ def scene_exception_line(path: Path, exc: BaseException) -> str:
     at = f" (at {where[0]}:{where[1]})" if where else ""
     text = one_line(str(exc))
     return f"{path}: {type(exc).__name__}{': ' + text if text else ''}{at}"
-
-
-def one_line(message: str) -> str:
-    """Mitsuba errors span lines and carry '[file.cpp:123]' tags: keep the content on one line."""
-    message = re.sub(r"\[[\w./]+\.(cpp|h|py):\d+\]\s*", "", message)
-    parts = [p.strip(" -") for p in message.splitlines() if p.strip()]
-    # A Python plugin's exception arrives with its traceback inlined: keep only the message.
-    parts = [p for p in parts if not p.startswith(("Traceback (most recent call last)", 'File "'))]
-    parts = [p.replace("Traceback (most recent call last):", "").strip() for p in parts]
-    return "; ".join(p for p in parts if p and not p.startswith("^"))
 
 
 def scene_hash(source: SceneSource, params: dict[str, Any] | None = None, inputs: dict | None = None) -> str:

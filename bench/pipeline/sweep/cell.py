@@ -17,6 +17,8 @@ import threading
 import time
 from typing import Any
 
+from bench.errors import one_line
+
 #: Extractor runners of this process, one per (thread, extractor names): workers reuse them
 #: across cells (a runner's isolated plugin processes start once), and a runner is not shared
 #: between threads.
@@ -154,7 +156,7 @@ def run_cell(task: dict) -> dict:
         timings["extract"] = time.perf_counter() - t1
         result.update(status="ok", cache="hit" if hit else "miss")
     except Exception as exc:  # the cell's own failure: recorded, the sweep goes on
-        result.update(status="failed", error=f"{type(exc).__name__}: {scenes.one_line(str(exc))}")
+        result.update(status="failed", error=f"{type(exc).__name__}: {one_line(str(exc))}")
     timings["cell"] = time.perf_counter() - t0
     result["timings_s"] = timings
     return result
