@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from bench.errors import UserInputError
+
 __all__ = [
     "read_exr",
     "read_png",
@@ -299,7 +301,7 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
 
 
-class ImageReadError(ValueError):
+class ImageReadError(UserInputError):
     """An image that cannot be read as frames (one line naming the file)."""
 
 

@@ -19,12 +19,17 @@ LASERBENCH_GOLDENS       folder of the regression goldens                tests/d
 LASERBENCH_REGEN_GOLDENS regenerate the goldens before checking them     off
 LASERBENCH_TEST_MARK     (tests only) a file hostile test plugins mark   (unset)
 ======================== =============================================== ===================
+
+Below the variables: the defaults of the isolation limits, defined once here for the runner
+(:class:`bench.pipeline.isolation.runner.ExtractorRunner`) and the CLI options that override them.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+
+from bench.errors import UserInputError
 
 CACHE = "LASERBENCH_CACHE"
 VARIANT = "LASERBENCH_VARIANT"
@@ -38,6 +43,14 @@ TEST_MARK = "LASERBENCH_TEST_MARK"
 
 #: Every variable above, for docs and checks.
 ALL = (CACHE, VARIANT, SCENE_PATH, RENDER_THREADS, MAX_MESH_MB, DEBUG, GOLDENS, REGEN_GOLDENS, TEST_MARK)
+
+# Defaults of the isolation limits (options, not environment variables).
+#: Per-call limit of an isolated extractor, s (``--timeout``; the runner's ``timeout_s``).
+EXTRACTOR_TIMEOUT_S = 30.0
+#: Address space an isolated extractor call may add, MiB (``--memory-limit``; ``memory_mb``).
+EXTRACTOR_MEMORY_MB = 2048
+#: Limit for an isolation worker to start and import its plugin, s (``startup_timeout_s``).
+WORKER_STARTUP_TIMEOUT_S = 60.0
 
 
 def raw(name: str) -> str:
@@ -71,13 +84,13 @@ def scene_path() -> list[Path]:
 def render_threads() -> int | None:
     """``$LASERBENCH_RENDER_THREADS`` as a whole number >= 1, None when unset.
 
-    Raises ValueError naming the variable for anything else.
+    Raises :class:`~bench.errors.UserInputError` (a ValueError) naming the variable for anything else.
     """
     text = raw(RENDER_THREADS)
     if not text:
         return None
     if not text.isdigit() or int(text) < 1:
-        raise ValueError(f"{RENDER_THREADS} must be a whole number >= 1, got {text!r}")
+        raise UserInputError(f"{RENDER_THREADS} must be a whole number >= 1, got {text!r}")
     return int(text)
 
 

@@ -20,8 +20,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from bench.errors import UserInputError
 
-class ExtractorInputError(ValueError):
+
+class ExtractorInputError(UserInputError):
     """Bad input to an extractor (wrong rank/dtype, NaN pixels, empty ROI, bad parameter)."""
 
 

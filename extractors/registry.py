@@ -32,6 +32,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from bench.errors import UserInputError
 from extractors.base import Extractor, ExtractorInputError, FunctionExtractor
 
 GROUP = "laserbench.extractors"
@@ -40,7 +41,7 @@ BUILTIN_DIST = "laserbench"
 BUILTIN_PREFIX = "extractors."
 
 
-class UnknownExtractorError(ValueError):
+class UnknownExtractorError(UserInputError):
     """No installed extractor has this name."""
 
 

@@ -129,7 +129,7 @@ class Steger(ColumnExtractor):
         r_rc = np.einsum("jkw,j,k->w", patch, g1, g1)
         # Eigen-decomposition of the 2x2 symmetric Hessian; `strongest` = eigenvalue of largest |.|.
         half_tr = 0.5 * (r_rr + r_cc)
-        disc = np.sqrt((0.5 * (r_rr - r_cc)) ** 2 + r_rc**2)
+        disc = np.hypot(0.5 * (r_rr - r_cc), r_rc)  # hypot: no overflow in the squares of huge responses
         lam_a, lam_b = half_tr - disc, half_tr + disc
         strongest = np.where(np.abs(lam_a) >= np.abs(lam_b), lam_a, lam_b)
         # Eigenvector (row, col) from either row of (H - lambda I) v = 0; keep the better conditioned.

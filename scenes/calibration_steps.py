@@ -1,6 +1,6 @@
 """Calibration step target: a staircase of known heights across the laser line.
 
-The profile target's laser and Scheimpflug camera (``profile_target.py``) look at five matte
+The profile target's laser and Scheimpflug camera (``bench.render.rigs.PROFILE_RIG``) look at five matte
 blocks on the belt, 32 mm wide along x and 200 mm long along y, stepping up from left to right
 (toward the camera's side away from the laser, so no riser shadows a tread): heights 5, 10, 20,
 30 and 40 mm, plus the belt itself (0 mm) left of the staircase and right of its 40 mm tread's
@@ -27,11 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from bench.render import geometry, scene_parts
-from bench.render.scene import load_module, merged_params
+from bench.render.rigs import BELT_MATERIAL, PROFILE_RIG
+from bench.render.scene import merged_params
 
-_BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
-
-DEFAULTS = {k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"}
+DEFAULTS = dict(PROFILE_RIG.defaults)
 
 #: Step edges along x (mm) and the heights of the blocks between them (mm).
 STEP_EDGES_MM = (-80.0, -48.0, -16.0, 16.0, 48.0, 80.0)
@@ -47,7 +46,7 @@ STEPS = (
 #: What ``bench.pipeline.jobs.calibrate`` reads: the treads of the target.
 CALIBRATION_TARGET = STEPS
 
-MATERIAL = {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.4}}
+MATERIAL = scene_parts.diffuse(0.4)
 
 
 def block_section(x_left: float, x_right: float, height: float) -> np.ndarray:
@@ -70,10 +69,6 @@ def write_meshes(folder=None) -> list:
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
-    merged_params("calibration_steps", DEFAULTS, params)
-    d = _BASE.scene(**{**DEFAULTS, **params})
-    for key in ("belt", "prism", "bump"):
-        d.pop(key)
-    for name, tm in meshes().items():
-        d[name] = scene_parts.mitsuba_mesh(name, tm, _BASE.MATERIALS["belt"] if name == "belt" else MATERIAL)
-    return d
+    p = merged_params("calibration_steps", DEFAULTS, params)
+    shapes = {name: (tm, BELT_MATERIAL if name == "belt" else MATERIAL) for name, tm in meshes().items()}
+    return PROFILE_RIG.scene(p, shapes)

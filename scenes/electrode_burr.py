@@ -36,34 +36,12 @@ loads (a name resolves to the XML first); ``write_meshes()`` exports its meshes.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from bench.model.camera_model import look_at, scheimpflug_setup
-from bench.render import geometry, scene_parts
+from bench.render import geometry, rigs, scene_parts
 from bench.render.scene import merged_params
-
-DEFAULTS = {
-    "spp": 16,
-    "seed": 0,
-    "exposure_time_us": 130.0,
-    "laser_power": 0.001,
-    "speckle_contrast": 0.1,
-    "ambient_radiance": 2e-7,
-    "f_number": 8.0,
-    "gloss_weight": 0.9,
-    "gloss_alpha": 0.03,
-    "specular_weight": 1.0,
-}
-
-FOCAL_LENGTH_MM = 50.0
-CAMERA_DISTANCE_MM = 180.0
-CAMERA_VIEW_DEG = 30.0
-LASER_SLANT_DEG = 30.0
-LASER_YAW_DEG = -20.0
-LASER_DISTANCE_MM = 150.0
 
 STRIP_WIDTH_MM = 2.0
 STRIP_GAP_MM = 0.4
@@ -72,6 +50,11 @@ BURR_CHORD_MM = 0.2
 BURR_HEIGHTS_UM = (20.0, 40.0, 60.0, 80.0)
 STRIP_LENGTH_MM = 40.0
 FOIL_ALBEDO = 0.5
+
+#: Camera and laser (``bench.render.rigs.electrode_rig``), both centred on the foil top at x = 0.
+RIG = rigs.electrode_rig(aim_height=FOIL_THICKNESS_MM)
+
+DEFAULTS = {**RIG.defaults, "gloss_weight": 0.9, "gloss_alpha": 0.03, "specular_weight": 1.0}
 
 
 def strip_lefts() -> np.ndarray:
@@ -116,28 +99,6 @@ def write_meshes(folder=None) -> list:
     return geometry.export_meshes(meshes(), "electrode_burr", folder or Path(__file__).parent / "meshes")
 
 
-def laser_to_world() -> np.ndarray:
-    """4x4 laser frame (emit along local +z, sheet normal local y): from +y at 30°, turned in x."""
-    slant, yaw = math.radians(LASER_SLANT_DEG), math.radians(LASER_YAW_DEG)
-    down = np.array([0.0, -math.sin(slant), -math.cos(slant)])
-    normal = np.array([0.0, math.cos(slant), -math.sin(slant)])
-    z = math.cos(yaw) * down + math.sin(yaw) * np.array([1.0, 0.0, 0.0])
-    x = np.cross(normal, z)
-    m = np.eye(4)
-    m[:3, 0], m[:3, 1], m[:3, 2] = x, normal, z
-    # The centre ray hits the foil top at x = 0 on the line y = 0.
-    m[:3, 3] = np.array([0.0, 0.0, FOIL_THICKNESS_MM]) - LASER_DISTANCE_MM * z
-    return m
-
-
-def camera_to_world() -> np.ndarray:
-    """4x4 camera frame looking at the line centre from -y at 30° from vertical."""
-    view = math.radians(CAMERA_VIEW_DEG)
-    target = np.array([0.0, 0.0, FOIL_THICKNESS_MM])
-    position = target + CAMERA_DISTANCE_MM * np.array([0.0, -math.sin(view), math.cos(view)])
-    return look_at(position, target, (0.0, 0.0, 1.0))
-
-
 def foil_bsdf(gloss_weight: float, gloss_alpha: float, specular_weight: float) -> dict:
     """Weak diffuse base + copper GGX lobe; ``specular_weight`` scales the lobe only.
 
@@ -148,11 +109,11 @@ def foil_bsdf(gloss_weight: float, gloss_alpha: float, specular_weight: float) -
     return {
         "type": "blendbsdf",
         "weight": float(gloss_weight),
-        "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": FOIL_ALBEDO}},
+        "diffuse": scene_parts.diffuse(FOIL_ALBEDO),
         "specular": {
             "type": "blendbsdf",
             "weight": float(specular_weight),
-            "suppressed": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.0}},
+            "suppressed": scene_parts.diffuse(0.0),
             "gloss": {
                 "type": "roughconductor",
                 "material": "Cu",
@@ -169,24 +130,6 @@ def scene(**params) -> dict:
     if not 0 <= float(p["specular_weight"]) <= 1:
         raise ValueError(f"electrode_burr: 'specular_weight' must be in [0, 1], got {p['specular_weight']}")
 
-    tw = camera_to_world()
-    lw = laser_to_world()
-    focus, tilt = scheimpflug_setup(tw, FOCAL_LENGTH_MM, lw[:3, 3], lw[:3, 1])
     foil = foil_bsdf(p["gloss_weight"], p["gloss_alpha"], p["specular_weight"])
-    belt = {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.2}}
-    shapes = {
-        name: scene_parts.mitsuba_mesh(name, tm, belt if name == "belt" else foil)
-        for name, tm in meshes().items()
-    }
-    return {
-        "type": "scene",
-        "integrator": {"type": "laser_split", "max_depth": 1},
-        "sensor": scene_parts.scheimpflug_sensor(
-            tw, focal_length=FOCAL_LENGTH_MM, focus_distance=focus, tilt=tilt, params=p
-        ),
-        "laser": scene_parts.laser_sheet(
-            lw, power=p["laser_power"], fan_angle=6.0, waist=0.03, waist_distance=LASER_DISTANCE_MM
-        ),
-        "ambient": scene_parts.constant_ambient(p["ambient_radiance"]),
-        **shapes,
-    }
+    belt = scene_parts.diffuse(0.2)
+    return RIG.scene(p, {name: (tm, belt if name == "belt" else foil) for name, tm in meshes().items()})

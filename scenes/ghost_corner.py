@@ -1,6 +1,6 @@
 """Glossy V-groove: the laser's first reflection paints a second, fainter ghost line.
 
-The profile target's laser and Scheimpflug camera (``profile_target.py``) look at a 90° V-groove
+The profile target's laser and Scheimpflug camera (``bench.render.rigs.PROFILE_RIG``) look at a 90° V-groove
 machined into a glossy metal block on the belt: two blocks whose inner flanks (45°, from
 x = -40 to 0 and 0 to +40 mm, groove bottom at z = 10 mm, rim at z = 50 mm) face each other.
 The paint is a blend of a diffuse base (albedo 0.5) and a GGX aluminium lobe (weight
@@ -35,12 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.render import geometry, scene_parts
-from bench.render.scene import load_module, merged_params
-
-_BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
+from bench.render.rigs import BELT_MATERIAL, PROFILE_RIG
+from bench.render.scene import merged_params
 
 DEFAULTS = {
-    **{k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"},
+    **PROFILE_RIG.defaults,
     "spp": 64,
     "gloss_weight": 0.5,
     "gloss_alpha": 0.05,
@@ -78,14 +77,10 @@ def write_meshes(folder=None) -> list:
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
     p = merged_params("ghost_corner", DEFAULTS, params)
-    d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
-    d["integrator"] = {"type": "laser_split", "max_depth": int(p["max_depth"])}
-    for key in ("belt", "prism", "bump"):
-        d.pop(key)
     paint = {
         "type": "blendbsdf",
         "weight": float(p["gloss_weight"]),
-        "diffuse": {"type": "diffuse", "reflectance": {"type": "spectrum", "value": 0.5}},
+        "diffuse": scene_parts.diffuse(0.5),
         "gloss": {
             "type": "roughconductor",
             "material": "Al",
@@ -93,6 +88,6 @@ def scene(**params) -> dict:
             "alpha": float(p["gloss_alpha"]),
         },
     }
-    for name, tm in meshes().items():
-        d[name] = scene_parts.mitsuba_mesh(name, tm, _BASE.MATERIALS["belt"] if name == "belt" else paint)
-    return d
+    shapes = {name: (tm, BELT_MATERIAL if name == "belt" else paint) for name, tm in meshes().items()}
+    integrator = {"type": "laser_split", "max_depth": int(p["max_depth"])}
+    return PROFILE_RIG.scene(p, shapes, integrator=integrator)

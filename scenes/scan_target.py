@@ -12,10 +12,11 @@ enter or leave the sheet. Here the belt carries four solids shorter than the sca
 * ``pocket``: a 40 mm square block 25 mm high with a 20 mm square pocket 15 mm deep, whose floor
   is partly hidden from the camera and the laser by its walls.
 
-Camera and laser are profile_target's (10 mW, 660 nm sheet slanted 5° in y-z, camera 10.6° from
-vertical in y-z, Scheimpflug focus): behind a face of height h across the scan the belt line is
-hidden from the camera over h·tan θ of travel and shadowed from the laser over h·tan α. The
-default scan (200 frames, 0.5 mm steps, centred on the parts) sees each part enter and leave.
+Camera and laser are profile_target's (``bench.render.rigs.PROFILE_RIG``: 10 mW, 660 nm sheet
+slanted 5° in y-z, camera 10.6° from vertical in y-z, Scheimpflug focus): behind a face of height
+h across the scan the belt line is hidden from the camera over h·tan θ of travel and shadowed from
+the laser over h·tan α. The default scan (200 frames, 0.5 mm steps, centred on the parts) sees
+each part enter and leave.
 
 World frame: x along the laser line, y the scan direction (belt moves along +y), z up, belt top
 z = 0 (mm). Contract: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba.load_dict``.
@@ -23,17 +24,15 @@ z = 0 (mm). Contract: ``DEFAULTS`` and ``scene(**params) -> dict`` for ``mitsuba
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from bench.render import geometry, scene_parts, solids
-from bench.render.scene import load_module, merged_params
+from bench.render.rigs import BELT_MATERIAL, PROFILE_RIG
+from bench.render.scene import merged_params
 
-_BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
-
-# profile_target's sensor and laser (its Scheimpflug tilt is fixed here), plus the sheet's waist.
+# profile_target's sensor and laser (the Scheimpflug tilt for the sheet), plus the sheet's waist.
 DEFAULTS = {
-    **{k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"},
-    "waist": 1.2,  # the sheet's 1/e² half-thickness (mm): the width that straddles step edges
+    **PROFILE_RIG.defaults,
+    # The sheet's 1/e² half-thickness (mm): the width that straddles step edges.
+    "waist": PROFILE_RIG.waist,
 }
 
 #: Part dimensions (mm, deg), also read by the tests' closed-form checks.
@@ -62,33 +61,17 @@ def meshes() -> dict:
     }
 
 
-def _diffuse(albedo: float) -> dict:
-    return {"type": "diffuse", "reflectance": {"type": "spectrum", "value": albedo}}
-
-
-MATERIALS = {"belt": _diffuse(0.5), "prism": _diffuse(0.45), "dome": _diffuse(0.4), "step": _diffuse(0.45)}
-MATERIALS["pocket"] = _diffuse(0.45)
+MATERIALS = {
+    "belt": BELT_MATERIAL,
+    "prism": scene_parts.diffuse(0.45),
+    "dome": scene_parts.diffuse(0.4),
+    "step": scene_parts.diffuse(0.45),
+    "pocket": scene_parts.diffuse(0.45),
+}
 
 
 def scene(**params) -> dict:
     """The scene as a ``mitsuba.load_dict`` dictionary; ``params`` override ``DEFAULTS``."""
     p = merged_params("scan_target", DEFAULTS, params)
-    tw = _BASE.camera_to_world()
-    focus, tilt = _BASE._focus_and_tilt(tw)
-    shapes = {name: scene_parts.mitsuba_mesh(name, tm, MATERIALS[name]) for name, tm in meshes().items()}
-    return {
-        "type": "scene",
-        "integrator": {"type": "laser_split", "max_depth": 1},
-        "sensor": scene_parts.scheimpflug_sensor(
-            tw, focal_length=8.0, focus_distance=focus, tilt=tilt, params=p
-        ),
-        "laser": scene_parts.laser_sheet(
-            _BASE.laser_to_world(),
-            power=p["laser_power"],
-            fan_angle=60.0,
-            waist=p["waist"],
-            waist_distance=450.0,
-        ),
-        "ambient": scene_parts.constant_ambient(p["ambient_radiance"]),
-        **shapes,
-    }
+    shapes = {name: (tm, MATERIALS[name]) for name, tm in meshes().items()}
+    return PROFILE_RIG.scene(p, shapes, waist=p["waist"])

@@ -1,6 +1,6 @@
 """Translucent block: subsurface scattering broadens and shifts the laser line.
 
-The profile target's laser and Scheimpflug camera (``profile_target.py``) look at a block of a
+The profile target's laser and Scheimpflug camera (``bench.render.rigs.PROFILE_RIG``) look at a block of a
 milky plastic (20 mm tall, x = -60 .. 60 mm, 200 mm along y) on the matte belt. The block is a
 rough dielectric boundary (IOR 1.49, GGX alpha 0.3: a satin finish, so the surface glint stays
 below full scale) around a homogeneous, isotropically scattering medium (``sigma_t`` per mm,
@@ -40,13 +40,12 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.render import geometry, scene_parts
-from bench.render.scene import load_module, merged_params
-
-_BASE = load_module(Path(__file__).resolve().parent / "profile_target.py")
+from bench.render import geometry
+from bench.render.rigs import BELT_MATERIAL, PROFILE_RIG
+from bench.render.scene import merged_params
 
 DEFAULTS = {
-    **{k: v for k, v in _BASE.DEFAULTS.items() if k != "tilt"},
+    **PROFILE_RIG.defaults,
     "spp": 64,
     "sigma_t": 2.0,
     "albedo": 0.9,
@@ -78,15 +77,12 @@ def scene(**params) -> dict:
     from bench.render import plugins
 
     plugins.register()  # laser_subsurface (bench/render/plugins/laser_subsurface.py)
-    d = _BASE.scene(**{k: p[k] for k in _BASE.DEFAULTS if k in p})
-    d["integrator"] = {
+    integrator = {
         "type": "laser_subsurface",
         "max_depth": int(p["max_depth"]),
         "sigma_t": float(p["sigma_t"]),
         "albedo": float(p["albedo"]),
     }
-    for key in ("belt", "prism", "bump"):
-        d.pop(key)
     plastic = {
         "type": "roughdielectric",
         "distribution": "ggx",
@@ -95,6 +91,5 @@ def scene(**params) -> dict:
         "ext_ior": 1.0,
     }
     meshes_ = meshes()
-    d["belt"] = scene_parts.mitsuba_mesh("belt", meshes_["belt"], _BASE.MATERIALS["belt"])
-    d["block"] = scene_parts.mitsuba_mesh("block", meshes_["block"], plastic)
-    return d
+    shapes = {"belt": (meshes_["belt"], BELT_MATERIAL), "block": (meshes_["block"], plastic)}
+    return PROFILE_RIG.scene(p, shapes, integrator=integrator)

@@ -28,9 +28,11 @@ def test_the_guide_documents_every_plugin_parameter():
     for path in plugins:
         names |= set(re.findall(r'props\.get\("(\w+)"', path.read_text()))
         names |= set(re.findall(r'_(?:positive|number)\(props, "(\w+)"', path.read_text()))
+        # The integrators' declared properties (bench.render.plugins.integrator.Property).
+        names |= set(re.findall(r'Property\("(\w+)"', path.read_text()))
         # The sensor's bench-only properties: the ELECTRONICS table, name -> (type, default).
         names |= set(re.findall(r'^    "(\w+)": \((?:float|int|bool),', path.read_text(), flags=re.M))
-    assert {"exposure_time_us", "auto_exposure", "scan_step_mm", "waist", "max_depth"} <= names
+    assert {"exposure_time_us", "auto_exposure", "scan_step_mm", "waist", "max_depth", "sigma_t"} <= names
     missing = sorted(n for n in names if f"`{n}`" not in text)
     assert not missing, missing
 

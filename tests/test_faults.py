@@ -22,9 +22,11 @@ import numpy as np
 import pytest
 
 from bench import fileio
+from bench.pipeline.frames import cache_folder
 from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.isolation import result_cache as results_cache
-from bench.pipeline.isolation.runner import CallOutcome, ExtractorRunner, _Worker
+from bench.pipeline.isolation.handle import WorkerHandle
+from bench.pipeline.isolation.runner import CallOutcome, ExtractorRunner
 from extractors.base import ExtractorInputError, FunctionExtractor, check_image
 from tests.helpers.cli import laserbench
 from tests.helpers.paths import ROOT
@@ -211,7 +213,7 @@ def test_scan_with_a_nan_extractor_completes_with_an_invalid_range_image(tmp_pat
 
 
 def test_unwritable_cache_warns_once_and_stores_nothing(tmp_path, caplog, monkeypatch):
-    monkeypatch.setattr(cache, "_warned", set())
+    monkeypatch.setattr(cache_folder, "_warned", set())
     blocked = tmp_path / "file"
     blocked.write_text("x")
     with caplog.at_level(logging.WARNING, logger="laserbench.cache"):
@@ -295,16 +297,16 @@ def test_render_cache_entry_replaced_is_rewritten(tmp_path, damage):
 
 
 def test_worker_log_is_read_as_its_tail_only(tmp_path, monkeypatch):
-    from bench.pipeline.isolation import runner as runner_module
+    from bench.pipeline.isolation import handle
 
-    worker = _Worker(None, "flood")
+    worker = WorkerHandle("flood")
     worker.log_fd = os.open(tmp_path / "log", os.O_RDWR | os.O_CREAT)
     os.write(worker.log_fd, b"x" * 5_000_000 + b"the end\n")
     asked = []
     real = os.pread
-    monkeypatch.setattr(runner_module.os, "pread", lambda fd, n, off: asked.append(n) or real(fd, n, off))
+    monkeypatch.setattr(handle.os, "pread", lambda fd, n, off: asked.append(n) or real(fd, n, off))
     text = worker.read_log()
-    assert asked and max(asked) <= runner_module._LOG_TAIL_BYTES  # not the 5 MB
+    assert asked and max(asked) <= handle.LOG_TAIL_BYTES  # not the 5 MB
     assert text.startswith("...\n") and text.endswith("the end\n") and len(text) <= 20_004
     assert os.fstat(worker.log_fd).st_size == 0  # read output is dropped, the file stays small
     assert worker.read_log() == ""
@@ -536,23 +538,23 @@ def test_scene_with_no_line_in_view_warns_and_draws_without_matplotlib_noise(tmp
 
 
 def test_environment_errors_are_one_line():
-    from bench.cli.app import _environment_error, _interrupted
+    from bench.cli.main import environment_error, interrupted
 
     full = OSError(errno.ENOSPC, "No space left on device", "/o/.frame.png.x.tmp", None, "/o/frame.png")
-    assert _environment_error(full) == "cannot write /o/frame.png: No space left on device"
-    assert "Read-only file system" in _environment_error(
+    assert environment_error(full) == "cannot write /o/frame.png: No space left on device"
+    assert "Read-only file system" in environment_error(
         OSError(errno.EROFS, "Read-only file system", "/o/a")
     )
-    assert _environment_error(OSError(errno.ENOENT, "No such file", "/x")) == ""  # a bench bug stays one
-    assert _environment_error(ValueError("x")) == ""
+    assert environment_error(OSError(errno.ENOENT, "No such file", "/x")) == ""  # a bench bug stays one
+    assert environment_error(ValueError("x")) == ""
     try:
         try:
             raise KeyboardInterrupt
         except KeyboardInterrupt as exc:
             raise ImportError("initialization of _mitsuba raised unreported exception") from exc
     except ImportError as wrapped:
-        assert _interrupted(wrapped)
-    assert not _interrupted(ValueError("x"))
+        assert interrupted(wrapped)
+    assert not interrupted(ValueError("x"))
 
 
 def test_folder_where_frame_png_goes_is_one_line(tmp_path):
@@ -692,7 +694,7 @@ def test_result_key_of_a_plugin_follows_its_other_modules(tmp_path, monkeypatch)
 
 
 def test_abandoned_temporaries_are_swept_at_the_next_start(tmp_path, monkeypatch):
-    monkeypatch.setattr(cache, "_swept", set())
+    monkeypatch.setattr(cache_folder, "_swept", set())
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     host = cache.writer_tag().rsplit(".", 1)[0]
@@ -710,12 +712,12 @@ def test_abandoned_temporaries_are_swept_at_the_next_start(tmp_path, monkeypatch
 
 
 def test_report_markdown_escapes_html_in_names():
-    from bench.reporting.report import _Document, _render_markdown
+    from bench.reporting.document import Document, render_markdown
 
-    doc = _Document()
+    doc = Document()
     doc.heading(2, "<script>alert(1)</script>")
     doc.text("extractor <img src=x onerror=alert(1)> & co")
-    text = _render_markdown(doc, "t", "figures")
+    text = render_markdown(doc, "t", "figures")
     assert "<script>" not in text and "<img" not in text
     assert "&lt;script" in text and "&amp; co" in text  # a lone ">" opens nothing (bench.markdown)
 

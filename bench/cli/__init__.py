@@ -1,19 +1,13 @@
-"""The command line (typer): parse, call, print; no logic. ``main`` is the ``laserbench`` script."""
+"""The command line (typer): parse, call, print; no logic. One module per command (``render``,
+``run``, ``scan``, ...; ``experiment``, ``perf`` and ``regression`` are command groups),
+assembled in :mod:`bench.cli.main`, whose ``main`` is the ``laserbench`` script. Shared pieces:
+:mod:`~bench.cli.options` (options declared once), :mod:`~bench.cli.progress` (the one progress
+display), :mod:`~bench.cli.tables` (the console tables).
 
-import os
-import signal
+Importing this package (or any module in it) imports no heavy library and leaves the SIGINT
+handler alone; :func:`main` takes Ctrl-C over when it starts.
+"""
 
-
-def _interrupted_while_starting(number, frame):
-    # Ctrl-C while the CLI's libraries import: nothing is written yet, so leave at once with one
-    # line (a KeyboardInterrupt here would print an import traceback). ``main`` restores the
-    # default handler before any command runs.
-    os.write(2, b"laserbench: error: interrupted\n")
-    os._exit(130)
-
-
-signal.signal(signal.SIGINT, _interrupted_while_starting)
-
-from bench.cli.app import main  # noqa: E402
+from bench.cli.main import main
 
 __all__ = ["main"]

@@ -1,5 +1,5 @@
 """``python -m bench.cli``: the ``laserbench`` command."""
 
-from bench.cli.app import main
+from bench.cli.main import main
 
 main()

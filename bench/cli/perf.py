@@ -1,37 +1,32 @@
 """``laserbench perf`` command group: the performance harness and ``perf compare``.
 
-Imported by ``bench/cli/app.py`` at start-up, so only typer is imported here; the harness
-(:mod:`bench.harness.perf`, numpy, Mitsuba) is imported inside the commands.
+Imported at start-up, so only typer is imported here; the harness (:mod:`bench.harness.perf`,
+numpy, Mitsuba) is imported inside the commands.
 """
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-perf_app = typer.Typer(
-    add_completion=False,
+from bench.cli.main import fail
+from bench.cli.progress import interactive
+
+app = typer.Typer(
+    name="perf",
     help="Performance harness: run time against error, cost growth and the physical limit.",
-    pretty_exceptions_enable=False,
 )
 
 
-def _fail(message: str) -> None:
-    typer.echo(f"laserbench: error: {message}", err=True)
-    raise typer.Exit(2)
-
-
 def _say(message: str) -> None:
-    """Progress on stderr, only on a terminal outside CI."""
-    if sys.stderr.isatty() and not os.environ.get("CI"):
+    """Progress as lines on stderr (a log of the sections), only on a terminal outside CI."""
+    if interactive():
         typer.echo(f"perf: {message}", err=True)
 
 
-@perf_app.callback(invoke_without_command=True)
+@app.callback(invoke_without_command=True)
 def perf(
     ctx: typer.Context,
     quick: Annotated[
@@ -40,7 +35,9 @@ def perf(
     out: Annotated[Path, typer.Option(help="Output folder for perf.json, perf.md and the plots.")] = Path(
         "results/perf"
     ),
-    frames: Annotated[int | None, typer.Option(help="Scan frames (default: 20 quick, 200 full).")] = None,
+    frames: Annotated[
+        int | None, typer.Option(min=3, help="Scan frames (default: 20 quick, 200 full).")
+    ] = None,
     extractors: Annotated[
         str | None, typer.Option(help="Comma-separated extractors (default: every built-in).")
     ] = None,
@@ -48,14 +45,9 @@ def perf(
     """Measure extractor throughput, time against error, rendering, scanning and the CRLB."""
     if ctx.invoked_subcommand is not None:
         return
-    if frames is not None and frames < 3:
-        _fail(f"--frames must be >= 3, got {frames}")
-    from bench import fileio
+    from bench.cli.options import output_dir
 
-    try:
-        fileio.writable_dir(out)
-    except ValueError as exc:
-        _fail(str(exc))
+    output_dir(out)
     names = None
     if extractors is not None:
         from extractors import registry
@@ -63,7 +55,7 @@ def perf(
         try:
             names = registry.resolve_list(extractors)
         except ValueError as exc:
-            _fail(f"--extractors: {exc}")
+            fail(f"--extractors: {exc}")
     from bench.harness import perf as harness
     from bench.reporting import perf_report
 
@@ -77,11 +69,11 @@ def perf(
             report=perf_report.write_perf_report,
         )
     except (ValueError, RuntimeError) as exc:
-        _fail(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+        fail(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
     typer.echo(perf_report.summary_line(doc, out))
 
 
-@perf_app.command("extractors")
+@app.command("extractors")
 def extractors_speed(
     names: Annotated[str | None, typer.Option(help="Comma-separated extractors (default: all).")] = None,
     repeats: Annotated[int, typer.Option(help="Timed calls per extractor.")] = 50,
@@ -94,11 +86,11 @@ def extractors_speed(
     try:
         rows = extractor_speed.measure(chosen, repeats=repeats)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     typer.echo(extractor_speed.format_table(rows))
 
 
-@perf_app.command("compare")
+@app.command("compare")
 def compare(
     old: Annotated[Path, typer.Argument(help="Old perf.json (or a folder holding one).")],
     new: Annotated[Path, typer.Argument(help="New perf.json (or a folder holding one).")],
@@ -113,7 +105,7 @@ def compare(
     try:
         a, b = harness.load_perf(old), harness.load_perf(new)
     except ValueError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     text = perf_report.compare_markdown(
         harness.compare(a, b),
         only_significant=only_significant,

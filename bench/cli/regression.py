@@ -12,11 +12,10 @@ from typing import Annotated
 
 import typer
 
-regression_app = typer.Typer(
-    add_completion=False,
+app = typer.Typer(
+    name="regression",
     no_args_is_help=True,
     help="Rendered-image regression goldens: regenerate, check, sensitivity.",
-    pretty_exceptions_enable=False,
 )
 
 
@@ -24,7 +23,7 @@ def _say(message: str) -> None:
     typer.echo(message, err=True)
 
 
-@regression_app.command()
+@app.command()
 def regenerate(
     names: Annotated[list[str] | None, typer.Argument(help="Cases (default: all).")] = None,
     folder: Annotated[
@@ -35,16 +34,17 @@ def regenerate(
     """Render the goldens and store them (after an intended change of scenes, plugins or sensor)."""
     from bench.harness import regression
 
+    from bench.cli.main import fail
+
     try:
         written = regression.regenerate(names or None, folder, progress=_say)
     except ValueError as exc:  # an unknown case name: the user's mistake
-        _say(f"laserbench: error: {exc}")
-        raise typer.Exit(2) from None
+        fail(str(exc))
     for path in written:
         _say(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
 
-@regression_app.command()
+@app.command()
 def check(
     names: Annotated[list[str] | None, typer.Argument(help="Cases (default: all).")] = None,
     diagnostics: Annotated[Path, typer.Option(help="Folder for failure images.")] = Path("out/regression"),
@@ -65,7 +65,7 @@ def check(
         raise typer.Exit(1)
 
 
-@regression_app.command()
+@app.command()
 def sensitivity(name: Annotated[str, typer.Argument(help="Case.")] = "profile_target"):
     """Verdicts for another seed, a 0.1 px laser shift and a +2 % power change."""
     from bench.harness import regression

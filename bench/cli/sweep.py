@@ -2,52 +2,18 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from bench.cli.app import UserError, _guard, _interactive, app
+from bench.cli.main import fail
+from bench.errors import UserInputError
 
-
-class _CellProgress:
-    """A rich progress bar (cells done / total, ETA) on an interactive stderr; a no-op otherwise."""
-
-    def __init__(self):
-        self._progress = None
-        self._task = None
-
-    def __enter__(self):
-        if _interactive():
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self._progress = Progress(
-                TextColumn("sweep"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("cells"),
-                TimeRemainingColumn(),
-                transient=True,
-            )
-            self._progress.__enter__()
-        return self
-
-    def __call__(self, done: int, total: int) -> None:
-        if self._progress is None:
-            return
-        if self._task is None:
-            # Started at the cells already done, so the ETA counts only this run's pace.
-            self._task = self._progress.add_task("sweep", total=total, completed=done)
-        self._progress.update(self._task, completed=done)
-
-    def __exit__(self, *exc):
-        if self._progress:
-            self._progress.__exit__(*exc)
+app = typer.Typer()
 
 
 @app.command()
-@_guard
 def sweep(
     spec_file: Annotated[Path, typer.Argument(metavar="SPEC.toml", help="Sweep spec (see README: Sweeps).")],
     out: Annotated[
@@ -58,7 +24,8 @@ def sweep(
         typer.Option(help="Address of a running Dask scheduler (tcp://HOST:8786); default: a local cluster."),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(help="Worker processes of the local cluster (default: the CPU cores).")
+        int | None,
+        typer.Option(min=1, help="Worker processes of the local cluster (default: the CPU cores)."),
     ] = None,
     variant: Annotated[str | None, typer.Option(help="Mitsuba variant (default: this machine's).")] = None,
     cache: Annotated[
@@ -70,19 +37,15 @@ def sweep(
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
 ):
     """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
-    from bench.pipeline.sweep.cell import render_threads
-    from bench.pipeline.sweep.engine import SweepError, run_sweep
-    from bench.pipeline.sweep.spec import SweepSpecError, load_spec
+    from bench import settings
+    from bench.cli.progress import ProgressDisplay
+    from bench.pipeline.sweep.engine import run_sweep
+    from bench.pipeline.sweep.spec import load_spec
 
-    if workers is not None and workers <= 0:
-        raise UserError(f"--workers must be > 0, got {workers}")
     if workers is not None and scheduler is not None:
-        raise UserError("--workers sizes the local cluster; it cannot be combined with --scheduler")
-    try:
-        render_threads()  # a bad $LASERBENCH_RENDER_THREADS stops here, not in every cell
-        spec = load_spec(spec_file)
-    except (SweepSpecError, ValueError) as exc:
-        raise UserError(str(exc)) from None
+        raise UserInputError("--workers sizes the local cluster; it cannot be combined with --scheduler")
+    settings.render_threads()  # a bad $LASERBENCH_RENDER_THREADS stops here, not in every cell
+    spec = load_spec(spec_file)
 
     def started(info: dict) -> None:
         if info.get("dashboard"):
@@ -91,20 +54,17 @@ def sweep(
                 err=True,
             )
 
-    try:
-        with _CellProgress() as progress:
-            summary, rows = run_sweep(
-                spec,
-                out,
-                scheduler=scheduler,
-                workers=workers,
-                variant=variant,
-                cache=str(cache) if cache is not None else None,
-                on_start=started,
-                on_progress=progress,
-            )
-    except SweepError as exc:
-        raise UserError(str(exc)) from None
+    with ProgressDisplay("sweep") as progress:
+        summary, rows = run_sweep(
+            spec,
+            out,
+            scheduler=scheduler,
+            workers=workers,
+            variant=variant,
+            cache=str(cache) if cache is not None else None,
+            on_start=started,
+            on_progress=progress.count,
+        )
     pages = _report(out, rows, summary) if report else []
     c = summary["cells"]
     typer.echo(
@@ -116,8 +76,7 @@ def sweep(
     for f in summary["failed"][:5]:
         typer.echo(f"sweep: failed: {f['cell']}: {f['error']}", err=True)
     if c["total"] and c["failed"] == c["total"]:
-        typer.echo("laserbench: error: every cell failed", err=True)
-        sys.exit(1)
+        fail("every cell failed", code=1)
 
 
 def _report(out: Path, rows: list, summary: dict) -> list[Path]:

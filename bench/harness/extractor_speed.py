@@ -6,12 +6,12 @@ measured in the same run, so ratios are comparable across machines.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterable
 
 import numpy as np
 
 from bench.model import line_frames
+from bench.timing import median_ms, sample_seconds
 from extractors import registry
 
 #: Frame geometry of the speed test (the frame itself: ``bench.model.line_frames.speed_frame``).
@@ -19,15 +19,6 @@ HEIGHT, WIDTH = line_frames.SPEED_HEIGHT, line_frames.SPEED_WIDTH
 #: Targets (x the memory pass) from the design brief.
 TARGETS = {"cog": 2.0, "gaussian": 4.0, "steger": 40.0}
 synthetic_frame = line_frames.speed_frame
-
-
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
 
 
 def measure(names: Iterable[str] | None = None, repeats: int = 50) -> list[dict]:
@@ -51,12 +42,12 @@ def measure(names: Iterable[str] | None = None, repeats: int = 50) -> list[dict]
     frame = synthetic_frame()
     names = list(names) if names is not None else list(registry.available())
     frame.sum(axis=0)
-    pass_ms = _median_ms(lambda: frame.sum(axis=0), max(repeats, 200))
+    pass_ms = median_ms(sample_seconds(lambda: frame.sum(axis=0), max(repeats, 200)))
     out = []
     for name in names:
         ext = registry.load(name)
         res = ext.extract(frame)  # warm-up (imports, caches)
-        ms = _median_ms(lambda ext=ext: ext.extract(frame), repeats)
+        ms = median_ms(sample_seconds(lambda ext=ext: ext.extract(frame), repeats))
         out.append(
             {
                 "name": name,

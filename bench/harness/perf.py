@@ -59,9 +59,10 @@ from bench.harness.perf_common import (
     _ratio_figure,
 )
 from bench.harness.perf_crlb import measure_crlb
-from bench.harness.perf_extractors import measure_growth, measure_pareto, measure_throughput, pareto_front
+from bench.harness.perf_extractors import measure_growth, measure_pareto, measure_throughput
 from bench.harness.perf_pipeline import measure_main_job, measure_scan
 from bench.harness.perf_render import measure_render
+from bench.metrics.pareto import pareto_front
 
 __all__ = [
     "FULL",

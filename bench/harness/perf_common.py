@@ -6,8 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import statistics
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -106,16 +105,6 @@ FULL = PerfParams(
 
 
 # ------------------------------------------------------------------------------------- figures
-
-
-def _samples(fn: Callable[[], Any], repeats: int) -> list[float]:
-    """Wall times of ``repeats`` calls, s."""
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def _figure(values, unit: str, kind: str = "time") -> dict[str, Any]:

@@ -21,14 +21,6 @@ from bench.model import crlb, sensor
 # ----------------------------------------------------------------------------------------- crlb
 
 
-def _electrons(frame) -> tuple[np.ndarray, np.ndarray]:
-    """Mean laser and ambient electrons per pixel of a frame, (H, W) float64 each."""
-    k = sensor.electrons_per_radiance(frame.settings)
-    laser = np.asarray(frame.laser, dtype=np.float64) * k
-    ambient = np.broadcast_to(np.asarray(frame.ambient, dtype=np.float64) * k, laser.shape)
-    return laser, ambient
-
-
 def column_bounds(frame, cols: np.ndarray, settings: sensor.SensorSettings) -> dict[str, np.ndarray]:
     """Fit the line model to the noise-free flat columns and compute their bounds.
 
@@ -47,7 +39,7 @@ def column_bounds(frame, cols: np.ndarray, settings: sensor.SensorSettings) -> d
         bound variances, px²; ``residual`` (N,) rms fit residual over the amplitude;
         ``true_rows`` (N,) px.
     """
-    laser_e, ambient_e = _electrons(frame)
+    laser_e, ambient_e = sensor.mean_electrons(frame.laser, frame.ambient, frame.settings)
     expected = sensor.expected_counts_from_electrons(laser_e[:, cols], ambient_e[:, cols], settings)
     true_rows, _ = frame.truth.valid_crossings()
     truth = np.nanmin(true_rows[cols], axis=1)
@@ -127,14 +119,15 @@ def measure_crlb(
 ) -> dict[str, Any]:
     """Efficiency of every extractor against the Cramér–Rao bound, per scene.
 
-    On up to ``crlb_columns`` flat belt columns (:func:`bench.pipeline.experiments.catalog.flat_columns`) the
-    frame's radiance is re-exposed ``crlb_seeds`` times with speckle off (shot and read noise only,
-    geometry frozen). ``ratio`` = sqrt(mean over columns of the row's variance over seeds) /
-    sqrt(mean bound); ``ratio_rms_truth`` uses the rms error against the true row instead (bias
-    included). With speckle on (a fresh pattern per seed) the same std is reported beside the
+    On up to ``crlb_columns`` flat belt columns
+    (:func:`bench.pipeline.experiments.repeatability.flat_columns`) the frame's radiance is
+    re-exposed ``crlb_seeds`` times with speckle off (shot and read noise only, geometry frozen).
+    ``ratio`` = sqrt(mean over columns of the row's variance over seeds) / sqrt(mean bound);
+    ``ratio_rms_truth`` uses the rms error against the true row instead (bias included). With
+    speckle on (a fresh pattern per seed) the same std is reported beside the
     speckle-limited uncertainty.
     """
-    from bench.pipeline.experiments.catalog import flat_columns
+    from bench.pipeline.experiments.repeatability import flat_columns
 
     out = {}
     for scene_name, frame in frames.items():
@@ -144,7 +137,7 @@ def measure_crlb(
             continue
         quiet = dataclasses.replace(frame.settings, speckle_contrast=0.0)
         bounds = column_bounds(frame, cols, quiet)
-        laser_e, ambient_e = _electrons(frame)
+        laser_e, ambient_e = sensor.mean_electrons(frame.laser, frame.ambient, frame.settings)
         level = sensor.full_scale(quiet)
         speckled = frame.settings.speckle_contrast > 0
         modes = (("quiet", quiet), ("speckle", frame.settings)) if speckled else (("quiet", quiet),)

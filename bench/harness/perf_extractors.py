@@ -13,9 +13,10 @@ import numpy as np
 from bench.harness.perf_common import (
     PerfParams,
     _num,
-    _samples,
     _slope,
 )
+from bench.metrics.pareto import pareto_front
+from bench.timing import sample_seconds
 
 # ----------------------------------------------------------------------------------- throughput
 
@@ -50,10 +51,12 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
             ext = registry.load(name)
             res = ext.extract(frame, saturation_level=level)  # warm-up: imports, JIT, caches
             frame.sum(axis=0)
-            floor = [1e3 * t for t in _samples(lambda frame=frame: frame.sum(axis=0), params.floor_repeats)]
+            floor = [
+                1e3 * t for t in sample_seconds(lambda frame=frame: frame.sum(axis=0), params.floor_repeats)
+            ]
             ms = [
                 1e3 * t
-                for t in _samples(
+                for t in sample_seconds(
                     lambda ext=ext, frame=frame, level=level: ext.extract(frame, saturation_level=level),
                     params.repeats,
                 )
@@ -79,22 +82,6 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
 
 
 # --------------------------------------------------------------------------------------- pareto
-
-
-def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
-    """Indices of the points no other point beats in both coordinates (lower is better in each).
-
-    NaN points are never on the front. Returned in increasing first coordinate.
-    """
-    pts = [
-        (i, float(x), float(y)) for i, (x, y) in enumerate(points) if math.isfinite(x) and math.isfinite(y)
-    ]
-    front = []
-    for i, x, y in pts:
-        dominated = any((x2 <= x and y2 <= y) and (x2 < x or y2 < y) for j, x2, y2 in pts if j != i)
-        if not dominated:
-            front.append((x, i))
-    return [i for _, i in sorted(front)]
 
 
 def measure_pareto(frames: Mapping[str, Any], names: Sequence[str], runner) -> dict[str, Any]:
@@ -129,15 +116,10 @@ def measure_pareto(frames: Mapping[str, Any], names: Sequence[str], runner) -> d
                 }
             )
         fronts = {}
+        times = [math.nan if p["ms_per_frame"] is None else p["ms_per_frame"] for p in points]
         for seg in ("normal", "saturated"):
-            xy = [
-                (
-                    p["ms_per_frame"] if p["ms_per_frame"] is not None else math.nan,
-                    p[f"rms_{seg}_px"] if p[f"rms_{seg}_px"] is not None else math.nan,
-                )
-                for p in points
-            ]
-            fronts[f"front_{seg}"] = [points[i]["extractor"] for i in pareto_front(xy)]
+            errors = [math.nan if p[f"rms_{seg}_px"] is None else p[f"rms_{seg}_px"] for p in points]
+            fronts[f"front_{seg}"] = [points[i]["extractor"] for i in pareto_front(times, errors)]
         out[scene_name] = {"points": points, **fronts}
     return out
 
@@ -179,7 +161,7 @@ def measure_growth(
                 ext.extract(frame, saturation_level=255)
                 ms = [
                     1e3 * t
-                    for t in _samples(
+                    for t in sample_seconds(
                         lambda e=ext, f=frame: e.extract(f, saturation_level=255), params.growth_repeats
                     )
                 ]

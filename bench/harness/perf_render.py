@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from bench.harness.perf_common import PerfParams, _samples
+from bench.harness.perf_common import PerfParams
 from bench.model import sensor
 from bench.render import radiance as render
 from bench.render import scene
+from bench.timing import sample_seconds
 
 
 def _cog_rows(counts: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -173,7 +174,7 @@ def measure_render(scene_name: str, loaded, frame, params: PerfParams, first_ren
         for compress in (True, False):
             cache.store(key, frame, root=root, compress=compress)
             cache.load(key, root=root)
-            cached["compressed" if compress else "uncompressed"] = _samples(
+            cached["compressed" if compress else "uncompressed"] = sample_seconds(
                 lambda: cache.load(key, root=root), params.render_repeats
             )
     return {

@@ -5,7 +5,7 @@ from here instead of each re-deriving them.
   several true crossings, e.g. a line and its reflection; the error is measured to the nearest
   valid one);
 - the *true top height* per column (the highest valid crossing: the truth of a range image);
-- objects' tops read from a range image live in ``bench.metrics.rangeimage.top_height``.
+- objects' tops read from a range image live in ``bench.metrics.range_scores.top_height``.
 """
 
 from __future__ import annotations

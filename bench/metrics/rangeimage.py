@@ -25,6 +25,8 @@ Files
 ``*.ply``
     The point cloud (x, y, z) in mm, float32, row-major (frame, column) order.
 
+A scan's profiles become one through :func:`scan_range_image` (``laserbench scan`` and
+``laserbench extract`` both); scores against the truth are :mod:`bench.metrics.range_scores`.
 This module never imports Mitsuba.
 """
 
@@ -40,7 +42,18 @@ import numpy as np
 
 from bench import fileio
 
-__all__ = ["GEOMETRY_KEYS", "RAW_INVALID", "RAW_MAX", "RangeImage", "compare", "read_heights_exr"]
+__all__ = [
+    "GEOMETRY_KEYS",
+    "RAW_INVALID",
+    "RAW_MAX",
+    "SCAN_OFFSET_Z_MM",
+    "SCAN_RESOLUTION_Z_MM",
+    "RangeImage",
+    "check_heights",
+    "read_heights_exr",
+    "representable",
+    "scan_range_image",
+]
 
 RAW_INVALID = 0
 RAW_MAX = 65535
@@ -57,7 +70,7 @@ def _finite_number(value: Any) -> bool:
     )
 
 
-def _check_heights(heights: Any, what: str, name: str = "heights_mm") -> np.ndarray:
+def check_heights(heights: Any, what: str, name: str = "heights_mm") -> np.ndarray:
     """(F, W) float64 heights; NaN allowed (invalid), inf and non-float input rejected."""
     arr = np.asarray(heights)
     if arr.ndim != 2 or arr.size == 0:
@@ -178,7 +191,7 @@ class RangeImage:
             ``offset_z`` (no silent clipping: a clipped height would be a wrong measurement).
         """
         what = "RangeImage.from_heights"
-        heights = _check_heights(heights_mm, what)
+        heights = check_heights(heights_mm, what)
         if not _finite_number(resolution_z) or resolution_z <= 0:
             raise ValueError(f"{what}: resolution_z must be a finite number > 0, got {resolution_z!r}")
         valid = ~np.isnan(heights)
@@ -340,7 +353,7 @@ class RangeImage:
         heights : (F, W) float32 or float64, mm
             NaN where invalid. float32 is stored bit-exactly; float64 is rounded to float32.
         """
-        arr = _check_heights(heights, "RangeImage.heights_to_exr", "heights")
+        arr = check_heights(heights, "RangeImage.heights_to_exr", "heights")
         if np.asarray(heights).dtype == np.float32:
             arr = np.asarray(heights)  # keep the caller's exact bits (NaN payloads included)
         return fileio.write_exr(path, {EXR_CHANNEL: arr.astype(np.float32, copy=False)})
@@ -401,140 +414,72 @@ def read_heights_exr(path: str | os.PathLike) -> np.ndarray:
     return channels[EXR_CHANNEL]
 
 
-# --------------------------------------------------------------------------------------- scoring
+# ---------------------------------------------------------------------------- a scan's range image
+
+#: The z axis of the bench's scan range images: 1/64 mm per count from -64 mm, so heights from
+#: -63.98 to +959.98 mm are stored (``laserbench scan`` and ``laserbench extract`` alike).
+SCAN_RESOLUTION_Z_MM = 1.0 / 64.0
+SCAN_OFFSET_Z_MM = -64.0
 
 
-def _ratio(num: int, den: int) -> float:
-    return num / den if den else math.nan
+def representable(
+    heights_mm: np.ndarray, resolution_z: float = SCAN_RESOLUTION_Z_MM, offset_z: float = SCAN_OFFSET_Z_MM
+) -> np.ndarray:
+    """Where a height fits the 16-bit z axis: finite and within raw 1..RAW_MAX counts, bool of the
+    input's shape. A height outside is out of the measuring range: invalid, as a real sensor
+    reports it, never clipped to a fabricated value."""
+    h = np.asarray(heights_mm, dtype=np.float64)
+    lo, hi = offset_z + resolution_z, offset_z + RAW_MAX * resolution_z
+    return np.isfinite(h) & (h >= lo) & (h <= hi)
 
 
-def compare(
-    measured: RangeImage | np.ndarray, truth_heights: np.ndarray, edge: np.ndarray | None = None
-) -> dict[str, float | int]:
-    """Score a measured range image against the true heights, pixel by pixel.
-
-    Parameters
-    ----------
-    measured : RangeImage or (F, W) float, mm
-        NaN (or raw 0) where the extractor reported nothing. A RangeImage contributes its
-        quantised heights, so its error includes the quantisation (<= resolution_z / 2).
-    truth_heights : (F, W) float, mm
-        NaN where there is no true surface point (shadow, occlusion, no target).
-    edge : (F, W) bool, optional
-        Step-edge pixels (the truth's ``edge`` state: the sheet's width straddles a depth
-        discontinuity). They are scored apart, in the ``edge`` segment, and left out of every
-        other count and error: a height there is neither a filled nor a missed hole.
-
-    Returns
-    -------
-    dict
-        ``mean_abs_mm``, ``bias_mm`` (mean of measured - truth), ``rms_mm``, ``max_abs_mm`` over
-        pixels valid in both (NaN when there are none); counts ``pixels``, ``truth_valid``,
-        ``valid_both``, ``true_holes`` (truth invalid), ``false_holes`` (truth valid, measured
-        invalid), ``filled_holes`` (truth invalid, measured valid); rates ``coverage``
-        (valid_both / truth_valid), ``false_hole_rate`` (false_holes / truth_valid),
-        ``filled_hole_rate`` (filled_holes / true_holes), NaN when the denominator is 0.
-    """
-    if isinstance(measured, RangeImage):
-        m = measured.heights_mm
-    else:
-        m = _check_heights(measured, "compare", "measured")
-    t = _check_heights(truth_heights, "compare", "truth_heights")
-    if m.shape != t.shape:
-        raise ValueError(f"compare: measured shape {m.shape} differs from truth_heights shape {t.shape}")
-    if edge is None:
-        edge = np.zeros(t.shape, dtype=bool)
-    edge = np.asarray(edge, dtype=bool)
-    if edge.shape != t.shape:
-        raise ValueError(f"compare: edge shape {edge.shape} differs from truth_heights shape {t.shape}")
-    edge_scores = _edge_segment(m, t, edge)
-    m_valid = ~np.isnan(m) & ~edge
-    t_valid = ~np.isnan(t) & ~edge
-    both = m_valid & t_valid
-    diff = (m[both] - t[both]).astype(np.float64)
-    n_both = int(both.sum())
-    n_truth = int(t_valid.sum())
-    true_holes = int(t.size - n_truth - edge.sum())
-    false_holes = int((t_valid & ~m_valid).sum())
-    filled_holes = int((~t_valid & m_valid).sum())
-    if n_both:
-        abs_diff = np.abs(diff)
-        mean_abs = float(abs_diff.mean(dtype=np.float64))
-        bias = float(diff.mean(dtype=np.float64))
-        rms = float(np.sqrt(np.mean(diff * diff, dtype=np.float64)))
-        max_abs = float(abs_diff.max())
-    else:
-        mean_abs = bias = rms = max_abs = math.nan
-    return {
-        "mean_abs_mm": mean_abs,
-        "bias_mm": bias,
-        "rms_mm": rms,
-        "max_abs_mm": max_abs,
-        "pixels": int(t.size),
-        "truth_valid": n_truth,
-        "valid_both": n_both,
-        "true_holes": true_holes,
-        "false_holes": false_holes,
-        "filled_holes": filled_holes,
-        "coverage": _ratio(n_both, n_truth),
-        "false_hole_rate": _ratio(false_holes, n_truth),
-        "filled_hole_rate": _ratio(filled_holes, true_holes),
-        "edge_pixels": int(edge.sum()),
-        "edge": edge_scores,
-    }
-
-
-def _edge_segment(m: np.ndarray, t: np.ndarray, edge: np.ndarray) -> dict:
-    """Scores of the step-edge pixels: how many read a height, and its error against the centre
-    plane's truth (where the centre plane sees the surface)."""
-    measured = edge & ~np.isnan(m)
-    both = measured & ~np.isnan(t)
-    err = np.abs(m[both] - t[both])
-    return {
-        "pixels": int(edge.sum()),
-        "measured": int(measured.sum()),
-        "with_truth": int(both.sum()),
-        "mean_abs_mm": float(err.mean()) if err.size else math.nan,
-        "p95_abs_mm": float(np.percentile(err, 95)) if err.size else math.nan,
-        "max_abs_mm": float(err.max()) if err.size else math.nan,
-    }
-
-
-#: Window of the robust top estimate: frames x columns.
-TOP_WINDOW = (5, 5)
-#: A window needs this many valid pixels for its median to count (a lone reading is no top).
-TOP_MIN_VALID = 13
-
-
-def top_height(measured: np.ndarray, region: np.ndarray) -> float:
-    """An object's height as a user reads it from a range image: the highest 5 x 5 median.
-
-    A single pixel's maximum rides on the noise (the 99.9th percentile of a flat top at 0.13 mm
-    rms noise reads ~0.3 mm high); the median of a frames x columns window does not, and invalid
-    pixels are left out of it (never filled in).
+def scan_range_image(
+    heights_mm: np.ndarray,
+    calibration,
+    *,
+    step_mm: float,
+    row: float,
+    resolution_z: float = SCAN_RESOLUTION_Z_MM,
+    offset_z: float = SCAN_OFFSET_Z_MM,
+) -> tuple[RangeImage, np.ndarray, np.ndarray]:
+    """A scan's profiles as a range image on the sensor's column grid.
 
     Parameters
     ----------
-    measured : (F, W) float, mm, NaN invalid
-    region : (F, W) bool
-        Pixels of the object; a window counts when its centre lies in the region and it holds at
-        least :data:`TOP_MIN_VALID` valid pixels.
+    heights_mm : (F, W) float, mm
+        One profile per frame (row), one height per image column; NaN where no line.
+    calibration : bench.model.calibration.Calibration
+        Its ``to_plane(col, row)`` gives the belt-plane x of a column (mm).
+    step_mm : float
+        Belt travel between frames (the y resolution), mm.
+    row : float
+        Image row whose plane x positions define the column grid: column ``c`` sits at
+        ``to_plane(c, row).x``, spaced evenly from column 0 to column W - 1 (1 mm for W = 1).
+    resolution_z, offset_z : float
+        The z axis (default: the bench's scan convention).
 
     Returns
     -------
-    float, mm; NaN when no window qualifies.
+    image : RangeImage
+    heights : (F, W) float64 mm
+        A copy of ``heights_mm`` with the out-of-range heights set to NaN (what ``image`` holds,
+        before quantisation).
+    out_of_range : (F, W) bool
+        Finite heights the z axis cannot hold (:func:`representable`); invalid in ``image``.
     """
-    m = _check_heights(measured, "top_height", "measured")
-    region = np.asarray(region, dtype=bool)
-    if region.shape != m.shape:
-        raise ValueError(f"top_height: region shape {region.shape} differs from measured shape {m.shape}")
-    hf, hw = TOP_WINDOW[0] // 2, TOP_WINDOW[1] // 2
-    padded = np.pad(m, ((hf, hf), (hw, hw)), constant_values=np.nan)
-    rows, cols = np.nonzero(region)
-    if rows.size == 0:
-        return math.nan
-    windows = np.lib.stride_tricks.sliding_window_view(padded, TOP_WINDOW)[rows, cols].reshape(rows.size, -1)
-    enough = np.isfinite(windows).sum(axis=1) >= TOP_MIN_VALID
-    if not enough.any():
-        return math.nan
-    return float(np.nanmedian(windows[enough], axis=1).max())
+    heights = np.array(heights_mm, dtype=np.float64)
+    out_of_range = np.isfinite(heights) & ~representable(heights, resolution_z, offset_z)
+    heights[out_of_range] = np.nan
+    w = heights.shape[1]
+    x0, _ = calibration.to_plane(0.0, row)
+    x1, _ = calibration.to_plane(w - 1.0, row)
+    image = RangeImage.from_heights(
+        heights,
+        resolution_z=resolution_z,
+        offset_z=offset_z,
+        resolution_x=float((x1 - x0) / (w - 1)) if w > 1 else 1.0,
+        offset_x=float(x0),
+        resolution_y=float(step_mm),
+        offset_y=0.0,
+    )
+    return image, heights, out_of_range

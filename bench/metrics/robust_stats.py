@@ -11,7 +11,7 @@ plain mean / rms (:mod:`bench.metrics.score`) each segment gets
 ``inlier_bias_px``   their mean signed error, px.
 
 Whether one extractor's mean |error| really beats another's is judged by a paired bootstrap over
-the columns both report (:func:`paired_bootstrap`): the columns are resampled with replacement,
+the columns both report (:func:`compare_extractors`): the columns are resampled with replacement,
 the same columns for both extractors, so the scene's shared difficulty cancels and only the
 difference between the extractors varies.
 """
@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from bench.metrics.pareto import pareto_front
+
 __all__ = [
     "BOOTSTRAP_RESAMPLES",
     "COMPARED_SEGMENTS",
@@ -34,7 +36,6 @@ __all__ = [
     "gross_rate",
     "pareto_ranking",
     "compare_extractors",
-    "paired_bootstrap",
     "robust_error_stats",
 ]
 
@@ -78,39 +79,6 @@ def robust_error_stats(err_px: np.ndarray, gross_px: float = GROSS_ERROR_PX) -> 
         "inlier_rms_px": float(np.sqrt(np.mean(inliers * inliers))) if inliers.size else math.nan,
         "inlier_bias_px": float(inliers.mean()) if inliers.size else math.nan,
     }
-
-
-def paired_bootstrap(
-    abs_a: np.ndarray,
-    abs_b: np.ndarray,
-    *,
-    resamples: int = BOOTSTRAP_RESAMPLES,
-    rng: np.random.Generator | None = None,
-) -> tuple[float, float, float]:
-    """Mean of ``abs_a - abs_b`` and its 95 % percentile-bootstrap interval.
-
-    Parameters
-    ----------
-    abs_a, abs_b : (N,) float
-        |error| of two extractors on the same N columns, px.
-
-    Returns
-    -------
-    (diff, lo, hi) px; negative ``diff`` = ``a`` is better. NaN for ``N = 0``.
-    """
-    d = np.asarray(abs_a, dtype=np.float64) - np.asarray(abs_b, dtype=np.float64)
-    if d.size == 0:
-        return math.nan, math.nan, math.nan
-    rng = rng if rng is not None else np.random.default_rng(BOOTSTRAP_SEED)
-    # Column indices drawn in chunks so a 2000 x 640 resample never needs more than a few MB.
-    means = np.empty(resamples)
-    chunk = max(1, 2_000_000 // d.size)
-    for start in range(0, resamples, chunk):
-        n = min(chunk, resamples - start)
-        idx = rng.integers(0, d.size, size=(n, d.size))
-        means[start : start + n] = d[idx].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(d.mean()), float(lo), float(hi)
 
 
 def compare_extractors(
@@ -276,13 +244,7 @@ def pareto_ranking(rows: Sequence[Mapping[str, Any]], segment: str = "normal") -
         and math.isfinite(r["inlier_rms_px"])
     ]
     pts.sort(key=lambda p: p["inlier_rms_px"])
-    for p in pts:
-        t = p["ms_per_frame"]
-        p["on_front"] = math.isfinite(t) and not any(
-            q is not p
-            and q["inlier_rms_px"] <= p["inlier_rms_px"]
-            and q["ms_per_frame"] <= t
-            and (q["inlier_rms_px"] < p["inlier_rms_px"] or q["ms_per_frame"] < t)
-            for q in pts
-        )
+    front = set(pareto_front([p["ms_per_frame"] for p in pts], [p["inlier_rms_px"] for p in pts]))
+    for i, p in enumerate(pts):
+        p["on_front"] = i in front
     return pts

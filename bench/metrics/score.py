@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from bench import markdown
-from bench.fileio import write_csv_rows, write_json
+from bench.fileio import write_csv_rows
 from bench.metrics import derived
 from bench.metrics.robust_stats import GROSS_ERROR_PX, ROBUST_COLUMNS, robust_error_stats
 from bench.model.calibration import Calibration
@@ -61,7 +61,6 @@ __all__ = [
     "score_line",
     "scores_markdown",
     "write_scores",
-    "write_scores_json",
 ]
 
 SCORE_COLUMNS = (
@@ -201,11 +200,6 @@ def score_line(
 def write_scores(path_csv: str | os.PathLike, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Write ``scores.csv`` (header :data:`SCORE_COLUMNS`, NaN as empty cells), atomically."""
     return write_csv_rows(path_csv, SCORE_COLUMNS, [{k: r[k] for k in SCORE_COLUMNS} for r in rows])
-
-
-def write_scores_json(path_json: str | os.PathLike, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Write the score rows as a JSON list of objects (NaN as null), atomically."""
-    return write_json(path_json, [{k: r[k] for k in SCORE_COLUMNS} for r in rows])
 
 
 def read_scores(path_csv: str | os.PathLike) -> list[dict[str, Any]]:

@@ -58,8 +58,6 @@ __all__ = [
     "speckle_row_limit_px",
 ]
 
-#: Parameter order of every (…, 4) array in this module.
-PARAMS = ("a", "r0", "c", "b")
 _SQRT_2PI = math.sqrt(2.0 * math.pi)
 
 

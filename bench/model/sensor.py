@@ -35,6 +35,7 @@ __all__ = [
     "expose",
     "full_scale",
     "gain_counts_per_e",
+    "mean_electrons",
     "speckle_grain_px",
     "speckle_pattern",
 ]
@@ -154,6 +155,27 @@ def electrons_per_radiance(settings: SensorSettings) -> float:
     return (
         irradiance_per_radiance * pixel_area_mm2 * exposure_s / photon_energy_j * settings.quantum_efficiency
     )
+
+
+def mean_electrons(
+    laser_radiance: np.ndarray, ambient_radiance: np.ndarray | float, settings: SensorSettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean laser and ambient photo-electrons per pixel of radiance maps (no noise, no clipping).
+
+    Parameters
+    ----------
+    laser_radiance : (H, W) float, W/(mm^2 sr)
+    ambient_radiance : (H, W) float or scalar, W/(mm^2 sr)
+
+    Returns
+    -------
+    laser_e, ambient_e : (H, W) float64 electrons each; ``ambient_e`` is broadcast to the laser's
+        shape (a read-only view when the ambient was a scalar).
+    """
+    k = electrons_per_radiance(settings)
+    laser = np.asarray(laser_radiance, dtype=np.float64) * k
+    ambient = np.broadcast_to(np.asarray(ambient_radiance, dtype=np.float64) * k, laser.shape)
+    return laser, ambient
 
 
 def speckle_grain_px(settings: SensorSettings) -> float:

@@ -26,10 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.errors import UserInputError
 from bench.model.calibration import Calibration
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(UserInputError):
     """A calibration file that cannot be read (one line naming the file)."""
 
 

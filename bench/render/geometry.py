@@ -83,17 +83,6 @@ def arc_bump_section(x_center: float, height: float, chord: float, segments: int
     return arc
 
 
-def profile_height(section_xz: np.ndarray, x) -> np.ndarray:
-    """Upper envelope z(x) of a convex cross-section (mm); NaN outside it."""
-    sec = np.asarray(section_xz, dtype=np.float64)
-    top = sec[sec[:, 1] > 0]
-    order = np.argsort(top[:, 0])
-    xs = np.concatenate([[sec[:, 0].min()], top[order, 0], [sec[:, 0].max()]])
-    zs = np.concatenate([[0.0], top[order, 1], [0.0]])
-    x = np.asarray(x, dtype=np.float64)
-    return np.where((x >= xs[0]) & (x <= xs[-1]), np.interp(x, xs, zs), np.nan)
-
-
 def export_meshes(meshes: dict, prefix: str, folder) -> list:
     """Write ``{name: Trimesh}`` as binary PLY ``folder/<prefix>_<name>.ply`` for a scene's XML form.
 

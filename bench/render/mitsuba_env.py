@@ -17,9 +17,11 @@ import subprocess
 import sys
 import threading
 
+from bench import settings
+
 DEFAULT_CPU_VARIANT = "llvm_ad_mono"
 DEFAULT_GPU_VARIANT = "cuda_ad_mono"
-ENV_VAR = "LASERBENCH_VARIANT"
+ENV_VAR = settings.VARIANT
 
 LLVM_FIX = (
     "Dr.Jit's LLVM backend needs libLLVM >= 16: install it with 'apt-get install -y libllvm19' "
@@ -76,7 +78,7 @@ def gpu_available() -> bool:
 
 def default_variant() -> str:
     """The variant to use when the user gives none (environment variable, GPU, CPU)."""
-    env = os.environ.get(ENV_VAR)
+    env = settings.variant()
     if env:
         return env
     return DEFAULT_GPU_VARIANT if gpu_available() else DEFAULT_CPU_VARIANT

@@ -15,17 +15,17 @@ import dataclasses
 import hashlib
 import importlib.util
 import json
-import os
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
-from bench.errors import one_line
+from bench import settings
+from bench.errors import UserInputError, one_line
 from bench.render import scene_checks
 
 #: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
-SCENE_PATH_ENV = "LASERBENCH_SCENE_PATH"
+SCENE_PATH_ENV = settings.SCENE_PATH
 
 
 def _builtin_scenes_dir() -> Path:
@@ -41,11 +41,10 @@ SCENES_DIR = _builtin_scenes_dir()
 
 def scene_search_path() -> list[Path]:
     """Folders searched for a scene given by name: ``$LASERBENCH_SCENE_PATH``, then the bench's own."""
-    extra = [Path(p) for p in os.environ.get(SCENE_PATH_ENV, "").split(os.pathsep) if p]
-    return [*extra, SCENES_DIR]
+    return [*settings.scene_path(), SCENES_DIR]
 
 
-class SceneError(ValueError):
+class SceneError(UserInputError):
     """A scene cannot be found, parsed or instantiated (message: one line)."""
 
 

@@ -9,14 +9,16 @@ size) Mitsuba builds the scene, so such a scene is a user error naming the file 
 from __future__ import annotations
 
 import math
-import os
 import re
 from pathlib import Path
 
+from bench import settings
+
 #: Largest mesh file a scene may reference, bytes. The bench's own meshes are < 1 MB; a scanned
-#: part of a few million triangles is ~100 MB as binary PLY. Override: env LASERBENCH_MAX_MESH_MB.
+#: part of a few million triangles is ~100 MB as binary PLY. Override: env ``$LASERBENCH_MAX_MESH_MB``
+#: (:func:`bench.settings.max_mesh_mb`).
 MAX_MESH_BYTES = 1024 * 2**20
-MAX_MESH_ENV = "LASERBENCH_MAX_MESH_MB"
+MAX_MESH_ENV = settings.MAX_MESH_MB
 #: Smallest film, px: the truth caster and the extractors need at least two rows and columns.
 MIN_FILM_PX = 2
 
@@ -25,11 +27,8 @@ _FILENAME_RE = re.compile(rb'name="filename"\s+value="([^"]*)"')
 
 def max_mesh_bytes() -> int:
     """The mesh-size cap in bytes (:data:`MAX_MESH_BYTES`, or the environment's override)."""
-    text = os.environ.get(MAX_MESH_ENV, "")
-    try:
-        return int(float(text) * 2**20) if text else MAX_MESH_BYTES
-    except ValueError:
-        return MAX_MESH_BYTES
+    mb = settings.max_mesh_mb()  # None when unset or not a positive number
+    return int(mb * 2**20) if mb is not None else MAX_MESH_BYTES
 
 
 def check_mesh_file(path: Path, where: str) -> None:

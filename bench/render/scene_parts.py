@@ -1,5 +1,6 @@
-"""Building blocks of Python scenes: the bench's camera, laser, ambient light and meshes as
-``mitsuba.load_dict`` entries, so each scene module states only what is its own.
+"""Building blocks of Python scenes: the bench's camera, laser, ambient light, matte material and
+meshes as ``mitsuba.load_dict`` entries, so each scene module states only what is its own (the
+built-in scenes' rigs assemble them: ``bench.render.rigs``).
 
 Units are mm. Mitsuba is imported only when a part is built (scene modules are also imported on
 the cached path, which never renders).
@@ -51,9 +52,16 @@ def scheimpflug_sensor(
 
 
 def laser_sheet(
-    to_world: np.ndarray, *, power: float, fan_angle: float, waist: float, waist_distance: float
+    to_world: np.ndarray,
+    *,
+    power: float,
+    fan_angle: float,
+    waist: float,
+    waist_distance: float,
+    wavelength: float = 660.0,
 ) -> dict:
-    """The ``laser_sheet`` entry at 660 nm; the transform stays float64 (the truth needs it)."""
+    """The ``laser_sheet`` entry (power W, angles deg, lengths mm, wavelength nm); the transform
+    stays float64 (the truth needs it)."""
     import mitsuba as mi
 
     return {
@@ -63,8 +71,13 @@ def laser_sheet(
         "fan_angle": float(fan_angle),
         "waist": float(waist),
         "waist_distance": float(waist_distance),
-        "wavelength": 660.0,
+        "wavelength": float(wavelength),
     }
+
+
+def diffuse(albedo: float) -> dict:
+    """A matte (Lambertian) BSDF entry of uniform ``albedo``."""
+    return {"type": "diffuse", "reflectance": {"type": "spectrum", "value": albedo}}
 
 
 def constant_ambient(radiance: float) -> dict:

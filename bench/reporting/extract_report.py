@@ -15,17 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import fileio
+from bench.metrics.derived import column_errors
 from bench.reporting import figures
-from bench.reporting.report import (
-    _Document,
-    _figure,
-    _render_html,
-    _render_markdown,
-    _score_table,
-    _Table,
-    column_errors,
-)
+from bench.reporting.document import Document, Table, make_figure, write_pages
+from bench.reporting.sections.score_table import score_table
 
 #: Up to this many images every image is drawn; beyond it the first, middle and last.
 MAX_IMAGES = 4
@@ -98,7 +91,7 @@ def _error_plot(image, lines: dict, truth):
 
 def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None = None) -> list[Path]:
     """Write ``out/report.html``, ``out/report.md`` and ``out/figures/*.png``; returns the two reports."""
-    doc = _Document()
+    doc = Document()
     doc.text(
         f"`laserbench extract` on {len(result.images)} image(s) with {len(result.names)} extractor(s): "
         f"{', '.join(result.names)}. Rows have pixel centres at integers; a column without a line stays "
@@ -106,7 +99,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         "(found from the image itself)."
     )
     if inputs:
-        doc.table(_Table(["input", "value"], [[k, _fmt(v)] for k, v in inputs.items()]))
+        doc.table(Table(["input", "value"], [[k, _fmt(v)] for k, v in inputs.items()]))
     doc.heading(2, "Detection")
     doc.text(
         "Detection rate: share of the image's columns in which the extractor reports a line "
@@ -123,7 +116,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         "ms_per_frame",
     ]
     doc.table(
-        _Table(
+        Table(
             cols,
             [[_fmt(r[c]) for c in cols] for r in result.detection],
             numeric={3, 4, 5, 6, 7},
@@ -142,7 +135,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
             "output is in the `.log` files beside this report."
         )
         doc.table(
-            _Table(
+            Table(
                 ["image", "extractor", "status", "reason"],
                 [[a, b, o["status"], o["message"]] for a, b, o in bad],
             )
@@ -151,19 +144,19 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         doc.heading(2, "Pairwise agreement")
         doc.text("Median |row_a - row_b| over the columns both extractors report (px).")
         acols = ["image", "extractor_a", "extractor_b", "columns_both", "median_abs_drow_px"]
-        doc.table(_Table(acols, [[_fmt(r[c]) for c in acols] for r in result.agreement], numeric={3, 4}))
+        doc.table(Table(acols, [[_fmt(r[c]) for c in acols] for r in result.agreement], numeric={3, 4}))
     if result.scores:
         doc.heading(2, "Scores against the truth")
         doc.text(
             "As `laserbench run` scores a frame (`scores.csv`): error = extracted row minus the nearest "
             "valid true crossing, per segment of the truth's columns."
         )
-        doc.table(_score_table(result.scores))
+        doc.table(score_table(result.scores))
     for image in _shown(result.images):
         lines = result.lines[image.label]
         doc.heading(2, f"Image {image.label}")
         items = [
-            _figure(
+            make_figure(
                 f"extract-{image.label}-lines",
                 f"{image.label}: frame and lines",
                 _frame_with_lines(image, lines, result.clipped[image.label]),
@@ -172,11 +165,13 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         ]
         agreement = _agreement_plot(image, lines)
         if agreement is not None:
-            items.append(_figure(f"extract-{image.label}-agreement", f"{image.label}: agreement", agreement))
+            items.append(
+                make_figure(f"extract-{image.label}-agreement", f"{image.label}: agreement", agreement)
+            )
         if truth is not None:
             errors = _error_plot(image, lines, truth)
             if errors is not None:
-                items.append(_figure(f"extract-{image.label}-errors", f"{image.label}: errors", errors))
+                items.append(make_figure(f"extract-{image.label}-errors", f"{image.label}: errors", errors))
         doc.figure_row(items)
     if len(result.images) > len(_shown(result.images)):
         doc.note(f"{len(result.images)} images: only the first, middle and last are drawn.")
@@ -190,7 +185,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         )
         doc.figure_row(
             [
-                _figure(
+                make_figure(
                     "extract-range",
                     "range image",
                     figures.image_map(ri.heights_mm, cmap="gray", label="height (mm)", title="Range image"),
@@ -200,12 +195,4 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
     for note in result.notes:
         doc.note(note)
 
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    for f in doc.figures:
-        fileio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
-    title = "laserbench extract"
-    return [
-        fileio.write_text(out / "report.html", _render_html(doc, title)),
-        fileio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
-    ]
+    return write_pages(out, doc, "laserbench extract")

@@ -27,6 +27,8 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from bench.metrics.pareto import pareto_front
+
 __all__ = [
     "DPI",
     "SPAN_COLOURS",
@@ -457,7 +459,7 @@ def pareto(
     ax = fig.add_subplot()
     markers = "os^Dv"
     for i, (label, points) in enumerate(series.items()):
-        pts = [(n, t, e) for n, t, e in points if _positive(t) and _positive(e)]
+        pts = [(n, t, e) for n, t, e in points if positive(t) and positive(e)]
         if not pts:
             continue
         t = np.array([p[1] for p in pts])
@@ -466,9 +468,9 @@ def pareto(
         if i == 0:
             for n, ti, ei in pts:
                 ax.annotate(n, (ti, ei), xytext=(4, 3), textcoords="offset points", fontsize=7)
-            front = _pareto_front(t, e)
+            front = pareto_front(t, e)
             ax.step(t[front], e[front], where="post", color="0.4", lw=1.0, label=f"Pareto front ({label})")
-    if floor is not None and _positive(floor[1]):
+    if floor is not None and positive(floor[1]):
         ax.axhline(floor[1], color="#d62728", ls="--", lw=1.0, label=f"{floor[0]} = {floor[1]:.4f} px")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -492,14 +494,6 @@ def _plain_log_labels(ax, *, x: bool = False, y: bool = False) -> None:
             axis.set_minor_formatter(NullFormatter())
 
 
-def _positive(v) -> bool:
+def positive(v) -> bool:
+    """True for a finite number > 0 (a point a log axis can show)."""
     return v is not None and isinstance(v, int | float) and math.isfinite(v) and v > 0
-
-
-def _pareto_front(t: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """Indices of the non-dominated points (no other is both faster and more accurate), by time."""
-    order = np.lexsort((e, t))
-    best = np.minimum.accumulate(e[order])
-    # Strictly better than everything faster: the running minimum drops here.
-    keep = np.concatenate(([True], e[order][1:] < best[:-1]))
-    return order[keep]

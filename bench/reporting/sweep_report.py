@@ -2,7 +2,7 @@
 time against error over the whole sweep.
 
 Writes ``OUT/report.html`` (figures embedded), ``OUT/report.md`` and ``OUT/figures/*.png`` beside
-``sweep.csv``, with the renderers of :mod:`bench.reporting.report`. Only the ``normal`` segment is
+``sweep.csv``, with the page layer of :mod:`bench.reporting.document`. Only the ``normal`` segment is
 plotted (valid, unsaturated columns: the error the swept value acts on); cells that failed or
 reported no line leave gaps, never interpolated points.
 """
@@ -19,8 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from bench import fileio
-from bench.reporting.report import _Document, _figure, _render_html, _render_markdown, _Table
+from bench.reporting.document import Document, Table, make_figure, write_pages
 
 #: Error column plotted against the parameters, and its label.
 ERROR_COLUMN = "mean_abs_px"
@@ -119,7 +118,7 @@ def _scatter_figure(points: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> Figu
     return fig
 
 
-def _summary_table(rows: Sequence[Mapping[str, Any]]) -> _Table:
+def _summary_table(rows: Sequence[Mapping[str, Any]]) -> Table:
     """Per extractor over the normal segment: cells with a line, mean/min/max error, median ms."""
     by = defaultdict(list)
     for r in rows:
@@ -146,14 +145,14 @@ def _summary_table(rows: Sequence[Mapping[str, Any]]) -> _Table:
             ]
         )
     header = ["extractor", "cells with a line", "mean error px", "min px", "max px", "median ms"]
-    return _Table(header=header, cells=cells, numeric={1, 2, 3, 4, 5})
+    return Table(header=header, cells=cells, numeric={1, 2, 3, 4, 5})
 
 
 def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summary: Mapping) -> list[Path]:
     """Write ``report.html``, ``report.md`` and ``figures/`` for one sweep folder; returns the pages."""
     out = Path(out)
     cells = summary["cells"]
-    doc = _Document()
+    doc = Document()
     doc.text(
         f"Sweep of {cells['total']} cells ({cells['failed']} failed) over "
         f"{', '.join(f'`{p}`' for p in summary['swept']) or 'seeds only'}; extractors: "
@@ -170,7 +169,7 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
         series = error_vs_parameter(rows, parameter)
         if series:
             items.append(
-                _figure(
+                make_figure(
                     f"sweep_error_vs_{parameter}",
                     f"Error against {parameter}",
                     _band_figure(parameter, series),
@@ -181,7 +180,7 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
     points = time_vs_error(rows)
     if points:
         items.append(
-            _figure(
+            make_figure(
                 "sweep_time_vs_error",
                 "Time against error",
                 _scatter_figure(points),
@@ -190,15 +189,7 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
         )
     doc.heading(2, "Figures")
     doc.figure_row(items)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    for f in doc.figures:
-        fileio._write_bytes_atomic(fig_dir / f"{f.key}.png", f.png)
-    title = f"laserbench sweep: {Path(summary['spec']['path']).name}"
-    return [
-        fileio.write_text(out / "report.html", _render_html(doc, title)),
-        fileio.write_text(out / "report.md", _render_markdown(doc, title, "figures")),
-    ]
+    return write_pages(out, doc, f"laserbench sweep: {Path(summary['spec']['path']).name}")
 
 
 __all__ = ["error_vs_parameter", "time_vs_error", "write_sweep_report"]

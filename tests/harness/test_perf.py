@@ -95,9 +95,25 @@ def test_report_and_plots_written(tiny_run):
 
 def test_pareto_front():
     pts = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (0.5, 9.0), (2.0, 3.0), (math.nan, 0.1), (4.0, 1.0)]
-    front = perf.pareto_front(pts)
+    front = perf.pareto_front([p[0] for p in pts], [p[1] for p in pts])
     # (3, 4) is beaten by (2, 3); the duplicate (2, 3) points do not dominate each other; NaN never counts.
     assert front == [3, 0, 1, 4, 6]
+
+
+def test_perf_fronts_name_the_non_dominated_extractors(tiny_run):
+    _, doc = tiny_run
+    sec = doc["pareto"]["textbook_profile"]
+    pts = {p["extractor"]: p for p in sec["points"]}
+    for seg in ("normal", "saturated"):
+        front = set(sec[f"front_{seg}"])
+        for name, p in pts.items():
+            beaten = any(
+                q["ms_per_frame"] <= p["ms_per_frame"]
+                and q[f"rms_{seg}_px"] <= p[f"rms_{seg}_px"]
+                and (q["ms_per_frame"], q[f"rms_{seg}_px"]) != (p["ms_per_frame"], p[f"rms_{seg}_px"])
+                for q in pts.values()
+            )
+            assert (name in front) == (not beaten), (seg, name)
 
 
 def _fig(value, lo, hi, n=5, kind="time"):
@@ -147,15 +163,41 @@ def test_compare_significance_rule():
     assert warned.startswith("Warning: the runs used different parameters (repeats)")
 
 
-def test_compare_a_run_with_itself_finds_nothing(tiny_run):
+def test_compare_finds_a_slowdown_planted_in_a_real_run(tiny_run):
+    """On the tiny run's own figures: each timing slowed by a factor that puts its new fastest
+    sample above its old slowest is reported as significant with that ratio; the deterministic
+    figures, unchanged, are not."""
+    import copy
+
     _, doc = tiny_run
-    rows = perf.compare(doc, doc)
-    assert rows and not any(r["significant"] for r in rows)
-    assert all(r["ratio"] == pytest.approx(1.0) for r in rows if r["ratio"] is not None)
+    slower, factors = copy.deepcopy(doc), {}
+    for key, fig in slower["figures"].items():
+        if fig["kind"] == "time" and fig["n"] > 1 and fig["min"]:
+            f = 2.0 * fig["max"] / fig["min"]
+            fig.update(value=f * fig["value"], min=f * fig["min"], max=f * fig["max"])
+            factors[key] = f
+    assert factors, "the tiny run has timed figures"
+    rows = {r["figure"]: r for r in perf.compare(doc, slower)}
+    assert set(rows) == set(doc["figures"])
+    for key, row in rows.items():
+        if key in factors:
+            assert row["significant"] is True and row["ratio"] == pytest.approx(factors[key]), key
+        elif doc["figures"][key]["kind"] != "time" and doc["figures"][key]["value"] is not None:
+            assert row["significant"] is False, key  # deterministic and unchanged
+    # Slowed by less than its own spread, a timing is noise.
+    fig = doc["figures"][next(iter(factors))]
+    if fig["max"] > fig["min"]:
+        nudged = copy.deepcopy(doc)
+        bump = 1 + 0.5 * (fig["max"] - fig["min"]) / fig["max"]
+        nudged["figures"][next(iter(factors))].update(
+            value=bump * fig["value"], min=bump * fig["min"], max=bump * fig["max"]
+        )
+        row = next(r for r in perf.compare(doc, nudged) if r["figure"] == next(iter(factors)))
+        assert row["significant"] is False
 
 
 def test_cli_compare(tiny_run, tmp_path):
-    from bench.cli.app import app
+    from bench.cli.main import app
 
     out, _ = tiny_run
     runner = CliRunner()

@@ -1,4 +1,4 @@
-"""Rendered-image regression against the stored goldens (``bench/harness/regression.py``).
+"""Rendered-image regression against the stored goldens (:mod:`bench.harness.regression`).
 
 Per case: a per-pixel Welch test (Šidák-corrected, pass fraction) of a few low-spp passes against
 the golden's reference mean, and the cheaper gate on what is scored, the rows ``cog`` and
@@ -13,12 +13,12 @@ assertion message. ``LASERBENCH_REGEN_GOLDENS=1`` regenerates the goldens first.
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
 from scipy import stats
 
+from bench import settings
 from bench.harness import regression as reg
 
 pytestmark = pytest.mark.regression
@@ -28,7 +28,7 @@ NAMES = list(reg.CASES)
 @pytest.fixture(scope="session")
 def goldens(variant):
     """The stored goldens (regenerated first when ``LASERBENCH_REGEN_GOLDENS=1``)."""
-    if os.environ.get(reg.REGEN_ENV) == "1":
+    if settings.regen_goldens():
         reg.regenerate()
     return {name: reg.Golden.load(reg.golden_path(name)) for name in NAMES}
 
@@ -181,7 +181,7 @@ def test_golden_round_trip_and_regeneration_entry_point(tmp_path):
         reg.regenerate(["no_such_case"], tmp_path)
     from typer.testing import CliRunner
 
-    from bench.cli.app import app
+    from bench.cli.main import app
 
     result = CliRunner().invoke(app, ["regression", "regenerate", "no_such_case", "--dir", str(tmp_path)])
     assert result.exit_code == 2 and "unknown regression case" in result.output

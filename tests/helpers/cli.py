@@ -1,12 +1,23 @@
-"""The one way tests run the ``laserbench`` command: a fresh ``python -m bench.cli`` process."""
+"""The two ways tests run the ``laserbench`` command.
+
+:func:`laserbench` starts a fresh ``python -m bench.cli`` process: for what the process boundary
+decides (signals, the exit status of a real process, isolation, environment variables read at
+start-up). :func:`laserbench_inprocess` runs the same error handling in this process through
+typer's ``CliRunner``, for message and exit-code tests: about 0.1 s instead of 2 s per call.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
+import warnings
 
 from tests.helpers.paths import ROOT
+
+#: The program name ``python -m bench.cli`` reports in its usage errors.
+_PROG_NAME = "python -m bench.cli"
 
 
 def laserbench(*args, env=None, cwd=ROOT, timeout=600):
@@ -24,6 +35,45 @@ def laserbench(*args, env=None, cwd=ROOT, timeout=600):
         cwd=cwd,
     )
     return p.returncode, p.stdout, p.stderr
+
+
+def laserbench_inprocess(*args, env=None, cwd=None):
+    """Run ``laserbench ARGS`` in this process; returns ``(returncode, stdout, stderr)``.
+
+    The same path as the ``laserbench`` script (:func:`bench.cli.main.run`: parsing, the commands'
+    error handling, the one-line messages and exit codes) with stdout and stderr captured by
+    typer's ``CliRunner``, ``CI`` unset, ``env`` added to the environment and ``cwd`` (default:
+    the repository) the working folder for the call. Messages name the program as
+    :func:`laserbench` does (``python -m bench.cli``), so both give the same stderr.
+    """
+    from typer.testing import CliRunner
+
+    from bench.cli.main import one_line_warning, run
+
+    runner = CliRunner()
+    overrides = {"CI": None, **{k: str(v) for k, v in (env or {}).items()}}
+    with contextlib.ExitStack() as stack:
+        stdout, stderr, _ = stack.enter_context(runner.isolation(env=overrides))
+        stack.enter_context(contextlib.chdir(cwd or ROOT))
+        # Warnings go to stderr as one line, as for a user (not recorded or raised by pytest).
+        stack.enter_context(warnings.catch_warnings())
+        warnings.simplefilter("default")
+        warnings.showwarning = _show_warning
+        try:
+            code = run([str(a) for a in args], prog_name=_PROG_NAME)
+        except SystemExit as exc:  # a command that calls sys.exit itself
+            code = exc.code if isinstance(exc.code, int) else 1
+        sys.stdout.flush()
+        sys.stderr.flush()
+        out = stdout.getvalue().decode(runner.charset, "replace")
+        err = stderr.getvalue().decode(runner.charset, "replace")
+    return code, out, err
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    from bench.cli.main import one_line_warning
+
+    sys.stderr.write(one_line_warning(message, category, filename, lineno, line))
 
 
 def assert_clean_failure(rc, out, err, *words):

@@ -1,14 +1,22 @@
-"""Tests of bench.metrics.rangeimage: quantisation, accessors, exact file round trips, scan scores."""
+"""Tests of bench.metrics.rangeimage: quantisation, accessors, exact file round trips, scan images."""
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 
-from bench.metrics.rangeimage import GEOMETRY_KEYS, RangeImage, compare, read_heights_exr
+from bench.metrics.rangeimage import (
+    GEOMETRY_KEYS,
+    RAW_MAX,
+    SCAN_OFFSET_Z_MM,
+    SCAN_RESOLUTION_Z_MM,
+    RangeImage,
+    read_heights_exr,
+    representable,
+    scan_range_image,
+)
 
 GEOM = {"resolution_x": 1.25, "offset_x": -399.375, "resolution_y": 0.5, "offset_y": 10.0}
 
@@ -188,39 +196,36 @@ def test_ply_round_trip(tmp_path, invalid):
         ri.write_ply(tmp_path / "x.ply", invalid="zero")
 
 
-# -------------------------------------------------------------------------------------- compare
+# ------------------------------------------------------------------------- a scan's range image
 
 
-def test_compare_counts_and_errors_on_synthetic_scan():
-    truth = np.array([[1.0, 2.0, np.nan, 4.0], [np.nan, np.nan, 3.0, 5.0]])
-    measured = np.array([[1.5, 1.0, 7.0, np.nan], [np.nan, 2.0, 3.0, 5.0]])
-    s = compare(measured, truth)
-    # valid in both: (0,0) +0.5, (0,1) -1.0, (1,2) 0, (1,3) 0
-    assert s["valid_both"] == 4 and s["truth_valid"] == 5 and s["pixels"] == 8
-    assert s["mean_abs_mm"] == pytest.approx(1.5 / 4)
-    assert s["bias_mm"] == pytest.approx(-0.5 / 4)
-    assert s["rms_mm"] == pytest.approx(math.sqrt(1.25 / 4))
-    assert s["max_abs_mm"] == 1.0
-    assert s["true_holes"] == 3  # (0,2), (1,0), (1,1)
-    assert s["false_holes"] == 1  # (0,3)
-    assert s["filled_holes"] == 2  # (0,2), (1,1)
-    assert s["coverage"] == pytest.approx(4 / 5)
-    assert s["false_hole_rate"] == pytest.approx(1 / 5)
-    assert s["filled_hole_rate"] == pytest.approx(2 / 3)
+class LinearPlane:
+    """A stand-in calibration: column c, row r lies at plane x = 2 c - 10 + 0.1 r mm."""
+
+    def to_plane(self, col, row):
+        return 2.0 * col - 10.0 + 0.1 * row, 0.0
 
 
-def test_compare_range_image_includes_quantisation_only():
-    truth = scan_heights(seed=5)
-    s = compare(make(truth), truth)
-    assert s["false_holes"] == 0 and s["filled_holes"] == 0
-    assert s["valid_both"] == s["truth_valid"] == int((~np.isnan(truth)).sum())
-    assert 0 < s["max_abs_mm"] <= 0.005 + 1e-9
-    assert abs(s["bias_mm"]) < 0.001
+def test_representable_is_the_16_bit_span_of_the_z_axis():
+    lo = SCAN_OFFSET_Z_MM + SCAN_RESOLUTION_Z_MM
+    hi = SCAN_OFFSET_Z_MM + RAW_MAX * SCAN_RESOLUTION_Z_MM
+    h = np.array([lo, hi, lo - 1e-6, hi + 1e-6, np.nan, 0.0])
+    assert representable(h).tolist() == [True, True, False, False, False, True]
 
 
-def test_compare_nothing_in_common_and_shape_mismatch():
-    s = compare(np.full((2, 2), np.nan), np.ones((2, 2)))
-    assert math.isnan(s["mean_abs_mm"]) and s["false_holes"] == 4 and s["coverage"] == 0.0
-    assert math.isnan(s["filled_hole_rate"])  # no true holes
-    with pytest.raises(ValueError, match="differs from truth_heights"):
-        compare(np.ones((2, 3)), np.ones((3, 2)))
+def test_scan_range_image_invalidates_out_of_range_heights_and_places_the_columns():
+    heights = np.array([[0.0, 5.0, np.nan, 2000.0], [-100.0, 1.0, 2.0, 3.0]])
+    image, kept, out = scan_range_image(heights, LinearPlane(), step_mm=0.5, row=9.0)
+    assert out.tolist() == [[False, False, False, True], [True, False, False, False]]
+    assert heights[1, 0] == -100.0 and heights[0, 3] == 2000.0  # the input is untouched
+    assert np.array_equal(np.isnan(kept), ~image.valid)
+    assert image.heights_mm[0, 1] == 5.0 and not image.valid[0, 3]
+    g = image.geometry()
+    assert g["resolution_x"] == pytest.approx(2.0) and g["offset_x"] == pytest.approx(-9.1)
+    assert g["resolution_y"] == 0.5 and g["offset_y"] == 0.0
+    assert g["resolution_z"] == SCAN_RESOLUTION_Z_MM and g["offset_z"] == SCAN_OFFSET_Z_MM
+
+
+def test_scan_range_image_of_one_column():
+    image, _, _ = scan_range_image(np.array([[1.0], [2.0]]), LinearPlane(), step_mm=1.0, row=0.0)
+    assert image.shape == (2, 1) and image.geometry()["resolution_x"] == 1.0

@@ -88,19 +88,49 @@ def test_scores_csv_round_trip_and_older_tables(tmp_path):
     assert old[0]["mean_abs_px"] == pytest.approx(0.2) and math.isnan(old[0]["inlier_rms_px"])
 
 
-def test_paired_bootstrap_separates_a_real_difference_from_noise():
+def _scipy_paired_interval(abs_a: np.ndarray, abs_b: np.ndarray) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of mean(abs_a - abs_b) by scipy (columns resampled in pairs)."""
+    from scipy import stats
+
+    res = stats.bootstrap(
+        (abs_a, abs_b),
+        lambda a, b: np.mean(a - b),
+        paired=True,
+        vectorized=False,
+        n_resamples=20_000,
+        method="percentile",
+        random_state=np.random.default_rng(11),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def test_the_bootstrap_intervals_agree_with_scipy():
+    """compare_extractors' interval is scipy.stats.bootstrap's on the same columns, up to the
+    Monte Carlo noise of 2000 resamples (~0.06 of the bound's sigma; allowed: 0.1 of the width)."""
     rng = np.random.default_rng(2)
-    shared = np.abs(rng.normal(0, 0.1, 500))  # the scene's difficulty, common to both
-    better = shared + 0.01
-    worse = shared + 0.03 + np.abs(rng.normal(0, 0.005, 500))
-    diff, lo, hi = robust_stats.paired_bootstrap(better, worse)
-    assert lo < diff < hi < 0  # significant: better by ~0.024 px
-    assert diff == pytest.approx((better - worse).mean())
-    jitter = rng.normal(0, 0.01, 250)
-    twin = shared + rng.permutation(np.concatenate([jitter, -jitter]))  # differs by zero-mean noise
-    diff, lo, hi = robust_stats.paired_bootstrap(shared, twin)
-    assert lo < 0 < hi and abs(diff) < 1e-12  # the same estimator up to noise
-    assert all(math.isnan(v) for v in robust_stats.paired_bootstrap(np.array([]), np.array([])))
+    n = 500
+    shared = rng.normal(0, 0.1, n)  # the scene's difficulty, common to every extractor
+    errors = {
+        "better": {"normal": shared + 0.01 * np.sign(shared)},
+        "worse": {"normal": shared + (0.03 + np.abs(rng.normal(0, 0.02, n))) * np.sign(shared)},
+        "twin": {"normal": shared + rng.normal(0, 0.01, n)},
+        "echo": {"normal": shared + rng.normal(0, 0.01, n)},
+    }
+    errors["twin"]["normal"][:25] = np.nan  # twin misses 25 columns: only shared columns count
+    comps = {(c["a"], c["b"]): c for c in robust_stats.compare_extractors(errors)}
+    for (a, b), c in comps.items():
+        ea, eb = errors[a]["normal"], errors[b]["normal"]
+        both = np.isfinite(ea) & np.isfinite(eb)
+        abs_a, abs_b = np.abs(ea[both]), np.abs(eb[both])
+        lo, hi = _scipy_paired_interval(abs_a, abs_b)
+        assert c["n"] == both.sum()
+        assert c["diff_mean_abs_px"] == pytest.approx(np.mean(abs_a - abs_b), abs=1e-12)
+        tol = 0.1 * (hi - lo)
+        assert c["ci95"][0] == pytest.approx(lo, abs=tol), (a, b)
+        assert c["ci95"][1] == pytest.approx(hi, abs=tol), (a, b)
+        assert c["significant"] == (lo > 0 or hi < 0), (a, b)
+    assert comps[("better", "worse")]["significant"]  # better by ~0.04 px
+    assert not comps[("twin", "echo")]["significant"]  # the same error up to zero-mean noise
 
 
 def test_compare_extractors_and_the_not_significant_best():

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from bench.metrics import scan_truth
-from bench.metrics.rangeimage import compare
+from bench.metrics.range_scores import compare
 from bench.model.truthtable import TruthTable
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import math
 
 import numpy as np
@@ -15,7 +14,6 @@ from bench.metrics.score import (
     score_line,
     scores_markdown,
     write_scores,
-    write_scores_json,
 )
 from bench.model.calibration import Calibration
 from bench.model.truthtable import HEADER, TruthTable
@@ -181,9 +179,6 @@ def test_scores_files_and_markdown(tmp_path):
     for a, b in zip(back, rows, strict=True):
         for k in SCORE_COLUMNS:
             assert a[k] == b[k] or (isinstance(b[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
-    write_scores_json(tmp_path / "scores.json", rows)
-    data = json.loads((tmp_path / "scores.json").read_text())
-    assert data[2]["mean_abs_px"] is None and data[2]["false_detect_rate"] == 0.5
     md = scores_markdown(rows)
     lines = md.strip().splitlines()
     assert len(lines) == 5 and lines[0].startswith("| scene | extractor")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bench.model import camera_model
-from bench.render import geometry, scene, scene_parts
+from bench.render import geometry, rigs, scene, scene_parts
 
 W, H, PITCH_UM, F_MM = 160, 120, 6.0, 8.0
 CAMERA_HEIGHT = 600.0
@@ -180,8 +180,8 @@ def test_scheimpflug_tilt_keeps_the_line_in_focus(mi, profile_module):
     The width is compared with a pinhole render of the same geometry: the excess
     sqrt(w² - w_pinhole²) is the defocus blur (magnification alone changes w along the ramp).
     """
-    tw = profile_module.camera_to_world()
-    focus, tilt = profile_module._focus_and_tilt(tw)
+    tw = rigs.PROFILE_RIG.camera_to_world
+    focus, tilt = rigs.PROFILE_RIG.focus_and_tilt()
     cols = np.arange(40, 600, 40)
 
     def widths(tilt_deg, focus_mm, f_number):
@@ -192,7 +192,7 @@ def test_scheimpflug_tilt_keeps_the_line_in_focus(mi, profile_module):
     excess = lambda w: np.sqrt(np.maximum(w**2 - pinhole**2, 0.0))  # noqa: E731
     tilted = excess(widths(tilt, focus, 1.0))
     # Untilted, focused on the ramp's line at the image centre (x = 0, 150 mm up the ramp).
-    mid = np.array([0.0, 150.0 * math.tan(math.radians(-profile_module.LASER_SLANT_DEG)), 150.0])
+    mid = np.array([0.0, 150.0 * math.tan(math.radians(rigs.PROFILE_LASER_SLANT_DEG)), 150.0])
     axial = float((np.linalg.inv(tw) @ np.append(mid, 1.0))[2])
     untilted = excess(widths(0.0, axial, 1.0))
     assert tilted.max() < 0.35, tilted
@@ -208,15 +208,15 @@ def test_image_distance_follows_the_thin_lens_equation():
         camera_model.image_distance(8.0, 8.0)
 
 
-def test_scheimpflug_condition_holds(profile_module):
-    """tan β = (s_i / s_o)·tan α for the helper's tilt (α: sheet vs lens plane)."""
-    tw = profile_module.camera_to_world()
-    m = profile_module.laser_to_world()
-    so, beta = camera_model.scheimpflug_setup(tw, 8.0, m[:3, 3], m[:3, 1])
+@pytest.mark.parametrize("rig", [rigs.PROFILE_RIG, rigs.electrode_rig(0.1)], ids=["profile", "electrode"])
+def test_scheimpflug_condition_holds(rig):
+    """tan β = (s_i / s_o)·tan α for the rig's tilt (α: sheet vs lens plane)."""
+    tw, m, f = rig.camera_to_world, rig.laser_to_world, rig.focal_length
+    so, beta = rig.focus_and_tilt()
     n_local = np.linalg.inv(tw)[:3, :3] @ m[:3, 1]
     # α: angle between the sheet and the lens plane (z = 0 in camera space), about the x axis.
     alpha = math.atan2(abs(n_local[1]), abs(n_local[2]))
-    si = camera_model.image_distance(8.0, so)
+    si = camera_model.image_distance(f, so)
     assert math.tan(math.radians(abs(beta))) == pytest.approx(si / so * math.tan(alpha), rel=1e-6)
 
 
@@ -229,6 +229,41 @@ def test_bad_plugin_parameters_name_the_parameter(mi):
         mi.load_dict({"type": "scheimpflug", "tilt": 60.0, "film": film()})
     with pytest.raises(Exception, match="unreferenced"):
         mi.load_dict({"type": "laser_sheet", "powr": 1.0})
+
+
+@pytest.mark.parametrize(
+    ("props", "message"),
+    [
+        ({"type": "laser_split", "max_depth": 0}, "laser_split: parameter 'max_depth' must be >= 1, got 0"),
+        (
+            {"type": "laser_subsurface", "max_depth": 0},
+            "laser_subsurface: parameter 'max_depth' must be >= 1",
+        ),
+        ({"type": "laser_subsurface", "sigma_t": 0.0}, "parameter 'sigma_t' must be > 0, got 0.0"),
+        ({"type": "laser_subsurface", "sigma_t": float("nan")}, "parameter 'sigma_t' must be > 0, got nan"),
+        ({"type": "laser_subsurface", "albedo": 1.5}, r"parameter 'albedo' must be in \[0, 1\], got 1.5"),
+        ({"type": "laser_subsurface", "albedo": -0.1}, r"parameter 'albedo' must be in \[0, 1\]"),
+        ({"type": "laser_split", "max_dept": 2}, "unreferenced"),
+        ({"type": "laser_subsurface", "albedos": 0.5}, "unreferenced"),
+    ],
+)
+def test_bad_integrator_properties_name_the_property(mi, props, message):
+    with pytest.raises(Exception, match=message):
+        mi.load_dict(props)
+
+
+def test_integrators_read_every_property_with_its_default(mi):
+    split = mi.load_dict({"type": "laser_split", "ambient": False, "visibility_shortcut": False})
+    assert split.property_values() == {
+        "max_depth": 1,
+        "ambient": False,
+        "laser": True,
+        "visibility_shortcut": False,
+    }
+    assert (split.gather_ambient, split.gather_laser) == (False, True)
+    deep = mi.load_dict({"type": "laser_subsurface", "max_depth": 4, "albedo": 0.0})
+    assert deep.property_values() == {"max_depth": 4, "sigma_t": 1.0, "albedo": 0.0}
+    assert split.aov_names() == deep.aov_names() == ["laser", "ambient"]
 
 
 def test_scene_loader_rejects_undeclared_parameters(variant):

@@ -26,7 +26,10 @@ from bench.pipeline.frames.frame import analytic_frame, write_frame
 from bench.pipeline.isolation.runner import ExtractorRunner
 from bench.pipeline.jobs.suite import comparisons, score_frame, write_scene_scores
 from bench.render import scene
-from bench.reporting import figures, report
+from bench.reporting import document, figures, report
+from bench.reporting.sections.perf import perf_section
+from bench.reporting.sections.provenance import rows_source
+from bench.reporting.sections.score_table import score_table
 from tests.helpers.paths import ROOT
 
 NAMES = ["cog", "gaussian", "max"]
@@ -228,8 +231,8 @@ def test_unreadable_optional_inputs_become_notes(full, tmp_path):
     assert "experiments/broken/exposure.csv unreadable (KeyError" in text
     (tmp_path / "perf").mkdir()
     (tmp_path / "perf" / "perf.json").write_text("{not json")
-    doc = report._Document()
-    report._perf_section(doc, tmp_path)
+    doc = document.Document()
+    perf_section(doc, tmp_path)
     notes = [p for kind, p in doc.blocks if kind == "note"]
     assert len(notes) == 1 and "perf.json is not valid JSON" in notes[0] and not doc.figures
 
@@ -240,6 +243,7 @@ def test_provenance_names_hash_seed_and_versions(full):
     assert meta["scene_hash"] in text
     assert "| seed | 0 |" in text
     assert "| numpy |" in text and "| machine |" in text
+    assert "per-column rows read from each scene's rows.csv" in text and "recomputed" not in text
 
 
 def test_folder_without_scenes_is_one_line_error(tmp_path):
@@ -298,14 +302,14 @@ def test_best_cells_are_bold_in_markdown_and_classed_in_html():
         _row("a", "normal", mean_abs_px=0.2, valid_rate=0.9),
         _row("b", "normal", mean_abs_px=0.1, valid_rate=0.8),
     ]
-    doc = report._Document()
-    doc.table(report._score_table(rows))
-    md = report._render_markdown(doc, "t", "figures")
+    doc = document.Document()
+    doc.table(score_table(rows))
+    md = document.render_markdown(doc, "t", "figures")
     line_a = next(line for line in md.splitlines() if line.startswith("| a |"))
     line_b = next(line for line in md.splitlines() if line.startswith("| b |"))
     assert "**0.100**" in line_b and "**0.200**" not in line_a
     assert "**90.0 %**" in line_a and "**80.0 %**" not in line_b
-    page = report._render_html(doc, "t")
+    page = document.render_html(doc, "t")
     assert re.search(r'<td class="num best">0\.100</td>', page)
     assert re.search(r'<td class="num">0\.200</td>', page)
 
@@ -377,6 +381,9 @@ def test_the_report_reads_the_rows_run_wrote_and_runs_nothing(base, tmp_path):
     (copy / "rows.csv").unlink()
     bare = report.read_columns(report.load_scene(copy))
     assert all(line.rows is None and line.status == "no rows" for line in bare.values())
+    # The provenance line says where the rows came from, and which scene had none.
+    assert "no rows.csv" not in rows_source([s])
+    assert f"no rows.csv in {SCENE}" in rows_source([report.load_scene(copy)])
 
 
 def test_segment_spans_cover_whole_pixels():
@@ -385,10 +392,12 @@ def test_segment_spans_cover_whole_pixels():
     assert figures.segment_spans(seg, "shadowed") == []
 
 
-def test_pareto_front_keeps_only_non_dominated_points():
-    t = np.array([1.0, 2.0, 3.0, 0.5, 2.5])
-    e = np.array([0.5, 0.2, 0.3, 0.9, 0.1])
-    assert sorted(figures._pareto_front(t, e).tolist()) == [0, 1, 3, 4]
+def test_pareto_plot_steps_through_the_front_fastest_first():
+    points = [("a", 1.0, 0.5), ("b", 2.0, 0.2), ("c", 3.0, 0.3), ("d", 0.5, 0.9), ("e", 2.5, 0.1)]
+    fig = figures.pareto({"normal columns": points})
+    step = next(ln for ln in fig.axes[0].get_lines() if ln.get_label().startswith("Pareto front"))
+    # c is beaten by b (faster and more accurate); the step visits the rest by time.
+    assert sorted(set(np.asarray(step.get_xdata(), dtype=float))) == [0.5, 1.0, 2.0, 2.5]
 
 
 # --------------------------------------------------------------------------------- browser

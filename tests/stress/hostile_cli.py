@@ -53,7 +53,7 @@ def args_for(case, path: Path, out: Path) -> list[str]:
 def run_case(index: int, case, workdir: Path) -> dict:
     from typer.testing import CliRunner
 
-    from bench.cli.app import app
+    from bench.cli.main import app
 
     path = workdir / f"case{index:03d}{case.suffix}"
     path.write_bytes(case.content)

@@ -29,9 +29,11 @@ import numpy as np
 
 from bench import fileio
 from bench.metrics import derived, score
-from bench.metrics.rangeimage import RangeImage, top_height
+from bench.metrics.range_scores import top_height
+from bench.metrics.rangeimage import RangeImage
 from bench.model import sensor
-from bench.pipeline.experiments import catalog as experiments
+from bench.pipeline.experiments.cells import lines_of
+from bench.pipeline.experiments.repeatability import repeatability_experiment
 from bench.pipeline.frames.frame import Frame, analytic_frame
 
 __all__ = [
@@ -218,7 +220,7 @@ def ridge_top(measured: np.ndarray, region: np.ndarray) -> float:
 
     Per column, the median of the region's valid pixels along the scan direction (a ridge has the
     same height on every line); the top is the highest of those medians, over columns with at
-    least half their region pixels valid. A 5 x 5 median (``rangeimage.top_height``) would
+    least half their region pixels valid. A 5 x 5 median (``range_scores.top_height``) would
     straddle the sharp apex across columns and read a flank instead (0.625 mm per column lower on
     the textbook prism). NaN when no column qualifies.
     """
@@ -300,13 +302,11 @@ def run_chapter(out_dir: str | Path, *, n_seeds: int = 50, n_columns: int = 100,
         lines = {}
         for name in names:
             outcome = runner.run(name, frame.frame, saturation_level=frame.meta.get("full_scale"))
-            lines[name] = (
-                np.asarray(outcome.result.rows, dtype=np.float64) if outcome.status == "ok" else None
-            )
+            lines[name] = lines_of(outcome)
         rows += _frame_rows(frame, lines, apex_col)
 
         say("chapter: repeatability (fresh speckle)")
-        rep = experiments.repeatability_experiment(
+        rep = repeatability_experiment(
             frame, names, n_seeds=n_seeds, n_columns=n_columns, peaks=(220.0, 100.0), speckle="fresh"
         )["repeatability"]
         for r in rep:

@@ -3,8 +3,9 @@
 Every command that needs a frame (``render``, ``run``, ``scan``, the calibration fit) goes through
 :func:`obtain`, so the freshness rule lives in one place:
 
-1. The cache key (``bench.pipeline.frames.frame.frame_key``) is computed before anything is loaded, from
-   the scene file, the parameters, the package versions, the render-code hash and the seed.
+1. The cache key (``bench.pipeline.frames.frame.FrameRequest.key``) is computed before anything is
+   loaded, from the scene file, the parameters, the package versions, the render-code hash and
+   the seed.
 2. A cached entry carries the manifest of every file the scene read when it was rendered
    (``meta["inputs"]``, see ``bench.render.scene_inputs``). If any of them changed (an edited STL,
    a helper module, an XML include), the entry is stale: it is discarded and the frame rebuilt.
@@ -48,7 +49,7 @@ def obtain(
     scene_file : Path
         The scene's file; the manifest's paths are relative to its folder.
     key : str
-        From ``frame_key``.
+        From ``FrameRequest.key`` / ``frame_key``.
     build : callable
         Makes the frame on a miss (``produce_frame`` or a scan's per-frame builder).
     root : path or None
@@ -89,13 +90,12 @@ def scene_frame(
     progress: Callable[[str], None] | None = None,
 ) -> tuple[Frame, str, bool]:
     """A scene's whole frame (``produce_frame``) through the render cache: ``(frame, content key,
-    hit)``; ``params`` are scene parameter overrides (``--set``), part of the key."""
-    from bench.pipeline.frames.frame import frame_key, produce_frame
+    hit)``; ``params`` are scene parameter overrides (``--set``), part of the key.
 
-    key = frame_key(source, variant=variant, spp=spp, seed=seed, params=params)
-    return obtain(
-        source.path,
-        key,
-        lambda: produce_frame(source, spp=spp, seed=seed, variant=variant, progress=progress, params=params),
-        root=root,
-    )
+    One :class:`~bench.pipeline.frames.frame.FrameRequest` carries the request down: the key is
+    computed once (the scene file read and hashed once), and on a miss the same request is built.
+    """
+    from bench.pipeline.frames.frame import FrameRequest, build_frame
+
+    request = FrameRequest(source, variant=variant, spp=spp, seed=seed, params=params)
+    return obtain(source.path, request.key, lambda: build_frame(request, progress=progress), root=root)

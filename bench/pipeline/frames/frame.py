@@ -16,6 +16,7 @@ import functools
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -67,22 +68,112 @@ def versions() -> dict:
     return dict(_installed_versions())
 
 
-def render_frame(
-    source, *, spp=None, seed=None, variant=None, progress=None, band=False, params=None
-) -> Frame:
-    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
+@dataclasses.dataclass(frozen=True)
+class FrameRequest:
+    """One frame as asked for: the scene, how to render it and its parameter overrides.
 
-    The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
-    laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
-    for callers that then search only those rows (scans pass them as the extractors' ROI).
-    ``params`` overrides scene parameters (``bench.render.scene.parse_overrides``).
+    A request is built once and passed down to the cache lookup and the builder, so the scene's
+    declared defaults and its file hash are read once (:attr:`key`), however many keys derive from
+    it (a scan's per-frame keys: :meth:`key_for`).
+
+    Attributes
+    ----------
+    source : bench.render.scene.SceneSource
+    variant : str or None
+        Mitsuba variant (None: the default one; ignored for analytic scenes).
+    spp, seed : int or None
+        Samples per pixel and seed (None: the scene's; spp is ignored for analytic scenes).
+    band : bool
+        Render only the rows the laser can reach at full spp (``bench.render.radiance.laser_band``).
+    params : dict
+        Scene parameter overrides (``bench.render.scene.parse_overrides``), part of the key.
     """
+
+    source: Any
+    variant: str | None = None
+    spp: int | None = None
+    seed: int | None = None
+    band: bool = False
+    params: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        object.__setattr__(self, "params", dict(self.params or {}))
+
+    @functools.cached_property
+    def _key_basis(self) -> tuple[str, dict]:
+        """``(scene file hash, key parameters before seed and extras)``, read once per request."""
+        from bench.render import scene
+
+        source = self.source
+        if source.kind == "xml":
+            params = dict(scene.xml_defaults(source.path))
+        elif source.kind == "python":
+            params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
+        else:
+            params = {}
+        params.update(self.params)
+        if self.spp is not None:
+            params["spp"] = self.spp
+        if source.kind != "analytic":
+            from bench.render.mitsuba_env import default_variant
+
+            params["variant"] = self.variant or default_variant()
+            params["band"] = bool(self.band)
+        return scene.scene_hash(source), params
+
+    @functools.cached_property
+    def key(self) -> str:
+        """Cache key of this frame (:func:`frame_key`), computed once."""
+        return self.key_for(seed=self.seed)
+
+    def key_for(self, *, seed: int | None, extra: dict | None = None) -> str:
+        """Cache key of this request's frame with ``seed`` and ``extra`` key parameters (a scan's
+        shift and band), computed without importing Mitsuba and without reading the scene again."""
+        from bench.pipeline.frames import render_cache as cache
+
+        scene_file_hash, base = self._key_basis
+        params = dict(base)
+        if seed is not None:  # after the overrides, as the render applies it
+            params["seed"] = seed
+        params.update(extra or {})
+        vers = {**versions(), "render_code": render_code_hash()}
+        seed_value = int(params.get("seed", 0))
+        return cache.cache_key(scene_file_hash, {k: str(v) for k, v in params.items()}, vers, seed_value)
+
+
+def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None, params=None) -> str:
+    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba.
+
+    ``params`` are the scene overrides given to ``produce_frame`` (they replace the defaults).
+    A caller that needs several keys of one scene builds one :class:`FrameRequest` instead.
+    """
+    request = FrameRequest(source, variant=variant, spp=spp, seed=seed, band=band, params=params)
+    return request.key_for(seed=seed, extra=extra)
+
+
+def build_frame(request: FrameRequest, *, progress=None) -> Frame:
+    """Render any scene kind into a :class:`Frame` (``spp``/``variant`` ignored for analytic ones)."""
+    if request.source.kind == "analytic":
+        return _analytic(request)
+    return _render(request, progress=progress)
+
+
+def _scene_hash(source, params: dict, inputs: dict) -> str:
+    """``meta["scene_hash"]`` (both scene kinds): the hash of every file the scene read (its inputs
+    manifest, recorded once while loading) and of its effective parameters."""
+    from bench.render.scene import scene_hash
+
+    return scene_hash(source, params, inputs)
+
+
+def _render(request: FrameRequest, *, progress=None) -> Frame:
+    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`."""
     from bench.render import param_check, scene, truth
     from bench.render import radiance as render
 
+    source, overrides = request.source, request.params
     t0 = time.perf_counter()
-    overrides = dict(params or {})
-    loaded = scene.load(source, variant=variant, spp=spp, seed=seed, **overrides)
+    loaded = scene.load(source, variant=request.variant, spp=request.spp, seed=request.seed, **overrides)
     t_load = time.perf_counter() - t0
     # Sensor electronics and calibration are checked before anything is rendered.
     try:
@@ -94,7 +185,7 @@ def render_frame(
     param_check.warn_mismatches(loaded)
     if progress:
         progress("rendering")
-    band = render.laser_band(loaded) if band else None
+    band = render.laser_band(loaded) if request.band else None
     laser, ambient, t_render = render.render_radiance(loaded, band=band)
     if progress:
         progress("ground truth")
@@ -112,7 +203,7 @@ def render_frame(
     meta = {
         "scene": source.name,
         "scene_file": source.path.name,
-        "scene_hash": scene.scene_hash(
+        "scene_hash": _scene_hash(
             source, {"spp": loaded.spp, "seed": loaded.seed, **overrides}, loaded.inputs
         ),
         "inputs": loaded.inputs,
@@ -122,7 +213,7 @@ def render_frame(
         "seed": loaded.seed,
         "band_rows": list(band) if band else None,
         "params": loaded.params,
-        "overrides": overrides,
+        "overrides": dict(overrides),
         "width": int(counts.shape[1]),
         "height": int(counts.shape[0]),
         "bits": settings.bits,
@@ -141,6 +232,20 @@ def render_frame(
         "timings_s": {"load": t_load, "render": t_render, "truth": t_truth},
     }
     return Frame(counts, laser, ambient, table, calibration, settings, meta)
+
+
+def render_frame(
+    source, *, spp=None, seed=None, variant=None, progress=None, band=False, params=None
+) -> Frame:
+    """Render a Mitsuba scene (XML or Python) into a :class:`Frame`.
+
+    The whole frame is rendered at the scene's spp. ``band=True`` renders only the rows where the
+    laser can appear at full spp and the rest at a few spp (see ``render.laser_band``): cheaper,
+    for callers that then search only those rows (scans pass them as the extractors' ROI).
+    ``params`` overrides scene parameters (``bench.render.scene.parse_overrides``).
+    """
+    request = FrameRequest(source, variant=variant, spp=spp, seed=seed, band=band, params=params)
+    return _render(request, progress=progress)
 
 
 #: Files :func:`write_frame` writes, and the record of what it last wrote (frame key + digests).
@@ -205,21 +310,23 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     return out
 
 
-def analytic_frame(source, *, seed=None, params=None) -> Frame:
-    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`;
-    ``params`` are keyword overrides of its ``render`` function."""
+def _analytic(request: FrameRequest) -> Frame:
+    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`."""
     from bench.render import scene_inputs
     from bench.render.scene import SceneError, inputs_manifest, load_module, scene_exception_line
 
-    overrides = dict(params or {})
+    source = request.source
+    overrides = dict(request.params)
+    seed = request.seed
     if seed is None and "seed" in overrides:
         seed = overrides.pop("seed")
     overrides.pop("seed", None)
+    seed = 0 if seed is None else int(seed)
     t0 = time.perf_counter()
     with scene_inputs.recording() as opened:
         module = load_module(source.path)
         try:
-            tf = module.render(seed=0 if seed is None else int(seed), **overrides)
+            tf = module.render(seed=seed, **overrides)
         except (ValueError, TypeError) as exc:  # a bad override value, reported by the scene itself
             raise SceneError(scene_exception_line(source.path, exc)) from exc
     inputs = inputs_manifest(source, opened)
@@ -234,9 +341,9 @@ def analytic_frame(source, *, seed=None, params=None) -> Frame:
             "kind": "analytic",
             "variant": None,
             "spp": None,
-            "seed": 0 if seed is None else int(seed),
-            "params": {"seed": 0 if seed is None else int(seed), **overrides},
-            "overrides": dict(params or {}),
+            "seed": seed,
+            "params": {"seed": seed, **overrides},
+            "overrides": dict(request.params),
             "width": int(tf.frame.shape[1]),
             "height": int(tf.frame.shape[0]),
             "bits": tf.settings.bits,
@@ -245,12 +352,16 @@ def analytic_frame(source, *, seed=None, params=None) -> Frame:
             "timings_s": {"render": seconds},
         }
     )
-    from bench.render.scene import scene_hash
-
-    meta["scene_hash"] = scene_hash(source, {"seed": meta["seed"], **overrides}, inputs)
+    meta["scene_hash"] = _scene_hash(source, {"seed": seed, **overrides}, inputs)
     laser = (tf.laser_e / k).astype(np.float32)
     ambient = (np.broadcast_to(tf.ambient_e, tf.laser_e.shape) / k).astype(np.float32)
     return Frame(tf.frame, laser, ambient, tf.truth, tf.calibration, tf.settings, meta)
+
+
+def analytic_frame(source, *, seed=None, params=None) -> Frame:
+    """Render an analytic scene (no Mitsuba, e.g. ``textbook_profile``) into a :class:`Frame`;
+    ``params`` are keyword overrides of its ``render`` function."""
+    return _analytic(FrameRequest(source, seed=seed, params=params))
 
 
 def produce_frame(
@@ -261,24 +372,22 @@ def produce_frame(
     ``params``: scene parameter overrides from ``bench.render.scene.parse_overrides`` (recorded in
     ``meta.json`` as ``overrides``; :func:`frame_key` takes the same dict).
     """
-    if source.kind == "analytic":
-        return analytic_frame(source, seed=seed, params=params)
-    return render_frame(
-        source, spp=spp, seed=seed, variant=variant, progress=progress, band=band, params=params
-    )
+    request = FrameRequest(source, variant=variant, spp=spp, seed=seed, band=band, params=params)
+    return build_frame(request, progress=progress)
 
 
 #: Packages of the bench whose every module can change a rendered frame or its truth. Whole layers,
 #: not a list of files, so a module added to one of them is covered the day it is added.
 RENDER_LAYERS = ("model", "render")
+#: The ``bench`` package folder (this module is ``bench/pipeline/frames/frame.py``).
+_BENCH_ROOT = Path(__file__).resolve().parents[2]
 
 
 def render_code_files() -> list[Path]:
     """The source files behind every frame: the model and render layers (plugins included), the
     leaf helpers at the package root, and this frame builder. Sorted, so the hash is stable."""
-    bench_root = Path(__file__).resolve().parents[1]
-    files = [p for layer in RENDER_LAYERS for p in (bench_root / layer).rglob("*.py")]
-    files += list(bench_root.glob("*.py")) + [Path(__file__).resolve()]
+    files = [p for layer in RENDER_LAYERS for p in (_BENCH_ROOT / layer).rglob("*.py")]
+    files += list(_BENCH_ROOT.glob("*.py")) + [Path(__file__).resolve()]
     return sorted(set(files))
 
 
@@ -291,38 +400,6 @@ def render_code_hash() -> str:
     import hashlib
 
     h = hashlib.sha256()
-    bench_root = Path(__file__).resolve().parents[1]
     for path in render_code_files():
-        h.update(path.relative_to(bench_root).as_posix().encode() + b"\0" + path.read_bytes())
+        h.update(path.relative_to(_BENCH_ROOT).as_posix().encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
-
-
-def frame_key(source, *, variant=None, spp=None, seed=None, band=False, extra=None, params=None) -> str:
-    """Cache key of the frame ``produce_frame`` would make, computed without importing Mitsuba.
-
-    ``params`` are the scene overrides given to ``produce_frame`` (they replace the defaults).
-    """
-    from bench.pipeline.frames import render_cache as cache
-    from bench.render import scene
-
-    overrides = dict(params or {})
-
-    if source.kind == "xml":
-        params = dict(scene.xml_defaults(source.path))
-    elif source.kind == "python":
-        params = dict(getattr(scene.load_module(source.path), "DEFAULTS", {}))
-    else:
-        params = {}
-    params.update(overrides or {})
-    for name, value in (("spp", spp), ("seed", seed)):
-        if value is not None:
-            params[name] = value
-    if source.kind != "analytic":
-        from bench.render.mitsuba_env import default_variant
-
-        params["variant"] = variant or default_variant()
-        params["band"] = bool(band)
-    params.update(extra or {})
-    vers = {**versions(), "render_code": render_code_hash()}
-    seed_value = int(params.get("seed", 0))
-    return cache.cache_key(scene.scene_hash(source), {k: str(v) for k, v in params.items()}, vers, seed_value)

@@ -5,10 +5,8 @@ render parameters, the package versions and the seed. Re-running the main job af
 changing an extractor therefore finds every frame here, and the warm path imports neither
 Mitsuba nor Dr.Jit (nothing to compile): only numpy, the bench's file readers and dataclasses.
 
-Directory
----------
-``cache_dir()``: an explicit directory (the CLI's ``--cache DIR``), else ``$LASERBENCH_CACHE``,
-else ``$XDG_CACHE_HOME/laserbench``, else ``~/.cache/laserbench``.
+The cache folder (:func:`cache_dir`) and its upkeep, shared with the extractor results and the
+interreflection probes, are :mod:`bench.pipeline.frames.cache_folder` (re-exported here).
 
 Entry layout (one frame per entry, a folder named by the 64-hex key)::
 
@@ -26,13 +24,14 @@ deleted so the next :func:`store` can write it afresh.
 
 Faults: an unusable cache (read-only, full, its root a file) costs speed, never results: writers
 go through :func:`store_or_warn`, which says so once per process (:func:`warn_unusable`) and goes
-on. Damage is discarded and rewritten: a file or link where one of the cache's own folders should
-be is removed (:func:`own_dir`). Unfinished entries of writers that no longer run (killed scans)
-are removed the first time a process stores into the cache (:func:`sweep_abandoned`).
+on.
 
-Compression: ``np.savez_compressed``. Measured on 640x480 8-bit frames (2 CPU cores): a Mitsuba
-``profile_target`` frame is 0.69 MB compressed vs 2.80 MB plain, load + verify 16 ms vs 9 ms, store
-118 ms vs 19 ms; a textbook frame 0.15 vs 2.79 MB. A 4x smaller cache for ~7 ms per warm frame.
+Compression: ``np.savez_compressed``: a 640x480 8-bit ``profile_target`` frame is about 4x smaller
+compressed (2.80 MB plain; a textbook frame 0.15 vs 2.79 MB) and costs more to store (118 ms vs
+19 ms, measured once on 2 CPU cores). What a warm frame costs to load and verify, compressed and
+not, is measured by ``laserbench perf``: ``results/perf/perf.md`` (table "Rendering", rows
+"cached frame") and ``perf.json`` ``figures`` ``render/cached_load_*_s``; a compressed entry's
+size is ``sweep.per_cell.cache_entry_bytes`` there.
 """
 
 from __future__ import annotations
@@ -45,7 +44,6 @@ import logging
 import os
 import re
 import shutil
-import socket
 import tempfile
 import time
 import zipfile
@@ -59,6 +57,15 @@ from bench import fileio, jsonutil
 from bench.model.calibration import Calibration
 from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
+from bench.pipeline.frames.cache_folder import (
+    ENV_VAR,
+    STALE_TMP_S,
+    cache_dir,
+    own_dir,
+    sweep_abandoned,
+    warn_unusable,
+    writer_tag,
+)
 from bench.pipeline.frames.frame import Frame
 
 __all__ = [
@@ -74,17 +81,15 @@ __all__ = [
     "store_or_warn",
     "sweep_abandoned",
     "warn_unusable",
+    "writer_tag",
 ]
 
 #: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
 FORMAT = 1
-ENV_VAR = "LASERBENCH_CACHE"
 ARRAYS = ("frame", "laser", "ambient")
 NPZ_NAME = "arrays.npz"
 TRUTH_NAME = "truth.csv"
 MANIFEST_NAME = "manifest.json"
-#: Unfinished entries of crashed writers older than this are swept by :func:`store`.
-STALE_TMP_S = 3600.0
 
 _KEY_RE = re.compile(r"^[0-9a-f]{64}$")
 _log = logging.getLogger("laserbench.cache")
@@ -95,33 +100,6 @@ class _CorruptEntry(Exception):
 
 
 # ----------------------------------------------------------------------------- directory and key
-
-
-def cache_dir(explicit: str | os.PathLike | None = None) -> Path:
-    """The cache directory (not created here).
-
-    Parameters
-    ----------
-    explicit : str or PathLike, optional
-        Wins when given (the CLI's ``--cache DIR``); ``~`` is expanded.
-
-    Returns
-    -------
-    Path
-        ``explicit``, else ``$LASERBENCH_CACHE``, else ``$XDG_CACHE_HOME/laserbench`` (an
-        absolute XDG path only, as the XDG spec asks), else ``~/.cache/laserbench``.
-    """
-    if explicit is not None:
-        if str(explicit) == "":
-            raise ValueError("cache_dir: explicit must be a directory path, got ''")
-        return Path(explicit).expanduser()
-    env = os.environ.get(ENV_VAR, "")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    if xdg and os.path.isabs(xdg):
-        return Path(xdg) / "laserbench"
-    return Path.home() / ".cache" / "laserbench"
 
 
 def _canonical(obj: Any) -> bytes:
@@ -197,36 +175,6 @@ def _check_frame(frame: Any) -> None:
         raise ValueError("cache.store: frame.calibration / frame.truth have the wrong type")
 
 
-def writer_tag() -> str:
-    """``HOST.PID`` of this process, put into temporary names so a later run can tell an
-    abandoned one (its writer is gone) from one being written right now."""
-    host = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:40] or "host"
-    return f"{host}.{os.getpid()}"
-
-
-_TMP_RE = re.compile(r"\.tmp-(?P<host>\w+)\.(?P<pid>\d+)-")
-
-
-def _abandoned(name: str, mtime: float, now: float) -> bool:
-    """True for a temporary name whose writer no longer runs on this host, or older than
-    STALE_TMP_S (a writer on another host, or a name without a writer tag)."""
-    if now - mtime > STALE_TMP_S:
-        return True
-    match = _TMP_RE.search(name)
-    if match is None or match["host"] != writer_tag().rsplit(".", 1)[0]:
-        return False
-    pid = int(match["pid"])
-    if pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except OSError:
-        return False  # alive, another user's
-    return False
-
-
 def _sweep_stale(root: Path, key: str) -> None:
     """Remove unfinished entries of crashed writers of ``key`` (older than STALE_TMP_S)."""
     now = time.time()
@@ -236,73 +184,6 @@ def _sweep_stale(root: Path, key: str) -> None:
                 shutil.rmtree(tmp, ignore_errors=True)
         except FileNotFoundError:
             pass
-
-
-_swept: set[str] = set()
-
-
-def sweep_abandoned(root: str | os.PathLike | None = None) -> int:
-    """Remove, once per process and cache folder, the temporary entries and result files of
-    writers that no longer run (a scan or run killed mid-write). Returns how many went."""
-    directory = cache_dir(root)
-    if str(directory) in _swept:
-        return 0
-    _swept.add(str(directory))
-    now = time.time()
-    removed = 0
-    for folder in (directory, directory / "results", directory / "probes"):
-        try:
-            names = list(os.scandir(folder))
-        except OSError:
-            continue
-        for item in names:
-            if ".tmp" not in item.name and ".bad-" not in item.name:
-                continue
-            try:
-                if not _abandoned(item.name, item.stat(follow_symlinks=False).st_mtime, now):
-                    continue
-                if item.is_dir(follow_symlinks=False):
-                    shutil.rmtree(item.path)
-                else:
-                    os.unlink(item.path)
-                removed += 1
-            except OSError:
-                pass  # gone already, or not ours to remove
-    return removed
-
-
-def own_dir(root: str | os.PathLike | None, name: str) -> Path:
-    """The cache's sub-folder ``name`` (``results``, ``probes``), created if needed.
-
-    A file or symlink where it should be is damage and is removed first. The cache root itself is
-    the user's path and is never removed: when it is not a usable folder, the OSError propagates
-    (callers warn once and go on uncached).
-    """
-    directory = cache_dir(root)
-    directory.mkdir(parents=True, exist_ok=True)
-    sub = directory / name
-    if sub.is_symlink() or (sub.exists() and not sub.is_dir()):
-        _log.warning("cache: replaced damaged folder %s (it was not a folder)", sub)
-        sub.unlink()
-    sub.mkdir(exist_ok=True)
-    return sub
-
-
-_warned: set[str] = set()
-
-
-def warn_unusable(root: str | os.PathLike | None, exc: OSError) -> None:
-    """Say once per process and cache folder that the cache cannot be written; the caller goes
-    on without it (an unusable cache costs speed, not results)."""
-    directory = str(cache_dir(root))
-    if directory in _warned:
-        return
-    _warned.add(directory)
-    reason = exc.strerror or str(exc) or type(exc).__name__
-    where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
-    _log.warning(
-        "laserbench: warning: cache %s is not writable: %s%s; going on without it", directory, reason, where
-    )
 
 
 def store_or_warn(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True):

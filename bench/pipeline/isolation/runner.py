@@ -4,25 +4,8 @@ Third-party extractors are untrusted code: they may segfault, abort, hang, exhau
 return garbage. :class:`ExtractorRunner` runs each untrusted plugin in its own persistent worker
 process (multiprocessing *spawn* context: the parent has Dr.Jit/LLVM threads, which ``fork``
 would copy in an undefined state), with a per-call timeout and an address-space limit, and turns
-every way a call can end into one :class:`CallOutcome`:
-
-``ok``
-    The plugin returned a valid ``LineResult`` or a ``(W,)`` rows array (NaN-everywhere is ok:
-    it means "no line", the scorer handles it).
-``failed``
-    The plugin raised a Python exception (or could not be loaded); the traceback is in ``log``.
-``crashed``
-    The worker died without answering: killed by a signal (``SIGSEGV``, ``SIGABRT`` ...; the
-    name is in ``message``) or exited on its own (``os._exit(3)`` -> "exit code 3").
-``timeout``
-    No answer within ``timeout_s``; the worker is killed.
-``oom``
-    ``MemoryError`` (the child runs under ``RLIMIT_AS``), or the worker was SIGKILLed by
-    someone other than the runner, which on Linux is almost always the kernel OOM killer.
-``invalid_output``
-    The return value is not a ``LineResult``/rows array, has the wrong shape or dtype,
-    ``LineResult.validate`` rejects it, or a row lies outside the image: the contract puts rows in
-    [-0.5, H - 0.5] (NaN = no line), so ``inf`` or ``1e12`` is garbage, never a score.
+every way a call can end into one :class:`~bench.pipeline.isolation.outcomes.CallOutcome` (the
+statuses are listed in :mod:`bench.pipeline.isolation.outcomes`).
 
 Each worker runs in a session of its own, and whenever it ends the runner SIGKILLs its whole
 process group, so processes a plugin forks end with it. Only the last 20,000 characters of what a
@@ -37,6 +20,11 @@ anything, so a scan always completes.
 
 Trusted built-ins run in-process by default (no IPC cost, but also no timeout or memory limit;
 their exceptions are still caught). This is crash isolation, not a security sandbox.
+
+The pieces: :mod:`~bench.pipeline.isolation.outcomes` (statuses, the call and its classification),
+:mod:`~bench.pipeline.isolation.framing` (the wire format), :mod:`~bench.pipeline.isolation.worker`
+(the child process), :mod:`~bench.pipeline.isolation.handle` (the parent's handle of one worker)
+and this module (the policy across calls and extractors).
 """
 
 from __future__ import annotations
@@ -45,13 +33,7 @@ import atexit
 import contextlib
 import dataclasses
 import math
-import os
 import pickle
-import signal
-import struct
-import sys
-import tempfile
-import threading
 import time
 import traceback
 import weakref
@@ -61,155 +43,20 @@ from typing import Any
 
 import numpy as np
 
-from extractors.base import Extractor, FunctionExtractor, LineResult, check_image
+from bench.pipeline.isolation import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S
+from bench.pipeline.isolation.handle import WorkerHandle
+from bench.pipeline.isolation.outcomes import (
+    HARD_STATUSES,
+    QUARANTINE_ON_PROBE,
+    STATUSES,
+    CallOutcome,
+    call_extractor,
+    exception_line,
+)
+from extractors.base import Extractor, check_image
 
-STATUSES = ("ok", "failed", "crashed", "timeout", "oom", "invalid_output")
-#: Statuses after which the worker process is no longer trusted and is respawned.
-HARD_STATUSES = frozenset({"crashed", "timeout", "oom"})
-#: Probe statuses that quarantine a plugin for the rest of the run.
-QUARANTINE_ON_PROBE = frozenset({"crashed", "timeout", "oom"})
-
-_LOG_TAIL_CHARS = 20_000  # cap on captured worker output carried in one outcome
-#: Bytes of a worker's log read back per call: the kept tail only, however much the plugin printed
-#: (UTF-8 is at most 4 bytes a character).
-_LOG_TAIL_BYTES = 4 * _LOG_TAIL_CHARS
-
-
-@dataclasses.dataclass(frozen=True)
-class CallOutcome:
-    """How one extractor call ended.
-
-    Attributes
-    ----------
-    status : str
-        One of :data:`STATUSES`.
-    result : LineResult or None
-        Validated result (fields ``(W,)``: rows/peak/width float64, saturated bool) when
-        ``status == "ok"``, else None.
-    seconds : float
-        Time of the ``extract`` call itself in s, measured inside the worker (no IPC); NaN when
-        the worker never reported (crash, timeout, quarantine).
-    wall_seconds : float
-        Time seen by the caller in s, including IPC and (de)serialisation.
-    message : str
-        One line: what happened.
-    log : str
-        Traceback, fault handler dump and anything the worker printed during the call.
-    quarantined : bool
-        True when the plugin was not run because it is quarantined.
-    """
-
-    status: str
-    result: LineResult | None
-    seconds: float
-    wall_seconds: float
-    message: str
-    log: str = ""
-    quarantined: bool = False
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-
-# --------------------------------------------------------------------------- shared helpers
-
-
-def _one_line(text: str, limit: int = 300) -> str:
-    line = " ".join(str(text).split())
-    return line if len(line) <= limit else line[: limit - 3] + "..."
-
-
-def _exception_line(exc: BaseException) -> str:
-    return _one_line(f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__)
-
-
-def _rows_outside_image(rows: np.ndarray, height: int) -> str:
-    """One-line reason when a finite-or-infinite row lies outside [-0.5, H - 0.5], else ""."""
-    known = rows[~np.isnan(rows)]
-    bad = known[(known < -0.5) | (known > height - 0.5)]
-    if bad.size == 0:
-        return ""
-    return (
-        f"{bad.size} row(s) outside the image (e.g. {bad[0]!r}); rows must lie in "
-        f"[-0.5, {height - 0.5:g}] or be NaN"
-    )
-
-
-def _normalise_output(raw: Any, image: np.ndarray) -> tuple[LineResult | None, str]:
-    """Turn a plugin's return value into a validated ``LineResult``, or explain why not.
-
-    Returns ``(result, "")`` or ``(None, one-line reason)``.
-    """
-    result, reason = _normalise_shape(raw, image)
-    if result is not None:
-        reason = _rows_outside_image(result.rows, image.shape[0])
-        if reason:
-            result = None
-    return result, reason
-
-
-def _normalise_shape(raw: Any, image: np.ndarray) -> tuple[LineResult | None, str]:
-    width = image.shape[1]
-    if isinstance(raw, LineResult):
-        try:
-            raw.validate(width)
-            fields = {
-                "rows": np.asarray(raw.rows, dtype=np.float64),
-                "peak": np.asarray(raw.peak, dtype=np.float64),
-                "width": None if raw.width is None else np.asarray(raw.width, dtype=np.float64),
-                "saturated": np.asarray(raw.saturated, dtype=bool),
-            }
-        except (ValueError, TypeError) as exc:
-            return None, _exception_line(exc)
-        return LineResult(**fields), ""
-    if raw is None or isinstance(raw, str | bytes | Mapping):
-        return None, f"returned {type(raw).__name__}, expected LineResult or (W,) rows array"
-    try:
-        rows = np.asarray(raw)
-    except Exception as exc:  # arbitrary objects may fail to convert in arbitrary ways
-        return None, f"returned {type(raw).__name__} not convertible to an array ({_exception_line(exc)})"
-    if rows.shape != (width,):
-        return None, f"returned rows of shape {rows.shape}, expected ({width},)"
-    if not (np.issubdtype(rows.dtype, np.floating) or np.issubdtype(rows.dtype, np.integer)):
-        return None, f"returned rows of dtype {rows.dtype}, expected float"
-    return LineResult.from_rows(rows.astype(np.float64), image), ""
-
-
-def _call_extractor(
-    extractor: Extractor,
-    image: np.ndarray,
-    roi: tuple[int, int] | None,
-    saturation_level: float | None,
-    params: Mapping[str, Any],
-) -> tuple[str, LineResult | None, float, str, str]:
-    """Run one extraction and classify it; never raises (except BaseExceptions we must honour).
-
-    Returns ``(status, result, seconds, message, log)``.
-    """
-    t0 = time.perf_counter()
-    try:
-        if isinstance(extractor, FunctionExtractor):
-            # Call the bare function so a wrong shape is reported as invalid_output, not as the
-            # adapter's ExtractorInputError (which would read as a plugin exception).
-            extractor.resolve_params(dict(params))
-            raw = extractor.func(image)
-        else:
-            raw = extractor.extract(image, roi=roi, saturation_level=saturation_level, **params)
-        seconds = time.perf_counter() - t0
-    except MemoryError as exc:
-        seconds = time.perf_counter() - t0
-        return "oom", None, seconds, f"MemoryError: {_one_line(str(exc)) or 'out of memory'}", ""
-    except Exception as exc:
-        seconds = time.perf_counter() - t0
-        return "failed", None, seconds, _exception_line(exc), traceback.format_exc()
-    except SystemExit as exc:  # a plugin calling sys.exit() must not end the worker or the bench
-        seconds = time.perf_counter() - t0
-        return "failed", None, seconds, f"SystemExit({exc.code!r})", traceback.format_exc()
-    result, reason = _normalise_output(raw, image)
-    if result is None:
-        return "invalid_output", None, seconds, reason, ""
-    return "ok", result, seconds, "", ""
+# The outcome types are imported from here by most callers (re-exported).
+__all__ = ["HARD_STATUSES", "QUARANTINE_ON_PROBE", "STATUSES", "CallOutcome", "ExtractorRunner"]
 
 
 def _read_only_view(image: np.ndarray) -> np.ndarray:
@@ -218,149 +65,6 @@ def _read_only_view(image: np.ndarray) -> np.ndarray:
     next extractor sees. Same contract as the worker, which gets a read-only copy."""
     view = np.asarray(memoryview(np.ascontiguousarray(image)).toreadonly())
     return view.view(image.dtype) if view.dtype != image.dtype else view
-
-
-# --------------------------------------------------------------------------- message framing
-# Pickle protocol 5 with out-of-band buffers: array payloads travel as raw bytes frames, so a
-# 640x480 frame is not copied into the pickle stream. The child gets read-only arrays.
-
-
-def _send(conn: mp_connection.Connection, obj: Any) -> None:
-    buffers: list[pickle.PickleBuffer] = []
-    payload = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
-    conn.send_bytes(struct.pack("<I", len(buffers)) + payload)
-    for buf in buffers:
-        conn.send_bytes(buf.raw())
-
-
-def _recv_frames(conn: mp_connection.Connection) -> tuple[bytes, list[bytes]]:
-    head = conn.recv_bytes()
-    (n_buffers,) = struct.unpack_from("<I", head)
-    return head, [conn.recv_bytes() for _ in range(n_buffers)]
-
-
-def _loads(head: bytes, buffers: list[bytes]) -> Any:
-    return pickle.loads(memoryview(head)[4:], buffers=buffers)
-
-
-def _recv(conn: mp_connection.Connection) -> Any:
-    return _loads(*_recv_frames(conn))
-
-
-# --------------------------------------------------------------------------- worker (child side)
-
-
-def _vm_size_bytes() -> int:
-    """Current virtual address-space size of this process (Linux), 0 if unknown."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmSize:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
-
-
-def _watch_parent(parent_pid: int) -> None:
-    """Exit when the parent is gone (backs up PR_SET_PDEATHSIG, which is tied to a thread)."""
-    while True:
-        time.sleep(1.0)
-        if os.getppid() != parent_pid:
-            with contextlib.suppress(OSError):
-                os.killpg(0, signal.SIGKILL)  # the worker's session: it and the plugin's children
-            os._exit(70)
-
-
-def _die_with_parent(parent_pid: int, tie_to_thread_ok: bool) -> None:
-    if tie_to_thread_ok and sys.platform.startswith("linux"):
-        # PDEATHSIG fires when the spawning *thread* ends, so it is only set when the runner
-        # lives on the main thread; the watchdog thread covers the other cases.
-        with contextlib.suppress(Exception):
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-    if os.getppid() != parent_pid:
-        os._exit(70)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
-
-
-def _worker_main(
-    conn: mp_connection.Connection,
-    name: str,
-    loader: Callable[[str], Extractor],
-    memory_bytes: int | None,
-    log_path: str,
-    extra_sys_path: list[str],
-    parent_pid: int,
-    parent_on_main_thread: bool,
-) -> None:
-    """Entry point of a worker process: load the plugin once, then serve extract requests."""
-    # A session of its own: whatever the plugin forks stays in this process group, which the
-    # parent kills whole when the worker ends (a child left behind would hold files and pipes).
-    with contextlib.suppress(OSError):
-        os.setsid()
-    _die_with_parent(parent_pid, parent_on_main_thread)
-    # Ctrl-C goes to the whole process group; the parent decides, the worker must not die mid-call.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # Plugin prints and fault-handler dumps go to a per-worker log the parent reads back.
-    log_fd = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
-    os.dup2(log_fd, 1)
-    os.dup2(log_fd, 2)
-    sys.stdout = os.fdopen(1, "w", buffering=1, closefd=False)
-    sys.stderr = os.fdopen(2, "w", buffering=1, closefd=False)
-    import faulthandler
-
-    faulthandler.enable(file=sys.stderr, all_threads=False)
-    sys.path[:0] = [p for p in extra_sys_path if p not in sys.path]
-    try:
-        extractor = loader(name)
-    except BaseException as exc:
-        _send(
-            conn,
-            ("load_error", "failed", f"loading {name!r}: {_exception_line(exc)}", traceback.format_exc()),
-        )
-        return
-    if memory_bytes is not None:
-        import resource
-
-        # Limit what a call may add on top of the loaded worker's footprint (Python, numpy, the
-        # plugin's libraries and their address-space reservations differ between machines).
-        limit = _vm_size_bytes() + memory_bytes
-        with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(resource.RLIMIT_AS, (limit, resource.getrlimit(resource.RLIMIT_AS)[1]))
-    _send(conn, ("ready", os.getpid()))
-    while True:
-        try:
-            frames = _recv_frames(conn)
-        except (EOFError, OSError):
-            return  # parent gone or closed the pipe
-        try:
-            request = _loads(*frames)
-        except Exception as exc:  # e.g. a parameter whose class the worker cannot import
-            _send(
-                conn, ("done", "failed", None, math.nan, f"cannot read the call: {_exception_line(exc)}", "")
-            )
-            continue
-        if request[0] == "stop":
-            return
-        _, image, roi, saturation_level, params = request
-        sys.stdout.flush()
-        status, result, seconds, message, log = _call_extractor(
-            extractor, image, roi, saturation_level, params
-        )
-        sys.stdout.flush()
-        sys.stderr.flush()
-        try:
-            _send(conn, ("done", status, result, seconds, message, log))
-        except MemoryError:
-            _send(conn, ("done", "oom", None, seconds, "MemoryError while sending the result", ""))
-        except (EOFError, OSError):
-            return
-
-
-# --------------------------------------------------------------------------- parent side
 
 
 def _default_loader(name: str) -> Extractor:
@@ -381,199 +85,6 @@ def _is_unknown_name_error(exc: Exception) -> bool:
     except ImportError:
         return False
     return isinstance(exc, UnknownExtractorError)
-
-
-def _signal_name(number: int) -> str:
-    try:
-        return signal.Signals(number).name
-    except ValueError:
-        return f"signal {number}"
-
-
-class _Worker:
-    """Parent-side handle of one persistent worker process."""
-
-    def __init__(self, runner: ExtractorRunner, name: str):
-        self.runner = runner
-        self.name = name
-        self.process = None
-        self.conn: mp_connection.Connection | None = None
-        self.killed_by_us = False
-        self.log_fd: int | None = None
-        self.log_path: str | None = None
-
-    @property
-    def alive(self) -> bool:
-        return self.process is not None and self.process.is_alive()
-
-    def start(self) -> None:
-        """Launch the process (non-blocking; :meth:`wait_ready` collects the handshake)."""
-        ctx = self.runner._ctx
-        self._close_log()
-        # A fresh log per worker process; the parent keeps it open and unlinks the name once the
-        # child has opened it, so nothing is left in /tmp even if the parent is SIGKILLed later.
-        self.log_fd, self.log_path = tempfile.mkstemp(prefix=f"laserbench-{_safe(self.name)}-", suffix=".log")
-        parent_conn, child_conn = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(
-            target=_worker_main,
-            name=f"laserbench-worker-{self.name}",
-            args=(
-                child_conn,
-                self.name,
-                self.runner._loader,
-                self.runner.memory_bytes,
-                self.log_path,
-                list(self.runner._child_sys_path),
-                os.getpid(),
-                threading.current_thread() is threading.main_thread(),
-            ),
-            daemon=True,
-        )
-        self.killed_by_us = False
-        self.process.start()
-        child_conn.close()
-        self.conn = parent_conn
-
-    def read_log(self) -> str:
-        """New worker output since the last read (tail-capped).
-
-        Only the last ``_LOG_TAIL_BYTES`` are read, so a plugin printing hundreds of MB costs the
-        bench no memory; the file is then emptied (the worker appends, so it writes on from 0).
-        """
-        if self.log_fd is None:
-            return ""
-        try:
-            size = os.fstat(self.log_fd).st_size
-            if size == 0:
-                return ""  # the common case: a quiet plugin
-            start = max(0, size - _LOG_TAIL_BYTES)
-            data = os.pread(self.log_fd, size - start, start)
-            os.ftruncate(self.log_fd, 0)
-        except OSError:
-            return ""
-        text = data.decode("utf-8", "replace")
-        cut = start > 0 or len(text) > _LOG_TAIL_CHARS
-        return "...\n" + text[-_LOG_TAIL_CHARS:] if cut else text
-
-    def wait_ready(self, deadline: float) -> CallOutcome | None:
-        """Collect the start-up handshake; None when ready, else the outcome that ended it."""
-        t0 = time.perf_counter()
-        reply = self._wait_reply(deadline)
-        self._unlink_log()  # the child has opened it by now, or never will
-        if isinstance(reply, CallOutcome):
-            self.kill()
-            return dataclasses.replace(
-                reply, message=f"while loading: {reply.message}", wall_seconds=time.perf_counter() - t0
-            )
-        if reply[0] == "ready":
-            self.read_log()  # import-time chatter is not part of any call
-            return None
-        _, status, message, log = reply
-        self.kill()
-        return CallOutcome(status, None, math.nan, time.perf_counter() - t0, message, log + self.read_log())
-
-    def submit(self, image: np.ndarray, roi, saturation_level, params) -> None:
-        _send(self.conn, ("extract", image, roi, saturation_level, dict(params or {})))
-
-    def collect(self, deadline: float, t_submit: float) -> CallOutcome:
-        reply = self._wait_reply(deadline)
-        wall = time.perf_counter() - t_submit
-        if isinstance(reply, CallOutcome):
-            self.kill()
-            return dataclasses.replace(reply, wall_seconds=wall)
-        _, status, result, seconds, message, log = reply
-        extra = self.read_log()
-        log = "\n".join(part for part in (log, extra) if part)
-        if status in HARD_STATUSES:
-            self.kill()  # e.g. after MemoryError the interpreter state is suspect
-        return CallOutcome(status, result, seconds, wall, message, log)
-
-    def _wait_reply(self, deadline: float):
-        """Next message from the worker, or a CallOutcome for timeout / death / broken pipe."""
-        timeout = self.runner.timeout_s
-        ready = mp_connection.wait(
-            [self.conn, self.process.sentinel], max(0.0, deadline - time.perf_counter())
-        )
-        if self.conn in ready:
-            try:
-                return _recv(self.conn)
-            except (EOFError, OSError, pickle.UnpicklingError):
-                pass  # died while answering: classify by exit status below
-        if not ready:
-            self.kill()
-            return CallOutcome(
-                "timeout", None, math.nan, 0.0, f"no answer within {timeout:g} s", self.read_log()
-            )
-        self.process.join(1.0)
-        return self._death_outcome()
-
-    def _death_outcome(self) -> CallOutcome:
-        code = self.process.exitcode
-        log = self.read_log()
-        if code is None:
-            self.kill()
-            return CallOutcome(
-                "crashed", None, math.nan, 0.0, "worker closed its pipe without answering", log
-            )
-        if code < 0:
-            sig = -code
-            if sig == signal.SIGKILL and not self.killed_by_us:
-                msg = "killed by SIGKILL (not by the runner: most likely the kernel OOM killer)"
-                return CallOutcome("oom", None, math.nan, 0.0, msg, log)
-            return CallOutcome("crashed", None, math.nan, 0.0, f"killed by {_signal_name(sig)}", log)
-        return CallOutcome(
-            "crashed", None, math.nan, 0.0, f"worker exited without answering (exit code {code})", log
-        )
-
-    def kill(self) -> None:
-        if self.process is None:
-            return
-        if self.process.is_alive():
-            self.killed_by_us = True
-            self.process.kill()
-        self.process.join(5.0)
-        self._kill_group()
-        with contextlib.suppress(Exception):
-            self.conn.close()
-        with contextlib.suppress(Exception):
-            self.process.close()
-        self.process = None
-        self.conn = None
-
-    def _kill_group(self) -> None:
-        """SIGKILL what is left of the worker's process group (its session, see ``_worker_main``):
-        processes a plugin forked outlive the worker otherwise."""
-        pid = self.process.pid if self.process is not None else None
-        if pid is None:
-            return
-        with contextlib.suppress(OSError):  # ESRCH: nothing left (or setsid never ran)
-            os.killpg(pid, signal.SIGKILL)
-
-    def stop(self) -> None:
-        """Polite shutdown, then kill."""
-        if self.alive:
-            with contextlib.suppress(Exception):
-                _send(self.conn, ("stop",))
-            self.process.join(0.5)
-        self.kill()
-        self._close_log()
-
-    def _unlink_log(self) -> None:
-        if self.log_path is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(self.log_path)
-            self.log_path = None
-
-    def _close_log(self) -> None:
-        self._unlink_log()
-        if self.log_fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(self.log_fd)
-            self.log_fd = None
-
-
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)[:40]
 
 
 _LIVE_RUNNERS: weakref.WeakSet[ExtractorRunner] = weakref.WeakSet()
@@ -630,8 +141,8 @@ class ExtractorRunner:
         names: Iterable[str],
         *,
         isolate: bool | Collection[str] | None = None,
-        timeout_s: float = 30.0,
-        memory_mb: float | None = 2048,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        memory_mb: float | None = DEFAULT_MEMORY_MB,
         probe: bool = True,
         max_strikes: int = 3,
         startup_timeout_s: float = 60.0,
@@ -662,7 +173,7 @@ class ExtractorRunner:
         self.quarantined: dict[str, CallOutcome] = {}
         self.probe_outcomes: dict[str, CallOutcome] = {}
         self._in_process: dict[str, Extractor] = {}
-        self._workers: dict[str, _Worker] = {}
+        self._workers: dict[str, WorkerHandle] = {}
         self._strikes: dict[str, int] = {}
         self._closed = False
 
@@ -683,7 +194,14 @@ class ExtractorRunner:
         try:
             for name in names:
                 if name in isolated:
-                    self._workers[name] = _Worker(self, name)
+                    self._workers[name] = WorkerHandle(
+                        name,
+                        loader=self._loader,
+                        memory_bytes=self.memory_bytes,
+                        timeout_s=self.timeout_s,
+                        child_sys_path=self._child_sys_path,
+                        ctx=self._ctx,
+                    )
                 else:
                     self._load_in_process(name)
             self._start_workers(list(self._workers))
@@ -799,7 +317,7 @@ class ExtractorRunner:
                 None,
                 math.nan,
                 0.0,
-                f"loading {name!r}: {_exception_line(exc)}",
+                f"loading {name!r}: {exception_line(exc)}",
                 traceback.format_exc(),
             )
 
@@ -846,7 +364,7 @@ class ExtractorRunner:
     def _run_in_process(self, name, image, roi, saturation_level, params, t0) -> CallOutcome:
         view = _read_only_view(image)
         try:
-            status, result, seconds, message, log = _call_extractor(
+            status, result, seconds, message, log = call_extractor(
                 self._in_process[name], view, roi, saturation_level, params or {}
             )
         except Exception as exc:  # KeyboardInterrupt belongs to the caller and propagates
@@ -854,7 +372,7 @@ class ExtractorRunner:
                 "failed",
                 None,
                 math.nan,
-                _exception_line(exc),
+                exception_line(exc),
                 traceback.format_exc(),
             )
         return CallOutcome(status, result, seconds, time.perf_counter() - t0, message, log)
@@ -877,7 +395,7 @@ class ExtractorRunner:
                 None,
                 math.nan,
                 time.perf_counter() - t0,
-                f"cannot send the call: {_exception_line(exc)}",
+                f"cannot send the call: {exception_line(exc)}",
             )
         except (OSError, EOFError):
             pass  # died between calls: collect() classifies it

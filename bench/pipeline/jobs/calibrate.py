@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import fileio
+from bench.errors import UserInputError
 from bench.model.calibration import Calibration
 
 #: Columns whose tread x lies closer than this to a tread end are not used (mm).
@@ -40,7 +41,7 @@ OUTLIER_MM = 1.0
 EXTRACTOR = "gaussian"
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UserInputError):
     """The scene or its line cannot calibrate (one line)."""
 
 

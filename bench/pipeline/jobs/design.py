@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from bench import fileio
+from bench.errors import UserInputError
 from bench.model import sensor
 from bench.model.camera_model import CameraModel, look_at, scheimpflug_setup
 
@@ -50,7 +51,7 @@ WAIST_PX = 2.0
 FAN_MARGIN = 1.3
 
 
-class DesignError(ValueError):
+class DesignError(UserInputError):
     """Datasheet figures that admit no design (one line)."""
 
 

@@ -310,8 +310,7 @@ def stack_range_image(
 
     Returns ((F, W) float64 mm, NaN where no line or out of the range image's span; RangeImage).
     """
-    from bench.metrics.rangeimage import RangeImage
-    from bench.pipeline.jobs.scan import OFFSET_Z_MM, RESOLUTION_Z_MM
+    from bench.metrics.rangeimage import scan_range_image
 
     h, w = shape
     cols = np.arange(w, dtype=np.float64)
@@ -319,20 +318,8 @@ def stack_range_image(
     for k, line in enumerate(lines):
         if line is not None:
             heights[k] = calibration.height_mm(cols, np.asarray(line.rows, dtype=np.float64))
-    # As in scan: a height the 16-bit range cannot hold is out of range (invalid), never clipped.
-    lo, hi = OFFSET_Z_MM + RESOLUTION_Z_MM, OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
-    heights[np.isfinite(heights) & ((heights < lo) | (heights > hi))] = np.nan
-    x0, _ = calibration.to_plane(0.0, h - 1.0)
-    x1, _ = calibration.to_plane(w - 1.0, h - 1.0)
-    image = RangeImage.from_heights(
-        heights,
-        resolution_z=RESOLUTION_Z_MM,
-        offset_z=OFFSET_Z_MM,
-        resolution_x=float((x1 - x0) / (w - 1)) if w > 1 else 1.0,
-        offset_x=float(x0),
-        resolution_y=float(step_mm),
-        offset_y=0.0,
-    )
+    # The scan's range image, its column grid placed on the belt plane at the image's last row.
+    image, heights, _ = scan_range_image(heights, calibration, step_mm=step_mm, row=h - 1.0)
     return heights, image
 
 

@@ -39,16 +39,12 @@ import numpy as np
 
 from bench import fileio
 from bench.metrics import scan_truth
-from bench.metrics.rangeimage import RangeImage, compare, top_height
+from bench.metrics.range_scores import compare, top_height
+from bench.metrics.rangeimage import RangeImage, representable, scan_range_image
 from bench.model import exposure, sensor
 from bench.pipeline.frames import cached_frames
 from bench.pipeline.frames import render_cache as cache
-from bench.pipeline.frames.frame import Frame, frame_key, versions
-
-#: Height quantisation of the range image: 1/64 mm per count, 0 mm (belt) at raw 4096, so
-#: -64 .. 960 mm are representable (an outlier below the belt is kept, not clipped).
-RESOLUTION_Z_MM = 1.0 / 64.0
-OFFSET_Z_MM = -64.0
+from bench.pipeline.frames.frame import Frame, FrameRequest, versions
 
 
 @dataclasses.dataclass
@@ -60,7 +56,7 @@ class ScanResult:
     heights : (F, W) float64, mm, NaN where the extractor reported no line
     truth : (F, W) float64, mm, NaN where the truth has no valid crossing
     range_image : RangeImage
-    scores : dict (see ``bench.metrics.rangeimage.compare``)
+    scores : dict (see ``bench.metrics.range_scores.compare``)
     timings : dict of seconds (render, truth, extract, total) and cache hits
     states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel
     """
@@ -119,7 +115,7 @@ OBJECT_MIN_HEIGHT_MM = 1.0
 
 
 def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
-    """Per riding shape: its top read from the range image (``rangeimage.top_height``) against
+    """Per riding shape: its top read from the range image (``range_scores.top_height``) against
     the true top, over the pixels whose truth lies on it (above the belt, within its x extent).
     Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
     x = image.x_mm[None, :]
@@ -225,10 +221,6 @@ def run_scan(
     states = np.zeros((frames, W), dtype=np.int64)
     rest_meshes = scan_truth.scene_meshes(params)
     riding = {key.split(".")[0] for key in moving}
-    # A height the range image cannot represent is out of the measuring range: invalid, like a
-    # real sensor reports it, never clipped to a fabricated value.
-    lo = OFFSET_Z_MM + RESOLUTION_Z_MM
-    hi = OFFSET_Z_MM + 65535 * RESOLUTION_Z_MM
     laser_plane = loaded.lasers[0]["to_world"]
     normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
     # Cloud-to-mesh distances are measured frame by frame on the writer thread, while the next
@@ -249,12 +241,14 @@ def run_scan(
         t0 = time.perf_counter()
         x, z = calibration.to_plane(cols, rows)
         y = (normal @ origin - normal[0] * x - normal[2] * z) / normal[1]
-        measured = np.isfinite(height) & (height >= lo) & (height <= hi)
+        measured = representable(height)  # out of the range image's span: no measurement
         c2m["d"].add(np.column_stack([x, y, z])[measured], shift)
         t_c2m[0] += time.perf_counter() - t0
 
     t_render = t_truth = t_extract = 0.0
     hits = 0
+    # One request for the whole scan: the scene is read and hashed once, not once per frame.
+    request = FrameRequest(source, variant=variant, spp=loaded.spp, band=True, params=overrides)
     from extractors import registry
 
     extract_params = {}
@@ -303,13 +297,8 @@ def run_scan(
             if full_frame:
                 frame = build()
             else:
-                key = frame_key(
-                    source,
-                    variant=variant,
-                    spp=loaded.spp,
+                key = request.key_for(
                     seed=seed,
-                    band=True,
-                    params=overrides,
                     extra={
                         "scan_shift_mm": f"{shift:.9g}",
                         "band": f"{row0}:{row1}",
@@ -347,20 +336,9 @@ def run_scan(
                 progress(k + 1, frames)
         for job in pending:
             job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
-    out_of_range = np.isfinite(heights) & ((heights < lo) | (heights > hi))
-    heights[out_of_range] = np.nan
-    # Image x of each column on the belt plane (the range image grid is the sensor's columns).
-    x0, _ = calibration.to_plane(0.0, row1 - 1.0)
-    x1, _ = calibration.to_plane(W - 1.0, row1 - 1.0)
-    image = RangeImage.from_heights(
-        heights,
-        resolution_z=RESOLUTION_Z_MM,
-        offset_z=OFFSET_Z_MM,
-        resolution_x=float((x1 - x0) / (W - 1)),
-        offset_x=float(x0),
-        resolution_y=step,
-        offset_y=0.0,
-    )
+    # A height the range image cannot hold is invalid, never clipped; the column grid is the
+    # sensor's, placed on the belt plane at the band's last row.
+    image, heights, out_of_range = scan_range_image(heights, calibration, step_mm=step, row=row1 - 1.0)
     scores = compare(image, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
     scores["truth_states"] = scan_truth.truth_states(states)

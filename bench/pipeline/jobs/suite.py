@@ -7,9 +7,6 @@ For each scene: render (or reuse) a frame, run each extractor through the crash-
 
 from __future__ import annotations
 
-import math
-import platform
-import statistics
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -17,7 +14,10 @@ import numpy as np
 
 from bench import fileio
 from bench.metrics import derived, score
-from bench.pipeline.frames.frame import Frame, versions
+from bench.pipeline.frames.frame import Frame
+
+# machine, git_commit are also imported from here by older callers (re-exported).
+from bench.provenance import git_commit, machine, versions
 
 #: Scenes of the default suite (names under scenes/).
 DEFAULT_SUITE = (
@@ -33,52 +33,24 @@ DEFAULT_SUITE = (
 TIMING_REPEATS = 5
 
 
-def machine() -> dict:
-    """Where a result was measured."""
-    import os
-
-    return {
-        "node": platform.node(),
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-        "cpus": os.cpu_count(),
-        "system": f"{platform.system()} {platform.release()}",
-    }
-
-
-def git_commit() -> str | None:
-    """Commit of the working tree, if it is a git checkout."""
-    import subprocess
-
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            cwd=Path(__file__).resolve().parents[2],
-        )
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None
-
-
 def extract_and_time(runner, name: str, frame: Frame, repeats: int = TIMING_REPEATS, roi=None):
     """Run one extractor on a frame ``repeats`` times; returns (first outcome, median ms).
 
     ``roi``: (row_min, row_max) half-open search rows passed to the extractor (None: all rows).
     """
+    from bench.timing import median_ms, sample_seconds
+
     level = frame.meta.get("full_scale")
-    outcome = runner.run(name, frame.frame, saturation_level=level, roi=roi)
+
+    def run():
+        return runner.run(name, frame.frame, saturation_level=level, roi=roi)
+
+    outcome = run()
     times = [outcome.seconds]
     if outcome.status == "ok":
-        for _ in range(repeats - 1):
-            again = runner.run(name, frame.frame, saturation_level=level, roi=roi)
-            if again.status != "ok":
-                break
-            times.append(again.seconds)
-    finite = [t for t in times if math.isfinite(t)]
-    return outcome, (1e3 * statistics.median(finite) if finite else math.nan)
+        # The worker's own clock (outcome.seconds): the frame's trip to the worker is not timed.
+        times += sample_seconds(run, repeats - 1, seconds=lambda o: o.seconds, ok=lambda o: o.status == "ok")
+    return outcome, median_ms(times)
 
 
 def score_frame(

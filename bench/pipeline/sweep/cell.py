@@ -17,6 +17,7 @@ import threading
 import time
 from typing import Any
 
+from bench import settings
 from bench.errors import one_line
 
 #: Extractor runners of this process, one per (thread, extractor names): workers reuse them
@@ -27,7 +28,7 @@ _RUNNERS_LOCK = threading.Lock()
 
 #: Environment variable: Dr.Jit render threads per process running cells, overriding the default
 #: below (e.g. 2 on a worker that runs one cell at a time on a 2-core machine).
-RENDER_THREADS_ENV = "LASERBENCH_RENDER_THREADS"
+RENDER_THREADS_ENV = settings.RENDER_THREADS
 
 
 def render_threads() -> int | None:
@@ -42,11 +43,9 @@ def render_threads() -> int | None:
     radiance, counts and truth with 1 and 2 threads), so sweep cells and ``laserbench run`` share
     cache entries.
     """
-    value = os.environ.get(RENDER_THREADS_ENV, "").strip()
-    if value:
-        if not value.isdigit() or int(value) < 1:
-            raise ValueError(f"{RENDER_THREADS_ENV} must be a whole number >= 1, got {value!r}")
-        return int(value)
+    threads = settings.render_threads()  # raises, naming the variable, for a bad value
+    if threads is not None:
+        return threads
     try:
         from distributed import get_worker
 

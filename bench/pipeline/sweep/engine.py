@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from bench import fileio
+from bench.errors import UserInputError
 from bench.metrics import score
 from bench.pipeline.sweep.cell import cell_task, run_cell
 
@@ -52,7 +53,7 @@ TIMING_COLUMNS = ("frame_s", "render_s", "truth_s", "extract_s", "cell_s")
 TAIL_COLUMNS = (*TIMING_COLUMNS, "cache", "worker", "error", "cell_key")
 
 
-class SweepError(ValueError):
+class SweepError(UserInputError):
     """The sweep cannot start (unreachable scheduler, unusable output folder): one line."""
 
 
@@ -71,6 +72,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
+        _probe_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
@@ -96,6 +98,32 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
                 yield client
         finally:
             cluster.close()
+
+
+def _probe_scheduler(address: str) -> None:
+    """SweepError at once when nothing listens at a ``tcp://HOST:PORT`` address.
+
+    Dask's client retries a refused connection until its timeout runs out; a refused TCP
+    connection is final, so say so without waiting. Other schemes (tls://, inproc://) go to Dask.
+    """
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme != "tcp":
+        return
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise SweepError(f"bad Dask scheduler address {address!r}: {exc}") from None
+    if not host or port is None:
+        return
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise SweepError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
 
 
 @contextlib.contextmanager
@@ -297,7 +325,7 @@ def write_parquet(path: Path, rows: list[dict], columns: list[str]) -> Path:
 
 def _worker_machines(client) -> list[dict]:
     """The distinct machines of the cluster's workers (node, cpus, system), with worker counts."""
-    from bench.pipeline.jobs.suite import machine
+    from bench.provenance import machine
 
     seen: dict[str, dict] = {}
     for m in client.run(machine).values():
@@ -307,17 +335,9 @@ def _worker_machines(client) -> list[dict]:
 
 
 def _dependency_versions() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
+    from bench.provenance import versions
 
-    from bench.pipeline.frames.frame import versions
-
-    out = dict(versions())
-    for name in ("dask", "distributed", "pyarrow"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = None
-    return out
+    return versions("dask", "distributed", "pyarrow")
 
 
 def run_sweep(
@@ -356,7 +376,7 @@ def run_sweep(
     rows : list of dict
         The rows of sweep.csv (:func:`sweep_columns`).
     """
-    from bench.pipeline.jobs.suite import machine
+    from bench.provenance import machine
 
     t_start = time.perf_counter()
     pairs = sweep_tasks(spec, variant=variant, cache=cache)

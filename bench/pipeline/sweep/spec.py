@@ -18,26 +18,29 @@ be declared by every scene of the spec and is typed from the scene's default as 
 (:func:`bench.render.scene.parse_overrides`); ``spp`` is a render setting every scene takes
 (analytic scenes ignore it). Any mistake is a :class:`SweepSpecError` with one line naming the
 file and the key, raised before a cell runs or a file is written.
+
+The keys and their types are declared once, in :mod:`bench.pipeline.sweep.schema` (msgspec);
+this module adds the checks that span keys or need the scenes and the installed extractors.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import tomllib  # Python >= 3.11: no TOML dependency needed
 from pathlib import Path
 from typing import Any
 
+from bench.errors import UserInputError
 from bench.render import scene as scenes
 from extractors import registry
 
-#: Top-level keys a spec may have.
-SPEC_KEYS = ("scenes", "extractors", "seeds", "set", "grid", "zip")
 #: Render settings every scene accepts besides its declared parameters.
 RENDER_SETTINGS = ("spp",)
 
 
-class SweepSpecError(ValueError):
+class SweepSpecError(UserInputError):
     """The spec cannot be run (message: one line naming the file and the key)."""
 
 
@@ -104,6 +107,13 @@ class SweepSpec:
         """Every parameter column of the results: swept ones first, then the fixed ones."""
         return self.swept + tuple(k for k in self.fixed if k not in self.swept)
 
+    @property
+    def cell_count(self) -> int:
+        """How many cells :meth:`cells` gives, counted from the axes without expanding them."""
+        grid = math.prod(len(v) for v in self.grid.values())
+        zipped = len(next(iter(self.zip.values()))) if self.zip else 1
+        return len(self.scenes) * grid * zipped * len(self.seeds)
+
     def cells(self) -> list[Cell]:
         """All cells, typed per scene (SweepSpecError on a parameter a scene does not take)."""
         grid_rows = list(itertools.product(*self.grid.values())) if self.grid else [()]
@@ -157,79 +167,60 @@ def _text(value: Any) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def _scalar(value: Any) -> bool:
-    return isinstance(value, bool | int | float | str)
-
-
-def _string_list(path: Path, doc: dict, key: str) -> tuple:
-    value = doc.get(key)
-    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v.strip() for v in value):
-        raise _fail(path, f"'{key}' must be a non-empty list of strings, got {value!r}")
-    return tuple(dict.fromkeys(v.strip() for v in value))
-
-
-def _axes(path: Path, doc: dict, table: str) -> dict:
-    axes = doc.get(table, {})
-    if not isinstance(axes, dict):
-        raise _fail(path, f"[{table}] must be a table of parameter = [values]")
-    if table in doc and not axes:
-        raise _fail(path, f"[{table}] is empty; give at least one parameter = [values]")
-    for key, values in axes.items():
-        if not isinstance(values, list):
-            raise _fail(path, f"{table}.{key} must be a list of values, got {values!r}")
-        if not values:
-            raise _fail(path, f"{table}.{key} is an empty list")
-        if not all(_scalar(v) for v in values):
-            raise _fail(path, f"{table}.{key} must hold numbers, booleans or strings, got {values!r}")
-        if len({repr(v) for v in values}) != len(values):
-            raise _fail(path, f"{table}.{key} repeats a value: {values!r}")
-    return dict(axes)
-
-
-def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
-    """Parse and check a spec (SweepSpecError, one line, on the first mistake)."""
-    path = Path(path)
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise _fail(path, f"not valid TOML: {exc}") from None
-    unknown = [k for k in doc if k not in SPEC_KEYS]
-    if unknown:
-        raise _fail(path, f"unknown key(s) {', '.join(unknown)}; a spec has: {', '.join(SPEC_KEYS)}")
-    names = _string_list(path, doc, "scenes")
-    extractors = _string_list(path, doc, "extractors")
+def _check_extractors(path: Path, extractors: tuple) -> None:
+    """Every extractor spec names an installed extractor (``name`` or ``name[k=v,...]``)."""
     installed = registry.available()
-    for text_ in extractors:
+    for text in extractors:
         try:
-            name, _ = registry.parse_spec(text_)
+            name, _ = registry.parse_spec(text)
         except registry.UnknownExtractorError as exc:
             raise _fail(path, f"extractors: {exc}") from None
-        if not registry.is_runnable(text_, installed):
+        if not registry.is_runnable(text, installed):
             raise _fail(path, f"extractors: unknown extractor {name!r}; installed: {', '.join(installed)}")
-    seeds = doc.get("seeds", [0])
-    if (
-        not isinstance(seeds, list)
-        or not seeds
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
-    ):
-        raise _fail(path, f"'seeds' must be a non-empty list of integers >= 0, got {seeds!r}")
-    if len(set(seeds)) != len(seeds):
-        raise _fail(path, f"'seeds' repeats a seed: {seeds!r}")
-    fixed = doc.get("set", {})
-    if not isinstance(fixed, dict) or not all(_scalar(v) for v in fixed.values()):
-        raise _fail(path, "[set] must be a table of parameter = value (numbers, booleans or strings)")
-    grid, zipped = _axes(path, doc, "grid"), _axes(path, doc, "zip")
-    for table, axes in (("set", fixed), ("grid", grid), ("zip", zipped)):
-        if "seed" in axes:
+
+
+def _check_across_keys(path: Path, doc) -> None:
+    """What the schema's types cannot say: no repeats, each parameter in one table, equal zips."""
+    if len(set(doc.seeds)) != len(doc.seeds):
+        raise _fail(path, f"'seeds' repeats a seed: {doc.seeds!r}")
+    for table in ("grid", "zip"):
+        for key, values in getattr(doc, table).items():
+            if len({repr(v) for v in values}) != len(values):
+                raise _fail(path, f"{table}.{key} repeats a value: {values!r}")
+    for table in ("set", "grid", "zip"):
+        if "seed" in getattr(doc, table):
             raise _fail(path, f"{table}.seed: seeds are given by the top-level 'seeds' list")
-    both = [k for k in grid if k in zipped] + [k for k in fixed if k in grid or k in zipped]
+    both = [k for k in doc.grid if k in doc.zip] + [k for k in doc.set if k in doc.grid or k in doc.zip]
     if both:
         raise _fail(path, f"parameter '{both[0]}' appears in more than one of [set], [grid], [zip]")
-    lengths = {k: len(v) for k, v in zipped.items()}
+    lengths = {k: len(v) for k, v in doc.zip.items()}
     if len(set(lengths.values())) > 1:
         sizes = ", ".join(f"{k} has {n}" for k, n in lengths.items())
         raise _fail(path, f"[zip] axes must have equal lengths ({sizes})")
-    spec = SweepSpec(path, names, extractors, tuple(seeds), dict(fixed), grid, zipped, doc)
+
+
+def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
+    """Parse and check a spec (SweepSpecError, one line, on the first mistake).
+
+    In order: TOML syntax, the declared shape (:mod:`bench.pipeline.sweep.schema`), what spans
+    keys, the extractors, then every cell typed for its scene.
+    """
+    from bench.pipeline.sweep import schema  # msgspec: only a sweep pays its import
+
+    path = Path(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _fail(path, f"not valid TOML: {exc}") from None
+    try:
+        doc = schema.convert(raw)
+    except ValueError as exc:
+        raise _fail(path, str(exc)) from None
+    _check_across_keys(path, doc)
+    names = tuple(dict.fromkeys(v.strip() for v in doc.scenes))
+    extractors = tuple(dict.fromkeys(v.strip() for v in doc.extractors))
+    _check_extractors(path, extractors)
+    spec = SweepSpec(path, names, extractors, tuple(doc.seeds), dict(doc.set), doc.grid, doc.zip, raw)
     spec.cells()  # types every value for every scene now, so a bad one fails before anything runs
     return spec
 

@@ -20,13 +20,17 @@ def register(force: bool = False) -> str:
     variant = mi.variant()
     if variant in _registered and not force:
         return variant
-    # The modules bind to the variant's classes at import: reload them for each new variant.
+    # The modules bind to the variant's classes at import: reload them for each new variant (the
+    # integrators' base first, so that they subclass the new variant's integrator).
     import importlib
 
-    from bench.render.plugins import laser_sheet, laser_split, laser_subsurface, scheimpflug
+    from bench.render.plugins import integrator, laser_sheet, laser_split, laser_subsurface, scheimpflug
 
+    another_variant = variant not in _registered and bool(_registered)
+    if another_variant:
+        importlib.reload(integrator)
     for module in (laser_sheet, scheimpflug, laser_split, laser_subsurface):
-        if variant not in _registered and _registered:
+        if another_variant:
             importlib.reload(module)
         module.register()
     _registered.add(variant)

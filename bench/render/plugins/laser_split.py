@@ -28,21 +28,19 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from bench.render.plugins.integrator import LaserIntegrator, Property
 
-class LaserSplitIntegrator(mi.SamplingIntegrator):
+
+class LaserSplitIntegrator(LaserIntegrator):
     """Direct (or multi-bounce) integrator with separate laser and ambient AOVs."""
 
-    def __init__(self, props: mi.Properties):
-        mi.SamplingIntegrator.__init__(self, props)
-        self.max_depth = int(props.get("max_depth", 1))
-        if self.max_depth < 1:
-            raise ValueError(f"laser_split: parameter 'max_depth' must be >= 1, got {self.max_depth}")
-        self.gather_ambient = bool(props.get("ambient", True))
-        self.gather_laser = bool(props.get("laser", True))
-        self.visibility_shortcut = bool(props.get("visibility_shortcut", True))
-
-    def aov_names(self):
-        return ["laser", "ambient"]
+    NAME = "laser_split"
+    PROPERTIES = (
+        Property("max_depth", 1, at_least=1),
+        Property("ambient", True, attr="gather_ambient"),
+        Property("laser", True, attr="gather_laser"),
+        Property("visibility_shortcut", True),
+    )
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         lasers = laser_lights(scene) if self.gather_laser else []

@@ -25,24 +25,18 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from bench.render.plugins.integrator import LaserIntegrator, Property
 
-class LaserSubsurfaceIntegrator(mi.SamplingIntegrator):
+
+class LaserSubsurfaceIntegrator(LaserIntegrator):
     """Laser NEE at surfaces + free-flight random walk inside transmissive surfaces."""
 
-    def __init__(self, props: mi.Properties):
-        mi.SamplingIntegrator.__init__(self, props)
-        self.max_depth = int(props.get("max_depth", 32))
-        self.sigma_t = float(props.get("sigma_t", 1.0))
-        self.albedo = float(props.get("albedo", 0.9))
-        if self.max_depth < 1:
-            raise ValueError(f"laser_subsurface: parameter 'max_depth' must be >= 1, got {self.max_depth}")
-        if self.sigma_t <= 0:
-            raise ValueError(f"laser_subsurface: parameter 'sigma_t' must be > 0, got {self.sigma_t}")
-        if not 0 <= self.albedo <= 1:
-            raise ValueError(f"laser_subsurface: parameter 'albedo' must be in [0, 1], got {self.albedo}")
-
-    def aov_names(self):
-        return ["laser", "ambient"]
+    NAME = "laser_subsurface"
+    PROPERTIES = (
+        Property("max_depth", 32, at_least=1),
+        Property("sigma_t", 1.0, above=0),
+        Property("albedo", 0.9, at_least=0, at_most=1),
+    )
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         from bench.render.plugins.laser_split import laser_lights, laser_next_event

@@ -85,7 +85,7 @@ def test_scan_truth_has_a_round_bump_and_a_shadow_band():
 
 
 def test_ridge_top_reads_a_sharp_ridge_that_a_5x5_window_straddles():
-    from bench.metrics.rangeimage import top_height
+    from bench.metrics.range_scores import top_height
 
     cols = np.arange(41)
     ridge = np.tile(50.0 - 0.625 * np.abs(cols - 20), (30, 1))

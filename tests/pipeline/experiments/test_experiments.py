@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.experiments.catalog: segments + heights, repeatability, exposure sweep (textbook frame)."""
+"""Tests of bench.pipeline.experiments: segments + heights, repeatability, exposure sweep (textbook frame)."""
 
 from __future__ import annotations
 

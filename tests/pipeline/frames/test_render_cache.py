@@ -1,4 +1,4 @@
-"""Tests of bench.pipeline.frames.render_cache: keys, exact round trip, corruption handling, concurrency, warm path."""
+"""Tests of bench.pipeline.frames.render_cache: keys, exact round trip, corruption, concurrency, warm path."""
 
 from __future__ import annotations
 
@@ -244,7 +244,7 @@ def test_cache_hit_in_fresh_process_imports_no_mitsuba(tmp_path, frame):
     ).hexdigest()
     script = (
         "import hashlib, sys\n"
-        "from bench.pipeline import cache\n"
+        "from bench.pipeline.frames import render_cache as cache\n"
         f"f = cache.load({KEY!r}, root={str(tmp_path)!r})\n"
         "assert f is not None, 'miss'\n"
         "print(hashlib.sha256(f.frame.tobytes() + f.laser.tobytes() + f.ambient.tobytes()).hexdigest())\n"

@@ -78,7 +78,7 @@ def test_object_tops_read_from_the_range_image(short_scan):
 
 
 def test_top_height_ignores_lone_readings_and_invalid_pixels():
-    from bench.metrics.rangeimage import top_height
+    from bench.metrics.range_scores import top_height
 
     flat = np.full((9, 9), 10.0)
     flat[4, 4] = 99.0  # a lone outlier

@@ -68,6 +68,7 @@ def test_spec_expands_grid_zip_and_seeds(tmp_path):
     )
     cells = spec.cells()
     assert len(cells) == 2 * 3 * 2  # speckle values x zip rows x seeds
+    assert spec.cell_count == len(cells)  # counted from the axes, without expanding them
     assert spec.swept == ("speckle_contrast", "peak", "sigma_px")
     assert spec.parameters == ("speckle_contrast", "peak", "sigma_px", "background")
     assert {(c.params["peak"], c.params["sigma_px"]) for c in cells} == {

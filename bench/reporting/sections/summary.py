@@ -20,6 +20,9 @@ from typing import Any
 
 from bench.metrics import robust_stats
 from bench.pipeline.jobs.suite import DEFAULT_SUITE
+from bench.reporting.document import Document, Table, make_figure
+from bench.reporting.results import number as _num
+from bench.reporting.results import read_csv as _read_csv
 
 __all__ = ["CHAPTER_CSV", "order_scenes", "summary_section"]
 
@@ -35,24 +38,12 @@ def order_scenes(scenes: Sequence[Any]) -> list[Any]:
     return sorted(scenes, key=lambda s: (rank.get(s.name, len(rank)), s.name))
 
 
-def _num(v: Any) -> float:
-    try:
-        return float(v) if v not in (None, "") else math.nan
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 def _ties(scene) -> dict[str, dict]:
     comps = scene.provenance.get("comparisons") if isinstance(scene.provenance, dict) else None
     return robust_stats.best_not_significant(scene.scores, comps) if isinstance(comps, list) else {}
 
 
-def _matrix(doc, report, scenes: Sequence[Any], segment: str) -> None:
+def _matrix(doc, scenes: Sequence[Any], segment: str) -> None:
     names = list(dict.fromkeys(n for s in scenes for n in s.extractors))
     header = ["extractor", *(s.name for s in scenes)]
     cells, best = [], set()
@@ -82,7 +73,7 @@ def _matrix(doc, report, scenes: Sequence[Any], segment: str) -> None:
                     text += f" ({gross:.0f})"
                 row.append(text.strip())
         cells.append(row)
-    doc.table(report._Table(header, cells, best=best, numeric=set(range(1, len(header)))))
+    doc.table(Table(header, cells, best=best, numeric=set(range(1, len(header)))))
 
 
 def _gross_px(scenes: Sequence[Any]) -> float:
@@ -91,20 +82,15 @@ def _gross_px(scenes: Sequence[Any]) -> float:
     return float(values.pop()) if len(values) == 1 else robust_stats.GROSS_ERROR_PX
 
 
-def _pareto(doc, report, scene) -> None:
+def _pareto(doc, scene) -> None:
     from bench.reporting import figures
+    from bench.reporting.sections.scene import inlier_pareto_series
 
     ranking = {seg: robust_stats.pareto_ranking(scene.scores, seg) for seg in ("normal", "saturated")}
-    series = {
-        f"{seg} columns": [
-            (f"{p['extractor']} ({100 * p['gross_rate']:.1f} % gross)", p["ms_per_frame"], p["inlier_rms_px"])
-            for p in pts
-        ]
-        for seg, pts in ranking.items()
-    }
+    series = inlier_pareto_series(ranking)
     doc.figure_row(
         [
-            report._figure(
+            make_figure(
                 "summary-pareto",
                 f"{scene.name}: time against inlier rms error",
                 figures.pareto(
@@ -128,7 +114,7 @@ def _pareto(doc, report, scene) -> None:
         for i, p in enumerate(ranking["normal"])
     ]
     doc.table(
-        report._Table(
+        Table(
             ["rank", "extractor", "inlier rms px (normal)", "gross-error rate", "ms/frame", "Pareto front"],
             cells,
             numeric={0, 2, 3, 4},
@@ -180,7 +166,7 @@ CHAPTER_FINDINGS = (
 )
 
 
-def _chapter(doc, report, results_dir: Path, scenes: Sequence[Any]) -> None:
+def _chapter(doc, results_dir: Path, scenes: Sequence[Any]) -> None:
     path = results_dir / CHAPTER_CSV
     doc.heading(3, "The textbook chapter beside the bench")
     for text in CHAPTER_FINDINGS:
@@ -212,7 +198,7 @@ def _chapter(doc, report, results_dir: Path, scenes: Sequence[Any]) -> None:
             + ["" if math.isnan(v) else (f"{v:.0f}" if integer else f"{v:.3f}") for v in vals]
             + [units.get(q, "")]
         )
-    doc.table(report._Table(header, cells, numeric=set(range(1, len(header) - 1))))
+    doc.table(Table(header, cells, numeric=set(range(1, len(header) - 1))))
     doc.note(
         "Bench columns: the textbook scene's own scores (`cog` centred on the plateau) and its repeatability "
         "with frozen speckle (experiments/textbook_profile/repeatability.csv); blank where the bench "
@@ -220,9 +206,9 @@ def _chapter(doc, report, results_dir: Path, scenes: Sequence[Any]) -> None:
     )
 
 
-def summary_section(doc, report, scenes: Sequence[Any], results_dir: Path) -> None:
-    """Write the Summary section into ``doc`` (``report`` is :mod:`bench.reporting.report`, for
-    its table and figure types). ``scenes`` in report order, headline first."""
+def summary_section(doc: Document, scenes: Sequence[Any], results_dir: Path) -> None:
+    """Write the Summary section into ``doc``; ``scenes`` (:class:`bench.reporting.results.SceneResults`)
+    in report order, headline first."""
     doc.heading(2, "Summary")
     gross = _gross_px(scenes)
     doc.text(
@@ -232,9 +218,9 @@ def summary_section(doc, report, scenes: Sequence[Any], results_dir: Path) -> No
         "the belt beside a shadow edge), not a poor centre, so it is counted, not averaged in."
     )
     doc.heading(3, "Inlier error: normal columns")
-    _matrix(doc, report, scenes, "normal")
+    _matrix(doc, scenes, "normal")
     doc.heading(3, "Inlier error: saturated columns")
-    _matrix(doc, report, scenes, "saturated")
+    _matrix(doc, scenes, "saturated")
     ties = []
     for s in scenes:
         for segment, t in _ties(s).items():
@@ -250,6 +236,6 @@ def summary_section(doc, report, scenes: Sequence[Any], results_dir: Path) -> No
         )
     if scenes:
         doc.heading(3, f"Time against error: {scenes[0].name}")
-        _pareto(doc, report, scenes[0])
-    _chapter(doc, report, results_dir, scenes)
+        _pareto(doc, scenes[0])
+    _chapter(doc, results_dir, scenes)
     doc.text("The scenes follow, headline scene first.")
