@@ -32,7 +32,8 @@ def one_line(message: object) -> str:
     the user needs the content, joined with ``; ``.
     """
     text = re.sub(r"\[[\w./]+\.(cpp|h|py):\d+\]\s*", "", str(message))
-    parts = [p.strip(" -") for p in text.splitlines() if p.strip()]
+    # Mitsuba indents continuation lines as "  - ..."; a leading "--option" is the message's own.
+    parts = [re.sub(r"^-(?!-)\s*", "", p.strip()) for p in text.splitlines() if p.strip()]
     parts = [p for p in parts if not p.startswith(("Traceback (most recent call last)", 'File "'))]
     parts = [p.replace("Traceback (most recent call last):", "").strip() for p in parts]
     return "; ".join(p for p in parts if p and not p.startswith("^"))

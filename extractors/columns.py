@@ -293,6 +293,16 @@ class ColumnExtractor(Extractor):
 
     def check_params(self, params: dict[str, Any]) -> None:
         """Validate extractor-specific parameters (subclasses extend)."""
+        threshold = params["threshold"]
+        if threshold is not None and (
+            isinstance(threshold, bool)
+            or not isinstance(threshold, (int, float, np.integer, np.floating))
+            or not np.isfinite(threshold)
+            or threshold < 0
+        ):
+            raise ExtractorInputError(
+                f"{self.name}: threshold must be None or a finite number >= 0 (counts), got {threshold!r}"
+            )
         hw = params["half_width"]
         if not isinstance(hw, (int, np.integer)) or isinstance(hw, bool) or hw < 1:
             raise ExtractorInputError(f"{self.name}: half_width must be an integer >= 1, got {hw!r}")

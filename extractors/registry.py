@@ -26,6 +26,7 @@ import hashlib
 import importlib.metadata
 import importlib.util
 import inspect
+import math
 import re
 import sys
 import warnings
@@ -94,9 +95,22 @@ def _is_builtin(value: str, dist: str) -> bool:
     return value.startswith(BUILTIN_PREFIX) and normalized in (BUILTIN_DIST, "")
 
 
+#: What an entry-point name may look like: it is written in extractor specs, where ``[``, ``]``,
+#: ``,``, ``=`` and ``:`` have meanings of their own.
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
+
+
 def _by_name() -> dict[str, importlib.metadata.EntryPoint]:
     found: dict[str, importlib.metadata.EntryPoint] = {}
     for ep in _entry_points():
+        if not _NAME_RE.match(ep.name):
+            # One bad plugin must not break the listing or every default run: skip it, say so.
+            warnings.warn(
+                f"extractor entry point {ep.name!r} ({ep.value}) is skipped: a name may hold only "
+                "letters, digits and _ . + -",
+                stacklevel=3,
+            )
+            continue
         if ep.name in found and found[ep.name].value != ep.value:
             warnings.warn(
                 f"extractor {ep.name!r} is registered twice ({found[ep.name].value} and {ep.value}); "
@@ -228,6 +242,31 @@ def describe_all() -> list[dict[str, Any]]:
     return rows
 
 
+def check_spec(name: str, installed: dict[str, EntryPointInfo] | None = None) -> None:
+    """Check one extractor spec as far as possible without running plugin code.
+
+    The name must be installed (or the ad-hoc file exist); a built-in's parameters are bound
+    now (names, types, values: :func:`bind_params`). A third-party plugin's parameters are
+    checked when its isolated worker loads it (importing it here would run untrusted code).
+
+    Raises
+    ------
+    UnknownExtractorError
+        One line naming the spec: malformed, unknown name, unknown parameter or bad value.
+    """
+    info = available() if installed is None else installed
+    base, params = parse_spec(name)
+    if is_file_spec(base):
+        _check_file_spec(base)
+    elif base not in info:
+        raise _unknown(base, info)
+    elif params and info[base].builtin:
+        try:
+            load(name)  # trusted code: bind (and so check) the parameters now, not mid-run
+        except BrokenExtractorError as exc:
+            raise UnknownExtractorError(str(exc)) from None
+
+
 def resolve_list(spec: str) -> list[str]:
     """Validate a comma-separated list of names (``"cog, gaussian"``); order kept, duplicates dropped.
 
@@ -243,13 +282,7 @@ def resolve_list(spec: str) -> list[str]:
             f"no extractor named in {spec!r}; installed: {', '.join(sorted(info)) or '(none)'}"
         )
     for name in names:
-        base, params = parse_spec(name)
-        if is_file_spec(base):
-            _check_file_spec(base)
-        elif base not in info:
-            raise _unknown(base, info)
-        elif params and info[base].builtin:
-            load(name)  # trusted code: bind (and so check) the parameters now, not mid-run
+        check_spec(name, info)
     return names
 
 
@@ -328,10 +361,108 @@ def _check_file_spec(base: str) -> Path:
     return path
 
 
-def file_spec_digest(base: str) -> str | None:
-    """Hash of an ad-hoc plugin's file (None if unreadable): an edited file is a new extractor."""
+#: At most this many files are hashed for one ad-hoc plugin (its own modules, not a library).
+ADHOC_MAX_FILES = 256
+
+
+def _library_roots() -> tuple[str, ...]:
+    """Folders of installed code (stdlib, site-packages): an ad-hoc plugin's imports from there are
+    libraries, keyed by their versions elsewhere, not hashed file by file."""
+    import site
+    import sysconfig
+
+    roots = {sysconfig.get_paths().get(k) for k in ("stdlib", "platstdlib", "purelib", "platlib")}
+    roots |= set(getattr(site, "getsitepackages", list)()) | {site.getusersitepackages()}
+    return tuple(str(Path(r).resolve()) + "/" for r in roots if r)
+
+
+def _module_file(name: str, search: list[str]) -> Path | None:
+    """The source file of module ``name`` (``a.b.c``) found on ``search`` without importing
+    anything (each package level is looked up in its parent's folder). None when not a source file."""
+    from importlib.machinery import PathFinder
+
+    path, found = search, None
+    for part in name.split("."):
+        found = PathFinder.find_spec(part, path)
+        if found is None:
+            return None
+        path = list(found.submodule_search_locations or [])
+        if not path and part != name.split(".")[-1]:
+            return None  # a module, not a package, in the middle of a dotted name
+    origin = getattr(found, "origin", None)
+    return Path(origin) if origin and origin.endswith(".py") and Path(origin).is_file() else None
+
+
+#: file -> ((mtime_ns, size), absolute module names it imports): a key is asked for per cell.
+_imports_memo: dict[Path, tuple[tuple[int, int], frozenset]] = {}
+
+
+def _absolute_imports(path: Path) -> frozenset:
+    """Absolute module names a source file imports (``from x import y`` adds ``x`` and ``x.y``)."""
+    import ast
+
     try:
-        return hashlib.sha256(_check_file_spec(base).read_bytes()).hexdigest()
+        st = path.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+        memo = _imports_memo.get(path)
+        if memo is not None and memo[0] == stamp:
+            return memo[1]
+        tree = ast.parse(path.read_bytes())
+    except (OSError, SyntaxError, ValueError):
+        return frozenset()  # the import will fail in the worker and say why
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module)
+            names.update(f"{node.module}.{a.name}" for a in node.names)  # may be submodules
+    _imports_memo[path] = (stamp, frozenset(names))
+    return _imports_memo[path][1]
+
+
+def adhoc_files(path: Path) -> list[Path]:
+    """An ad-hoc plugin file and every module file it imports, transitively, that is not installed
+    library code (the standard library, site-packages): sorted, the plugin first.
+
+    Read from the source with ``ast`` (nothing is imported), resolved as the worker's import would:
+    the plugin's folder, then ``sys.path`` (``PYTHONPATH`` included). So ``from helper import
+    OFFSET`` beside the plugin (or on ``PYTHONPATH``) makes ``helper.py`` part of the key.
+    """
+    path = Path(path).resolve()
+    libraries = _library_roots()
+    search = [str(path.parent), *(p for p in sys.path if p)]
+    todo, seen, files = [path], set(), []
+    while todo and len(files) < ADHOC_MAX_FILES:
+        current = todo.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        files.append(current)
+        names = _absolute_imports(current)
+        local = [str(current.parent), *search]
+        for module in sorted(names):
+            try:
+                found = _module_file(module, local)
+            except (ImportError, ValueError, OSError):
+                continue
+            if found is None:
+                continue
+            found = found.resolve()
+            if not str(found).startswith(libraries):
+                todo.append(found)
+    return [path, *sorted(f for f in files if f != path)]
+
+
+def file_spec_digest(base: str) -> str | None:
+    """Hash of an ad-hoc plugin's file and of the local modules it imports (:func:`adhoc_files`),
+    None if unreadable: an edited file, or an edited helper it imports, is a new extractor."""
+    try:
+        path = _check_file_spec(base)
+        h = hashlib.sha256()
+        for f in adhoc_files(path):
+            h.update(str(f).encode() + b"\0" + hashlib.sha256(f.read_bytes()).digest())
+        return h.hexdigest()
     except (UnknownExtractorError, OSError):
         return None
 
@@ -410,6 +541,8 @@ def bind_params(ext: Extractor, raw: dict[str, str], *, spec: str) -> dict[str, 
             raise UnknownExtractorError(f"extractor {spec!r}: unknown parameter {key!r}; {listing}")
         try:
             typed[key] = _typed(declared[key], text)
+            if isinstance(typed[key], float) and not math.isfinite(typed[key]):
+                raise ValueError("not a finite number")
         except ValueError:
             raise UnknownExtractorError(
                 f"extractor {spec!r}: {key}={text!r} is not a valid {_type_name(declared[key])}; {listing}"

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from extractors import peaks
+from extractors import kernels, peaks
 from extractors.base import ExtractorInputError, Parameter
 from extractors.cog import CentreOfGravity
 from extractors.columns import COMMON_PARAMETERS, Band
@@ -77,6 +77,14 @@ class RobustStripe(CentreOfGravity):
                 raise ExtractorInputError(f"robust: {key} must be an integer >= 0, got {v!r}")
 
     def peak_source(self, sub: np.ndarray, params: dict[str, Any]) -> np.ndarray:
+        # With numba, :meth:`select` smooths only the rows it needs, from the raw frame.
+        if kernels.HAVE_NUMBA:
+            return sub
+        return self.smooth(sub, params)
+
+    @staticmethod
+    def smooth(sub: np.ndarray, params: dict[str, Any]) -> np.ndarray:
+        """(H, W) float64 column-wise Gaussian smoothing (std ``sigma`` px, edge rows repeated)."""
         from scipy import ndimage  # lazy: ~0.45 s to import, not needed on every path
 
         sigma = float(params["sigma"])
@@ -87,6 +95,25 @@ class RobustStripe(CentreOfGravity):
     def select(
         self, src: np.ndarray, threshold: float, params: dict[str, Any]
     ) -> tuple[np.ndarray, np.ndarray]:
+        if kernels.HAVE_NUMBA:  # one compiled pass on the raw frame; same rows as select_numpy (tested)
+            from extractors import robust_kernel
+
+            return robust_kernel.robust_select(
+                src,
+                float(params["sigma"]),
+                threshold,
+                params["min_separation"] or params["half_width"],
+                params["max_jump"],
+                params["max_gap"],
+                params["min_segment"],
+                params["policy"],
+            )
+        return self.select_numpy(src, threshold, params)
+
+    def select_numpy(
+        self, src: np.ndarray, threshold: float, params: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Steps 2-4 with numpy and scipy on the smoothed frame ``src`` (:meth:`smooth`)."""
         sep = params["min_separation"] or params["half_width"]
         cand = peaks.candidate_mask(src, threshold, sep)
         length = peaks.link_segments(cand, params["max_jump"], params["max_gap"])

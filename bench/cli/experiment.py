@@ -23,7 +23,9 @@ class _Experiments(TyperGroup):
 
     def resolve_command(self, ctx, args):
         if args and not args[0].startswith("-") and self.get_command(ctx, args[0]) is None:
-            raise UserInputError(f"unknown experiment {args[0]!r}; known: {', '.join(self.list_commands(ctx))}")
+            raise UserInputError(
+                f"unknown experiment {args[0]!r}; known: {', '.join(self.list_commands(ctx))}"
+            )
         return super().resolve_command(ctx, args)
 
     def list_commands(self, ctx):
@@ -40,16 +42,12 @@ app = typer.Typer(
 
 #: The scene an experiment renders once. Optional for the parser so that a missing one gets the
 #: bench's message ("experiment NAME needs a SCENE").
-SceneArgument = Annotated[
-    str | None, typer.Argument(metavar="SCENE", help="Scene file or name (required).")
-]
+SceneArgument = Annotated[str | None, typer.Argument(metavar="SCENE", help="Scene file or name (required).")]
 OutOption = Annotated[
     Path | None,
     typer.Option(help="Output folder (default results/experiments; tables go to OUT/<scene>/)."),
 ]
-ExtractorsOption = Annotated[
-    str | None, typer.Option(help="Comma-separated extractor names (default: all).")
-]
+ExtractorsOption = Annotated[str | None, typer.Option(help="Comma-separated extractor names (default: all).")]
 SeedOption = Annotated[int | None, typer.Option(min=0, help="Render seed.")]
 WorkersOption = Annotated[
     int | None, typer.Option(min=1, help="Run the cells on a local Dask cluster of N workers.")

@@ -41,13 +41,9 @@ COMMAND_MODULES = (
 #: User-input errors that do not subclass UserInputError (yet): (module, class). Looked up in
 #: ``sys.modules`` only, so an error whose module was never imported costs no import.
 _OTHER_USER_ERRORS = (
-    ("bench.render.mitsuba_env", "BackendError"),
-    ("bench.render.scene", "SceneError"),
+    ("bench.render.mitsuba_env", "BackendError"),  # no usable Mitsuba/LLVM: the machine's, exit 2
     ("bench.pipeline.jobs.scan", "ScanError"),
     ("bench.pipeline.jobs.extract", "ExtractInputError"),
-    ("bench.reporting.report", "ReportError"),
-    ("extractors.registry", "UnknownExtractorError"),
-    ("extractors.base", "ExtractorInputError"),
 )
 
 #: errno values that mean the machine or the user's folders, not the bench: a full disk, a
@@ -72,7 +68,7 @@ _INTERRUPTED = "interrupted; outputs written so far are complete files"
 _failed: list[str] = []  # messages already printed this run (an interrupt is not printed twice)
 
 
-def fail(message: str, code: int = 2):
+def fail(message: str, code: int = 2):  # 2: bench.errors.USER_ERROR_EXIT
     """Print ``laserbench: error: MESSAGE`` on stderr and end the command with ``code``."""
     import typer
 
@@ -116,7 +112,7 @@ def guard(func):
                     import traceback
 
                     traceback.print_exception(exc, file=sys.stderr)
-                fail(str(exc))
+                fail(str(exc))  # not one_line: it strips the "--" of "--frames must be > 0"
             if interrupted(exc):  # Ctrl-C inside an extension's import (Mitsuba) arrives wrapped
                 fail(_INTERRUPTED, code=INTERRUPTED_EXIT)
             environment = environment_error(exc)

@@ -17,7 +17,6 @@ from bench.errors import UserInputError
 from bench.pipeline.isolation import DEFAULT_MEMORY_MB, DEFAULT_TIMEOUT_S
 
 
-
 def positive_float(*, finite: bool = False):
     """A click type for a number > 0 (and < inf when ``finite``; never NaN), declared on the
     option: a bad value is a one-line usage error (exit 2) naming the option and the range."""
@@ -50,9 +49,7 @@ CacheOption = Annotated[Path | None, typer.Option(help="Render cache folder (env
 #: ``--variant``: the Mitsuba variant.
 VariantOption = Annotated[str | None, typer.Option(help="Mitsuba variant.")]
 #: ``--spp``: samples per pixel, >= 1.
-SppOption = Annotated[
-    int | None, typer.Option(min=1, help="Samples per pixel (default: the scene's).")
-]
+SppOption = Annotated[int | None, typer.Option(min=1, help="Samples per pixel (default: the scene's).")]
 #: ``--timeout``: seconds an isolated extractor call may take (default shared with ExtractorRunner).
 TimeoutOption = Annotated[
     float,

@@ -32,9 +32,8 @@ def regenerate(
     ] = None,
 ):
     """Render the goldens and store them (after an intended change of scenes, plugins or sensor)."""
-    from bench.harness import regression
-
     from bench.cli.main import fail
+    from bench.harness import regression
 
     try:
         written = regression.regenerate(names or None, folder, progress=_say)

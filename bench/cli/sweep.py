@@ -1,4 +1,5 @@
-"""``laserbench sweep SPEC.toml --out DIR``: parse, call :func:`bench.pipeline.sweep.engine.run_sweep`, print."""
+"""``laserbench sweep SPEC.toml --out DIR``: parse, call :func:`~bench.pipeline.sweep.engine.run_sweep`,
+print the summary and draw the report."""
 
 from __future__ import annotations
 

@@ -154,7 +154,9 @@ def print_extractors(rows: list[dict], *, params: bool = False) -> None:
         ptable = table("extractor", "parameter", "default", "type", "meaning")
         for r in rows:
             for p in r["parameters"]:
-                ptable.add_row(escape(r["name"]), p["name"], escape(repr(p["default"])), p["type"], escape(p["doc"]))
+                ptable.add_row(
+                    escape(r["name"]), p["name"], escape(repr(p["default"])), p["type"], escape(p["doc"])
+                )
         out.print(ptable)
         out.print(
             "Set parameters in any extractor list: --extractors 'cog[half_width=3],gaussian[floor=0.01]'",

@@ -40,8 +40,53 @@ SCENES_DIR = _builtin_scenes_dir()
 
 
 def scene_search_path() -> list[Path]:
-    """Folders searched for a scene given by name: ``$LASERBENCH_SCENE_PATH``, then the bench's own."""
-    return [*settings.scene_path(), SCENES_DIR]
+    """Folders searched for a scene given by name: ``$LASERBENCH_SCENE_PATH``, then the bench's own.
+
+    A folder of the variable that cannot be searched (missing, not a folder, no permission) is
+    skipped with one warning naming it: it must not block every lookup, built-ins included.
+    """
+    import os
+    import warnings
+
+    usable = []
+    for folder in settings.scene_path():
+        try:
+            ok = folder.is_dir() and os.access(folder, os.R_OK | os.X_OK)
+        except OSError:
+            ok = False
+        if ok:
+            usable.append(folder)
+        elif folder.exists() or folder.is_symlink():
+            warnings.warn(
+                f"{settings.SCENE_PATH}: skipping {folder} (not a searchable folder: no permission, "
+                "or not a folder)",
+                stacklevel=2,
+            )
+    return [*usable, SCENES_DIR]
+
+
+def _is_scene_file(path: Path) -> bool:
+    """A real scene file: a regular file (links followed; dangling links and loops are not), not
+    an editor's lock or backup file (``.#name.xml``, ``.~lock.name.xml#``, ``name.xml~``)."""
+    name = path.name
+    if name.startswith((".", "#", "~")) or name.endswith(("~", "#")) or not path.stem.strip("."):
+        return False
+    try:
+        return path.is_file()
+    except OSError:  # permission denied, a loop on an older Python
+        return False
+
+
+def _available_names() -> list[str]:
+    """Scene names the search path offers, for messages: real scene files only."""
+    names = set()
+    for folder in scene_search_path():
+        try:
+            entries = [*folder.glob("*.xml"), *folder.glob("*.py")]
+        except OSError:
+            continue
+        names |= {p.stem for p in entries if _is_scene_file(p)}
+    return sorted(names - {"__init__"})
 
 
 class SceneError(UserInputError):
@@ -74,8 +119,16 @@ def resolve(spec: str | Path) -> SceneSource:
     if not spec_str.endswith((".xml", ".py")):
         candidates = [d / f"{spec_str}{ext}" for d in scene_search_path() for ext in (".xml", ".py")]
         candidates.append(Path(spec_str))
+    elif Path(spec_str).name == spec_str:
+        # A bare file name with its suffix (``textbook_profile.py``): the current folder first,
+        # then the search path, as a name without a suffix is looked up.
+        candidates += [d / spec_str for d in scene_search_path()]
     for path in candidates:
-        if path.is_file():
+        try:
+            found = path.is_file()
+        except OSError:  # an unreadable folder on the way: not this candidate
+            found = False
+        if found:
             path = path.resolve()
             if not path.stem.strip("."):
                 # The stem names the output folder: '...xml' would make it '..', outside --out.
@@ -88,11 +141,12 @@ def resolve(spec: str | Path) -> SceneSource:
                 kind = "analytic" if 'SCENE_KIND = "analytic"' in path.read_text() else "python"
                 return SceneSource(path.stem, path, kind)
     if spec_str.endswith((".xml", ".py")):
+        target = Path(spec_str)
+        if target.exists() or target.is_symlink():
+            why = "not a regular file" if target.exists() else "a dangling link"
+            raise SceneError(f"scene file {spec_str}: {why}")
         raise SceneError(f"scene file not found: {spec_str}")
-    known = sorted(
-        {p.stem for d in scene_search_path() for p in [*d.glob("*.xml"), *d.glob("*.py")]} - {"__init__"}
-    )
-    raise SceneError(f"unknown scene '{spec_str}'; available: {', '.join(known)}")
+    raise SceneError(f"unknown scene '{spec_str}'; available: {', '.join(_available_names())}")
 
 
 def xml_defaults(path: Path) -> dict[str, str]:

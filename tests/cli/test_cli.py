@@ -130,7 +130,9 @@ def test_render_textbook_writes_every_file(tmp_path):
 
 
 def test_run_unknown_extractor_lists_installed(tmp_path):
-    rc, out, err = laserbench_inprocess("run", "textbook_profile", "--out", tmp_path / "r", "--extractors", "cog,nope")
+    rc, out, err = laserbench_inprocess(
+        "run", "textbook_profile", "--out", tmp_path / "r", "--extractors", "cog,nope"
+    )
     assert_clean_failure(rc, out, err, "nope", "cog", "gaussian")
 
 

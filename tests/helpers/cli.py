@@ -48,7 +48,7 @@ def laserbench_inprocess(*args, env=None, cwd=None):
     """
     from typer.testing import CliRunner
 
-    from bench.cli.main import one_line_warning, run
+    from bench.cli.main import run
 
     runner = CliRunner()
     overrides = {"CI": None, **{k: str(v) for k, v in (env or {}).items()}}

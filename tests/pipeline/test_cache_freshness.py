@@ -222,7 +222,12 @@ def test_report_digest_covers_the_modules_the_report_imports(tmp_path):
     from bench.reporting.freshness import report_code_files
 
     names = {p.relative_to(ROOT / "bench").as_posix() for p in report_code_files()}
-    imported = {"reporting/report.py", "reporting/figures.py", "metrics/score.py", "pipeline/isolation/runner.py"}
+    imported = {
+        "reporting/report.py",
+        "reporting/figures.py",
+        "metrics/score.py",
+        "pipeline/isolation/runner.py",
+    }
     assert imported <= names
     assert {"model/truthtable.py"} <= names and not any(n.startswith("cli/") for n in names)
 

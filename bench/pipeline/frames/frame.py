@@ -7,6 +7,12 @@ Output folder (every file written to a temporary name, then renamed):
 ``truth.csv``       ``col,row,height_mm,state,saturated``, one line per crossing
 ``calibration.json`` image <-> laser-plane homography
 ``meta.json``       scene, hash, variant, versions, spp, seed, timings
+
+One request, one trip: a :class:`FrameRequest` (scene, render settings, overrides) is built once
+and passed down; its cache key reads the scene file and its declared defaults once, and the frame
+it builds records its inputs manifest once (while the scene loads) and hashes it once
+(``meta["scene_hash"]``). :func:`produce_frame`, :func:`render_frame`, :func:`analytic_frame` and
+:func:`frame_key` are the same paths for callers that hold no request.
 """
 
 from __future__ import annotations

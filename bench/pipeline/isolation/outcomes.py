@@ -49,6 +49,7 @@ __all__ = [
     "short_line",
 ]
 
+#: Every way a call can end (see above), ``ok`` first.
 STATUSES = ("ok", "failed", "crashed", "timeout", "oom", "invalid_output")
 #: Statuses after which the worker process is no longer trusted and is respawned.
 HARD_STATUSES = frozenset({"crashed", "timeout", "oom"})
@@ -94,11 +95,13 @@ class CallOutcome:
 
 
 def short_line(text: str, limit: int = 300) -> str:
+    """``text`` on one line, whitespace collapsed, cut to ``limit`` characters (an outcome's message)."""
     line = " ".join(str(text).split())
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
 def exception_line(exc: BaseException) -> str:
+    """``Type: message`` of an exception, on one short line."""
     return short_line(f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__)
 
 

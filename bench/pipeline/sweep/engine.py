@@ -77,6 +77,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {scheduler}: {_one_line(exc)}") from None
+        except (MemoryError, Exception) as exc:  # a peer that is not a scheduler, past the probe
+            raise SweepError(f"{scheduler} is not a Dask scheduler ({_one_line(exc)})") from None
         try:
             yield client
         finally:
@@ -119,11 +121,62 @@ def _probe_scheduler(address: str) -> None:
     if not host or port is None:
         return
     try:
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
-            pass
+        sock = socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         raise SweepError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
+    with sock:
+        why = _handshake_problem(sock, time.monotonic() + CONNECT_TIMEOUT_S)
+    if why is not None:
+        raise SweepError(f"{address} is not a Dask scheduler ({why})")
+
+
+#: Largest first message a Dask scheduler sends (its handshake: a few hundred bytes).
+HANDSHAKE_MAX_BYTES = 1 << 20
+
+
+def _handshake_problem(sock, deadline: float) -> str | None:
+    """None when the peer on ``sock`` opens like a Dask scheduler, else what it did instead.
+
+    A Dask listener writes its handshake first, as one message: an 8-byte little-endian length,
+    then that many bytes, which begin with the 8-byte count of the message's frames. Dask's own
+    client trusts that length (an HTTP server's reply read as one asks for exbibytes) and waits
+    for it without limit (a silent server hangs it), so both are checked here, bounded in bytes
+    and by ``deadline`` (``time.monotonic()``).
+    """
+    import struct
+
+    def read(n: int) -> bytes | None:
+        data = b""
+        while len(data) < n:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            sock.settimeout(left)
+            try:
+                chunk = sock.recv(n - len(data))
+            except (TimeoutError, OSError):
+                return None
+            if not chunk:
+                return data
+            data += chunk
+        return data
+
+    head = read(8)
+    if head is None:
+        return f"it sent nothing within {CONNECT_TIMEOUT_S} s"
+    if len(head) < 8:
+        return "it closed the connection"
+    (size,) = struct.unpack("<Q", head)
+    if not 8 <= size <= HANDSHAKE_MAX_BYTES:
+        return f"its first message does not start like Dask's ({head[:8]!r})"
+    body = read(int(size))
+    if body is None or len(body) < size:
+        return "its first message ended early"
+    (frames,) = struct.unpack("<Q", body[:8])
+    if not 1 <= frames <= 64 or 8 + 8 * frames > size:
+        return "its first message does not hold Dask frames"
+    return None
 
 
 @contextlib.contextmanager

@@ -38,6 +38,12 @@ from extractors import registry
 
 #: Render settings every scene accepts besides its declared parameters.
 RENDER_SETTINGS = ("spp",)
+#: Most cells a spec may expand to (scenes x grid x zip rows x seeds), counted from the axes
+#: before anything is expanded: the cells, their keys and their records are all held in memory.
+MAX_CELLS = 100_000
+#: Largest spec file read, bytes (a spec is a few lines; this bounds a mistaken path such as
+#: ``/dev/zero`` or a huge file).
+MAX_SPEC_BYTES = 16 * 2**20
 
 
 class SweepSpecError(UserInputError):
@@ -168,15 +174,14 @@ def _text(value: Any) -> str:
 
 
 def _check_extractors(path: Path, extractors: tuple) -> None:
-    """Every extractor spec names an installed extractor (``name`` or ``name[k=v,...]``)."""
+    """Every extractor spec names an installed extractor (``name`` or ``name[k=v,...]``) and, for
+    a built-in, takes the parameters and values it gives (``registry.check_spec``)."""
     installed = registry.available()
     for text in extractors:
         try:
-            name, _ = registry.parse_spec(text)
+            registry.check_spec(text, installed)
         except registry.UnknownExtractorError as exc:
             raise _fail(path, f"extractors: {exc}") from None
-        if not registry.is_runnable(text, installed):
-            raise _fail(path, f"extractors: unknown extractor {name!r}; installed: {', '.join(installed)}")
 
 
 def _check_across_keys(path: Path, doc) -> None:
@@ -199,6 +204,21 @@ def _check_across_keys(path: Path, doc) -> None:
         raise _fail(path, f"[zip] axes must have equal lengths ({sizes})")
 
 
+def _check_size(path: Path, doc) -> None:
+    """Refuse a spec of more than :data:`MAX_CELLS` cells, counted from the axes (no expansion)."""
+    grid = math.prod(len(v) for v in doc.grid.values())
+    zipped = len(next(iter(doc.zip.values()))) if doc.zip else 1
+    count = len(set(doc.scenes)) * grid * zipped * len(doc.seeds)
+    if count > MAX_CELLS:
+        sizes = " x ".join(
+            [f"{len(set(doc.scenes))} scene(s)"]
+            + [f"{len(v)} {k}" for k, v in doc.grid.items()]
+            + ([f"{zipped} zip rows"] if doc.zip else [])
+            + [f"{len(doc.seeds)} seed(s)"]
+        )
+        raise _fail(path, f"{sizes} = {count:.4g} cells, over the limit of {MAX_CELLS}; split the sweep")
+
+
 def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
     """Parse and check a spec (SweepSpecError, one line, on the first mistake).
 
@@ -217,6 +237,7 @@ def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
     except ValueError as exc:
         raise _fail(path, str(exc)) from None
     _check_across_keys(path, doc)
+    _check_size(path, doc)
     names = tuple(dict.fromkeys(v.strip() for v in doc.scenes))
     extractors = tuple(dict.fromkeys(v.strip() for v in doc.extractors))
     _check_extractors(path, extractors)
@@ -227,11 +248,13 @@ def parse_spec_text(text: str, path: str | Path = "<spec>") -> SweepSpec:
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and check the spec file at ``path``."""
+    from bench import fileio
+
     path = Path(path)
+    if not path.exists() and not path.is_symlink():
+        raise SweepSpecError(f"{path}: spec file not found")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SweepSpecError(f"{path}: spec file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepSpecError(f"{path}: cannot read the spec: {exc}") from None
+        text = fileio.read_text_bounded(path, MAX_SPEC_BYTES, "sweep spec")
+    except fileio.InputFileError as exc:
+        raise SweepSpecError(str(exc)) from None
     return parse_spec_text(text, path)

@@ -1,0 +1,241 @@
+"""``robust``'s peak selection in one compiled pass (numba): smoothing, candidates, linking, choice.
+
+The numpy form (:meth:`extractors.robust.RobustStripe.select_numpy`) smooths the whole frame,
+filters it, labels a dilated candidate image and scores every pixel: ~25 ms a 640 x 480 frame.
+This kernel gives the same answer while touching most pixels once:
+
+1. one row-major pass keeps per-column maxima over blocks of ``BLOCK`` rows and smooths only the
+   rows the background median samples (every ``peaks.BACKGROUND_STRIDE``-th);
+2. per column, the level ``median + threshold`` rules out every block whose raw maximum is below it
+   (a smoothed sample is a convex combination of raw samples, so it cannot exceed their maximum
+   by more than rounding, bounded by ``MARGIN``); the column is smoothed only around the remaining
+   blocks, where candidates are searched;
+3. candidates are linked by union-find (the dilate-and-label rule of
+   :func:`extractors.peaks.link_segments`: rows within ``2 (max_jump // 2) + 1``, columns within
+   ``2 (max_gap // 2) + 1``), segment lengths counted in distinct columns, and each column's
+   candidate chosen by the policy with the same score as :func:`extractors.peaks.choose_by_segment`.
+
+Smoothing repeats :func:`scipy.ndimage.gaussian_filter1d`'s arithmetic (its weights, edge rows
+repeated, ``x0 w0 + sum_j (x_-j + x_j) w_j`` in the same order), so the smoothed values, and hence
+every comparison, are bit-identical (tested against the numpy form).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from extractors.kernels import HAVE_NUMBA, numba
+from extractors.peaks import BACKGROUND_STRIDE
+
+#: Rows per block of the block maxima that rule rows out of the candidate search.
+BLOCK = 16
+#: Relative bound on the rounding of a smoothed sample (~20 ulp for 9-25 taps; 1e-9 is safe).
+MARGIN = 1e-9
+#: Policy codes of the kernel.
+POLICY_CODES = {"continuity": 0, "first": 1, "last": 2, "brightest": 3}
+
+
+def smoothing_weights(sigma: float) -> np.ndarray:
+    """(2R+1,) float64 weights of ``scipy.ndimage.gaussian_filter1d(x, sigma)`` (default truncate),
+    read off the filter's response to a unit impulse (exact: each output is one weight times 1)."""
+    from scipy import ndimage
+
+    if sigma == 0:
+        return np.ones(1)
+    radius = int(4.0 * float(sigma) + 0.5)
+    impulse = np.zeros(2 * radius + 1)
+    impulse[radius] = 1.0
+    return ndimage.gaussian_filter1d(impulse, float(sigma), mode="constant")[::-1].copy()
+
+
+if HAVE_NUMBA:
+
+    @numba.njit(cache=True, nogil=True)
+    def _smooth_at(a, r, c, wts, radius, h):  # pragma: no cover - compiled
+        # gaussian_filter1d's symmetric correlation at row r: x0 w0, then (x_-j + x_j) w_j, j = R..1.
+        acc = np.float64(a[r, c]) * wts[radius]
+        for j in range(radius, 0, -1):
+            lo = max(r - j, 0)
+            hi = min(r + j, h - 1)
+            acc += (np.float64(a[lo, c]) + np.float64(a[hi, c])) * wts[radius - j]
+        return acc
+
+    @numba.njit(cache=True, nogil=True)
+    def _find(parent, i):  # pragma: no cover - compiled
+        # Union-find root with path halving.
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    @numba.njit(cache=True, nogil=True)
+    def _robust_kernel(a, wts, threshold, sep, max_jump, max_gap, min_segment, policy):  # pragma: no cover
+        h, w = a.shape
+        radius = (wts.size - 1) // 2
+        block = BLOCK
+        nb = (h + block - 1) // block
+        stride = BACKGROUND_STRIDE
+        ns = (h + stride - 1) // stride
+
+        # 1. Row-major pass: block maxima, frame extremes, the smoothed background samples.
+        bmax = np.empty((nb, w), dtype=a.dtype)
+        lo_v = a[0].copy()
+        for r in range(h):
+            b = r // block
+            if r % block == 0:
+                bmax[b] = a[r]
+            for c in range(w):
+                v = a[r, c]
+                bmax[b, c] = max(bmax[b, c], v)
+                lo_v[c] = min(lo_v[c], v)
+        big = 0.0
+        for c in range(w):
+            big = max(big, abs(np.float64(lo_v[c])))
+            for b in range(nb):
+                big = max(big, abs(np.float64(bmax[b, c])))
+        samples = np.empty((w, ns))
+        for s in range(ns):
+            r = s * stride
+            for c in range(w):
+                samples[c, s] = _smooth_at(a, r, c, wts, radius, h)
+
+        # 2. Per column: level, candidate zones, smoothed rows there, candidates.
+        src = np.empty(h)
+        cap = max(4 * w, 256)
+        cand_row = np.empty(cap, dtype=np.int64)
+        cand_val = np.empty(cap)
+        col_start = np.zeros(w + 1, dtype=np.int64)
+        n = 0
+        top = -np.inf
+        bound = np.full(w, -np.inf)  # raw maximum of the blocks left out, per column
+        slack = np.empty(w)
+        reach = radius + sep + 1
+        for c in range(w):
+            col_start[c] = n
+            level = np.median(samples[c]) + threshold
+            slack[c] = MARGIN * (big + abs(level))
+            cut = level - slack[c]
+            searched = -1  # last row searched for candidates (zones of nearby blocks overlap)
+            b = 0
+            while b < nb:
+                if not np.float64(bmax[b, c]) > cut:
+                    bound[c] = max(bound[c], np.float64(bmax[b, c]))
+                    b += 1
+                    continue
+                b1 = b
+                while b1 + 1 < nb and np.float64(bmax[b1 + 1, c]) > cut:
+                    b1 += 1
+                zl = max(b * block - radius, 0)
+                zh = min((b1 + 1) * block - 1 + radius, h - 1)
+                for r in range(max(zl - reach, 0), min(zh + reach, h - 1) + 1):
+                    src[r] = _smooth_at(a, r, c, wts, radius, h)
+                    top = max(top, src[r])
+                for r in range(max(zl, searched + 1), zh + 1):
+                    v = src[r]
+                    if not v > level:
+                        continue
+                    if r > 0 and not v > src[r - 1]:
+                        continue
+                    peak = True
+                    for q in range(max(r - sep, 0), min(r + sep, h - 1) + 1):
+                        if src[q] > v:
+                            peak = False
+                            break
+                    if not peak:
+                        continue
+                    if n == cap:  # grow the candidate lists
+                        cap *= 2
+                        new_row = np.empty(cap, dtype=np.int64)
+                        new_val = np.empty(cap)
+                        new_row[:n] = cand_row[:n]
+                        new_val[:n] = cand_val[:n]
+                        cand_row, cand_val = new_row, new_val
+                    cand_row[n] = r
+                    cand_val[n] = v
+                    n += 1
+                searched = zh
+                b = b1 + 1
+        col_start[w] = n
+
+        rows = np.zeros(w, dtype=np.int64)
+        found = np.zeros(w, dtype=np.bool_)
+        if n == 0:
+            return rows, found
+        # The score's scale is the maximum of the whole smoothed frame: smooth the columns whose
+        # left-out rows might hold it.
+        for c in range(w):
+            if bound[c] + slack[c] >= top:
+                for r in range(h):
+                    top = max(top, _smooth_at(a, r, c, wts, radius, h))
+
+        # 3. Union-find linking (row and column reach of the dilated candidates), lengths, choice.
+        dr = 2 * (max_jump // 2) + 1
+        dc = 2 * (max_gap // 2) + 1
+        parent = np.arange(n)
+        for c in range(w):
+            for i in range(col_start[c], col_start[c + 1]):
+                for cc in range(max(c - dc, 0), c + 1):
+                    end = col_start[cc + 1] if cc < c else i
+                    for j in range(col_start[cc], end):
+                        if abs(cand_row[i] - cand_row[j]) <= dr:
+                            ri = _find(parent, i)
+                            rj = _find(parent, j)
+                            if ri != rj:
+                                parent[max(ri, rj)] = min(ri, rj)
+        root = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            root[i] = _find(parent, i)
+        length = np.zeros(n, dtype=np.int64)
+        last_col = np.full(n, -1, dtype=np.int64)
+        for c in range(w):
+            for i in range(col_start[c], col_start[c + 1]):
+                if last_col[root[i]] != c:
+                    last_col[root[i]] = c
+                    length[root[i]] += 1
+        scale = abs(top) + 1.0
+        for c in range(w):
+            best = -np.inf
+            for i in range(col_start[c], col_start[c + 1]):
+                seg = length[root[i]]
+                if seg < min_segment:
+                    continue
+                if policy == 0:
+                    score = np.float64(seg) + 0.5 * cand_val[i] / scale + 0.25
+                elif policy == 1:
+                    score = -np.float64(cand_row[i])
+                elif policy == 2:
+                    score = np.float64(cand_row[i])
+                else:
+                    score = cand_val[i]
+                if not found[c] or score > best:
+                    best = score
+                    rows[c] = cand_row[i]
+                    found[c] = True
+        return rows, found
+
+
+def robust_select(
+    sub: np.ndarray,
+    sigma: float,
+    threshold: float,
+    min_separation: int,
+    max_jump: int,
+    max_gap: int,
+    min_segment: int,
+    policy: str,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, found)`` (W,) of :meth:`extractors.robust.RobustStripe.select_numpy` on the raw
+    ``sub`` (H, W), compiled. Only called when :data:`extractors.kernels.HAVE_NUMBA`."""
+    if min_separation < 1:
+        raise ValueError(f"min_separation must be >= 1, got {min_separation}")
+    rows, found = _robust_kernel(
+        np.ascontiguousarray(sub),
+        smoothing_weights(sigma),
+        float(threshold),
+        int(min_separation),
+        int(max_jump),
+        int(max_gap),
+        int(min_segment),
+        POLICY_CODES[policy],
+    )
+    return rows.astype(np.intp, copy=False), found
