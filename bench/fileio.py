@@ -398,8 +398,7 @@ def _check_pixels(where: str, shape: Sequence[int], max_pixels: int | None) -> N
     if pixels > limit:
         size = " x ".join(str(v) for v in dims[:2][::-1])  # W x H, as image sizes are written
         raise ImageReadError(
-            f"{where}: {size} = {pixels} pixels per frame, over the limit of {limit} "
-            "(read_frames max_pixels)"
+            f"{where}: {size} = {pixels} pixels per frame, over the limit of {limit} (read_frames max_pixels)"
         )
 
 
@@ -474,10 +473,16 @@ def _read_tiff(p: Path, channel: str | None, max_pixels: int | None) -> list:
                 arr = np.squeeze(page.asarray())
                 tag = None
                 if int(page.samplesperpixel) > 1:
-                    if arr.ndim == 3 and arr.shape[0] == page.samplesperpixel and arr.shape[-1] != arr.shape[0]:
+                    if (
+                        arr.ndim == 3
+                        and arr.shape[0] == page.samplesperpixel
+                        and arr.shape[-1] != arr.shape[0]
+                    ):
                         arr = np.moveaxis(arr, 0, -1)  # planar (C, H, W) -> (H, W, C)
                     if arr.ndim != 3 or arr.shape[-1] < 3:
-                        raise ImageReadError(f"{where}: {page.samplesperpixel} samples per pixel, not gray or RGB")
+                        raise ImageReadError(
+                            f"{where}: {page.samplesperpixel} samples per pixel, not gray or RGB"
+                        )
                     arr, tag = _pick_channel(arr, channel, where)
                 label = p.name if len(pages) == 1 else f"{p.name}#{i}"
                 label = label if tag is None else f"{label}[{tag}]"

@@ -71,6 +71,22 @@ def cache_dir() -> Path | None:
     return Path(text).expanduser() if text else None
 
 
+def default_cache_dir() -> Path:
+    """The cache folder when no ``--cache`` is given: ``$LASERBENCH_CACHE``, else
+    ``$XDG_CACHE_HOME/laserbench`` (an absolute XDG path only), else ``~/.cache/laserbench``.
+
+    For code below the pipeline layer (a usermesh conversion in ``bench.render``);
+    ``bench.pipeline.frames.cache_folder.cache_dir`` resolves the same folder and adds ``--cache``.
+    """
+    env = cache_dir()
+    if env is not None:
+        return env
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    if xdg and os.path.isabs(xdg):
+        return Path(xdg) / "laserbench"
+    return Path.home() / ".cache" / "laserbench"
+
+
 def variant() -> str | None:
     """``$LASERBENCH_VARIANT``, or None when unset."""
     return raw(VARIANT) or None

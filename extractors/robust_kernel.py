@@ -51,14 +51,81 @@ def smoothing_weights(sigma: float) -> np.ndarray:
 if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True)
-    def _smooth_at(a, r, c, wts, radius, h):  # pragma: no cover - compiled
-        # gaussian_filter1d's symmetric correlation at row r: x0 w0, then (x_-j + x_j) w_j, j = R..1.
-        acc = np.float64(a[r, c]) * wts[radius]
+    def _smooth_range(a, c, lo, hi, wts, radius, raw, out):  # pragma: no cover - compiled
+        # out[lo..hi] = column c smoothed as gaussian_filter1d does it (edge rows repeated):
+        # x0 w0, then + (x_-j + x_j) w_j for j = R..1, in that order (bit-identical sums).
+        h = a.shape[0]
+        base = lo - radius
+        for r in range(base, hi + radius + 1):
+            raw[r - base] = a[min(max(r, 0), h - 1), c]
+        for r in range(lo, hi + 1):
+            out[r] = raw[r - base + radius] * wts[radius]
         for j in range(radius, 0, -1):
-            lo = max(r - j, 0)
-            hi = min(r + j, h - 1)
-            acc += (np.float64(a[lo, c]) + np.float64(a[hi, c])) * wts[radius - j]
-        return acc
+            wj = wts[radius - j]
+            for r in range(lo, hi + 1):
+                out[r] += (raw[r - base + radius - j] + raw[r - base + radius + j]) * wj
+
+    @numba.njit(cache=True, nogil=True)
+    def _median(buf, n):  # pragma: no cover - compiled
+        # np.median of buf[:n] (reordered in place): quickselect of the middle order statistic(s).
+        k = n // 2
+        lo, hi = 0, n - 1
+        while lo < hi:
+            pivot = buf[(lo + hi) // 2]
+            i, j = lo, hi
+            while i <= j:
+                while buf[i] < pivot:
+                    i += 1
+                while buf[j] > pivot:
+                    j -= 1
+                if i <= j:
+                    buf[i], buf[j] = buf[j], buf[i]
+                    i += 1
+                    j -= 1
+            if k <= j:
+                hi = j
+            elif k >= i:
+                lo = i
+            else:
+                break
+        upper = buf[k]
+        if n % 2 == 1:
+            return upper
+        lower = buf[0]
+        for i in range(1, k):
+            lower = max(lower, buf[i])
+        return (lower + upper) / 2.0
+
+    @numba.njit(cache=True, nogil=True)
+    def _median_near(x, buf, guess, spread):  # pragma: no cover - compiled
+        # np.median(x) when its middle order statistic(s) lie in [guess - spread, guess + spread]
+        # (NaN otherwise): count the samples below, rank the few inside without branches. Columns
+        # of one frame have similar backgrounds, so the last column's median is a good guess;
+        # this is ~5x faster than quickselect's unpredictable branches.
+        n = x.size
+        kb = n // 2
+        ka = kb - 1 if n % 2 == 0 else kb
+        lo, hi = guess - spread, guess + spread
+        below = 0
+        m = 0
+        for i in range(n):
+            v = x[i]
+            below += v < lo
+            buf[m] = v
+            m += (v >= lo) & (v <= hi)
+        if not (below <= ka and kb < below + m):
+            return np.nan, m
+        a = b = 0.0
+        for i in range(m):
+            v = buf[i]
+            rank = 0
+            for j in range(m):
+                u = buf[j]
+                rank += (u < v) | ((u == v) & (j < i))
+            rank += below
+            a = v if rank == ka else a
+            b = v if rank == kb else b
+        return (a + b) / 2.0, m
 
     @numba.njit(cache=True, nogil=True)
     def _find(parent, i):  # pragma: no cover - compiled
@@ -81,26 +148,36 @@ if HAVE_NUMBA:
         bmax = np.empty((nb, w), dtype=a.dtype)
         lo_v = a[0].copy()
         for r in range(h):
-            b = r // block
+            row = a[r]
+            bm = bmax[r // block]
             if r % block == 0:
-                bmax[b] = a[r]
-            for c in range(w):
-                v = a[r, c]
-                bmax[b, c] = max(bmax[b, c], v)
-                lo_v[c] = min(lo_v[c], v)
-        big = 0.0
+                bm[:] = row
+            for c in range(w):  # 1-D rows: these loops vectorise
+                bm[c] = max(bm[c], row[c])
+                lo_v[c] = min(lo_v[c], row[c])
+        big = 0.0  # largest |sample|: scales the rounding bound
         for c in range(w):
             big = max(big, abs(np.float64(lo_v[c])))
             for b in range(nb):
                 big = max(big, abs(np.float64(bmax[b, c])))
         samples = np.empty((w, ns))
+        acc = np.empty(w)
         for s in range(ns):
             r = s * stride
+            row = a[r]
             for c in range(w):
-                samples[c, s] = _smooth_at(a, r, c, wts, radius, h)
+                acc[c] = row[c] * wts[radius]
+            for j in range(radius, 0, -1):
+                above, below, wj = a[max(r - j, 0)], a[min(r + j, h - 1)], wts[radius - j]
+                for c in range(w):
+                    acc[c] += (np.float64(above[c]) + np.float64(below[c])) * wj
+            samples[:, s] = acc
 
         # 2. Per column: level, candidate zones, smoothed rows there, candidates.
         src = np.empty(h)
+        raw = np.empty(h + 2 * radius + 2 * (radius + sep + 1))
+        buf = np.empty(ns)
+        guess, spread = np.nan, 0.0
         cap = max(4 * w, 256)
         cand_row = np.empty(cap, dtype=np.int64)
         cand_val = np.empty(cap)
@@ -112,7 +189,19 @@ if HAVE_NUMBA:
         reach = radius + sep + 1
         for c in range(w):
             col_start[c] = n
-            level = np.median(samples[c]) + threshold
+            med = np.nan
+            for _ in range(3):  # near the last column's median, wider, wider still, then select
+                med, inside = _median_near(samples[c], buf, guess, spread)
+                if med == med:
+                    # Aim for ~12 samples inside the next bracket.
+                    spread *= min(max(12.0 / max(inside, 1), 0.5), 2.0)
+                    break
+                spread = 4.0 * spread if spread > 0 else MARGIN * (abs(guess) + 1.0)
+            if med != med:
+                buf[:] = samples[c]
+                med = _median(buf, ns)
+            guess = med
+            level = med + threshold
             slack[c] = MARGIN * (big + abs(level))
             cut = level - slack[c]
             searched = -1  # last row searched for candidates (zones of nearby blocks overlap)
@@ -127,8 +216,9 @@ if HAVE_NUMBA:
                     b1 += 1
                 zl = max(b * block - radius, 0)
                 zh = min((b1 + 1) * block - 1 + radius, h - 1)
-                for r in range(max(zl - reach, 0), min(zh + reach, h - 1) + 1):
-                    src[r] = _smooth_at(a, r, c, wts, radius, h)
+                lo, hi = max(zl - reach, 0), min(zh + reach, h - 1)
+                _smooth_range(a, c, lo, hi, wts, radius, raw, src)
+                for r in range(lo, hi + 1):
                     top = max(top, src[r])
                 for r in range(max(zl, searched + 1), zh + 1):
                     v = src[r]
@@ -165,8 +255,9 @@ if HAVE_NUMBA:
         # left-out rows might hold it.
         for c in range(w):
             if bound[c] + slack[c] >= top:
+                _smooth_range(a, c, 0, h - 1, wts, radius, raw, src)
                 for r in range(h):
-                    top = max(top, _smooth_at(a, r, c, wts, radius, h))
+                    top = max(top, src[r])
 
         # 3. Union-find linking (row and column reach of the dilated candidates), lengths, choice.
         dr = 2 * (max_jump // 2) + 1

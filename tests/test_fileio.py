@@ -130,3 +130,86 @@ def test_read_png_rejects_colour(tmp_path):
     Image.fromarray(np.zeros((4, 4, 3), dtype=np.uint8)).save(tmp_path / "c.png")
     with pytest.raises(ValueError, match="grayscale"):
         fileio.read_png(tmp_path / "c.png")
+
+
+# ------------------------------------------------------------------ second fault campaign (issue 25)
+
+
+def test_read_bounded_refuses_devices_and_oversized_files(tmp_path):
+    from bench import fileio
+
+    with pytest.raises(fileio.InputFileError, match="not a regular file"):
+        fileio.read_bounded("/dev/zero", 1024, "spec")
+    sparse = tmp_path / "sparse"
+    with open(sparse, "wb") as f:
+        f.truncate(40 * 2**30)
+    with pytest.raises(fileio.InputFileError, match="over the limit of 1024 bytes"):
+        fileio.read_bounded(sparse, 1024, "spec")
+    (tmp_path / "ok").write_bytes(b"abc")
+    assert fileio.read_bounded(tmp_path / "ok", 3, "spec") == b"abc"
+
+
+@pytest.mark.parametrize("ext", ["jpg", "bmp", "png"])
+def test_colour_images_are_read_with_a_channel_choice(tmp_path, ext):
+    from PIL import Image
+
+    from bench import fileio
+
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    rgb[20, :, 0] = 200
+    rgb[..., 1] = 20
+    Image.fromarray(rgb).save(tmp_path / f"c.{ext}", **({"quality": 95} if ext == "jpg" else {}))
+    with pytest.raises(fileio.ImageReadError, match="colour image; choose .* --channel"):
+        fileio.read_frames(tmp_path / f"c.{ext}")
+    (label, frame, bits), = fileio.read_frames(tmp_path / f"c.{ext}", channel="R")
+    assert label == f"c.{ext}[R]" and frame.shape == (48, 64) and bits == 8
+    assert np.all(frame.argmax(axis=0) == 20)
+    (_, gray, _), = fileio.read_frames(tmp_path / f"c.{ext}", channel="gray")
+    assert gray.dtype == np.uint8 and abs(int(gray[20, 5]) - round(0.299 * 200 + 0.587 * 20)) <= 3
+
+
+def test_palette_and_rgba_pngs_are_read(tmp_path):
+    from PIL import Image
+
+    from bench import fileio
+
+    rgb = np.zeros((8, 8, 3), np.uint8)
+    rgb[3] = (255, 0, 0)
+    Image.fromarray(rgb).convert("RGBA").save(tmp_path / "a.png")
+    Image.fromarray(rgb).quantize(4).save(tmp_path / "p.png")
+    for name in ("a.png", "p.png"):
+        (_, frame, _), = fileio.read_frames(tmp_path / name, channel="R")
+        assert frame[3].min() == 255 and frame[0].max() == 0
+    gray_palette = Image.fromarray(np.tile(np.arange(8, dtype=np.uint8), (8, 1))).convert("P")
+    gray_palette.save(tmp_path / "g.png")
+    (_, frame, _), = fileio.read_frames(tmp_path / "g.png")  # equal R, G, B: no choice needed
+    assert frame.shape == (8, 8)
+
+
+def test_a_pixel_count_limit_is_checked_from_the_header(tmp_path):
+    from PIL import Image
+
+    from bench import fileio
+
+    Image.fromarray(np.zeros((300, 400), np.uint8)).save(tmp_path / "big.png")
+    np.save(tmp_path / "big.npy", np.zeros((300, 400), np.uint8))
+    import tifffile
+
+    tifffile.imwrite(tmp_path / "big.tif", np.zeros((300, 400), np.uint8), tile=(64, 64))
+    for name in ("big.png", "big.npy", "big.tif"):
+        with pytest.raises(fileio.ImageReadError, match="400 x 300 = 120000 pixels per frame, over the limit of 1000"):
+            fileio.read_frames(tmp_path / name, max_pixels=1000)
+        assert fileio.read_frames(tmp_path / name)[0][1].shape == (300, 400)
+    assert fileio.MAX_PIXELS < 13000 * 13700  # the campaign's 173 KB PNG bomb is over the default
+
+
+def test_bits_warns_about_pixels_above_the_full_scale(tmp_path):
+    from PIL import Image
+
+    from bench import fileio
+
+    shifted = np.full((10, 10), 4000, np.uint16) << 4
+    shifted[0, 0] = 100
+    Image.fromarray(shifted).save(tmp_path / "s.png")
+    with pytest.warns(UserWarning, match=r"s.png: 99 pixel\(s\) above 4095"):
+        fileio.read_frames(tmp_path / "s.png", bits=12)

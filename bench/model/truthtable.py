@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import os
 from pathlib import Path
 
@@ -45,6 +46,8 @@ from bench.fileio import write_csv_rows
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 
 HEADER = ("col", "row", "height_mm", "state", "saturated")
+#: Largest truth.csv read, bytes (~30 bytes a column: a million columns is 30 MB).
+MAX_FILE_BYTES = 256 * 2**20
 STATES = ("valid", "laser_shadow", "camera_occluded", "no_target", "edge")
 SEGMENTS = ("normal", "saturated", "shadowed", "edge")
 _HIDDEN = ("laser_shadow", "camera_occluded")
@@ -110,12 +113,17 @@ class TruthTable:
         if bad_state.any():
             first = str(state[bad_state][0])
             raise ValueError(f"TruthTable.state has unknown value {first!r}; known: {STATES}")
-        width = int(cols.max()) + 1
-        missing = np.setdiff1d(np.arange(width), cols)
-        if missing.size:
+        # Counted from the distinct columns, not with an arange up to the largest (a column
+        # 10**15 would allocate petabytes), and the message names the largest column given.
+        given = np.unique(cols)
+        largest = int(given[-1])
+        if given.size != largest + 1:
+            gaps = np.nonzero(np.diff(given) > 1)[0]
+            first = 0 if given[0] != 0 else int(given[gaps[0]]) + 1
             raise ValueError(
-                f"TruthTable.cols misses {missing.size} column(s) (first {missing[0]}); "
-                "every column needs a line (no_target if nothing is there)"
+                f"TruthTable.cols holds {given.size} distinct column(s) but runs to column {largest} "
+                f"(first missing: {first}); every column from 0 to the largest needs a line "
+                "(no_target if nothing is there)"
             )
         valid = state == "valid"
         if not (np.isfinite(rows[valid]).all() and np.isfinite(height[valid]).all()):
@@ -164,8 +172,11 @@ class TruthTable:
     @classmethod
     def read(cls, path: str | os.PathLike) -> TruthTable:
         """Read ``truth.csv``; empty or ``nan`` row/height cells become NaN."""
+        from bench import fileio
+
         path = Path(path)
-        with open(path, newline="") as f:
+        text = fileio.read_text_bounded(path, MAX_FILE_BYTES, "truth table")
+        with io.StringIO(text, newline="") as f:
             reader = csv.reader(f)
             header = next(reader, None)
             if header is None or tuple(h.strip() for h in header) != HEADER:

@@ -101,11 +101,95 @@ class NoCalibration(Calibration):
         return np.full(cols.shape, np.nan), np.full(rows.shape, np.nan)
 
 
+#: Largest calibration file read, bytes (a per-column polynomial for a 16k-wide camera is ~2 MB).
+MAX_FILE_BYTES = 16 * 2**20
+#: Most polynomial terms (degree + 1): a fitted row -> height polynomial has a handful; more
+#: terms than this overflow ``row**k`` for rows of a large sensor.
+MAX_POLY_TERMS = 12
+#: Largest polynomial coefficient magnitude (mm / px^k); beyond it heights overflow to inf.
+MAX_POLY_COEFFICIENT = 1e12
+#: Smallest reciprocal condition number of an accepted homography: below it the matrix is
+#: singular to float64 precision (it maps the whole image onto a line or a point).
+MIN_RCOND = 1e-12
+
+
 def _homography(values, path: Path) -> Calibration:
     try:
-        return Calibration(np.asarray(values, dtype=np.float64))
+        cal = Calibration(np.asarray(values, dtype=np.float64))
     except (ValueError, TypeError) as exc:
         raise CalibrationFileError(f"{path}: {exc}") from None
+    H = cal.H
+    if not np.any(H[2]):
+        raise CalibrationFileError(f"{path}: the homography's last row is 0 0 0 (w = 0 everywhere)")
+    scaled = H / np.abs(H).max()
+    rcond = 1.0 / np.linalg.cond(scaled) if np.isfinite(np.linalg.cond(scaled)) else 0.0
+    if rcond < MIN_RCOND:
+        raise CalibrationFileError(
+            f"{path}: the homography is singular (reciprocal condition number {rcond:.2g}); "
+            "it maps the image onto a line, not onto the laser plane"
+        )
+    return cal
+
+
+def _polynomial(data: dict, path: Path) -> PolynomialCalibration:
+    coefficients = data["coefficients"]
+    array = np.asarray(coefficients, dtype=np.float64)  # ValueError for ragged or non-numbers
+    terms = array.shape[-1] if array.ndim else 0
+    if array.ndim not in (1, 2) or terms == 0:
+        raise ValueError(
+            f"'coefficients' must be a list of numbers or one list per column, got shape {array.shape}"
+        )
+    if terms > MAX_POLY_TERMS:
+        raise ValueError(
+            f"{terms} coefficients per column, more than the {MAX_POLY_TERMS} a row polynomial may have"
+        )
+    if not np.isfinite(array).all() or np.abs(array).max() > MAX_POLY_COEFFICIENT:
+        worst = array.ravel()[np.argmax(np.where(np.isfinite(array), np.abs(array), np.inf).ravel())]
+        raise ValueError(
+            f"coefficient {float(worst)!r} is not a finite number of magnitude <= {MAX_POLY_COEFFICIENT:g}"
+        )
+    values = {}
+    for key, default in (("x0_mm", 0.0), ("mm_per_col", 1.0)):
+        values[key] = float(data.get(key, default))
+        if not np.isfinite(values[key]) or abs(values[key]) > MAX_POLY_COEFFICIENT:
+            raise ValueError(f"'{key}' must be a finite number of magnitude <= {MAX_POLY_COEFFICIENT:g}")
+    return PolynomialCalibration(H=np.eye(3), coefficients=array, **values)
+
+
+def check_width(cal: Calibration, width: int, height: int | None = None, where: str = "calibration") -> None:
+    """Check a calibration against the images it will convert (CalibrationFileError, one line).
+
+    A per-column polynomial must hold exactly one list per image column (``width``); with
+    ``height``, its heights over rows ``0 .. height - 1`` must be finite, and a homography's
+    ``w`` must not reach 0 inside the image (its horizon crossing the frame: heights jump
+    through infinity there).
+    """
+    if isinstance(cal, PolynomialCalibration):
+        n = cal.coefficients.shape[0]
+        if n != 1 and n != int(width):
+            raise CalibrationFileError(
+                f"{where}: the polynomial has coefficients for {n} columns; the images are {int(width)} wide"
+            )
+        if height is not None:
+            rows = np.linspace(0.0, float(height) - 1.0, 64)
+            with np.errstate(over="ignore", invalid="ignore"):
+                heights = cal.height_mm(np.zeros_like(rows) if n == 1 else np.linspace(0, n - 1, 64), rows)
+            if not np.isfinite(heights).all():
+                raise CalibrationFileError(
+                    f"{where}: the polynomial overflows over the image's rows 0..{int(height) - 1}"
+                )
+        return
+    if isinstance(cal, NoCalibration) or height is None:
+        return
+    H = np.asarray(cal.H)
+    corners = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1]], dtype=np.float64)
+    w = H[2, 0] * corners[:, 0] + H[2, 1] * corners[:, 1] + H[2, 2]
+    scale = np.abs(H[2]).sum() * max(width, height)
+    if (w.min() <= 0 <= w.max()) or np.abs(w).min() <= 1e-12 * scale:
+        raise CalibrationFileError(
+            f"{where}: the homography's w = 0 line crosses the {int(width)} x {int(height)} image "
+            "(heights go through infinity there)"
+        )
 
 
 def load_calibration(path: str | Path) -> Calibration:
@@ -116,11 +200,13 @@ def load_calibration(path: str | Path) -> Calibration:
     CalibrationFileError
         Missing, unreadable or malformed file: one line naming it and what was expected.
     """
+    from bench import fileio
+
     path = Path(path)
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationFileError(f"calibration {path}: cannot read ({exc})") from None
+        text = fileio.read_text_bounded(path, MAX_FILE_BYTES, "calibration")
+    except fileio.InputFileError as exc:
+        raise CalibrationFileError(str(exc)) from None
     expected = (
         'expected a JSON homography {"H": 3x3}, a polynomial {"type": "polynomial", ...} '
         "or 3 lines of 3 numbers"
@@ -134,12 +220,7 @@ def load_calibration(path: str | Path) -> Calibration:
             return _homography(data["H"], path)
         if data.get("type") == "polynomial":
             try:
-                return PolynomialCalibration(
-                    H=np.eye(3),
-                    coefficients=data["coefficients"],
-                    x0_mm=float(data.get("x0_mm", 0.0)),
-                    mm_per_col=float(data.get("mm_per_col", 1.0)),
-                )
+                return _polynomial(data, path)
             except (KeyError, ValueError, TypeError) as exc:
                 raise CalibrationFileError(f"{path}: bad polynomial calibration ({exc})") from None
         raise CalibrationFileError(f"{path}: unknown calibration JSON; {expected}")

@@ -96,9 +96,18 @@ def ensure_variant(requested: str | None = None) -> str:
     if backend in ("llvm", "cuda"):
         ok, tail = probe_backend(backend)
         if not ok:
-            raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{tail[-160:]}]")
+            raise BackendError((LLVM_FIX if backend == "llvm" else CUDA_FIX) + f" [{_clip(tail)}]")
     with _interrupts_deferred():
         return _set_variant(variant, backend)
+
+
+def _clip(text: str, limit: int = 200) -> str:
+    """``text`` cut to ``limit`` characters at its end, never mid-word (an exception's type and
+    the start of its message are what a user needs: "RuntimeError: ...", not "ntimeError: ...")."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0] + " ..."
 
 
 @contextlib.contextmanager
@@ -121,11 +130,12 @@ def _interrupts_deferred():
 def _set_variant(variant: str, backend: str) -> str:
     import mitsuba as mi
 
+    # The bench's plugins read Dr.Jit arrays (laser power, sensor state): scalar_* cannot run them,
+    # so only JIT variants are offered.
+    jit = [v for v in mi.variants() if v.split("_", 1)[0] in ("llvm", "cuda")]
     if variant not in mi.variants():
-        raise BackendError(f"unknown variant '{variant}'; available: {', '.join(mi.variants())}")
+        raise BackendError(f"unknown variant '{variant}'; available: {', '.join(jit)}")
     if backend not in ("llvm", "cuda"):
-        # The bench's plugins read Dr.Jit arrays (laser power, sensor state): scalar_* cannot run them.
-        jit = [v for v in mi.variants() if v.split("_", 1)[0] in ("llvm", "cuda")]
         raise BackendError(f"variant '{variant}' is not a Dr.Jit JIT variant; use one of: {', '.join(jit)}")
     if mi.variant() != variant:
         mi.set_variant(variant)

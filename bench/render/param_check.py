@@ -86,3 +86,41 @@ def warn_mismatches(loaded) -> None:
             ParamWarning,
             stacklevel=3,
         )
+
+
+#: Plausible range of each parameter a user may set (``--set``, a sweep): (lowest, highest, unit).
+#: A value outside is a mistake (``exposure_time_us=1e308`` overflows the sensor model; a finite
+#: but absurd f-number makes the lens model divide to inf), refused before anything is built.
+RANGES = {
+    "spp": (1, 2**20, "samples per pixel"),
+    "seed": (0, 2**32 - 1, ""),
+    "exposure_time_us": (1e-3, 1e8, "us"),
+    "f_number": (0.5, 1e3, ""),
+    "focal_length": (1e-2, 1e4, "mm"),
+    "tilt": (-89.0, 89.0, "degrees"),
+    "speckle_contrast": (0.0, 1.0, ""),
+    "quantum_efficiency": (0.0, 1.0, ""),
+    "full_well_e": (1.0, 1e9, "electrons"),
+    "read_noise_e": (0.0, 1e6, "electrons"),
+    "bits": (1, 16, "bits"),
+    "laser_power": (0.0, 1e3, "W"),
+    "waist": (1e-4, 1e3, "mm"),
+    "ambient_radiance": (0.0, 1e6, "W/(m^2 sr)"),
+    "max_depth": (1, 1024, ""),
+}
+
+
+def check_ranges(where: str, params: dict) -> None:
+    """ValueError (one line naming the parameter, its value and the range) for a known parameter
+    outside :data:`RANGES`. Values that are not numbers, and None ("derive it"), are left alone."""
+    for name, value in params.items():
+        if name not in RANGES or value is None or isinstance(value, bool):
+            continue
+        try:
+            number = float(str(value))
+        except (TypeError, ValueError):
+            continue
+        lo, hi, unit = RANGES[name]
+        if not lo <= number <= hi:
+            unit = f" {unit}" if unit else ""
+            raise ValueError(f"{where}: parameter '{name}' = {value!r} is outside {lo:g} .. {hi:g}{unit}")

@@ -22,7 +22,7 @@ from typing import Any
 
 from bench import settings
 from bench.errors import UserInputError, one_line
-from bench.render import scene_checks
+from bench.render import param_check, scene_checks
 
 #: Extra folders searched for scene names before the bench's own (``os.pathsep``-separated).
 SCENE_PATH_ENV = settings.SCENE_PATH
@@ -337,6 +337,24 @@ def load(source: SceneSource, *, variant: str | None = None, **overrides) -> Loa
     return loaded
 
 
+def load_overrides(overrides: dict | None, *, spp: int | None = None, seed: int | None = None) -> dict:
+    """The keyword overrides for :func:`load` from ``--set`` values and the ``--spp``/``--seed`` options.
+
+    ``spp`` and ``seed`` are scene parameters too (``--set spp=N``), so a caller that passes both
+    ``spp=`` and ``**overrides`` holding ``spp`` would call ``load`` with the keyword twice. Here
+    they are merged: an option given beside an equal ``--set`` value is fine, two different
+    values are a :class:`SceneError`. Call as ``load(source, **load_overrides(params, spp=...))``.
+    """
+    merged = dict(overrides or {})
+    for name, value in (("spp", spp), ("seed", seed)):
+        if value is None:
+            continue
+        if name in merged and merged[name] is not None and str(merged[name]) != str(value):
+            raise SceneError(f"--{name} {value} and --set {name}={merged[name]} disagree; give one")
+        merged[name] = value
+    return merged
+
+
 def _load_mitsuba_scene(source: SceneSource, overrides: dict):
     """``(mitsuba scene, parameters, the Python scene's dict or None)``; SceneError on failure."""
     import mitsuba as mi
@@ -348,7 +366,11 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
         _check_render_params(source, {**defaults, **overrides})
         params = {**defaults, **{k: str(v) for k, v in overrides.items()}}
         _checked(scene_checks.check_finite_params, str(source.path), params)
+        _checked(param_check.check_ranges, str(source.path), params)
         _checked(scene_checks.check_xml_meshes, source.path, params)
+        film = scene_checks.xml_film_size(source.path, params)
+        if film is not None:
+            _checked(scene_checks.check_film_size, str(source.path), *film)
         from bench.render.user_mesh import expand_xml
 
         expanded = expand_xml(source.path)  # <shape type="usermesh">: the user's own mesh file
@@ -368,10 +390,14 @@ def _load_mitsuba_scene(source: SceneSource, overrides: dict):
         _check_overrides(source, overrides, defaults)
         params = {**defaults, **overrides}
         _checked(scene_checks.check_finite_params, str(source.path), params)
+        _checked(param_check.check_ranges, str(source.path), params)
         try:
             scene_dict = module.scene(**overrides)
         except Exception as exc:  # the user's scene code: type, file and line
             raise SceneError(scene_exception_line(source.path, exc)) from exc
+        film = scene_checks.dict_film_size(scene_dict)
+        if film is not None:
+            _checked(scene_checks.check_film_size, str(source.path), *film)
         try:
             scene = mi.load_dict(scene_dict)
         except Exception as exc:

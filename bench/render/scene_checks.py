@@ -22,6 +22,11 @@ MAX_MESH_ENV = settings.MAX_MESH_MB
 #: Smallest film, px: the truth caster and the extractors need at least two rows and columns.
 MIN_FILM_PX = 2
 
+#: Largest film, pixels (4096 x 4096): the radiance, truth and frame arrays of one render take
+#: ~100 bytes a pixel, and Mitsuba crashes (segfaults) instead of failing on a film it cannot
+#: allocate. Checked before Mitsuba sees the scene.
+MAX_FILM_PIXELS = 4096 * 4096
+
 _FILENAME_RE = re.compile(rb'name="filename"\s+value="([^"]*)"')
 
 
@@ -126,3 +131,50 @@ def _same_number(value, number: float) -> bool:
         return float(str(value)) == number
     except ValueError:
         return False
+
+
+def check_film_size(where: str, width, height) -> None:
+    """ValueError naming the size and the limit when a film exceeds :data:`MAX_FILM_PIXELS`."""
+    try:
+        w, h = int(float(str(width))), int(float(str(height)))
+    except (TypeError, ValueError, OverflowError):
+        return  # not numbers: Mitsuba says what is wrong
+    if w * h > MAX_FILM_PIXELS:
+        raise ValueError(
+            f"{where}: the film is {w} x {h} = {w * h} pixels, more than the {MAX_FILM_PIXELS} "
+            "(4096 x 4096) a render may allocate"
+        )
+
+
+def xml_film_size(xml_path: Path, params: dict) -> tuple[str, str] | None:
+    """(width, height) text of an XML scene's ``<film>`` with ``$name`` parameters substituted
+    (Mitsuba's hdrfilm defaults 768 x 576 when one is missing), None when it has no film."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(xml_path).getroot()
+    except (ET.ParseError, OSError):
+        return None
+    for film in root.iter("film"):
+        size = {"width": "768", "height": "576"}
+        for child in film:
+            if child.get("name") in size and child.get("value") is not None:
+                value = re.sub(
+                    r"\$(\w+)", lambda m: str(params.get(m.group(1), m.group(0))), child.get("value")
+                )
+                size[child.get("name")] = value
+        return size["width"], size["height"]
+    return None
+
+
+def dict_film_size(scene_dict) -> tuple | None:
+    """(width, height) of the first film in a Python scene's dict, None when it has none."""
+    todo = [scene_dict]
+    while todo:
+        node = todo.pop()
+        if not isinstance(node, dict):
+            continue
+        if str(node.get("type", "")).endswith("film"):
+            return node.get("width", 768), node.get("height", 576)
+        todo.extend(node.values())
+    return None

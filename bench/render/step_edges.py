@@ -99,8 +99,14 @@ def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
     step = np.diff(dist, axis=0)
+    # The trend of a column none of whose offsets hit stays NaN (no jump), without the All-NaN
+    # warning nanmedian would raise for it.
+    finite = np.isfinite(step)
+    trend = np.full(step.shape[1:], np.nan)
+    some = finite.any(axis=0)
+    if some.any():
+        trend[some] = np.nanmedian(np.where(finite[:, some], step[:, some], np.nan), axis=0)
     with np.errstate(invalid="ignore"):
-        trend = np.nanmedian(np.where(np.isfinite(step), step, np.nan), axis=0) if n else step[0]
         jump = np.abs(step - trend) > JUMP_MM
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
     hidden = hit.reshape(OFFSETS, n) & ~seen

@@ -74,6 +74,60 @@ def material(spec) -> dict:
     return MATERIALS[spec]
 
 
+#: Memory trimesh takes per triangle while a part is read, checked and posed (measured: a
+#: 10M-triangle STL took 10.7 GB), bytes.
+BYTES_PER_TRIANGLE = 1024
+
+
+def max_triangles() -> int:
+    """Most triangles a part may have: the mesh byte cap (``$LASERBENCH_MAX_MESH_MB``, default
+    1024 MB) spent at :data:`BYTES_PER_TRIANGLE`, so a part costs at most about the cap in memory
+    (1M triangles by default)."""
+    from bench.render.scene_checks import max_mesh_bytes
+
+    return max_mesh_bytes() // BYTES_PER_TRIANGLE
+
+
+def triangle_count(path) -> int | None:
+    """Triangles a mesh file declares, read from its header without loading it (None when the
+    format does not say: then only the byte cap bounds it). Binary STL: the count after the 80-byte
+    header; PLY: ``element face N``; OBJ: its ``f`` lines (streamed, polygons split into triangles)."""
+    import struct
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    try:
+        with open(path, "rb") as f:
+            if suffix == ".stl":
+                head = f.read(84)
+                size = path.stat().st_size
+                if len(head) == 84 and not head[:5].lower() == b"solid":
+                    return int(struct.unpack("<I", head[80:84])[0])
+                if len(head) == 84:
+                    n = struct.unpack("<I", head[80:84])[0]
+                    if size == 84 + 50 * n:  # binary despite a header that starts with "solid"
+                        return int(n)
+                return sum(line.lstrip().startswith(b"facet") for line in f) + (b"facet" in head)
+            if suffix == ".ply":
+                for _ in range(200):
+                    line = f.readline(4096)
+                    if not line or line.strip() == b"end_header":
+                        break
+                    parts = line.split()
+                    if parts[:2] == [b"element", b"face"] and len(parts) == 3:
+                        return int(parts[2])
+                return None
+            if suffix == ".obj":
+                total = 0
+                for line in f:
+                    if line.startswith(b"f "):
+                        total += max(len(line.split()) - 3, 1)
+                return total
+    except (OSError, ValueError, struct.error):
+        return None
+    return None
+
+
 def read_mesh(path, *, watertight: bool = False):
     """The mesh in a file, in the file's own units (trimesh.Trimesh), checked.
 
@@ -88,6 +142,18 @@ def read_mesh(path, *, watertight: bool = False):
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"{path}: mesh file not found")
+    from bench.render.scene_checks import check_mesh_file
+
+    try:
+        check_mesh_file(path, str(path))
+    except ValueError as exc:
+        raise MeshError(str(exc)) from None
+    count, limit = triangle_count(path), max_triangles()
+    if count is not None and count > limit:
+        raise MeshError(
+            f"{path}: {count} triangles, more than the {limit} a part may have (~{BYTES_PER_TRIANGLE} "
+            f"bytes each while loading; env {_max_mesh_env()} raises the cap)"
+        )
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds for a damaged file
@@ -108,6 +174,12 @@ def read_mesh(path, *, watertight: bool = False):
     if watertight and not mesh.is_watertight:
         raise MeshError(f"{path}: the mesh is not watertight (open edges), which this use needs")
     return mesh
+
+
+def _max_mesh_env() -> str:
+    from bench import settings
+
+    return settings.MAX_MESH_MB
 
 
 def load_part(
@@ -147,7 +219,15 @@ def load_part(
             UnitsWarning,
             stacklevel=2,
         )
-    rx, ry, rz = (math.radians(float(a)) for a in rotate_deg)
+    try:
+        angles = [float(a) for a in rotate_deg]
+    except (TypeError, ValueError):
+        angles = []
+    if len(angles) != 3 or not all(math.isfinite(a) for a in angles):
+        raise MeshError(
+            f"{path}: rotate_deg must be three finite angles (x, y, z degrees), got {rotate_deg!r}"
+        )
+    rx, ry, rz = (math.radians(a) for a in angles)
     centre = mesh.bounds.mean(axis=0)
     for angle, axis in ((rx, (1, 0, 0)), (ry, (0, 1, 0)), (rz, (0, 0, 1))):
         if angle:
@@ -196,7 +276,50 @@ def _xml_string(shape, name: str):
     return None
 
 
-def expand_xml(path) -> str | None:
+#: Sub-folder of the cache folder holding converted user meshes.
+CONVERSIONS_DIR = "usermesh"
+
+
+def _conversion(mesh_file: Path, pose: tuple, folder: Path) -> Path:
+    """The posed part's PLY under ``folder``, converted once and verified on every use.
+
+    Named by a hash of the mesh file's bytes and the pose; a sidecar ``.sha256`` holds the hash of
+    the PLY written. A PLY that does not match it (edited, replaced, truncated, a link) is
+    converted again, so nothing placed in the cache can change what is rendered.
+    """
+    import hashlib
+    import os
+    import stat
+
+    from bench import fileio
+
+    units, position, rotate, watertight = pose
+    digest = hashlib.sha256(mesh_file.read_bytes() + repr(pose).encode()).hexdigest()
+    target = folder / f"{digest[:32]}.ply"
+    check = folder / f"{digest[:32]}.ply.sha256"
+    try:
+        st = os.lstat(target)
+        if stat.S_ISREG(st.st_mode):
+            from bench.render.scene_checks import max_mesh_bytes
+
+            data = fileio.read_bounded(target, max(max_mesh_bytes(), 1), "mesh conversion")
+            if (
+                check.is_file()
+                and not check.is_symlink()
+                and check.read_text().strip() == hashlib.sha256(data).hexdigest()
+            ):
+                return target
+    except (OSError, UnicodeDecodeError, fileio.InputFileError):
+        pass  # missing or damaged: convert again
+    part = load_part(mesh_file, units=units, position=position, rotate_deg=rotate, watertight=watertight)
+    data = part.export(file_type="ply", encoding="binary")
+    folder.mkdir(parents=True, exist_ok=True)
+    fileio._write_bytes_atomic(target, data)
+    fileio.write_text(check, hashlib.sha256(data).hexdigest() + "\n")
+    return target
+
+
+def expand_xml(path, cache_root=None) -> str | None:
     """An XML scene's text with every ``<shape type="usermesh">`` replaced by a ``ply`` shape.
 
     A user mesh in XML::
@@ -210,14 +333,15 @@ def expand_xml(path) -> str | None:
             <bsdf type="diffuse"/>                           (any BSDF, kept as is)
         </shape>
 
-    The posed part is written once as a binary PLY in mm under the system's temporary folder,
-    named by a hash of the file's bytes and the pose, and the shape becomes a ``ply`` shape with
-    face normals reading it. Every other relative ``filename`` is made absolute (the text is loaded
-    with ``mitsuba.load_string``). Returns None when the scene has no user mesh.
+    The posed part is written once as a binary PLY in mm under ``CACHE/usermesh/`` (``cache_root``,
+    else :func:`bench.settings.default_cache_dir`), named by a hash of the file's bytes and the
+    pose and verified by the hash of the PLY on every use (:func:`_conversion`), and the shape
+    becomes a ``ply`` shape with face normals reading it. Every other relative ``filename`` is
+    made absolute (the text is loaded with ``mitsuba.load_string``). Returns None when the scene has no user mesh.
     """
-    import hashlib
-    import tempfile
     import xml.etree.ElementTree as ET
+
+    from bench import settings
 
     path = Path(path)
     text = path.read_text()
@@ -229,7 +353,7 @@ def expand_xml(path) -> str | None:
             value = Path(element.get("value"))
             if not value.is_absolute():
                 element.set("value", str((path.parent / value).resolve()))
-    folder = Path(tempfile.gettempdir()) / "laserbench-usermesh"
+    folder = Path(cache_root if cache_root is not None else settings.default_cache_dir()) / CONVERSIONS_DIR
     for shape in root.iter("shape"):
         if shape.get("type") != XML_TYPE:
             continue
@@ -245,14 +369,18 @@ def expand_xml(path) -> str | None:
         mesh_file = Path(filename)
         if not mesh_file.is_file():
             raise MeshError(f"{mesh_file}: mesh file not found (a {XML_TYPE} shape of {path})")
-        digest = hashlib.sha256(mesh_file.read_bytes() + repr((units, position, rotate, watertight)).encode())
-        target = folder / f"{mesh_file.stem}-{digest.hexdigest()[:16]}.ply"
-        if not target.is_file():
-            folder.mkdir(parents=True, exist_ok=True)
-            part = load_part(
-                mesh_file, units=units, position=position, rotate_deg=rotate, watertight=watertight
+        pose = (units, position, rotate, watertight)
+        try:
+            target = _conversion(mesh_file, pose, folder)
+        except OSError as exc:
+            # An unusable cache costs speed, never the render: convert into a private folder.
+            import tempfile
+
+            warnings.warn(
+                f"cache {folder} is not usable ({exc.strerror or exc}); converting {mesh_file.name} afresh",
+                stacklevel=2,
             )
-            write_ply(part, target)
+            target = _conversion(mesh_file, pose, Path(tempfile.mkdtemp(prefix="laserbench-usermesh-")))
         keep = [
             c
             for c in shape

@@ -160,7 +160,7 @@ def test_truth_validity_follows_the_laser_light_in_each_pixel(frame, loaded, mon
     light at all. Judged at the centre alone, that edge column would be a shadow."""
     t = frame.truth
     seg = t.column_segments()
-    rows = np.nanmax(t.valid_crossings()[0], axis=1)
+    rows = np.fmax.reduce(t.valid_crossings()[0], axis=1)  # NaN for a column with no crossing
     peak = frame.laser.max(axis=0)
     belt = np.median(peak[(seg == "normal") & (np.abs(rows - 360) < 2)])
     shadowed = np.nonzero(seg == "shadowed")[0]

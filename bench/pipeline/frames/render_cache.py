@@ -315,11 +315,21 @@ def discard(key: str, *, root: str | os.PathLike | None = None) -> None:
 # ------------------------------------------------------------------------------------------ load
 
 
+#: Largest manifest read, bytes (a few kB in practice): a manifest replaced by a link to
+#: ``/dev/zero`` or a huge sparse file is damage, discarded without reading it.
+MAX_MANIFEST_BYTES = 16 * 2**20
+
+
 def _read_verified(entry: Path, name: str, files: Mapping) -> bytes:
     try:
         expected = files[name]
-        data = (entry / name).read_bytes()
-    except (OSError, KeyError, TypeError, AttributeError) as exc:
+        size = int(expected["bytes"])
+        # Regular files of exactly the manifest's size only: a link to /dev/zero or a sparse
+        # 40 GB file in the entry is damage, found without reading it.
+        data = fileio.read_bounded(entry / name, size, "cache file")
+    except fileio.InputFileError as exc:
+        raise _CorruptEntry(str(exc)) from None
+    except (OSError, KeyError, TypeError, AttributeError, ValueError) as exc:
         raise _CorruptEntry(f"{name} unreadable: {type(exc).__name__}") from None
     if not isinstance(expected, Mapping) or len(data) != expected.get("bytes"):
         raise _CorruptEntry(f"{name} has {len(data)} bytes, manifest says otherwise")
@@ -331,12 +341,16 @@ def _read_verified(entry: Path, name: str, files: Mapping) -> bytes:
 def _read_entry(entry: Path, key: str) -> Frame:
     """Read and verify one entry; raises _CorruptEntry on anything amiss."""
     try:
-        document = json.loads((entry / MANIFEST_NAME).read_text(encoding="utf-8"))
+        document = json.loads(
+            fileio.read_text_bounded(entry / MANIFEST_NAME, MAX_MANIFEST_BYTES, "cache manifest")
+        )
         body = document["body"]
         if _sha256(_canonical(body)) != document["body_sha256"]:
             raise _CorruptEntry("manifest checksum mismatch")
     except _CorruptEntry:
         raise
+    except fileio.InputFileError as exc:
+        raise _CorruptEntry(str(exc)) from None
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise _CorruptEntry(f"manifest unreadable: {type(exc).__name__}") from None
     try:

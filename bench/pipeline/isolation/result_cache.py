@@ -195,11 +195,28 @@ def _path(root: Path, key: str) -> Path:
     return Path(root) / "results" / f"{key}.npz"
 
 
+#: Largest result entry read, bytes (rows, peak, width of one frame: ~100 kB for 4096 columns).
+MAX_ENTRY_BYTES = 64 * 2**20
+
+
+def _readable_entry(path: Path) -> bool:
+    """A regular file of plausible size (a link to /dev/zero or a huge sparse file is damage)."""
+    import stat
+
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    return stat.S_ISREG(st.st_mode) and st.st_size <= MAX_ENTRY_BYTES
+
+
 def load(root, key: str | None):
     """(status, rows (W,) float64 or None, ms_per_frame) or None on a miss or a damaged entry."""
     if key is None:
         return None
     path = _path(root, key)
+    if not _readable_entry(path):
+        return None  # missing or damaged: a miss, rewritten by the next store
     try:
         with np.load(path, allow_pickle=False) as z:
             if int(z["format"]) != FORMAT or str(z["key"]) != key:
@@ -217,6 +234,8 @@ def load_line(root, key: str | None):
         return None
     from extractors.base import LineResult
 
+    if not _readable_entry(_path(root, key)):
+        return None
     try:
         with np.load(_path(root, key), allow_pickle=False) as z:
             if str(z["key"]) != key or "peak" not in z.files:
