@@ -59,11 +59,11 @@ if HAVE_NUMBA:
         for r in range(base, hi + radius + 1):
             raw[r - base] = a[min(max(r, 0), h - 1), c]
         for r in range(lo, hi + 1):
-            out[r] = raw[r - base + radius] * wts[radius]
+            out[r] = raw[r - base] * wts[radius]
         for j in range(radius, 0, -1):
             wj = wts[radius - j]
             for r in range(lo, hi + 1):
-                out[r] += (raw[r - base + radius - j] + raw[r - base + radius + j]) * wj
+                out[r] += (raw[r - base - j] + raw[r - base + j]) * wj
 
     @numba.njit(cache=True, nogil=True)
     def _median(buf, n):  # pragma: no cover - compiled
@@ -113,7 +113,7 @@ if HAVE_NUMBA:
             below += v < lo
             buf[m] = v
             m += (v >= lo) & (v <= hi)
-        if not (below <= ka and kb < below + m):
+        if not (below <= ka and kb < below + m) or m > 32:
             return np.nan, m
         a = b = 0.0
         for i in range(m):
@@ -190,13 +190,15 @@ if HAVE_NUMBA:
         for c in range(w):
             col_start[c] = n
             med = np.nan
-            for _ in range(3):  # near the last column's median, wider, wider still, then select
+            for _ in range(64):  # near the last column's median, ever wider, then quickselect
                 med, inside = _median_near(samples[c], buf, guess, spread)
                 if med == med:
-                    # Aim for ~12 samples inside the next bracket.
-                    spread *= min(max(12.0 / max(inside, 1), 0.5), 2.0)
+                    # Aim for ~8 samples inside the next bracket.
+                    spread *= min(max(8.0 / max(inside, 1), 0.5), 2.0)
                     break
-                spread = 4.0 * spread if spread > 0 else MARGIN * (abs(guess) + 1.0)
+                if inside > 32 or not guess == guess:  # e.g. a flat column: ranking is quadratic
+                    break
+                spread = 2.0 * spread if spread > 0 else MARGIN * (abs(guess) + 1.0)
             if med != med:
                 buf[:] = samples[c]
                 med = _median(buf, ns)

@@ -86,9 +86,7 @@ def test_written_files_get_normal_permissions(tmp_path):
         lambda p: fileio.write_png(p, np.zeros((4, 4), dtype=np.float32)),
         lambda p: fileio.write_png(p, np.zeros((4, 4, 3), dtype=np.uint8)),
         lambda p: fileio.write_exr(p, {"x": np.zeros((4, 4), dtype=np.float64)}),
-        lambda p: fileio.write_exr(
-            p, {"x": np.zeros((4, 4), np.float32), "y": np.zeros((4, 5), np.float32)}
-        ),
+        lambda p: fileio.write_exr(p, {"x": np.zeros((4, 4), np.float32), "y": np.zeros((4, 5), np.float32)}),
         lambda p: fileio.write_csv_rows(p, ["a"], [{"b": 1}]),
         lambda p: fileio.write_json(p, {"x": object()}),
     ],
@@ -161,10 +159,10 @@ def test_colour_images_are_read_with_a_channel_choice(tmp_path, ext):
     Image.fromarray(rgb).save(tmp_path / f"c.{ext}", **({"quality": 95} if ext == "jpg" else {}))
     with pytest.raises(fileio.ImageReadError, match="colour image; choose .* --channel"):
         fileio.read_frames(tmp_path / f"c.{ext}")
-    (label, frame, bits), = fileio.read_frames(tmp_path / f"c.{ext}", channel="R")
+    ((label, frame, bits),) = fileio.read_frames(tmp_path / f"c.{ext}", channel="R")
     assert label == f"c.{ext}[R]" and frame.shape == (48, 64) and bits == 8
     assert np.all(frame.argmax(axis=0) == 20)
-    (_, gray, _), = fileio.read_frames(tmp_path / f"c.{ext}", channel="gray")
+    ((_, gray, _),) = fileio.read_frames(tmp_path / f"c.{ext}", channel="gray")
     assert gray.dtype == np.uint8 and abs(int(gray[20, 5]) - round(0.299 * 200 + 0.587 * 20)) <= 3
 
 
@@ -178,11 +176,11 @@ def test_palette_and_rgba_pngs_are_read(tmp_path):
     Image.fromarray(rgb).convert("RGBA").save(tmp_path / "a.png")
     Image.fromarray(rgb).quantize(4).save(tmp_path / "p.png")
     for name in ("a.png", "p.png"):
-        (_, frame, _), = fileio.read_frames(tmp_path / name, channel="R")
+        ((_, frame, _),) = fileio.read_frames(tmp_path / name, channel="R")
         assert frame[3].min() == 255 and frame[0].max() == 0
     gray_palette = Image.fromarray(np.tile(np.arange(8, dtype=np.uint8), (8, 1))).convert("P")
     gray_palette.save(tmp_path / "g.png")
-    (_, frame, _), = fileio.read_frames(tmp_path / "g.png")  # equal R, G, B: no choice needed
+    ((_, frame, _),) = fileio.read_frames(tmp_path / "g.png")  # equal R, G, B: no choice needed
     assert frame.shape == (8, 8)
 
 
@@ -197,7 +195,9 @@ def test_a_pixel_count_limit_is_checked_from_the_header(tmp_path):
 
     tifffile.imwrite(tmp_path / "big.tif", np.zeros((300, 400), np.uint8), tile=(64, 64))
     for name in ("big.png", "big.npy", "big.tif"):
-        with pytest.raises(fileio.ImageReadError, match="400 x 300 = 120000 pixels per frame, over the limit of 1000"):
+        with pytest.raises(
+            fileio.ImageReadError, match="400 x 300 = 120000 pixels per frame, over the limit of 1000"
+        ):
             fileio.read_frames(tmp_path / name, max_pixels=1000)
         assert fileio.read_frames(tmp_path / name)[0][1].shape == (300, 400)
     assert fileio.MAX_PIXELS < 13000 * 13700  # the campaign's 173 KB PNG bomb is over the default

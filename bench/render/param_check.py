@@ -107,6 +107,15 @@ RANGES = {
     "waist": (1e-4, 1e3, "mm"),
     "ambient_radiance": (0.0, 1e6, "W/(m^2 sr)"),
     "max_depth": (1, 1024, ""),
+    "gain_counts_per_e": (0.0, 1e6, "counts per electron (0 = full scale at full well)"),
+    # Materials of designed scenes (bench.pipeline.jobs.design): albedo, GGX roughness, and the
+    # weight of the glossy lobe.
+    "part_albedo": (0.0, 1.0, ""),
+    "belt_albedo": (0.0, 1.0, ""),
+    "part_roughness": (1e-3, 1.0, "GGX alpha"),
+    "belt_roughness": (1e-3, 1.0, "GGX alpha"),
+    "part_specular": (0.0, 1.0, "weight of the glossy lobe"),
+    "belt_specular": (0.0, 1.0, "weight of the glossy lobe"),
 }
 
 

@@ -51,12 +51,13 @@ def scene_search_path() -> list[Path]:
     usable = []
     for folder in settings.scene_path():
         try:
-            ok = folder.is_dir() and os.access(folder, os.R_OK | os.X_OK)
+            present = folder.exists() or folder.is_symlink()
+            ok = not present or (folder.is_dir() and os.access(folder, os.R_OK | os.X_OK))
         except OSError:
             ok = False
         if ok:
-            usable.append(folder)
-        elif folder.exists() or folder.is_symlink():
+            usable.append(folder)  # a missing folder finds nothing: harmless, kept
+        else:
             warnings.warn(
                 f"{settings.SCENE_PATH}: skipping {folder} (not a searchable folder: no permission, "
                 "or not a folder)",

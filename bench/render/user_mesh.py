@@ -337,7 +337,8 @@ def expand_xml(path, cache_root=None) -> str | None:
     else :func:`bench.settings.default_cache_dir`), named by a hash of the file's bytes and the
     pose and verified by the hash of the PLY on every use (:func:`_conversion`), and the shape
     becomes a ``ply`` shape with face normals reading it. Every other relative ``filename`` is
-    made absolute (the text is loaded with ``mitsuba.load_string``). Returns None when the scene has no user mesh.
+    made absolute (the text is loaded with ``mitsuba.load_string``). Returns None when the scene
+    has no user mesh.
     """
     import xml.etree.ElementTree as ET
 

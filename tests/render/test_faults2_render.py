@@ -39,7 +39,10 @@ def test_a_huge_film_is_refused_before_allocating(tmp_path):
     scene_checks.check_film_size("s", *scene_checks.xml_film_size(xml, {"width": "640"}))
     with pytest.raises(ValueError, match="20000 x 20000 = 400000000 pixels, more than the 16777216"):
         scene_checks.check_film_size("s", 20000, 20000)
-    assert scene_checks.dict_film_size({"s": {"type": "x", "film": {"type": "hdrfilm", "width": 9}}}) == (9, 576)
+    assert scene_checks.dict_film_size({"s": {"type": "x", "film": {"type": "hdrfilm", "width": 9}}}) == (
+        9,
+        576,
+    )
 
 
 def test_an_unusable_scene_path_folder_is_skipped_with_a_warning(tmp_path, monkeypatch):

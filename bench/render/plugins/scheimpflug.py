@@ -21,6 +21,8 @@ by :mod:`bench.model.sensor`: ``exposure_time_us``, ``quantum_efficiency``, ``fu
 ``read_noise_e``, ``gain_counts_per_e``, ``black_level_counts``, ``bits``, ``speckle_contrast``,
 ``radiometric_f_number`` (used for a pinhole), ``auto_exposure`` (boolean: choose the exposure
 from the rendered line, :mod:`bench.model.exposure`), and scan settings ``scan_step_mm``.
+``exposure_time_us`` may also be the string ``auto`` (a ``<string>`` property, so that one scene
+parameter covers both a fixed exposure and auto exposure).
 """
 
 from __future__ import annotations
@@ -77,10 +79,26 @@ class ScheimpflugSensor(mi.Sensor):
         self.electronics = {}
         for name, (kind, default) in ELECTRONICS.items():
             if name in props:
-                self.electronics[name] = kind(props.get(name))
+                self.electronics[name] = kind(props.get(name)) if name != "exposure_time_us" else 0.0
             else:
                 self.electronics[name] = default
+        if "exposure_time_us" in props:
+            self._exposure(props.get("exposure_time_us"), ELECTRONICS["exposure_time_us"][1])
         self.m_needs_sample_3 = self.f_number > 0
+
+    def _exposure(self, value, default: float) -> None:
+        """``exposure_time_us`` is microseconds or the word ``auto`` (the same as
+        ``auto_exposure`` true: one scene parameter covers both, so ``--set`` can switch)."""
+        if isinstance(value, str) and value.strip().lower() == "auto":
+            self.electronics["exposure_time_us"] = default
+            self.electronics["auto_exposure"] = True
+            return
+        try:
+            self.electronics["exposure_time_us"] = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"scheimpflug: parameter 'exposure_time_us' must be 'auto' or microseconds, got {value!r}"
+            ) from None
 
     def camera_model(self) -> CameraModel:
         """The float64 geometry twin used by ground truth and calibration."""
