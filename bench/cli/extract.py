@@ -38,7 +38,7 @@ def extract(
     ] = None,
     calibration: Annotated[
         Path | None,
-        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see README)."),
+        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see docs/extract.md)."),
     ] = None,
     truth: Annotated[
         Path | None, typer.Option(help="truth.csv (col,row,height_mm,state,saturated): scores as `run`.")
@@ -81,6 +81,11 @@ def extract(
         except (OSError, ValueError) as exc:  # name the option: several files are given
             raise UserInputError(f"--truth {truth}: {exc}") from None
     frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
+    if cal is not None:  # a per-column calibration must fit every image's width
+        from bench.model.user_calibration import check_width
+
+        for h, w in sorted({f.frame.shape for f in frames}):
+            check_width(cal, w, h, where=f"--calibration {calibration}")
     region = ex.parse_roi(roi)
     out = output_dir(out)
     with ProgressDisplay() as progress:

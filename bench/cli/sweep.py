@@ -16,7 +16,7 @@ app = typer.Typer()
 
 @app.command()
 def sweep(
-    spec_file: Annotated[Path, typer.Argument(metavar="SPEC.toml", help="Sweep spec (see README: Sweeps).")],
+    spec_file: Annotated[Path, typer.Argument(metavar="SPEC.toml", help="Sweep spec (see docs/sweeps.md).")],
     out: Annotated[
         Path, typer.Option(help="Output folder (sweep.csv, sweep.parquet, sweep.json, report).")
     ] = Path("out/sweep"),

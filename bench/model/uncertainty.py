@@ -60,7 +60,9 @@ def _usable(peak, width, background, settings) -> np.ndarray:
     return ok & (peak > 0) & (width > 0) & (background + peak < top - 0.5)
 
 
-def row_sigma_px(peak_counts, width_px, background_counts, settings: sensor_model.SensorSettings) -> np.ndarray:
+def row_sigma_px(
+    peak_counts, width_px, background_counts, settings: sensor_model.SensorSettings
+) -> np.ndarray:
     """Cramér–Rao 1-sigma bound on the line's row, px, NaN where the model does not hold.
 
     Parameters

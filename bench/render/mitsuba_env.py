@@ -134,7 +134,9 @@ def _set_variant(variant: str, backend: str) -> str:
     # so only JIT variants are offered.
     jit = [v for v in mi.variants() if v.split("_", 1)[0] in ("llvm", "cuda")]
     if variant not in mi.variants():
-        raise BackendError(f"unknown variant '{variant}'; available: {', '.join(jit)}")
+        # Only what would run here: a cuda_* variant without a working GPU is refused next.
+        usable = [v for v in jit if not v.startswith("cuda_") or gpu_available()]
+        raise BackendError(f"unknown variant '{variant}'; available: {', '.join(usable)}")
     if backend not in ("llvm", "cuda"):
         raise BackendError(f"variant '{variant}' is not a Dr.Jit JIT variant; use one of: {', '.join(jit)}")
     if mi.variant() != variant:

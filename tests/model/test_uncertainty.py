@@ -82,4 +82,6 @@ def test_arrays_are_chunked_without_changing_the_result(monkeypatch):
     width = rng.uniform(0.6, 2.5, (7, 9))
     whole = uncertainty.sigma_z_mm(peak, width, 2.0, settings, 2.5, 0.01)
     monkeypatch.setattr(uncertainty, "CHUNK", 5)
-    np.testing.assert_allclose(uncertainty.sigma_z_mm(peak, width, 2.0, settings, 2.5, 0.01), whole, rtol=1e-12)
+    np.testing.assert_allclose(
+        uncertainty.sigma_z_mm(peak, width, 2.0, settings, 2.5, 0.01), whole, rtol=1e-12
+    )

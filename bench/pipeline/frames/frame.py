@@ -179,7 +179,9 @@ def _render(request: FrameRequest, *, progress=None) -> Frame:
 
     source, overrides = request.source, request.params
     t0 = time.perf_counter()
-    loaded = scene.load(source, variant=request.variant, spp=request.spp, seed=request.seed, **overrides)
+    loaded = scene.load(
+        source, variant=request.variant, **scene.load_overrides(overrides, spp=request.spp, seed=request.seed)
+    )
     t_load = time.perf_counter() - t0
     # Sensor electronics and calibration are checked before anything is rendered.
     try:

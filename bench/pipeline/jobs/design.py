@@ -171,11 +171,8 @@ def _check(sheet: Datasheet) -> None:
     }
     try:
         param_check.check_ranges("design", figures)
-        param_check.check_ranges("design", {"f_number": sheet.f_number})
     except ValueError as exc:
         raise DesignError(str(exc)) from None
-    if not sheet.f_number > 0:
-        raise DesignError(f"--f-number must be > 0, got {sheet.f_number}")
 
 
 #: Declared scene parameter -> Datasheet field (the order of the scene's defaults).
@@ -501,16 +498,21 @@ def target_treads(camera: CameraModel, laser_to_world: np.ndarray, range_mm: flo
 
 def visible_half_width(camera: CameraModel, range_mm: float) -> float:
     """Largest X (mm) with the laser-sheet points (±X, 0, z) inside the image for every height z
-    of [0, range_mm] (the sheet is the plane y = 0)."""
-    x = np.linspace(0.0, 10 * range_mm + camera.width * camera.pitch_mm / max(camera.magnification, 1e-9), 4001)
+    of [0, range_mm] (the sheet is the plane y = 0); searched up to twice the sensor's width
+    seen at the standoff."""
+    reach = 2 * camera.width * camera.pitch_mm / max(camera.magnification, 1e-9)
+    x = np.linspace(0.0, reach, 4001)
     ok = np.ones_like(x, dtype=bool)
     for z in np.linspace(0.0, range_mm, 5):
         for sign in (-1.0, 1.0):
             cols, rows = camera.project(np.stack([sign * x, np.zeros_like(x), np.full_like(x, z)], -1))
-            ok &= np.isfinite(cols) & (cols >= 0) & (cols <= camera.width - 1)
-            ok &= (rows >= 0) & (rows <= camera.height - 1)
-    bad = np.flatnonzero(~ok)
-    return float(x[bad[0] - 1] if bad.size and bad[0] > 0 else x[-1] if not bad.size else 0.0)
+            with np.errstate(invalid="ignore"):
+                ok &= (cols >= -0.5) & (cols <= camera.width - 0.5)
+                ok &= (rows >= -0.5) & (rows <= camera.height - 0.5)
+    first_bad = int(np.argmin(ok)) if not ok.all() else len(x)
+    if first_bad == 0:
+        raise DesignError("the laser line at x = 0 is outside the image: no calibration target fits")
+    return float(x[first_bad - 1])
 
 
 def _exposure_estimate(camera: CameraModel, params: dict, standoff: float, waist: float, fan_deg: float, a, m) -> float:

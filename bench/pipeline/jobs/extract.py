@@ -131,7 +131,7 @@ def load_images(
     frames: list[ImageFrame] = []
     for path in paths:
         try:
-            read = fileio.read_frames(path, channel=channel)
+            read = fileio.read_frames(path, channel=channel, bits=bits)
         except fileio.ImageReadError as exc:
             raise ExtractInputError(str(exc)) from None
         for label, frame, file_bits in read:

@@ -172,7 +172,7 @@ def run_scan(
 
     t_start = time.perf_counter()
     overrides = dict(params or {})  # `params` is reused below for Mitsuba's scene parameters
-    loaded = scene.load(source, variant=variant, spp=spp, **overrides)
+    loaded = scene.load(source, variant=variant, **scene.load_overrides(overrides, spp=spp))
     param_check.warn_mismatches(loaded)  # before the band sensors change what it renders
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)

@@ -118,7 +118,9 @@ def test_unreadable_file_names_it(tmp_path):
         ex.load_images([bad])
     import tifffile
 
-    tifffile.imwrite(tmp_path / "rgb.tif", np.zeros((8, 9, 3), np.uint8), photometric="rgb")
+    colour = np.zeros((8, 9, 3), np.uint8)
+    colour[..., 0] = 200  # a red line: the channels differ, so one must be chosen
+    tifffile.imwrite(tmp_path / "rgb.tif", colour, photometric="rgb")
     with pytest.raises(ex.ExtractInputError, match="rgb.tif.*colour"):
         ex.load_images([tmp_path / "rgb.tif"])
 
