@@ -285,6 +285,21 @@ def writable_dir(path: str | os.PathLike) -> Path:
     return path
 
 
+def write_tiff_float(path: str | os.PathLike, array: np.ndarray) -> Path:
+    """Write a 2-D float32 TIFF (atomically) through tifffile: a range image other tools read
+    (NaN where invalid), one page, no compression."""
+    import tifffile
+
+    a = np.asarray(array)
+    if a.ndim != 2 or a.dtype != np.float32:
+        raise ValueError(f"write_tiff_float: need a 2-D float32 array, got {a.dtype} {a.shape}")
+
+    def write(tmp: str) -> None:
+        tifffile.imwrite(tmp, a, photometric="minisblack")
+
+    return _atomic_write(path, write)
+
+
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
     """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
     text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"

@@ -30,6 +30,17 @@ def scan(
         float | None, typer.Option(help="Objects' y shift at frame 0, mm (default: centred).")
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/scan"),
+    calibration: Annotated[
+        Path | None,
+        typer.Option(help="Measure with this calibration.json (e.g. from `laserbench calibrate`), not the true map."),
+    ] = None,
+    x_spacing: Annotated[
+        float | None,
+        typer.Option(help="Rectified grid's x spacing, mm (default: the finest mm/px over the measuring range)."),
+    ] = None,
+    grid_rule: Annotated[
+        str, typer.Option(help="How a rectified cell takes its points: nearest, mean or highest.")
+    ] = "nearest",
     spp: SppOption = None,
     variant: VariantOption = None,
     cache: CacheOption = None,
@@ -43,8 +54,20 @@ def scan(
     from extractors import registry
 
     # The pipeline's own checks (also NaN and inf), before any work.
-    check_scan_args(frames=frames, step_mm=step, start_mm=start, threshold=threshold)
-    (name,) = registry.resolve_list(extractor)[:1]
+    check_scan_args(
+        frames=frames, step_mm=step, start_mm=start, threshold=threshold, x_spacing_mm=x_spacing, rule=grid_rule
+    )
+    names = registry.resolve_list(extractor)
+    if len(names) != 1:
+        raise UserInputError(
+            f"--extractor: a scan takes one extractor, got {len(names)} ({', '.join(names)}); run one scan each"
+        )
+    (name,) = names
+    fitted = None
+    if calibration is not None:
+        from bench.model.user_calibration import load_calibration
+
+        fitted = load_calibration(calibration)
     source = scenes.resolve(scene_)
     if source.kind == "analytic":
         raise UserInputError(f"{source.name} is an analytic single-frame scene; scans need a Mitsuba scene")
@@ -63,6 +86,9 @@ def scan(
             cache_root=render_cache.cache_dir(cache),
             progress=progress.count,
             params=overrides,
+            calibration=fitted,
+            x_spacing_mm=x_spacing,
+            rule=grid_rule,
         )
     write_scan(
         result,
@@ -70,6 +96,7 @@ def scan(
         source=source,
         extractor=name,
         step_mm=step or result.range_image.resolution_y,
+        calibration=str(calibration) if calibration is not None else None,
         overrides=overrides,
     )
     _print_outcome(result, source, name, frames, out)

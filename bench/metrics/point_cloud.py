@@ -41,7 +41,9 @@ def _columns(points: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         out[name] = arr
     for name in ("x_mm", "y_mm", "z_mm"):
         if not np.all(np.isfinite(out[name].astype(np.float64))):
-            raise ValueError(f"point cloud: {name} must be finite for every point (drop invalid points first)")
+            raise ValueError(
+                f"point cloud: {name} must be finite for every point (drop invalid points first)"
+            )
         if np.any(np.abs(out[name].astype(np.float64)) > np.finfo(np.float32).max):
             raise ValueError(f"point cloud: {name} exceeds the float32 range")
     return out
@@ -59,7 +61,9 @@ def write_ply(path: str | os.PathLike, points: Mapping[str, np.ndarray]) -> Path
     spec = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("frame", "<i4"), ("col", "<i4"), ("peak", "<f4")]
     spec += [(name, "<f4") for name in extras]
     data = np.zeros(len(cols["x_mm"]), dtype=spec)
-    for (field, _), source in zip(spec, ("x_mm", "y_mm", "z_mm", "frame", "col", "peak", *extras), strict=True):
+    for (field, _), source in zip(
+        spec, ("x_mm", "y_mm", "z_mm", "frame", "col", "peak", *extras), strict=True
+    ):
         data[field] = cols[source]
     kinds = {"<f4": "float", "<i4": "int"}
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(data)}"]

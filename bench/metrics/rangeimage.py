@@ -441,6 +441,7 @@ def scan_range_image(
     row: float,
     resolution_z: float = SCAN_RESOLUTION_Z_MM,
     offset_z: float = SCAN_OFFSET_Z_MM,
+    offset_y: float = 0.0,
 ) -> tuple[RangeImage, np.ndarray, np.ndarray]:
     """A scan's profiles as a range image on the sensor's column grid.
 
@@ -451,7 +452,10 @@ def scan_range_image(
     calibration : bench.model.calibration.Calibration
         Its ``to_plane(col, row)`` gives the belt-plane x of a column (mm).
     step_mm : float
-        Belt travel between frames (the y resolution), mm.
+        The y resolution, mm per frame (negative when y falls from frame to frame, as the
+        world y of a scan's profiles does while the objects move along +y).
+    offset_y : float
+        y of frame 0, mm.
     row : float
         Image row whose plane x positions define the column grid: column ``c`` sits at
         ``to_plane(c, row).x``, spaced evenly from column 0 to column W - 1 (1 mm for W = 1).
@@ -480,6 +484,6 @@ def scan_range_image(
         resolution_x=float((x1 - x0) / (w - 1)) if w > 1 else 1.0,
         offset_x=float(x0),
         resolution_y=float(step_mm),
-        offset_y=0.0,
+        offset_y=float(offset_y),
     )
     return image, heights, out_of_range

@@ -146,7 +146,9 @@ def measuring_grid(
         raise ValueError("measuring_grid: the calibration maps part of the measuring range to no point")
     dx = finest_spacing(xs) if x_spacing_mm is None else float(x_spacing_mm)
     if not (math.isfinite(dx) and dx > 0):
-        raise ValueError(f"measuring_grid: the x spacing must be a positive number of mm, got {x_spacing_mm!r}")
+        raise ValueError(
+            f"measuring_grid: the x spacing must be a positive number of mm, got {x_spacing_mm!r}"
+        )
     shifts = motion.shifts
     y_lo, y_hi = float(ys.min() - shifts.max()), float(ys.max() - shifts.min())
     # A vertical sheet has one y for the whole image: its rows fall exactly on the frames.

@@ -36,6 +36,17 @@ def frame_truth(table, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return height, edge, state
 
 
+def truth_rows(table, width: int, heights: np.ndarray) -> np.ndarray:
+    """(W,) float64 true subpixel row of each column's chosen crossing (the one
+    :func:`frame_truth` took its height from), NaN where the column has none."""
+    rows = np.full(width, np.nan)
+    h = np.asarray(heights, dtype=np.float64)
+    seen = ((table.state == "valid") | (table.state == "edge")) & np.isfinite(table.height_mm)
+    chosen = seen & (table.height_mm == h[table.cols])
+    rows[table.cols[chosen]] = table.rows[chosen]
+    return rows
+
+
 def truth_states(states: np.ndarray) -> dict[str, int]:
     """Pixel counts per state over a scan, from (F, W) state indices."""
     counts = np.bincount(np.asarray(states).ravel(), minlength=len(STATE_ORDER))

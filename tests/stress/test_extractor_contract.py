@@ -174,10 +174,7 @@ EXPECTED = {
     "float64_1e200": every(
         Like("ordinary_scale", 1e-5),
         gaussian=Bug(Like("ordinary_scale", 1e-5), "gaussian squares y (weights y^2): overflow above ~1e154"),
-        steger=Bug(
-            Like("ordinary_scale", 1e-5), "steger overflows squaring the smoothed profile above ~1e154"
-        ),
-    ),
+    ),  # steger's Hessian eigenvalues use hypot, which does not overflow where squaring did
     # One row: no background rows, no profile: undefined.
     "one_row_uint8": every(NAN),
     "one_row_float_ramp": every(NAN),

@@ -16,7 +16,9 @@ through :mod:`bench.fileio`:
 What they share (re-exposure, sweep-engine cells, Markdown pieces) is in
 :mod:`~bench.pipeline.experiments.cells`. :data:`REGISTRY` lists each experiment with its keyword
 options (name -> default, read from its function's signature), for the CLI's sub-commands.
-The textbook chapter (:mod:`~bench.pipeline.experiments.chapter`) has its own entry point.
+The textbook chapter (:mod:`~bench.pipeline.experiments.chapter`) and the triangulation-angle
+trade-off of a designed sensor (:mod:`~bench.pipeline.experiments.tradeoff`, a part instead of a
+frame: ``run_tradeoff``) have their own entry points.
 """
 
 from __future__ import annotations

@@ -240,33 +240,49 @@ def coverage_scan(loaded, *, step_mm: float | None = None) -> dict[str, Any]:
 # --------------------------------------------------------------------------- predicted sigma_z
 
 
-def _design_constant(name: str, default: float) -> float:
+def _matte_part(loaded, sheet) -> tuple[float, float]:
+    """(part albedo, ambient radiance W/(mm² sr)) of a design: the scene's declared values, else the
+    datasheet's, else the design module's constants."""
     from bench.pipeline.jobs import design
 
-    return float(getattr(design, name, default))
+    out = []
+    for name, default in (("part_albedo", PART_ALBEDO), ("ambient_radiance", 0.0)):
+        value = loaded.params.get(name, getattr(sheet, name, getattr(design, name.upper(), default)))
+        out.append(float(value))
+    return out[0], out[1]
 
 
-def midrange_sigma(loaded, angle_deg: float, sensitivity_px_per_mm: float) -> dict[str, float]:
+def midrange_sigma(
+    loaded,
+    angle_deg: float,
+    sensitivity_px_per_mm: float,
+    *,
+    part_albedo: float = PART_ALBEDO,
+    ambient_radiance: float = 0.0,
+    exposure_time_us: float | None = None,
+    peak_scale: float = 1.0,
+) -> dict[str, float]:
     """Predicted 1-sigma height uncertainty (mm) of a matte part's line at mid-range.
 
-    The line (see the module docstring): the auto exposure's target peak, sigma
-    ``waist/2 · M · cos(angle) / pitch`` px, over the ambient a matte part (albedo
-    :data:`PART_ALBEDO`) reflects. Returns ``sigma_z_mm``, ``noise_mm``, ``speckle_mm``,
-    ``peak_counts``, ``width_px``, ``background_counts``.
+    The line (see the module docstring): ``peak_scale`` times the auto exposure's target peak
+    (a fixed exposure: its ratio to the auto estimate), sigma ``waist/2 · M · cos(angle) / pitch``
+    px, over the ambient light ``part_albedo · ambient_radiance`` a matte part reflects during
+    ``exposure_time_us`` (None: the scene's; an auto-exposed scene's is a placeholder). Returns
+    ``sigma_z_mm``, ``noise_mm``, ``speckle_mm``, ``peak_counts``, ``width_px``,
+    ``background_counts``.
     """
     from bench.render import radiance
 
     settings = radiance.sensor_settings(loaded)
+    if exposure_time_us is not None:
+        settings = dataclasses.replace(settings, exposure_time_us=float(exposure_time_us))
     cam = loaded.camera
     gain = sensor.gain_counts_per_e(settings)
-    ambient = _design_constant("AMBIENT_RADIANCE", 0.0)
-    albedo = _design_constant("PART_ALBEDO", PART_ALBEDO)
-    background = (
-        settings.black_level_counts + gain * sensor.electrons_per_radiance(settings) * albedo * ambient
-    )
+    reflected = part_albedo * ambient_radiance
+    background = settings.black_level_counts + gain * sensor.electrons_per_radiance(settings) * reflected
     target = exposure.TARGET_FRACTION * sensor.full_scale(settings)
     target /= 1.0 + exposure.SPECKLE_SIGMAS * settings.speckle_contrast
-    peak = max(target - background, 0.0)
+    peak = max(peak_scale * target - background, 0.0)
     waist = float(loaded.lasers[0]["waist_mm"])
     width = (waist / 2) * cam.magnification * math.cos(math.radians(angle_deg)) / (cam.pixel_pitch_um * 1e-3)
     speckle = uncertainty.speckle_mm(
@@ -301,7 +317,7 @@ def _rendered(source, out_dir: Path, opts: Mapping[str, Any]) -> dict[str, float
     result = run_scan(source, frames=frames, step_mm=step, extractor=opts["extractor"], spp=opts["spp"])
     write_scan(result, out_dir, source=source, extractor=opts["extractor"], step_mm=step)
     edge = result.states == 0 if result.states is not None else np.zeros(result.truth.shape, bool)
-    measured = result.range_image.heights_mm
+    measured = result.heights  # (F, W) on the truth's grid (the range image is resampled in x)
     both = np.isfinite(measured) & np.isfinite(result.truth) & ~edge
     err = np.abs(measured - result.truth)[both]
     return {
@@ -325,17 +341,32 @@ def tradeoff_cell(task: Mapping[str, Any], shared: Mapping[str, Any]) -> dict[st
     t0 = time.perf_counter()
     folder = Path(shared["out"]) / "designs" / _folder(angle)
     try:
+        sheet = _datasheet(shared["sheet"], angle)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            doc = design(_datasheet(shared["sheet"], angle), folder)
+            doc = design(sheet, folder)
     except UserInputError as exc:
         return {"key": task["key"], "status": "error", "error": one_line(str(exc)), "row": None}
-    source = scene.resolve(str(folder / "scene.xml"))
+    source = scene.resolve(str(folder / doc.get("files", {}).get("scene", "scene.xml")))
     loaded = scene.load(source)
     t1 = time.perf_counter()
     cover = coverage_scan(loaded, step_mm=shared.get("step_mm"))
     sens = float(doc["sensitivity_px_per_mm"])
-    sigma = midrange_sigma(loaded, angle, sens)
+    albedo, ambient = _matte_part(loaded, sheet)
+    # The design's closed-form exposure puts the mid-range line at the auto target; a fixed
+    # exposure scales that line by its ratio to the estimate.
+    estimate = float(doc.get("exposure_time_us") or 0.0)
+    fixed = float(loaded.electronics["exposure_time_us"])
+    auto = bool(loaded.electronics.get("auto_exposure", True)) or estimate <= 0
+    sigma = midrange_sigma(
+        loaded,
+        angle,
+        sens,
+        part_albedo=albedo,
+        ambient_radiance=ambient,
+        exposure_time_us=estimate if auto and estimate > 0 else fixed,
+        peak_scale=1.0 if auto else fixed / estimate,
+    )
     row = {
         "angle_deg": angle,
         "coverage": cover["coverage"],
@@ -437,8 +468,10 @@ def run_tradeoff(
         if r.get("status") == "ok":
             rows.append(r["row"])
             notes += [w for w in r.get("warnings", []) if w not in notes]
-        else:
-            failed[task["angle"]] = r.get("error", "failed")
+        elif r.get("status") == "error":  # the angle admits no design: the user's figures
+            failed[task["angle"]] = r["error"]
+        else:  # a cell that raised on a Dask worker: a bench bug, as it would be in-process
+            raise RuntimeError(f"tradeoff at {task['angle']:g} deg failed: {r.get('error')}")
     if not rows:
         raise TradeoffError(
             f"tradeoff: no angle admits a design ({'; '.join(f'{a:g} deg: {e}' for a, e in failed.items())})"

@@ -10,9 +10,10 @@ Pairing (the choice made here): every image column whose extracted row (gaussian
 on a tread gets that tread's *known height*. Which tread a column sees, and the point's x along
 the line, come from the camera model: the chief ray of (col, row) is intersected with the
 tread's plane z = height, and the column is kept when that x lies inside the tread with
-``EDGE_MARGIN_MM`` to spare on both sides (columns near step edges excluded: risers, occlusion and
-the line's blur mix two heights there). The heights, which are what a sheet-of-light calibration
-must get right, are therefore pure measurement + known geometry; x takes the lateral scale of the
+``EDGE_MARGIN_MM`` (or the target's ``CALIBRATION_MARGIN_MM``) to spare on both sides (columns
+near step edges excluded: risers, occlusion and the line's blur mix two heights there). The
+heights, which are what a sheet-of-light calibration must get right, are therefore pure
+measurement + known geometry; x takes the lateral scale of the
 camera's own calibration (insensitive to the row: 0.3 mm per px of x, but only ~0.01 mm of x per
 px of row). The pairs are fitted with :meth:`bench.model.calibration.Calibration.fit`, outliers beyond
 ``OUTLIER_MM`` of a first fit are dropped and the fit repeated once.
@@ -21,6 +22,17 @@ Reported: back-projection error (rms and max of the fitted heights minus the kno
 the pairs, mm) and agreement with the camera model's homography
 (``bench.render.radiance.laser_plane_calibration``): the largest height difference over the calibrated
 image area (the rows between the lowest and highest tread, all columns) and over the whole image.
+
+Any designed sensor calibrates the same way: ``laserbench design DIR`` writes ``DIR/target.xml``
+(the design's camera, laser and electronics over a staircase spanning the measuring range,
+``bench.pipeline.jobs.design.target_treads``). The model is a plain homography, no per-column
+residual polynomial: for chief rays through a thin lens the image <-> sheet map *is* a homography,
+and on the designed thin-lens Scheimpflug camera (30 deg, 200 mm standoff, 120 mm field of view,
+40 mm range, 16 spp, gaussian) the fit's per-tread mean residuals are within ±0.005 mm against an
+rms of 0.023 mm (the extractor's per-column noise) and the fitted map agrees with the camera
+model's to 0.0015 mm over the calibrated rows: there is no optical residual for a polynomial to
+take up. ``calibration.json`` holds ``H`` and ``rms_mm``; read it back with
+``bench.model.user_calibration.load_calibration``.
 """
 
 from __future__ import annotations
@@ -45,12 +57,8 @@ class CalibrationError(UserInputError):
     """The scene or its line cannot calibrate (one line)."""
 
 
-def target_treads(source) -> np.ndarray:
-    """(K, 3) float64 treads (x_left, x_right, height) in mm declared by a scene's Python module.
-
-    An XML scene cannot carry Python constants: its ``CALIBRATION_TARGET`` is read from the
-    Python scene of the same name beside it (``calibration_steps.xml`` -> ``calibration_steps.py``).
-    """
+def _target_module(source):
+    """The Python module that declares a target's ``CALIBRATION_TARGET`` (an XML scene's twin)."""
     from bench.render.scene import load_module
 
     path = Path(source.path)
@@ -64,7 +72,17 @@ def target_treads(source) -> np.ndarray:
         raise CalibrationError(
             f"{source.path}: a calibration target must be a Python scene with CALIBRATION_TARGET"
         )
-    treads = getattr(load_module(path), "CALIBRATION_TARGET", None)
+    return path, load_module(path)
+
+
+def target_treads(source) -> np.ndarray:
+    """(K, 3) float64 treads (x_left, x_right, height) in mm declared by a scene's Python module.
+
+    An XML scene cannot carry Python constants: its ``CALIBRATION_TARGET`` is read from the
+    Python scene of the same name beside it (``calibration_steps.xml`` -> ``calibration_steps.py``).
+    """
+    path, module = _target_module(source)
+    treads = getattr(module, "CALIBRATION_TARGET", None)
     if treads is None:
         raise CalibrationError(f"{path}: the scene declares no CALIBRATION_TARGET")
     treads = np.asarray(treads, dtype=np.float64)
@@ -73,6 +91,20 @@ def target_treads(source) -> np.ndarray:
     if len(np.unique(treads[:, 2])) < 3:
         raise CalibrationError(f"{source.path}: CALIBRATION_TARGET needs at least 3 distinct heights")
     return treads
+
+
+def target_margin_mm(source) -> float:
+    """The target's ``CALIBRATION_MARGIN_MM`` (columns this close to a tread's end are not used;
+    a designed target scales it to its x resolution), else :data:`EDGE_MARGIN_MM`."""
+    path, module = _target_module(source)
+    margin = getattr(module, "CALIBRATION_MARGIN_MM", EDGE_MARGIN_MM)
+    try:
+        margin = float(margin)
+    except (TypeError, ValueError):
+        margin = float("nan")
+    if not (np.isfinite(margin) and margin >= 0):
+        raise CalibrationError(f"{path}: CALIBRATION_MARGIN_MM must be a number of mm >= 0, got {margin!r}")
+    return margin
 
 
 def pair_columns(camera, rows: np.ndarray, treads: np.ndarray, margin_mm: float = EDGE_MARGIN_MM):
@@ -143,7 +175,8 @@ def calibrate_scene(
         The target scene (name under ``scenes/`` or path); it must declare ``CALIBRATION_TARGET``.
     out_dir : str or Path
         Folder (created) that receives ``calibration_fit.json`` (the result below) and the fitted
-        homography as ``calibration.json`` (the format ``Calibration.load`` reads).
+        homography as ``calibration.json`` (:func:`calibration_document`: the format
+        ``Calibration.load`` and ``user_calibration.load_calibration`` read, with ``rms_mm``).
     spp, seed, variant : rendering overrides (default: the scene's).
 
     Returns
@@ -163,12 +196,13 @@ def calibrate_scene(
 
     src = source if isinstance(source, scene.SceneSource) else scene.resolve(source)
     treads = target_treads(src)
+    margin = target_margin_mm(src)
     frame = render_frame(src, spp=spp, seed=seed, variant=variant)
     loaded = scene.load(src, variant=variant)
     camera = loaded.camera
     line = registry.load(EXTRACTOR).extract(frame.frame, saturation_level=frame.meta["full_scale"])
     rows = np.asarray(line.rows, dtype=np.float64)
-    cols, prow, px, ph, k = pair_columns(camera, rows, treads)
+    cols, prow, px, ph, k = pair_columns(camera, rows, treads, margin)
     fitted, keep = fit_pairs(cols, prow, px, ph)
     residual = fitted.height_mm(cols[keep], prow[keep]) - ph[keep]
     model = render.laser_plane_calibration(camera, loaded.lasers[0])
@@ -195,7 +229,7 @@ def calibrate_scene(
         "seed": frame.meta["seed"],
         "variant": frame.meta["variant"],
         "pairing": "known tread heights; x from the camera model's chief ray ∩ tread plane",
-        "edge_margin_mm": EDGE_MARGIN_MM,
+        "edge_margin_mm": margin,
         "H": fitted.H.tolist(),
         "model_H": model.H.tolist(),
         "n_pairs": int(keep.sum()),
@@ -210,5 +244,19 @@ def calibrate_scene(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fileio.write_json(out / "calibration_fit.json", result)
-    fileio.write_json(out / "calibration.json", fitted.to_json())
+    fileio.write_json(out / "calibration.json", calibration_document(fitted, result))
     return result
+
+
+def calibration_document(fitted: Calibration, result: dict) -> dict:
+    """``calibration.json``: the fitted homography (what ``Calibration.load`` and
+    ``bench.model.user_calibration.load_calibration`` read) with its back-projection error."""
+    return {
+        **fitted.to_json(),
+        "rms_mm": result["rms_height_mm"],
+        "max_mm": result["max_height_mm"],
+        "n_pairs": result["n_pairs"],
+        "calibrated_rows": result["calibrated_rows"],
+        "scene": result["scene"],
+        "fit": "calibration_fit.json",
+    }

@@ -33,9 +33,11 @@ facing the laser, so the design needs no render. Paths in it are relative to its
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import os
 import re
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -123,6 +125,11 @@ def scene_name(sheet: Datasheet) -> str:
         )
     if name in LINK_STEMS[1:]:
         raise DesignError(f"--name {name!r} is taken by the design folder's link {name}.xml; pick another")
+    if name.isidentifier() and (name in sys.stdlib_module_names or importlib.util.find_spec(name)):
+        # The scene's folder is on sys.path while NAME.py loads: NAME.py would shadow that module.
+        raise DesignError(
+            f"--name {name!r} is the name of a Python module (NAME.py would hide it); pick another"
+        )
     return name
 
 
@@ -279,7 +286,7 @@ def design(sheet: Datasheet, out_dir: Path) -> dict:
     dof = 2 * sheet.f_number * CIRCLE_OF_CONFUSION_PX * pitch * (1 + m) / (m * m)
     in_focus = _in_focus_heights(camera, range_mm)
     _warn_fit(part, fov, range_mm, in_focus, camera)
-    treads = target_treads(camera, laser_to_world, range_mm)
+    treads = target_treads(camera, range_mm)
     out_dir = Path(out_dir)
     doc = {
         "name": name,
@@ -334,7 +341,11 @@ def design(sheet: Datasheet, out_dir: Path) -> dict:
             "scene_python": f"{name}.py",
             "target": f"{name}_target.xml",
             "target_python": f"{name}_target.py",
-            "links": {f"{s}{ext}": f"{name}{'' if s == 'scene' else '_target'}{ext}" for s in LINK_STEMS for ext in (".xml", ".py")},
+            "links": {
+                f"{s}{ext}": f"{name}{'' if s == 'scene' else '_target'}{ext}"
+                for s in LINK_STEMS
+                for ext in (".xml", ".py")
+            },
         },
         "calibration_target": {
             "treads": [list(map(float, t)) for t in treads],
@@ -472,7 +483,7 @@ def _warn_fit(part, fov: float, range_mm: float, in_focus: tuple[float, float], 
         )
 
 
-def target_treads(camera: CameraModel, laser_to_world: np.ndarray, range_mm: float) -> np.ndarray:
+def target_treads(camera: CameraModel, range_mm: float) -> np.ndarray:
     """(K, 3) float64 calibration-target treads (x_left, x_right, height) mm over the range.
 
     :data:`TARGET_TREADS` treads of equal width over :data:`TARGET_WIDTH_FRACTION` of the x the
@@ -515,7 +526,9 @@ def visible_half_width(camera: CameraModel, range_mm: float) -> float:
     return float(x[first_bad - 1])
 
 
-def _exposure_estimate(camera: CameraModel, params: dict, standoff: float, waist: float, fan_deg: float, a, m) -> float:
+def _exposure_estimate(
+    camera: CameraModel, params: dict, standoff: float, waist: float, fan_deg: float, a, m
+) -> float:
     """Exposure (µs) putting a matte part's line at mid-range at the auto target (closed form).
 
     Peak irradiance of the sheet at its waist (``laser_sheet``): P/(Θ ρ) · sqrt(2/π)/w; Lambertian

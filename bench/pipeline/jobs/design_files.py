@@ -37,7 +37,9 @@ def write_target_meshes(treads: np.ndarray, out_dir: Path) -> list[str]:
     return ids
 
 
-def write_scene(out_dir: Path, stem: str, doc: dict, sheet, shapes: list[str], treads: dict | None = None) -> None:
+def write_scene(
+    out_dir: Path, stem: str, doc: dict, sheet, shapes: list[str], treads: dict | None = None
+) -> None:
     """Write ``stem.xml`` and ``stem.py`` with the belt and ``shapes`` (``part`` or target ids;
     each ``<id>.ply`` beside them). ``treads`` (the target's ``calibration_target`` entry) makes
     the Python form declare ``CALIBRATION_TARGET`` and ``CALIBRATION_MARGIN_MM``."""
@@ -158,7 +160,9 @@ def _xml(stem: str, doc: dict, sheet, params: dict, shapes: list[str], treads) -
 
 def _python(stem: str, doc: dict, sheet, params: dict, shapes: list[str], treads) -> str:
     laser = doc["laser"]
-    shape_table = {sid: "belt" if sid == "belt" else "part" if sid == "part" else None for sid in ["belt", *shapes]}
+    shape_table = {
+        sid: "belt" if sid == "belt" else "part" if sid == "part" else None for sid in ["belt", *shapes]
+    }
     target = ""
     if treads:
         rows = ",\n".join(f"    {tuple(float(v) for v in t)!r}" for t in treads["treads"])

@@ -38,9 +38,18 @@ from pathlib import Path
 import numpy as np
 
 from bench import fileio
-from bench.metrics import scan_truth
+from bench.errors import UserInputError
+from bench.metrics import point_cloud, scan_truth
 from bench.metrics.range_scores import compare, top_height
-from bench.metrics.rangeimage import RangeImage, representable, scan_range_image
+from bench.metrics.rangeimage import (
+    SCAN_OFFSET_Z_MM,
+    SCAN_RESOLUTION_Z_MM,
+    RangeImage,
+    representable,
+    scan_range_image,
+)
+from bench.metrics.rectify import DEFAULT_RULE, RULES, rectify
+from bench.metrics.scan_geometry import LaserPlane, ScanMotion, measuring_grid, scan_points
 from bench.model import exposure, sensor
 from bench.pipeline.frames import cached_frames
 from bench.pipeline.frames import render_cache as cache
@@ -53,12 +62,19 @@ class ScanResult:
 
     Attributes
     ----------
-    heights : (F, W) float64, mm, NaN where the extractor reported no line
-    truth : (F, W) float64, mm, NaN where the truth has no valid crossing
+    heights : (F, W) float64, mm, NaN where the extractor reported no line (native grid)
+    truth : (F, W) float64, mm, NaN where the truth has no valid crossing (native grid)
     range_image : RangeImage
-    scores : dict (see ``bench.metrics.range_scores.compare``)
+        The rectified range image: uniform metric x and y in the world frame, motion undone
+        (``bench.metrics.scan_geometry``).
+    scores : dict (see ``bench.metrics.range_scores.compare``), on the rectified grid
     timings : dict of seconds (render, truth, extract, total) and cache hits
-    states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel
+    states : (F, W) int64 or None, index into ``scan_truth.STATE_ORDER`` per pixel (native grid)
+    native : RangeImage or None
+        The per-column image: row k is frame k, column c is image column c.
+    truth_rectified : (H, W') float64 or None, the truth on the rectified grid
+    points : dict of (N,) arrays or None
+        The measured points (``bench.metrics.point_cloud`` fields).
     """
 
     heights: np.ndarray
@@ -67,6 +83,9 @@ class ScanResult:
     scores: dict
     timings: dict
     states: np.ndarray | None = None
+    native: RangeImage | None = None
+    truth_rectified: np.ndarray | None = None
+    points: dict | None = None
 
 
 def _move(params, moving: dict, shift: float) -> None:
@@ -76,7 +95,11 @@ def _move(params, moving: dict, shift: float) -> None:
     params.update()
 
 
-class ScanError(ValueError):
+#: The largest belt step (and x spacing) a scan takes, mm: beyond it a range image is no image.
+MAX_STEP_MM = 1000.0
+
+
+class ScanError(UserInputError):
     """Bad scan input (one line)."""
 
 
@@ -86,12 +109,20 @@ def check_scan_args(
     step_mm: float | None = None,
     start_mm: float | None = None,
     threshold: float | None = None,
+    x_spacing_mm: float | None = None,
+    rule: str = DEFAULT_RULE,
 ) -> None:
     """ScanError (one line) unless every scan argument is usable; checked before any work."""
     if frames <= 0:
         raise ScanError(f"--frames must be > 0, got {frames}")
-    if step_mm is not None and not (math.isfinite(step_mm) and step_mm > 0):
-        raise ScanError(f"--step must be a positive number of mm, got {step_mm}")
+    if step_mm is not None and not (math.isfinite(step_mm) and 0 < step_mm <= MAX_STEP_MM):
+        raise ScanError(f"--step must be a positive number of mm up to {MAX_STEP_MM:g}, got {step_mm}")
+    if x_spacing_mm is not None and not (math.isfinite(x_spacing_mm) and 1e-3 <= x_spacing_mm <= MAX_STEP_MM):
+        raise ScanError(
+            f"--x-spacing must be a number of mm from 0.001 to {MAX_STEP_MM:g}, got {x_spacing_mm}"
+        )
+    if rule not in RULES:
+        raise ScanError(f"--grid-rule must be one of {', '.join(RULES)}, got {rule!r}")
     if start_mm is not None and not math.isfinite(start_mm):
         raise ScanError(f"--start must be a finite number of mm, got {start_mm}")
     if threshold is not None and not (math.isfinite(threshold) and threshold >= 0):
@@ -116,14 +147,15 @@ OBJECT_MIN_HEIGHT_MM = 1.0
 
 def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
     """Per riding shape: its top read from the range image (``range_scores.top_height``) against
-    the true top, over the pixels whose truth lies on it (above the belt, within its x extent).
+    the true top, over the pixels whose truth lies on it (above the belt, within its x and y
+    extent at rest: the rectified image is in the scene's frame with the motion undone).
     Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
-    x = image.x_mm[None, :]
+    x, y = image.x_mm[None, :], image.y_mm[:, None]
     measured_heights = np.where(edge, np.nan, image.heights_mm)
     out = {}
     for key, vertices in moving.items():
-        x0, x1 = vertices[:, 0].min() - 5.0, vertices[:, 0].max() + 5.0
-        region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1)
+        (x0, y0, _), (x1, y1, _) = vertices.min(axis=0) - 5.0, vertices.max(axis=0) + 5.0
+        region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
         if not region.any():
             continue
         measured = top_height(measured_heights, region)
@@ -134,6 +166,36 @@ def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.nd
             "error_mm": measured - true_top,
         }
     return out
+
+
+def _rectified_truth(calibration, plane, motion, grid, rule, points, truth_rows, truth_heights, edge):
+    """The truth on the rectified grid: (heights (H, W') mm NaN invalid, edge (H, W') bool).
+
+    A pixel's true height goes into the cell its measured point fell in (so a cell boundary
+    between the measured and the true position, a fraction of a pixel apart, does not count as a
+    false hole next to a filled one); a pixel measured nowhere goes where its true crossing lies.
+    """
+    f, w = truth_heights.shape
+    at = np.full((f, w, 2), np.nan)
+    x, y, _ = (points[k] for k in ("x_mm", "y_mm", "z_mm"))
+    at[points["frame"], points["col"]] = np.column_stack([x, y])
+    true_pts = scan_points(calibration, plane, truth_rows, motion, keep=np.isfinite(truth_heights))
+    unmeasured = np.isnan(at[true_pts["frame"], true_pts["col"], 0])
+    fr, co = true_pts["frame"][unmeasured], true_pts["col"][unmeasured]
+    at[fr, co] = np.column_stack([true_pts["x_mm"][unmeasured], true_pts["y_mm"][unmeasured]])
+    frame, col = np.nonzero(np.isfinite(truth_heights) & np.isfinite(at[..., 0]))
+    heights, source = rectify(at[frame, col, 0], at[frame, col, 1], truth_heights[frame, col], grid, rule=rule)
+    flags = edge[frame, col]
+    return heights, np.where(source >= 0, flags[np.maximum(source, 0)], False)
+
+
+def _native_note(row: float) -> dict:
+    """What the per-column image's x and y mean (range_native.json)."""
+    return {
+        "x_note": f"x = col * resolution_x + offset_x holds at image row {row:g} only (one row's scale); "
+        "metric x is in range.json (rectified) and cloud.ply",
+        "y_note": "row k is frame k; y = -(start + k * step) is the world y of a vertical sheet at y = 0",
+    }
 
 
 def run_scan(
@@ -150,6 +212,9 @@ def run_scan(
     full_frame: bool = False,
     progress: Callable[[int, int], None] | None = None,
     params: dict | None = None,
+    calibration=None,
+    x_spacing_mm: float | None = None,
+    rule: str = DEFAULT_RULE,
 ) -> ScanResult:
     """Scan ``frames`` frames, moving the objects ``step_mm`` along +y between them.
 
@@ -163,8 +228,19 @@ def run_scan(
     ``full_frame=True`` is the naive path (whole frame at full spp, no band, no cache) used by
     the benchmark to measure what the skips save. ``params``: scene parameter overrides
     (``bench.render.scene.parse_overrides``), part of every frame's cache key.
+    ``calibration``: measure with this image <-> laser-plane map (e.g. one fitted by
+    ``laserbench calibrate``) in place of the scene's true one; the truth stays the ray caster's.
+    ``x_spacing_mm`` and ``rule``: the rectified grid (``bench.metrics.rectify``; default spacing:
+    the finest mm per pixel over the measuring range).
     """
-    check_scan_args(frames=frames, step_mm=step_mm, start_mm=start_mm, threshold=threshold)
+    check_scan_args(
+        frames=frames,
+        step_mm=step_mm,
+        start_mm=start_mm,
+        threshold=threshold,
+        x_spacing_mm=x_spacing_mm,
+        rule=rule,
+    )
     from bench.pipeline.frames import interreflection
     from bench.pipeline.isolation.runner import ExtractorRunner
     from bench.render import param_check, scene, truth
@@ -176,6 +252,7 @@ def run_scan(
     param_check.warn_mismatches(loaded)  # before the band sensors change what it renders
     step = float(step_mm if step_mm is not None else loaded.electronics["scan_step_mm"])
     params, moving = _moving_shapes(loaded)
+    rest_meshes = scan_truth.scene_meshes(params)  # as loaded: before any motion (auto exposure moves)
     if not moving:
         raise ScanError(f"{source.path}: no shape rides the belt (every shape id contains 'belt')")
     if start_mm is None:
@@ -213,16 +290,19 @@ def run_scan(
             loaded, seed=loaded.seed, band=band, background_spp=0, integrator=integrator
         )
         settings, exposure_used = exposure.resolve(settings, laser, ambient, auto=True)
-    calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    true_calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
+    measure = true_calibration if calibration is None else calibration
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
+    line_rows = np.full((frames, W), np.nan)  # measured subpixel rows (full-image px)
+    peaks = np.full((frames, W), np.nan)
+    truth_line_rows = np.full((frames, W), np.nan)
     truth_heights = np.full((frames, W), np.nan)
     edge = np.zeros((frames, W), dtype=bool)
     states = np.zeros((frames, W), dtype=np.int64)
-    rest_meshes = scan_truth.scene_meshes(params)
     riding = {key.split(".")[0] for key in moving}
-    laser_plane = loaded.lasers[0]["to_world"]
-    normal, origin = laser_plane[:3, 1], laser_plane[:3, 3]
+    plane = LaserPlane.from_pose(loaded.lasers[0]["to_world"])
+    motion = ScanMotion(start, step, frames)
     # Cloud-to-mesh distances are measured frame by frame on the writer thread, while the next
     # frame renders (Dr.Jit and the distance kernel both release the GIL): the same numbers as
     # measuring them after the scan, without the wait (~3 ms a profile_target frame).
@@ -239,8 +319,8 @@ def run_scan(
 
     def c2m_frame(cols, rows, height, shift):
         t0 = time.perf_counter()
-        x, z = calibration.to_plane(cols, rows)
-        y = (normal @ origin - normal[0] * x - normal[2] * z) / normal[1]
+        x, z = measure.to_plane(cols, rows)
+        y = plane.y_of(x, z)
         measured = representable(height)  # out of the range image's span: no measurement
         c2m["d"].add(np.column_stack([x, y, z])[measured], shift)
         t_c2m[0] += time.perf_counter() - t0
@@ -292,7 +372,7 @@ def run_scan(
                     "seed": seed,
                     "inputs": loaded.inputs,
                 }
-                return Frame(counts, laser, ambient, table, calibration, settings, meta)
+                return Frame(counts, laser, ambient, table, true_calibration, settings, meta)
 
             if full_frame:
                 frame = build()
@@ -326,24 +406,51 @@ def run_scan(
             if outcome.status == "ok":
                 rows = outcome.result.rows + row0
                 cols = np.arange(W, dtype=np.float64)
-                heights[k] = calibration.height_mm(cols, rows)
+                heights[k] = measure.height_mm(cols, rows)
+                line_rows[k] = rows
+                peaks[k] = outcome.result.peak
                 pending.append(writer.submit(c2m_frame, cols, rows, heights[k].copy(), shift))
             else:  # the frame's profile stays invalid (NaN): missing data stays missing
                 failures[outcome.status] = failures.get(outcome.status, 0) + 1
                 first_failure = first_failure or outcome.message
             truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
+            truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
             if progress:
                 progress(k + 1, frames)
         for job in pending:
             job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
-    image, heights, out_of_range = scan_range_image(heights, calibration, step_mm=step, row=row1 - 1.0)
-    scores = compare(image, truth_heights, edge)
+    native, heights, out_of_range = scan_range_image(
+        heights, measure, step_mm=-step, row=row1 - 1.0, offset_y=-start
+    )
+    native.meta.update(grid="native", **_native_note(row1 - 1.0))
+    grid = measuring_grid(
+        measure, plane, width=W, band_rows=(row0, row1 - 1.0), motion=motion, x_spacing_mm=x_spacing_mm
+    )
+    points = scan_points(measure, plane, line_rows, motion, keep=np.isfinite(heights))
+    points["peak"] = peaks[points["frame"], points["col"]]
+    rectified, _ = rectify(points["x_mm"], points["y_mm"], points["z_mm"], grid, rule=rule)
+    truth_grid, truth_edge = _rectified_truth(
+        true_calibration, plane, motion, grid, rule, points, truth_line_rows, truth_heights, edge
+    )
+    image = RangeImage.from_heights(
+        rectified,
+        resolution_z=SCAN_RESOLUTION_Z_MM,
+        offset_z=SCAN_OFFSET_Z_MM,
+        **grid.geometry(),
+    )
+    image.meta.update(grid="rectified", rule=rule, x_spacing_mm=grid.resolution_x, scan=motion.record())
+    scores = compare(image, truth_grid, truth_edge)
+    scores["grid"] = {
+        "rectified": {**grid.geometry(), "width": grid.width, "height": grid.height, "rule": rule}
+    }
+    scores["scan"] = motion.record()
+    scores["native"] = compare(native, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
     scores["truth_states"] = scan_truth.truth_states(states)
     scores["cloud_to_mesh_mm"] = c2m["d"].summary()
-    scores["objects"] = _object_tops(image, truth_heights, moving, edge)
+    scores["objects"] = _object_tops(image, truth_grid, moving, truth_edge)
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
     scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
@@ -359,7 +466,7 @@ def run_scan(
         "band_rows": [row0, row1],
         "full_frame": full_frame,
     }
-    return ScanResult(heights, truth_heights, image, scores, timings, states)
+    return ScanResult(heights, truth_heights, image, scores, timings, states, native, truth_grid, points)
 
 
 def write_scan(
@@ -370,6 +477,7 @@ def write_scan(
     extractor: str,
     step_mm: float,
     overrides: dict | None = None,
+    calibration: str | None = None,
 ) -> None:
     """Write every scan output into ``out_dir``: all are written into a staging folder first and
     then moved in, so a failure while writing leaves the previous scan's files untouched;
@@ -388,18 +496,31 @@ def write_scan(
     }
     if overrides:
         extra["overrides"] = dict(overrides)
+    extra["calibration"] = calibration or "the scene's true map (ray-cast homography)"
     staging = Path(tempfile.mkdtemp(dir=out_dir, prefix=".scan-staging-"))
     try:
         fileio.write_json(
             staging / "scan_scores.json",
             {**result.scores, **extra, "timings": result.timings, "versions": versions()},
         )
-        RangeImage.heights_to_exr(staging / "truth_range.exr", result.truth.astype(np.float32))
+        # The rectified grid (metric x, y in the world frame) is the range image; the per-column
+        # grid the sensor saw is kept as range_native.*.
+        truth = result.truth if result.truth_rectified is None else result.truth_rectified
+        RangeImage.heights_to_exr(staging / "truth_range.exr", truth.astype(np.float32))
+        result.range_image.write_exr(staging / "range.exr")
+        result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
+        fileio.write_tiff_float(staging / "range.tif", result.range_image.heights_mm.astype(np.float32))
+        if result.native is not None:
+            RangeImage.heights_to_exr(staging / "truth_range_native.exr", result.truth.astype(np.float32))
+            result.native.write_exr(staging / "range_native.exr")
+            result.native.write_png(staging / "range_native.png", staging / "range_native.json", extra=extra)
         if result.states is not None:
             fileio.write_png(staging / "truth_states.png", result.states.astype(np.uint8))
-        result.range_image.write_exr(staging / "range.exr")
-        result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
-        result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
+        if result.points is not None:
+            point_cloud.write_ply(staging / "cloud.ply", result.points)
+            point_cloud.write_csv(staging / "cloud.csv", result.points)
+        else:
+            result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
         for name in sorted(os.listdir(staging)):
             os.replace(staging / name, out_dir / name)
     finally:

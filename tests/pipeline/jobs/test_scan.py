@@ -30,7 +30,9 @@ def short_scan(variant, source, tmp_path_factory):
 
 def test_scan_writes_every_output(short_scan):
     result, out, _ = short_scan
-    for name in ("range.png", "range.json", "range.exr", "truth_range.exr", "cloud.ply", "scan_scores.json"):
+    names = ("range.png", "range.json", "range.exr", "range.tif", "truth_range.exr", "cloud.ply", "cloud.csv")
+    names += ("range_native.png", "range_native.json", "range_native.exr", "truth_range_native.exr")
+    for name in names + ("scan_scores.json",):
         assert (out / name).is_file(), name
     meta = json.loads((out / "range.json").read_text())
     for key in (
@@ -44,15 +46,20 @@ def test_scan_writes_every_output(short_scan):
         "step_mm",
     ):
         assert key in meta
-    image = RangeImage.read_png(out / "range.png")
-    assert image.raw.dtype == np.uint16 and image.raw.shape == (6, 640)
+    assert meta["grid"] == "rectified" and meta["rule"] == "nearest"
+    assert meta["scan"]["step_mm"] == 10.0 and meta["scan"]["direction"] == "+y"
     assert meta["resolution_y"] == 10.0
+    native = RangeImage.read_png(out / "range_native.png")
+    assert native.raw.dtype == np.uint16 and native.raw.shape == (6, 640)
+    native_meta = json.loads((out / "range_native.json").read_text())
+    assert native_meta["grid"] == "native" and native_meta["resolution_y"] == -10.0
 
 
 def test_scan_heights_match_the_target_and_the_truth(short_scan):
+    """On the native grid (frame x column), pixel for pixel against the ray-cast truth."""
     result, out, _ = short_scan
-    image = RangeImage.read_png(out / "range.png")
-    truth = read_heights_exr(out / "truth_range.exr")
+    image = RangeImage.read_png(out / "range_native.png")
+    truth = read_heights_exr(out / "truth_range_native.exr")
     assert np.nanmax(truth) == pytest.approx(50.0, abs=0.05)
     valid = image.valid
     assert np.percentile(image.heights_mm[valid], 99.9) == pytest.approx(50.0, abs=0.3)
@@ -97,10 +104,11 @@ def test_invalid_pixels_stay_invalid(short_scan):
     image = RangeImage.read_png(out / "range.png")
     exr = read_heights_exr(out / "range.exr")
     assert np.array_equal(~image.valid, np.isnan(exr))
-    assert np.array_equal(np.isnan(result.heights), ~image.valid)
+    native = RangeImage.read_png(out / "range_native.png")
+    assert np.array_equal(np.isnan(result.heights), ~native.valid)
     head = (out / "cloud.ply").read_bytes()[:400].decode("latin-1")
     count = int(next(line.split()[-1] for line in head.splitlines() if line.startswith("element vertex")))
-    assert count == int(image.valid.sum())
+    assert count == int(native.valid.sum())  # one point per measured pixel
 
 
 def test_rerun_renders_nothing_and_gives_the_same_range_image(short_scan, source):
