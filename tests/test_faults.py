@@ -494,7 +494,7 @@ def _xml(tmp_path, old, new):
         (
             'name="ambient_radiance" value="6.23e-7"',
             'name="ambient_radiance" value="-1"',
-            ["ambient_radiance", ">= 0"],
+            ["ambient_radiance", "outside 0"],
         ),
         ('<integer name="height" value="480"/>', '<integer name="height" value="1"/>', ["film", "640 x 1"]),
         ('<integer name="height" value="480"/>', '<integer name="height" value="0"/>', ["film", "640 x 0"]),

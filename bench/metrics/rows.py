@@ -10,6 +10,8 @@
 ``peak``       line peak, counts; empty when no line
 ``valid``      1 when the extractor reported a line in this column, else 0
 ``height_mm``  the row converted through the frame's calibration, mm; empty without one
+``x_mm``       the point's x along the laser line through the same calibration, mm (x belongs to
+               the point: perspective makes mm per column change with height); empty without one
 
 An extractor that did not finish (status other than ``ok``) has no lines here: its status and
 reason are in ``scores.json`` / the console. Missing values stay empty, never interpolated.
@@ -23,14 +25,25 @@ from pathlib import Path
 
 import numpy as np
 
-ROW_COLUMNS = ("col", "extractor", "row", "width", "peak", "valid", "height_mm")
+ROW_COLUMNS = ("col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm")
+#: The columns that need a calibration.
+METRIC_COLUMNS = ("height_mm", "x_mm")
+
+
+def _metric(calibration, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(height_mm, x_mm) of every column's row through ``calibration`` (NaN without one)."""
+    if calibration is None:
+        nan = np.full(rows.size, np.nan)
+        return nan, nan
+    x, z = calibration.to_plane(np.arange(rows.size, dtype=np.float64), rows)
+    return np.asarray(z, dtype=np.float64), np.asarray(x, dtype=np.float64)
 
 
 def line_records(extractor: str, line, calibration=None, *, image: str | None = None) -> Iterable[list]:
     """One record per column of a ``LineResult`` (``ROW_COLUMNS`` order, ``image`` first if given).
 
-    ``calibration`` maps (col, row) px to height (``height_mm(cols, rows)``); None leaves
-    ``height_mm`` empty.
+    ``calibration`` maps (col, row) px to the laser plane (``to_plane(cols, rows) -> (x_mm,
+    height_mm)``); None leaves ``height_mm`` and ``x_mm`` empty.
     """
     rows = np.asarray(line.rows, dtype=np.float64)
     cols = np.arange(rows.size)
@@ -38,13 +51,10 @@ def line_records(extractor: str, line, calibration=None, *, image: str | None = 
     peak = np.where(valid, np.asarray(line.peak, dtype=np.float64), np.nan)
     width = np.full(rows.size, np.nan) if line.width is None else np.asarray(line.width, dtype=np.float64)
     width = np.where(valid, width, np.nan)
-    if calibration is not None:
-        height = np.asarray(calibration.height_mm(cols.astype(np.float64), rows), dtype=np.float64)
-    else:
-        height = np.full(rows.size, np.nan)
+    height, x = _metric(calibration, rows)
     lead = [] if image is None else [image]
     for c in range(rows.size):
-        yield [*lead, c, extractor, rows[c], width[c], peak[c], bool(valid[c]), height[c]]
+        yield [*lead, c, extractor, rows[c], width[c], peak[c], bool(valid[c]), height[c], x[c]]
 
 
 def _cells(values: np.ndarray) -> list[str]:
@@ -68,13 +78,14 @@ def rows_text(
     with_height: bool = True,
 ) -> str:
     """CSV text of one frame's lines (see :func:`write_rows`); ``header=False`` for appending the
-    next image's lines, ``with_height=False`` drops the ``height_mm`` column.
+    next image's lines, ``with_height=False`` drops the ``height_mm`` and ``x_mm`` columns.
 
     Same cells as :func:`line_records` through ``bench.fileio.write_csv_rows``, formatted column
     by column: the per-cell path costs ~0.3 s for 9 extractors x 640 columns, which every ``run``
     would pay (measured 288 ms against 33 ms, byte-identical output).
     """
-    names = (("image",) if image is not None else ()) + (ROW_COLUMNS if with_height else ROW_COLUMNS[:-1])
+    kept = ROW_COLUMNS if with_height else ROW_COLUMNS[: -len(METRIC_COLUMNS)]
+    names = (("image",) if image is not None else ()) + kept
     out = [",".join(names)] if header else []
     lead = "" if image is None else _csv_text(image) + ","
     for name, line in lines.items():
@@ -96,13 +107,10 @@ def rows_text(
             strict=True,
         )
         if with_height:
-            if calibration is not None:
-                height = np.asarray(calibration.height_mm(cols.astype(np.float64), rows), dtype=np.float64)
-            else:
-                height = np.full(rows.size, np.nan)
+            height, x = _metric(calibration, rows)
             out += [
-                f"{lead}{c},{label},{r},{w},{p},{v},{h}"
-                for (c, r, w, p, v), h in zip(cells, _cells(height), strict=True)
+                f"{lead}{c},{label},{r},{w},{p},{v},{h},{xm}"
+                for (c, r, w, p, v), h, xm in zip(cells, _cells(height), _cells(x), strict=True)
             ]
         else:
             out += [f"{lead}{c},{label},{r},{w},{p},{v}" for c, r, w, p, v in cells]

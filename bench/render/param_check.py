@@ -105,7 +105,7 @@ RANGES = {
     "bits": (1, 16, "bits"),
     "laser_power": (0.0, 1e3, "W"),
     "waist": (1e-4, 1e3, "mm"),
-    "ambient_radiance": (0.0, 1e6, "W/(m^2 sr)"),
+    "ambient_radiance": (0.0, 1.0, "W/(mm^2 sr)"),
     "max_depth": (1, 1024, ""),
     "gain_counts_per_e": (0.0, 1e6, "counts per electron (0 = full scale at full well)"),
     # Materials of designed scenes (bench.pipeline.jobs.design): albedo, GGX roughness, and the

@@ -165,9 +165,9 @@ def test_run_writes_rows_csv_and_prints_why_a_plugin_crashed(tmp_path):
     assert rc == 0, err
     with open(out / "textbook_profile" / "rows.csv") as f:
         recs = list(csv.DictReader(f))
-    assert list(recs[0]) == ["col", "extractor", "row", "width", "peak", "valid", "height_mm"]
+    assert list(recs[0]) == ["col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm"]
     assert {r["extractor"] for r in recs} == {"cog"}  # max excluded, boom crashed (no lines)
-    assert len(recs) == 640 and all(r["height_mm"] for r in recs if r["valid"] == "1")
+    assert len(recs) == 640 and all(r["height_mm"] and r["x_mm"] for r in recs if r["valid"] == "1")
     assert "crashed" in stdout and "SIGABRT" in stdout
     meta = (out / "textbook_profile" / "meta.json").read_text()
     assert '"seed": 2' in meta

@@ -9,7 +9,7 @@ limit), so one crashing or hanging plugin is reported while the others' results 
 Outputs in the output folder (each file written atomically):
 
 ``profiles.csv``
-    ``image,col,extractor,row,width,peak,valid`` (+ ``height_mm`` with a calibration): one line
+    ``image,col,extractor,row,width,peak,valid`` (+ ``height_mm,x_mm`` with a calibration): one line
     per image, extractor and column (``bench.metrics.rows``).
 ``detection.csv``
     Per image and extractor: status, columns, detected columns, detection rate (detected /

@@ -222,10 +222,13 @@ def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
     assert rc == 0, err
     with open(out / "profiles.csv") as f:
         recs = list(csv.DictReader(f))
-    assert list(recs[0]) == ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm"]
+    assert list(recs[0]) == ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm"]
     assert {r["extractor"] for r in recs} == {"cog", "cog[half_width=2]"}
     first = next(r for r in recs if r["extractor"] == "cog" and r["col"] == "0")
     assert float(first["height_mm"]) == pytest.approx(75 - 1.25 * float(first["row"]))
+    # x by hand from the homography's first row: x = col (1 mm per column from 0).
+    seventh = next(r for r in recs if r["extractor"] == "cog" and r["col"] == "7")
+    assert float(seventh["x_mm"]) == pytest.approx(7.0)
     assert (out / "report.html").is_file() and "cog[half_width=2]" in stdout
     assert "data:image/png;base64" in (out / "report.html").read_text()
 
