@@ -73,3 +73,18 @@ def test_cloud_files_round_trip_and_trimesh_reads_the_ply(tmp_path):
     assert lines[0] == "x_mm,y_mm,z_mm,frame,col,peak,sigma_mm" and lines[2].startswith("-2.0,3.0,0.0,4,11,")
     with pytest.raises(ValueError, match="finite"):
         point_cloud.write_ply(tmp_path / "d.ply", {**pts, "z_mm": np.array([np.inf, 0.0])})
+
+
+def test_a_weak_column_beside_a_gap_is_a_cut_line_and_a_strong_one_is_not():
+    from bench.metrics.partial_lines import cut_at_gap
+
+    rows = np.full((2, 10), 100.0)
+    rows[:, 5:7] = np.nan  # a shadow: columns 5 and 6 have no line
+    peaks = np.full((2, 10), 170.0)
+    peaks[0, 4] = 60.0  # frame 0: the border column is weak (cut by the shadow)
+    peaks[1, 4] = 165.0  # frame 1: as strong as its neighbours (whole)
+    cut = cut_at_gap(rows, peaks)
+    assert cut[0].tolist() == [False] * 4 + [True] + [False] * 5
+    assert not cut[1].any()
+    peaks[0, 2] = 60.0  # weak but not next to a gap: texture, not a cut
+    assert not cut_at_gap(rows, peaks)[0, 2]

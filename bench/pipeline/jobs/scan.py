@@ -40,6 +40,7 @@ import numpy as np
 from bench import fileio
 from bench.errors import UserInputError
 from bench.metrics import point_cloud, scan_truth
+from bench.metrics.partial_lines import cut_at_gap
 from bench.metrics.range_scores import compare, top_height
 from bench.metrics.rangeimage import (
     SCAN_OFFSET_Z_MM,
@@ -421,6 +422,9 @@ def run_scan(
             job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
+    # A line cut by a shadow or occlusion boundary is no measurement (bench.metrics.partial_lines).
+    cut = cut_at_gap(line_rows, peaks)
+    heights[cut] = np.nan
     native, heights, out_of_range = scan_range_image(
         heights, measure, step_mm=-step, row=row1 - 1.0, offset_y=-start
     )
@@ -448,6 +452,7 @@ def run_scan(
     scores["scan"] = motion.record()
     scores["native"] = compare(native, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
+    scores["cut_lines"] = int(cut.sum())
     scores["truth_states"] = scan_truth.truth_states(states)
     scores["cloud_to_mesh_mm"] = c2m["d"].summary()
     scores["objects"] = _object_tops(image, truth_grid, moving, truth_edge)
