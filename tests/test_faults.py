@@ -542,9 +542,7 @@ def test_environment_errors_are_one_line():
 
     full = OSError(errno.ENOSPC, "No space left on device", "/o/.frame.png.x.tmp", None, "/o/frame.png")
     assert environment_error(full) == "cannot write /o/frame.png: No space left on device"
-    assert "Read-only file system" in environment_error(
-        OSError(errno.EROFS, "Read-only file system", "/o/a")
-    )
+    assert "Read-only file system" in environment_error(OSError(errno.EROFS, "Read-only file system", "/o/a"))
     assert environment_error(OSError(errno.ENOENT, "No such file", "/x")) == ""  # a bench bug stays one
     assert environment_error(ValueError("x")) == ""
     try:

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from bench.cli.options import output_dir
+from bench.errors import UserInputError
 
 app = typer.Typer()
 
@@ -15,7 +16,9 @@ app = typer.Typer()
 @app.command()
 def design(
     out: Annotated[
-        Path, typer.Argument(metavar="DIR", help="Folder for NAME.xml/.py, target.xml, design.json.")
+        # str, not Path: Path("") is "." and would write into the current folder.
+        str,
+        typer.Argument(metavar="DIR", help="Folder for NAME.xml/.py, target.xml, design.json."),
     ],
     part: Annotated[Path, typer.Option(help="The part's mesh file (any format trimesh reads).")],
     units: Annotated[str, typer.Option(help="Length unit of the mesh file: mm, cm, m or inch (required).")],
@@ -66,6 +69,8 @@ def design(
     from bench.pipeline.jobs.design import Datasheet
     from bench.pipeline.jobs.design import design as make_design
 
+    if not out:
+        raise UserInputError("design needs a folder for its files, got ''")
     sheet = Datasheet(
         part,
         units,

@@ -38,7 +38,9 @@ def extract(
     ] = None,
     calibration: Annotated[
         Path | None,
-        typer.Option(help="calibration.json of the bench, a 3x3 homography or a polynomial (see docs/extract.md)."),
+        typer.Option(
+            help="calibration.json of the bench, a 3x3 homography or a polynomial (see docs/extract.md)."
+        ),
     ] = None,
     truth: Annotated[
         Path | None, typer.Option(help="truth.csv (col,row,height_mm,state,saturated): scores as `run`.")

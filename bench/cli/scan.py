@@ -32,11 +32,13 @@ def scan(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/scan"),
     calibration: Annotated[
         Path | None,
-        typer.Option(help="Measure with this calibration.json (e.g. from `laserbench calibrate`), not the true map."),
+        typer.Option(
+            help="Measure with this calibration.json (from `laserbench calibrate`), not the true map."
+        ),
     ] = None,
     x_spacing: Annotated[
         float | None,
-        typer.Option(help="Rectified grid's x spacing, mm (default: the finest mm/px over the measuring range)."),
+        typer.Option(help="Rectified grid's x spacing, mm (default: the finest mm/px over the range)."),
     ] = None,
     grid_rule: Annotated[
         str, typer.Option(help="How a rectified cell takes its points: nearest, mean or highest.")
@@ -55,12 +57,18 @@ def scan(
 
     # The pipeline's own checks (also NaN and inf), before any work.
     check_scan_args(
-        frames=frames, step_mm=step, start_mm=start, threshold=threshold, x_spacing_mm=x_spacing, rule=grid_rule
+        frames=frames,
+        step_mm=step,
+        start_mm=start,
+        threshold=threshold,
+        x_spacing_mm=x_spacing,
+        rule=grid_rule,
     )
     names = registry.resolve_list(extractor)
     if len(names) != 1:
         raise UserInputError(
-            f"--extractor: a scan takes one extractor, got {len(names)} ({', '.join(names)}); run one scan each"
+            f"--extractor: a scan takes one extractor, got {len(names)} "
+            f"({', '.join(names)}); run one scan each"
         )
     (name,) = names
     fitted = None

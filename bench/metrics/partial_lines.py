@@ -40,7 +40,9 @@ def cut_at_gap(
     rows = np.asarray(rows, dtype=np.float64)
     peaks = np.asarray(peaks, dtype=np.float64)
     if rows.shape != peaks.shape or rows.ndim != 2:
-        raise ValueError(f"cut_at_gap: rows and peaks must be one (F, W) shape, got {rows.shape}, {peaks.shape}")
+        raise ValueError(
+            f"cut_at_gap: rows and peaks must be one (F, W) shape, got {rows.shape}, {peaks.shape}"
+        )
     valid = np.isfinite(rows) & np.isfinite(peaks)
     f, w = rows.shape
     cut = np.zeros((f, w), dtype=bool)

@@ -46,7 +46,6 @@ def line_records(extractor: str, line, calibration=None, *, image: str | None = 
     height_mm)``); None leaves ``height_mm`` and ``x_mm`` empty.
     """
     rows = np.asarray(line.rows, dtype=np.float64)
-    cols = np.arange(rows.size)
     valid = np.isfinite(rows)
     peak = np.where(valid, np.asarray(line.peak, dtype=np.float64), np.nan)
     width = np.full(rows.size, np.nan) if line.width is None else np.asarray(line.width, dtype=np.float64)

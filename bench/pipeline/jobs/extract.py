@@ -306,20 +306,43 @@ def run_extract(
 def stack_range_image(
     lines: Sequence[object], calibration: Calibration, step_mm: float, shape: tuple[int, int]
 ):
-    """Heights of one extractor's lines, frame after frame, as ``laserbench scan`` quantises them.
+    """One extractor's lines, frame after frame, as a rectified range image like ``scan``'s.
 
-    Returns ((F, W) float64 mm, NaN where no line or out of the range image's span; RangeImage).
+    Each (column, row) maps through the calibration to (x, z); profile k sits at
+    ``y = k * step_mm`` (``extract`` knows no motion or laser plane: the frame is the
+    calibration's plane, profiles ``step_mm`` apart). The grid is uniform in x at the finest mm per
+    pixel over the image's rows (``bench.metrics.rectify``, rule ``nearest``), empty cells invalid.
+
+    Returns ((F, W) float64 heights on the native grid, mm, NaN where no line or out of the range
+    image's span; the rectified RangeImage).
     """
-    from bench.metrics.rangeimage import scan_range_image
+    from bench.metrics.rangeimage import SCAN_OFFSET_Z_MM, SCAN_RESOLUTION_Z_MM, RangeImage, scan_range_image
+    from bench.metrics.rectify import DEFAULT_RULE, rectify
+    from bench.metrics.scan_geometry import LaserPlane, ScanMotion, measuring_grid, scan_points
 
     h, w = shape
     cols = np.arange(w, dtype=np.float64)
+    rows = np.full((len(lines), w), np.nan)
     heights = np.full((len(lines), w), np.nan)
     for k, line in enumerate(lines):
         if line is not None:
-            heights[k] = calibration.height_mm(cols, np.asarray(line.rows, dtype=np.float64))
-    # The scan's range image, its column grid placed on the belt plane at the image's last row.
-    image, heights, _ = scan_range_image(heights, calibration, step_mm=step_mm, row=h - 1.0)
+            rows[k] = np.asarray(line.rows, dtype=np.float64)
+            heights[k] = calibration.height_mm(cols, rows[k])
+    _, heights, _ = scan_range_image(heights, calibration, step_mm=step_mm, row=h - 1.0)
+    plane = LaserPlane((0.0, 1.0, 0.0), 0.0)  # y = 0 on the plane; the profile index gives y
+    motion = ScanMotion(0.0, -float(step_mm), len(lines))
+    grid = measuring_grid(calibration, plane, width=w, band_rows=(0.0, h - 1.0), motion=motion)
+    points = scan_points(calibration, plane, rows, motion, keep=np.isfinite(heights))
+    rectified, _ = rectify(points["x_mm"], points["y_mm"], points["z_mm"], grid, rule=DEFAULT_RULE)
+    image = RangeImage.from_heights(
+        rectified, resolution_z=SCAN_RESOLUTION_Z_MM, offset_z=SCAN_OFFSET_Z_MM, **grid.geometry()
+    )
+    image.meta.update(
+        grid="rectified",
+        rule=DEFAULT_RULE,
+        x_spacing_mm=grid.resolution_x,
+        y_note="profile k at y = k * step_mm (extract knows no motion)",
+    )
     return heights, image
 
 

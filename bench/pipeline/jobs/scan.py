@@ -178,14 +178,14 @@ def _rectified_truth(calibration, plane, motion, grid, rule, points, truth_rows,
     """
     f, w = truth_heights.shape
     at = np.full((f, w, 2), np.nan)
-    x, y, _ = (points[k] for k in ("x_mm", "y_mm", "z_mm"))
-    at[points["frame"], points["col"]] = np.column_stack([x, y])
+    at[points["frame"], points["col"]] = np.column_stack([points["x_mm"], points["y_mm"]])
     true_pts = scan_points(calibration, plane, truth_rows, motion, keep=np.isfinite(truth_heights))
     unmeasured = np.isnan(at[true_pts["frame"], true_pts["col"], 0])
     fr, co = true_pts["frame"][unmeasured], true_pts["col"][unmeasured]
     at[fr, co] = np.column_stack([true_pts["x_mm"][unmeasured], true_pts["y_mm"][unmeasured]])
     frame, col = np.nonzero(np.isfinite(truth_heights) & np.isfinite(at[..., 0]))
-    heights, source = rectify(at[frame, col, 0], at[frame, col, 1], truth_heights[frame, col], grid, rule=rule)
+    x, y = at[frame, col, 0], at[frame, col, 1]
+    heights, source = rectify(x, y, truth_heights[frame, col], grid, rule=rule)
     flags = edge[frame, col]
     return heights, np.where(source >= 0, flags[np.maximum(source, 0)], False)
 

@@ -222,7 +222,8 @@ def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
     assert rc == 0, err
     with open(out / "profiles.csv") as f:
         recs = list(csv.DictReader(f))
-    assert list(recs[0]) == ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm"]
+    head = ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm"]
+    assert list(recs[0]) == head
     assert {r["extractor"] for r in recs} == {"cog", "cog[half_width=2]"}
     first = next(r for r in recs if r["extractor"] == "cog" and r["col"] == "0")
     assert float(first["height_mm"]) == pytest.approx(75 - 1.25 * float(first["row"]))
