@@ -9,13 +9,14 @@ This module never imports Mitsuba.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +46,29 @@ def _umask() -> int:
 
 
 def _atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
-    """Run ``write(tmp_path)`` on a temp file beside ``path``, then rename it onto ``path``."""
+    """Run ``write(tmp_path)`` on a temp file beside ``path``, then rename it onto ``path``.
+
+    A write that fails for want of space (or any other OSError naming no file, or the temporary
+    one) is raised as an OSError naming ``path``, so the one-line message says which output
+    could not be written; ``path`` itself is untouched (the temporary file is removed).
+    """
     target = Path(path)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        write(tmp)
-        # mkstemp creates 0600; give the file the permissions a plain open() would have.
-        os.chmod(tmp, 0o666 & ~_umask())
+        try:
+            write(tmp)
+            # mkstemp creates 0600; give the file the permissions a plain open() would have.
+            os.chmod(tmp, 0o666 & ~_umask())
+        except OSError as exc:
+            if exc.errno is None or exc.filename not in (None, tmp):
+                raise
+            raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
+        except RuntimeError as exc:  # OpenEXR reports a failed write as a RuntimeError
+            code = _disk_errno(exc, target.parent)
+            if code is None:
+                raise
+            raise OSError(code, os.strerror(code), str(target)) from exc
         os.replace(tmp, target)
     except BaseException:
         try:
@@ -61,6 +77,27 @@ def _atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path
             pass
         raise
     return target
+
+
+def _disk_errno(exc: BaseException, folder: Path) -> int | None:
+    """ENOSPC/EDQUOT when a library's write error ``exc`` means a full disk or quota, else None.
+
+    Read from the message (the library's text of the C error) or, failing that, from the folder's
+    free space: a library that wraps errno in its own exception keeps no errno to test.
+    """
+    import errno
+
+    text = str(exc).lower()
+    if "no space left" in text:
+        return errno.ENOSPC
+    if "quota" in text:
+        return errno.EDQUOT
+    try:
+        if os.statvfs(folder).f_bavail == 0:
+            return errno.ENOSPC
+    except OSError:
+        pass
+    return None
 
 
 def _write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
@@ -283,6 +320,34 @@ def writable_dir(path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise ValueError(f"output directory {str(path)!r} is not writable: {exc.strerror or exc}") from None
     return path
+
+
+class FolderInUseError(UserInputError):
+    """Another process holds the folder's lock (one line naming the folder)."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike, what: str) -> Iterator[Path]:
+    """Hold an exclusive lock on the existing ``folder`` (``fcntl.flock`` on the folder itself, so
+    no file is added) while the block runs; a second holder is refused at once with
+    :class:`FolderInUseError` naming the folder.
+
+    The lock is the kernel's: it ends with the process however it ends (kill -9 included), so
+    nothing stale is ever left to block a later run.
+    """
+    import fcntl
+
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise FolderInUseError(
+                f"{folder} is in use by another {what}; wait for it to finish or choose another folder"
+            ) from None
+        yield Path(folder)
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def write_tiff_float(path: str | os.PathLike, array: np.ndarray) -> Path:
@@ -603,8 +668,8 @@ def read_frames(
     Raises
     ------
     ImageReadError
-        Unreadable, wrong kind of content, too many pixels, or an unknown ending; the message
-        names the file.
+        Unreadable, wrong kind of content, too many pixels, NaN or infinite float pixels, or an
+        unknown ending; the message names the file.
     """
     p = Path(path)
     suffix = p.suffix.lower()
@@ -638,5 +703,10 @@ def read_frames(
             f"{p}: unknown image type {suffix or '(no ending)'}; known: {', '.join(IMAGE_SUFFIXES)}"
         )
     for label, frame, _ in out:
-        check_bits(frame, bits, f"{p}" + (label[len(name) :] if label.startswith(name) else ""))
+        where = f"{p}" + (label[len(name) :] if label.startswith(name) else "")
+        if frame.dtype.kind == "f" and not np.isfinite(frame).all():
+            # Refused here, naming the file: an extractor would only say "image has NaN pixels".
+            bad = int(np.count_nonzero(~np.isfinite(frame)))
+            raise ImageReadError(f"{where}: {bad} pixel(s) are NaN or infinite; counts must be finite")
+        check_bits(frame, bits, where)
     return out

@@ -82,9 +82,13 @@ def estimate_noise_sigma(sub: np.ndarray) -> float:
     h, w = sub.shape
     if w < 2:
         return 0.0
+    step = max(h // NOISE_SAMPLE_ROWS, 1)
+    median = kernels.diff_median(sub, step, NOISE_SAMPLE_ROWS)  # counting, compiled: same value
+    if median is not None:
+        return median / (0.6745 * np.sqrt(2.0))
     # int16 holds any uint8 difference exactly and halves the traffic of float64 for uint8 frames.
     work = np.int32 if sub.dtype == np.uint16 else (np.int16 if sub.dtype == np.uint8 else np.float64)
-    sample = sub[:: max(h // NOISE_SAMPLE_ROWS, 1)][:NOISE_SAMPLE_ROWS].astype(work)
+    sample = sub[::step][:NOISE_SAMPLE_ROWS].astype(work)
     diffs = np.abs(sample[:, 1:] - sample[:, :-1]).ravel()
     half = diffs.size // 2
     median = float(np.partition(diffs, half)[half])

@@ -104,34 +104,47 @@ if HAVE_NUMBA:
     def _band_kernel(a, centre, reach, half_width, background_rows):  # pragma: no cover - compiled
         h, w = a.shape
         k = 2 * reach + 1
-        values = np.zeros((k, w), dtype=np.float64)
-        valid = np.zeros((k, w), dtype=np.bool_)
         background = np.empty(w, dtype=np.float64)
-        for j in range(k):
-            for c in range(w):
-                r = centre[c] + j - reach
-                if 0 <= r < h:
-                    values[j, c] = a[r, c]
-                    valid[j, c] = True
+        inside = True  # the common case: every band inside the frame, no per-sample test
+        for c in range(w):
+            inside &= (centre[c] >= reach) & (centre[c] + reach < h)
+        if inside:
+            values = np.empty((k, w), dtype=np.float64)
+            valid = np.ones((k, w), dtype=np.bool_)
+            top = centre - reach
+            for j in range(k):
+                vj = values[j]
+                for c in range(w):
+                    vj[c] = a[top[c] + j, c]
+        else:
+            values = np.zeros((k, w), dtype=np.float64)
+            valid = np.zeros((k, w), dtype=np.bool_)
+            for j in range(k):
+                for c in range(w):
+                    r = centre[c] + j - reach
+                    if 0 <= r < h:
+                        values[j, c] = a[r, c]
+                        valid[j, c] = True
         lo_start = max(reach - half_width - background_rows, 0)
         lo_end = max(reach - half_width, 0)
         hi_start = reach + half_width + 1
         hi_end = min(hi_start + background_rows, k)
+        # Rows outer, columns inner (vectorises; each column still sums its rows in order).
+        s_lo = np.zeros(w)
+        n_lo = np.zeros(w, dtype=np.int64)
+        s_hi = np.zeros(w)
+        n_hi = np.zeros(w, dtype=np.int64)
+        for j in range(lo_start, lo_end):
+            for c in range(w):
+                s_lo[c] += values[j, c]  # 0 where invalid
+                n_lo[c] += valid[j, c]
+        for j in range(hi_start, hi_end):
+            for c in range(w):
+                s_hi[c] += values[j, c]
+                n_hi[c] += valid[j, c]
         for c in range(w):
-            s_lo = 0.0
-            n_lo = 0
-            for j in range(lo_start, lo_end):
-                if valid[j, c]:
-                    s_lo += values[j, c]
-                    n_lo += 1
-            s_hi = 0.0
-            n_hi = 0
-            for j in range(hi_start, hi_end):
-                if valid[j, c]:
-                    s_hi += values[j, c]
-                    n_hi += 1
-            m_lo = s_lo / n_lo if n_lo > 0 else np.inf
-            m_hi = s_hi / n_hi if n_hi > 0 else np.inf
+            m_lo = s_lo[c] / n_lo[c] if n_lo[c] > 0 else np.inf
+            m_hi = s_hi[c] / n_hi[c] if n_hi[c] > 0 else np.inf
             b = min(m_lo, m_hi)
             if b == np.inf:
                 b = np.inf
@@ -143,23 +156,48 @@ if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
     def _cog_kernel(vals, valid, offs, background):  # pragma: no cover - compiled
+        # Rows outer, columns inner: the per-column sums vectorise across columns and still add
+        # each column's samples in row order.
         k_n, w = vals.shape
+        s0 = np.zeros(w)
+        s1 = np.zeros(w)
+        s2 = np.zeros(w)
+        for j in range(k_n):
+            k = offs[j]
+            for c in range(w):
+                y = max(vals[j, c] - background[c], 0.0) if valid[j, c] else 0.0
+                s0[c] += y
+                s1[c] += y * k
+                s2[c] += y * k * k
         mean = np.empty(w)
         width = np.empty(w)
         for c in range(w):
-            s0 = s1 = s2 = 0.0
-            for j in range(k_n):
-                if valid[j, c]:
-                    y = max(vals[j, c] - background[c], 0.0)
-                    k = offs[j]
-                    s0 += y
-                    s1 += y * k
-                    s2 += y * k * k
-            m = s1 / s0
-            var = s2 / s0 - m * m
-            mean[c] = m if s0 > 0 else np.nan
+            m = s1[c] / s0[c]
+            var = s2[c] / s0[c] - m * m
+            mean[c] = m if s0[c] > 0 else np.nan
             width[c] = np.sqrt(max(var, 0.0)) if var == var else np.nan
         return mean, width
+
+    @numba.njit(cache=True, nogil=True)
+    def _diff_median_kernel(a, step, rows, bins):  # pragma: no cover - compiled
+        # Middle order statistic (index n // 2) of |a[r, c + 1] - a[r, c]| over the sampled rows,
+        # by counting: integer differences lie in 0 .. bins - 1.
+        h, w = a.shape
+        counts = np.zeros(bins, dtype=np.int64)
+        n = 0
+        for i in range(min(rows, (h + step - 1) // step)):
+            row = a[i * step]
+            for c in range(w - 1):
+                x, y = np.int64(row[c + 1]), np.int64(row[c])
+                counts[x - y if x >= y else y - x] += 1
+                n += 1
+        half = n // 2
+        seen = 0
+        for v in range(bins):
+            seen += counts[v]
+            if seen > half:
+                return v
+        return 0
 
     @numba.njit(cache=True, nogil=True, error_model="numpy")
     def _gaussian_kernel(
@@ -238,6 +276,15 @@ def gaussian_fit(vals, valid, offs, background, peak_value, saturation, floor, h
         float(floor),
         float(half_width),
     )
+
+
+def diff_median(a: np.ndarray, step: int, rows: int) -> float | None:
+    """Median (element ``n // 2`` in order) of the absolute horizontal differences of ``rows``
+    rows of ``a`` (H, W) taken every ``step``-th row, as :func:`extractors.columns.estimate_noise_sigma`
+    computes it with numpy; compiled, for uint8 and uint16 frames only (None otherwise)."""
+    if not HAVE_NUMBA or a.dtype not in (np.uint8, np.uint16) or a.shape[1] < 2:
+        return None
+    return float(_diff_median_kernel(a, int(step), int(rows), 1 << (8 * a.dtype.itemsize)))
 
 
 def column_argmax(a: np.ndarray) -> np.ndarray:

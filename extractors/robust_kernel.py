@@ -31,6 +31,8 @@ from extractors.peaks import BACKGROUND_STRIDE
 BLOCK = 16
 #: Relative bound on the rounding of a smoothed sample (~20 ulp for 9-25 taps; 1e-9 is safe).
 MARGIN = 1e-9
+#: Bisection passes of the column medians: the bracket shrinks 2^12-fold, a few samples stay inside.
+MEDIAN_PASSES = 12
 #: Policy codes of the kernel.
 POLICY_CODES = {"continuity": 0, "first": 1, "last": 2, "brightest": 3}
 
@@ -97,35 +99,69 @@ if HAVE_NUMBA:
         return (lower + upper) / 2.0
 
     @numba.njit(cache=True, nogil=True)
-    def _median_near(x, buf, guess, spread):  # pragma: no cover - compiled
-        # np.median(x) when its middle order statistic(s) lie in [guess - spread, guess + spread]
-        # (NaN otherwise): count the samples below, rank the few inside without branches. Columns
-        # of one frame have similar backgrounds, so the last column's median is a good guess;
-        # this is ~5x faster than quickselect's unpredictable branches.
-        n = x.size
+    def _column_medians(samples, passes):  # pragma: no cover - compiled
+        # np.median of every column of samples (n, W), all columns at once: bisect a bracket
+        # [lo, hi] per column with row-major counting passes (they vectorise across columns),
+        # keeping #(x < lo) <= ka and #(x <= hi) > kb for the middle order statistics ka, kb;
+        # then rank the few samples left inside without branches, or quickselect if too many.
+        n, w = samples.shape
         kb = n // 2
         ka = kb - 1 if n % 2 == 0 else kb
-        lo, hi = guess - spread, guess + spread
-        below = 0
-        m = 0
-        for i in range(n):
-            v = x[i]
-            below += v < lo
-            buf[m] = v
-            m += (v >= lo) & (v <= hi)
-        if not (below <= ka and kb < below + m) or m > 32:
-            return np.nan, m
-        a = b = 0.0
-        for i in range(m):
-            v = buf[i]
-            rank = 0
-            for j in range(m):
-                u = buf[j]
-                rank += (u < v) | ((u == v) & (j < i))
-            rank += below
-            a = v if rank == ka else a
-            b = v if rank == kb else b
-        return (a + b) / 2.0, m
+        lo = samples[0].copy()
+        hi = samples[0].copy()
+        for s in range(1, n):
+            row = samples[s]
+            for c in range(w):
+                lo[c] = min(lo[c], row[c])
+                hi[c] = max(hi[c], row[c])
+        mid = np.empty(w)
+        cnt = np.zeros(w, dtype=np.int64)
+        for _ in range(passes):
+            for c in range(w):
+                mid[c] = 0.5 * (lo[c] + hi[c])
+                cnt[c] = 0
+            for s in range(n):
+                row = samples[s]
+                for c in range(w):
+                    cnt[c] += row[c] < mid[c]
+            for c in range(w):
+                if cnt[c] <= ka:
+                    lo[c] = mid[c]
+                elif cnt[c] > kb:
+                    hi[c] = mid[c]
+                # else the two middle samples straddle mid: the bracket stays as it is.
+        below = np.zeros(w, dtype=np.int64)
+        inside = np.zeros(w, dtype=np.int64)
+        for s in range(n):
+            row = samples[s]
+            for c in range(w):
+                v = row[c]
+                below[c] += v < lo[c]
+                inside[c] += (v >= lo[c]) & (v <= hi[c])
+        out = np.empty(w)
+        buf = np.empty(n)
+        for c in range(w):
+            m = 0
+            if inside[c] <= 32:
+                for s in range(n):
+                    v = samples[s, c]
+                    buf[m] = v
+                    m += (v >= lo[c]) & (v <= hi[c])
+                a = b = 0.0
+                for i in range(m):
+                    v = buf[i]
+                    rank = below[c]
+                    for j in range(m):
+                        u = buf[j]
+                        rank += (u < v) | ((u == v) & (j < i))
+                    a = v if rank == ka else a
+                    b = v if rank == kb else b
+                out[c] = (a + b) / 2.0
+            else:  # e.g. a flat column
+                for s in range(n):
+                    buf[s] = samples[s, c]
+                out[c] = _median(buf, n)
+        return out
 
     @numba.njit(cache=True, nogil=True)
     def _find(parent, i):  # pragma: no cover - compiled
@@ -160,7 +196,7 @@ if HAVE_NUMBA:
             big = max(big, abs(np.float64(lo_v[c])))
             for b in range(nb):
                 big = max(big, abs(np.float64(bmax[b, c])))
-        samples = np.empty((w, ns))
+        samples = np.empty((ns, w))
         acc = np.empty(w)
         for s in range(ns):
             r = s * stride
@@ -171,13 +207,11 @@ if HAVE_NUMBA:
                 above, below, wj = a[max(r - j, 0)], a[min(r + j, h - 1)], wts[radius - j]
                 for c in range(w):
                     acc[c] += (np.float64(above[c]) + np.float64(below[c])) * wj
-            samples[:, s] = acc
+            samples[s] = acc
 
         # 2. Per column: level, candidate zones, smoothed rows there, candidates.
         src = np.empty(h)
         raw = np.empty(h + 2 * radius + 2 * (radius + sep + 1))
-        buf = np.empty(ns)
-        guess, spread = np.nan, 0.0
         cap = max(4 * w, 256)
         cand_row = np.empty(cap, dtype=np.int64)
         cand_val = np.empty(cap)
@@ -187,22 +221,10 @@ if HAVE_NUMBA:
         bound = np.full(w, -np.inf)  # raw maximum of the blocks left out, per column
         slack = np.empty(w)
         reach = radius + sep + 1
+        medians = _column_medians(samples, MEDIAN_PASSES)
         for c in range(w):
             col_start[c] = n
-            med = np.nan
-            for _ in range(64):  # near the last column's median, ever wider, then quickselect
-                med, inside = _median_near(samples[c], buf, guess, spread)
-                if med == med:
-                    # Aim for ~8 samples inside the next bracket.
-                    spread *= min(max(8.0 / max(inside, 1), 0.5), 2.0)
-                    break
-                if inside > 32 or not guess == guess:  # e.g. a flat column: ranking is quadratic
-                    break
-                spread = 2.0 * spread if spread > 0 else MARGIN * (abs(guess) + 1.0)
-            if med != med:
-                buf[:] = samples[c]
-                med = _median(buf, ns)
-            guess = med
+            med = medians[c]
             level = med + threshold
             slack[c] = MARGIN * (big + abs(level))
             cut = level - slack[c]

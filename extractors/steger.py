@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from extractors import kernels
 from extractors.base import ExtractorInputError, Parameter
 from extractors.columns import COMMON_PARAMETERS, PEAK_SEARCH_PX, Band, ColumnExtractor
 
@@ -82,6 +83,17 @@ class Steger(ColumnExtractor):
         return int(np.ceil(4.0 * float(params["sigma"]))) + 2 + PEAK_SEARCH_PX
 
     def estimate(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
+        if kernels.HAVE_NUMBA:  # one fused pass per column; same values as estimate_numpy (tested)
+            from extractors import steger_kernel
+
+            offset, width = steger_kernel.steger_estimate(
+                band, params["sigma"], PEAK_SEARCH_PX, NEWTON_STEPS, bool(params["hessian_check"])
+            )
+            return {"offset": offset, "width": width}
+        return self.estimate_numpy(band, params)
+
+    def estimate_numpy(self, band: Band, params: dict[str, Any]) -> dict[str, np.ndarray]:
+        """The estimate with numpy (no numba): all columns at once, (K, W) kernels per Newton step."""
         sigma = float(params["sigma"])
         y = (band.values - band.background[None, :]) * band.valid
         k = band.offsets[:, None].astype(np.float64)

@@ -28,7 +28,7 @@ from bench.pipeline.isolation import result_cache as results_cache
 from bench.pipeline.isolation.handle import WorkerHandle
 from bench.pipeline.isolation.runner import CallOutcome, ExtractorRunner
 from extractors.base import ExtractorInputError, FunctionExtractor, check_image
-from tests.helpers.cli import laserbench
+from tests.helpers.cli import laserbench, laserbench_inprocess
 from tests.helpers.paths import ROOT
 from tests.hostile_plugins import faults
 from tests.hostile_plugins.good import centroid_rows
@@ -112,7 +112,7 @@ def test_scan_arguments_are_checked_before_any_work():
 @pytest.mark.parametrize("args", [("--threshold", "nan"), ("--threshold", "-5"), ("--start", "nan")])
 def test_scan_bad_value_is_one_line_before_writing(tmp_path, args):
     out = tmp_path / "scan"
-    rc, o, e = laserbench("scan", "profile_target", "--frames", "2", *args, "--out", out)
+    rc, o, e = laserbench_inprocess("scan", "profile_target", "--frames", "2", *args, "--out", out)
     assert args[0] in one_line_error(rc, o, e)
     assert not out.exists()
 
@@ -159,12 +159,12 @@ def test_scan_with_no_valid_point_after_a_scan_completes_and_replaces_it(tmp_pat
     out = tmp_path / "scan"
     blocked = tmp_path / "cachefile"
     blocked.write_text("not a folder")
-    rc, o, e = laserbench(
+    rc, o, e = laserbench_inprocess(
         "scan", "profile_target", "--frames", "3", "--out", out, env={"LASERBENCH_CACHE": str(blocked)}
     )
     assert rc == 0, e
     assert e.count("not writable") == 1  # warned once, not once per frame
-    rc, o, e = laserbench(
+    rc, o, e = laserbench_inprocess(
         "scan",
         "profile_target",
         "--frames",
@@ -229,7 +229,7 @@ def test_unwritable_cache_warns_once_and_stores_nothing(tmp_path, caplog, monkey
 def test_run_with_the_cache_root_a_file_still_scores(tmp_path):
     blocked = tmp_path / "cachefile"
     blocked.write_text("x")
-    rc, o, e = laserbench(
+    rc, o, e = laserbench_inprocess(
         "run",
         "textbook_profile",
         "--extractors",
@@ -444,14 +444,14 @@ def test_scene_named_dots_xml_is_a_user_error(tmp_path):
     with pytest.raises(scene.SceneError, match="name before its suffix"):
         scene.resolve(odd)
     base = tmp_path / "n"
-    rc, o, e = laserbench("run", odd, "--extractors", "cog", "--out", base / "out")
+    rc, o, e = laserbench_inprocess("run", odd, "--extractors", "cog", "--out", base / "out")
     one_line_error(rc, o, e)
     assert not [p for p in base.rglob("*") if p != base / "out"]
 
 
 @pytest.mark.parametrize("args", [["--out", ""], ["--out="]])
 def test_empty_out_is_a_user_error(tmp_path, args):
-    rc, o, e = laserbench(
+    rc, o, e = laserbench_inprocess(
         "run", "textbook_profile", "--extractors", "cog", *args, cwd=tmp_path, env={"PYTHONPATH": str(ROOT)}
     )
     assert "--out" in one_line_error(rc, o, e)
@@ -523,7 +523,7 @@ def test_scalar_variant_is_a_backend_error(variant):
 def test_scene_with_no_line_in_view_warns_and_draws_without_matplotlib_noise(tmp_path):
     # A film two rows high sees no laser line: every score is empty, and the user is told so.
     scene = _xml(tmp_path, '<integer name="height" value="480"/>', '<integer name="height" value="2"/>')
-    rc, o, e = laserbench(
+    rc, o, e = laserbench_inprocess(
         "run",
         scene,
         "--extractors",
@@ -557,12 +557,12 @@ def test_environment_errors_are_one_line():
 
 def test_folder_where_frame_png_goes_is_one_line(tmp_path):
     (tmp_path / "o" / "frame.png").mkdir(parents=True)
-    rc, o, e = laserbench("render", "textbook_profile", "--out", tmp_path / "o")
+    rc, o, e = laserbench_inprocess("render", "textbook_profile", "--out", tmp_path / "o")
     assert "frame.png" in one_line_error(rc, o, e)
 
 
 def test_calibrate_without_a_target_is_one_line(tmp_path):
-    rc, o, e = laserbench("calibrate", "profile_target", "--out", tmp_path / "o")
+    rc, o, e = laserbench_inprocess("calibrate", "profile_target", "--out", tmp_path / "o")
     assert "CALIBRATION_TARGET" in one_line_error(rc, o, e)
 
 
@@ -723,13 +723,13 @@ def test_report_markdown_escapes_html_in_names():
 def test_emptied_report_is_redrawn(tmp_path):
     out = tmp_path / "o"
     env = {"LASERBENCH_CACHE": str(tmp_path / "c")}
-    rc, o, e = laserbench("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
+    rc, o, e = laserbench_inprocess("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
     assert rc == 0, e
     drawn = (out / "report.html").read_bytes()
-    rc, o, e = laserbench("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
+    rc, o, e = laserbench_inprocess("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
     assert "inputs unchanged" in e
     (out / "report.html").write_bytes(b"")
-    rc, o, e = laserbench("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
+    rc, o, e = laserbench_inprocess("run", "textbook_profile", "--extractors", "cog", "--out", out, env=env)
     assert rc == 0 and "inputs unchanged" not in e
     assert (out / "report.html").read_bytes() == drawn
     assert "Warning" not in e

@@ -213,3 +213,60 @@ def test_bits_warns_about_pixels_above_the_full_scale(tmp_path):
     Image.fromarray(shifted).save(tmp_path / "s.png")
     with pytest.warns(UserWarning, match=r"s.png: 99 pixel\(s\) above 4095"):
         fileio.read_frames(tmp_path / "s.png", bits=12)
+
+
+# --------------------------------------------------------------------------- disk full (issue 25.18)
+
+
+def _no_space(*args, **kwargs):
+    import errno
+
+    raise OSError(errno.ENOSPC, "No space left on device")  # as a library raises it: no file name
+
+
+def test_full_disk_png_names_the_file_and_leaves_nothing(tmp_path, monkeypatch):
+    from PIL import Image
+
+    monkeypatch.setattr(Image.Image, "save", _no_space)
+    with pytest.raises(OSError) as info:
+        fileio.write_png(tmp_path / "frame.png", np.zeros((4, 4), np.uint8))
+    assert info.value.filename == str(tmp_path / "frame.png")
+    assert info.value.errno == 28
+    assert listing(tmp_path) == []
+
+
+def test_full_disk_exr_runtime_error_is_an_oserror_naming_the_file(tmp_path, monkeypatch):
+    import OpenEXR
+
+    class Full:
+        def __init__(self, *args):
+            pass
+
+        def write(self, path):  # OpenEXR's error for a failed write: a RuntimeError, no errno
+            raise RuntimeError(f"Error writing to {path}: No space left on device")
+
+    monkeypatch.setattr(OpenEXR, "File", Full)
+    with pytest.raises(OSError) as info:
+        fileio.write_exr(tmp_path / "radiance.exr", {"Y": np.zeros((4, 4), np.float32)})
+    assert info.value.filename == str(tmp_path / "radiance.exr")
+    assert info.value.errno == 28
+    assert listing(tmp_path) == []
+
+
+def test_full_disk_keeps_the_previous_file_whole(tmp_path, monkeypatch):
+    fileio.write_text(tmp_path / "a.txt", "old\n")
+    monkeypatch.setattr(os, "fsync", _no_space)
+    with pytest.raises(OSError) as info:
+        fileio.write_csv_rows(tmp_path / "a.txt", ["x"], [[1]])
+    assert info.value.filename == str(tmp_path / "a.txt")
+    assert (tmp_path / "a.txt").read_text() == "old\n"
+    assert listing(tmp_path) == ["a.txt"]
+
+
+def test_read_frames_refuses_nan_pixels_naming_the_file(tmp_path):
+    a = np.zeros((4, 5), np.float32)
+    a[1, 2] = np.nan
+    a[2, 2] = np.inf
+    np.save(tmp_path / "nan.npy", a)
+    with pytest.raises(fileio.ImageReadError, match=r"nan\.npy: 2 pixel\(s\) are NaN or infinite"):
+        fileio.read_frames(tmp_path / "nan.npy")

@@ -76,13 +76,13 @@ def extract(
     names = extractor_names(extractors, exclude)
     options = runner_options(timeout, memory_limit)
     cal = load_calibration(calibration) if calibration is not None else None
+    frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
     table = None
     if truth is not None:
-        try:
-            table = TruthTable.read(truth)
+        try:  # rows are checked against the shortest image: each row must lie in every frame
+            table = TruthTable.read(truth, image_height=min(f.frame.shape[0] for f in frames))
         except (OSError, ValueError) as exc:  # name the option: several files are given
             raise UserInputError(f"--truth {truth}: {exc}") from None
-    frames = ex.load_images(ex.collect_paths(images), channel=channel, bits=bits)
     if cal is not None:  # a per-column calibration must fit every image's width
         from bench.model.user_calibration import check_width
 

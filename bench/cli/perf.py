@@ -77,17 +77,38 @@ def perf(
 def extractors_speed(
     names: Annotated[str | None, typer.Option(help="Comma-separated extractors (default: all).")] = None,
     repeats: Annotated[int, typer.Option(help="Timed calls per extractor.")] = 50,
+    width: Annotated[int, typer.Option(min=16, max=16384, help="Frame width (px).")] = 640,
+    height: Annotated[int, typer.Option(min=16, max=16384, help="Frame height (px).")] = 480,
+    bits: Annotated[
+        int, typer.Option(min=8, max=16, help="Bit depth (uint8 at 8, uint16 above; saturation 2^B - 1).")
+    ] = 8,
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help='Also write {name: {"ms", "x_floor"}} to this file.')
+    ] = None,
 ):
-    """Time every extractor on the 640 x 480 synthetic frame against one memory pass."""
-    from bench.harness import extractor_speed
+    """Time every extractor on the synthetic line frame against one memory pass."""
+    from bench.harness import extractor_speed, perf_extractors
     from extractors import registry
 
-    chosen = registry.resolve_list(names) if names else None
+    chosen = registry.resolve_list(names) if names else list(registry.available())
     try:
-        rows = extractor_speed.measure(chosen, repeats=repeats)
+        if (width, height, bits) == (640, 480, 8) and json_out is None:
+            rows = extractor_speed.measure(chosen, repeats=repeats)
+        else:
+            frame, level = perf_extractors.sized_speed_frame(width, height, bits)
+            rows = perf_extractors.measure_floor_ratios(chosen, frame, level, repeats)
     except ValueError as exc:
         fail(str(exc))
+    typer.echo(f"frame {width} x {height}, {bits} bits")
     typer.echo(extractor_speed.format_table(rows))
+    if json_out is not None:
+        import json
+
+        try:
+            json_out.parent.mkdir(parents=True, exist_ok=True)
+            json_out.write_text(json.dumps(perf_extractors.floor_ratio_json(rows), indent=1) + "\n")
+        except OSError as exc:
+            fail(f"--json: cannot write {json_out}: {exc.strerror or exc}")
 
 
 @app.command("compare")

@@ -46,9 +46,18 @@ def render(
         )
         progress.message("writing")
         write_frame(frame, out)
-    t = frame.meta.get("timings_s", {})
-    typer.echo(
-        f"{source.name}: wrote {out} (render {t.get('render', float('nan')):.2f} s, "
-        f"truth {t.get('truth', float('nan')) * 1e3:.0f} ms)",
-        err=True,
-    )
+    typer.echo(f"{source.name}: wrote {out} ({timing_note(frame.meta)})", err=True)
+
+
+def timing_note(meta: dict) -> str:
+    """What this call cost, truthfully: a cache hit rendered nothing (its timings are the first
+    render's), and a timing the frame does not carry (an analytic scene's truth) is left out."""
+    if meta.get("cache") == "hit":
+        return "from the render cache"
+    t = meta.get("timings_s") or {}
+    parts = []
+    if isinstance(t.get("render"), (int, float)):
+        parts.append(f"render {t['render']:.2f} s")
+    if isinstance(t.get("truth"), (int, float)):
+        parts.append(f"truth {t['truth'] * 1e3:.0f} ms")
+    return ", ".join(parts) or "rendered"

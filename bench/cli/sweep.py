@@ -38,7 +38,8 @@ def sweep(
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
 ):
     """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
-    from bench import settings
+    from bench import fileio, settings
+    from bench.cli.options import output_dir
     from bench.cli.progress import ProgressDisplay
     from bench.pipeline.sweep.engine import run_sweep
     from bench.pipeline.sweep.spec import load_spec
@@ -55,18 +56,22 @@ def sweep(
                 err=True,
             )
 
-    with ProgressDisplay("sweep") as progress:
-        summary, rows = run_sweep(
-            spec,
-            out,
-            scheduler=scheduler,
-            workers=workers,
-            variant=variant,
-            cache=str(cache) if cache is not None else None,
-            on_start=started,
-            on_progress=progress.count,
-        )
-    pages = _report(out, rows, summary) if report else []
+    out = output_dir(out)
+    # One sweep at a time per folder, tables and report alike: two specs writing one --out would
+    # leave the tables of one beside the report of the other.
+    with fileio.folder_lock(out, "sweep"):
+        with ProgressDisplay("sweep") as progress:
+            summary, rows = run_sweep(
+                spec,
+                out,
+                scheduler=scheduler,
+                workers=workers,
+                variant=variant,
+                cache=str(cache) if cache is not None else None,
+                on_start=started,
+                on_progress=progress.count,
+            )
+        pages = _report(out, rows, summary) if report else []
     c = summary["cells"]
     typer.echo(
         f"sweep: {c['total']} cells ({c['computed_now']} computed, {c['reused']} already done, "

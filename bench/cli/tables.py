@@ -53,7 +53,7 @@ def print_summary(results: dict, gross_px: float = 1.0) -> None:
     for rows in results.values():
         for r in rows:
             table.add_row(
-                r["scene"],
+                escape(r["scene"]),
                 escape(r["extractor"]),
                 r["status"],
                 r["segment"],

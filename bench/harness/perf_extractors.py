@@ -81,6 +81,82 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
     return out
 
 
+def sized_speed_frame(width: int, height: int, bits: int) -> tuple[np.ndarray, int]:
+    """The speed test's frame at another size and bit depth, with its saturation level (counts).
+
+    The line, background and noise of :func:`bench.model.line_frames.speed_frame` scaled to
+    ``height`` (row wave) and ``width`` (wave period), and to ``bits`` (counts x 2^(bits - 8));
+    uint8 up to 8 bits, uint16 above. At 640 x 480 x 8 it is exactly the speed frame.
+
+    Returns
+    -------
+    frame : (height, width) uint8 or uint16
+    level : int
+        ``2^bits - 1``.
+    """
+    from bench.model import line_frames as lf
+
+    if not (1 <= bits <= 16 and width >= 1 and height >= 1):
+        raise ValueError(f"frame {width} x {height} x {bits} bits: need sizes >= 1 and 1..16 bits")
+    scale = 2.0 ** (bits - 8)
+    cols = np.arange(width)
+    centre = height / 2 + 40.0 * (height / lf.SPEED_HEIGHT) * np.sin(cols / (90.0 * width / lf.SPEED_WIDTH))
+    rng = np.random.default_rng(0)
+    clean = lf.gaussian_line(
+        centre + 0.37,
+        lf.SPEED_SIGMA,
+        height=height,
+        amplitude=(lf.SPEED_PEAK - lf.SPEED_BACKGROUND) * scale,
+        background=lf.SPEED_BACKGROUND * scale,
+        pixel_integrated=False,
+    )
+    level = 2**bits - 1
+    frame = clean + rng.normal(0.0, lf.SPEED_NOISE * scale, (height, width))
+    return np.clip(np.rint(frame), 0, level).astype(np.uint8 if bits <= 8 else np.uint16), level
+
+
+def measure_floor_ratios(
+    names: Sequence[str], frame: np.ndarray, level: int, repeats: int
+) -> list[dict[str, Any]]:
+    """Median ms per call of each extractor on ``frame`` and its ratio to one memory pass.
+
+    The memory pass (``frame.sum(axis=0)``) is timed right before each extractor, as in
+    :func:`measure_throughput`. Returns rows in the form of
+    :func:`bench.harness.extractor_speed.measure` (``name``, ``ms``, ``ratio``, ``target``,
+    ``pass_ms``, ``valid_columns``).
+    """
+    from bench.harness import extractor_speed as speed
+    from extractors import registry
+
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    out = []
+    for name in names:
+        ext = registry.load(name)
+        res = ext.extract(frame, saturation_level=level)  # warm-up: imports, JIT, caches
+        frame.sum(axis=0)
+        floor = statistics.median(sample_seconds(lambda: frame.sum(axis=0), max(repeats, 200)))
+        ms = statistics.median(
+            sample_seconds(lambda ext=ext: ext.extract(frame, saturation_level=level), repeats)
+        )
+        out.append(
+            {
+                "name": name,
+                "ms": 1e3 * ms,
+                "ratio": ms / floor,
+                "target": speed.TARGETS.get(name),
+                "pass_ms": 1e3 * floor,
+                "valid_columns": int(np.isfinite(res.rows).sum()),
+            }
+        )
+    return out
+
+
+def floor_ratio_json(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
+    """``{name: {"ms": ms per call, "x_floor": ratio to one memory pass}}`` of :func:`measure_floor_ratios`."""
+    return {r["name"]: {"ms": float(r["ms"]), "x_floor": float(r["ratio"])} for r in rows}
+
+
 # --------------------------------------------------------------------------------------- pareto
 
 

@@ -63,6 +63,12 @@ def _parse_float(text: str, where: str) -> float:
         raise ValueError(f"{where}: {text!r} is not a number") from None
 
 
+def _check_row_in_image(row: float, image_height: int, where: str) -> None:
+    """ValueError naming ``where`` when a finite ``row`` lies outside an image ``image_height`` px tall."""
+    if np.isfinite(row) and not -0.5 <= row <= image_height - 0.5:
+        raise ValueError(f"{where}: row {row:g} is outside the image (rows 0 to {image_height - 1})")
+
+
 @dataclasses.dataclass(frozen=True)
 class TruthTable:
     """One entry per line crossing.
@@ -170,8 +176,13 @@ class TruthTable:
     # ----------------------------------------------------------------------------------- file I/O
 
     @classmethod
-    def read(cls, path: str | os.PathLike) -> TruthTable:
-        """Read ``truth.csv``; empty or ``nan`` row/height cells become NaN."""
+    def read(cls, path: str | os.PathLike, image_height: int | None = None) -> TruthTable:
+        """Read ``truth.csv``; empty or ``nan`` row/height cells become NaN.
+
+        With ``image_height`` (px), a valid crossing whose row lies outside the image
+        (``-0.5 .. image_height - 0.5``, pixel centres at integers) is refused, naming its line:
+        a row of 1e300 or -5 would otherwise be scored as an error of that size.
+        """
         from bench import fileio
 
         path = Path(path)
@@ -195,6 +206,8 @@ class TruthTable:
                 rows.append(_parse_float(rec[1], where))
                 height.append(_parse_float(rec[2], where))
                 state.append(rec[3].strip())
+                if image_height is not None and state[-1] == "valid":
+                    _check_row_in_image(rows[-1], image_height, where)
                 if rec[4].strip() not in ("0", "1"):
                     raise ValueError(f"{where}: saturated must be 0 or 1, got {rec[4]!r}")
                 sat.append(rec[4].strip() == "1")

@@ -30,6 +30,7 @@ at mid-range) and a scan (every measured point, arrays of any shape).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -38,7 +39,7 @@ from scipy.special import ndtr
 from bench.model import crlb
 from bench.model import sensor as sensor_model
 
-__all__ = ["amplitude_from_peak", "row_sigma_px", "sigma_z_mm", "speckle_mm"]
+__all__ = ["SpeckledNoise", "amplitude_from_peak", "row_sigma_px", "sigma_z_mm", "speckle_mm"]
 
 #: Points handled per call of the bound (its Jacobians hold ~35 rows x 4 floats a point).
 CHUNK = 65536
@@ -60,8 +61,34 @@ def _usable(peak, width, background, settings) -> np.ndarray:
     return ok & (peak > 0) & (width > 0) & (background + peak < top - 0.5)
 
 
+@dataclasses.dataclass(frozen=True)
+class SpeckledNoise(crlb.NoiseModel):
+    """:class:`~bench.model.crlb.NoiseModel` plus the sensor model's speckle as pixel noise: the
+    laser part of a pixel's mean (``mean - background``) is multiplied by a mean-1 pattern of
+    std ``contrast`` (:func:`bench.model.sensor.apply_electrons`), variance
+    ``(contrast * (mean - background))^2`` counts². Exact for grains below ~2.4 px (uncorrelated
+    from pixel to pixel, :func:`bench.model.sensor.speckle_pattern`); for coarser grains the
+    pixels' speckle is correlated and the frozen-speckle limit (:func:`speckle_mm`) takes over.
+
+    ``background``: counts, broadcastable against the leading axes of the means (one per line).
+    """
+
+    contrast: float = 0.0
+    background: np.ndarray | float = 0.0
+
+    def variance(self, mean_counts: np.ndarray) -> np.ndarray:
+        mu = np.asarray(mean_counts, dtype=np.float64)
+        laser = np.clip(mu - np.asarray(self.background, dtype=np.float64), 0.0, None)
+        return super().variance(mu) + (self.contrast * laser) ** 2
+
+
 def row_sigma_px(
-    peak_counts, width_px, background_counts, settings: sensor_model.SensorSettings
+    peak_counts,
+    width_px,
+    background_counts,
+    settings: sensor_model.SensorSettings,
+    *,
+    pixel_speckle: bool = False,
 ) -> np.ndarray:
     """Cramér–Rao 1-sigma bound on the line's row, px, NaN where the model does not hold.
 
@@ -71,7 +98,10 @@ def row_sigma_px(
         Noise-free peak above background (counts), Gaussian sigma across rows (px), background
         under the line including the black level (counts).
     settings : SensorSettings
-        Gain, read noise, black level and ADC depth (exposure and speckle are not used here).
+        Gain, read noise, black level and ADC depth (exposure is not used here).
+    pixel_speckle : bool
+        Add ``settings.speckle_contrast``'s pixel noise (:class:`SpeckledNoise`), as the bench's
+        sensor model applies it to the laser light; False: shot, read and quantisation only.
 
     Returns
     -------
@@ -93,6 +123,14 @@ def row_sigma_px(
     )  # (N, 4): the bound does not depend on where the centre is, only on its pixel phase
     for start in range(0, idx.size, CHUNK):
         part = params[start : start + CHUNK]
+        if pixel_speckle and settings.speckle_contrast > 0:
+            noise = SpeckledNoise(
+                gain=noise.gain,
+                read_noise_e=noise.read_noise_e,
+                black_level=noise.black_level,
+                contrast=float(settings.speckle_contrast),
+                background=part[:, 3:4],
+            )
         var = crlb.row_crlb(part, noise)["estimated"]
         flat[idx[start : start + CHUNK]] = np.sqrt(var)
     return out

@@ -8,7 +8,9 @@ A report builds a :class:`Document` (headings, paragraphs, notes, :class:`Table`
 ``figures/``      the PNGs
 
 Text is escaped here, once: HTML through :func:`inline_html` (backtick spans become ``<code>``),
-Markdown through :mod:`bench.markdown`. The comparison report (:mod:`bench.reporting.report`), the
+Markdown through :mod:`bench.markdown`. A name quoted in running text (a scene, an image, an
+extractor) is wrapped in :func:`bench.markdown.name` by the section that writes it: both renderers
+show it as written, never as a link or code span. The comparison report (:mod:`bench.reporting.report`), the
 extract report and the sweep report all draw through this module.
 """
 
@@ -151,9 +153,21 @@ code{background:#f4f4f4;padding:0 3px}
 
 
 def inline_html(text: str) -> str:
-    """Escape for HTML, turning `code` spans into <code>."""
-    parts = html.escape(text).split("`")
-    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    """Escape for HTML, turning the authored `code` spans into <code>; a
+    :func:`bench.markdown.name` is escaped as it is (its backticks stay backticks)."""
+    out = []
+    for piece, named in markdown.split_names(text):
+        if named:
+            out.append(html.escape(piece))
+            continue
+        parts = html.escape(piece).split("`")
+        out.append("".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts)))
+    return "".join(out)
+
+
+def _bare(text: str) -> str:
+    """``text`` without its :func:`bench.markdown.name` marks (for attributes and cells)."""
+    return "".join(piece for piece, _ in markdown.split_names(text))
 
 
 def render_html(doc: Document, title: str) -> str:
@@ -172,7 +186,9 @@ def render_html(doc: Document, title: str) -> str:
         elif kind == "note":
             out.append(f'<p class="note">{inline_html(payload)}</p>')
         elif kind == "table":
-            out.append("<table><thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in payload.header))
+            out.append(
+                "<table><thead><tr>" + "".join(f"<th>{html.escape(_bare(h))}</th>" for h in payload.header)
+            )
             out.append("</tr></thead><tbody>")
             for i, row in enumerate(payload.cells):
                 tds = []
@@ -181,16 +197,16 @@ def render_html(doc: Document, title: str) -> str:
                         c for c, on in (("num", j in payload.numeric), ("best", (i, j) in payload.best)) if on
                     ]
                     attr = f' class="{" ".join(cls)}"' if cls else ""
-                    tds.append(f"<td{attr}>{html.escape(cell)}</td>")
+                    tds.append(f"<td{attr}>{html.escape(_bare(cell))}</td>")
                 out.append("<tr>" + "".join(tds) + "</tr>")
             out.append("</tbody></table>")
         elif kind == "figures":
             out.append('<div class="figs">')
             for f in payload:
                 data = base64.b64encode(f.png).decode("ascii")
-                cap = html.escape(f.title + (f". {f.caption}" if f.caption else ""))
+                cap = html.escape(_bare(f.title + (f". {f.caption}" if f.caption else "")))
                 out.append(
-                    f'<figure id="fig-{f.key}"><img alt="{html.escape(f.title)}" '
+                    f'<figure id="fig-{f.key}"><img alt="{html.escape(_bare(f.title))}" '
                     f'src="data:image/png;base64,{data}"><figcaption>{cap}</figcaption></figure>'
                 )
             out.append("</div>")
@@ -214,7 +230,7 @@ def render_markdown(doc: Document, title: str, figure_dir: str) -> str:
             )
         elif kind == "figures":
             for f in payload:
-                alt = markdown.text(f.title).replace("[", "\\[").replace("]", "\\]")
+                alt = markdown.literal(_bare(f.title))
                 out.append(f"![{alt}]({figure_dir}/{f.key}.png)")
                 if f.caption:
                     out.append(f"*{markdown.text(f.caption)}*")

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import markdown
 from bench.metrics.derived import column_errors
 from bench.reporting import figures
 from bench.reporting.document import Document, Table, make_figure, write_pages
@@ -94,7 +95,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
     doc = Document()
     doc.text(
         f"`laserbench extract` on {len(result.images)} image(s) with {len(result.names)} extractor(s): "
-        f"{', '.join(result.names)}. Rows have pixel centres at integers; a column without a line stays "
+        f"{', '.join(markdown.name(n) for n in result.names)}. Rows have pixel centres at integers; a column without a line stays "
         "empty, never interpolated. Clipped columns: at least 2 pixels at the full-scale level "
         "(found from the image itself)."
     )
@@ -154,7 +155,7 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         doc.table(score_table(result.scores))
     for image in _shown(result.images):
         lines = result.lines[image.label]
-        doc.heading(2, f"Image {image.label}")
+        doc.heading(2, f"Image {markdown.name(image.label)}")
         items = [
             make_figure(
                 f"extract-{image.label}-lines",

@@ -114,6 +114,22 @@ def _shade(ax, spans: Mapping[str, Sequence[tuple[float, float]]], alpha: float 
     return handles
 
 
+#: Bounds of a camera view's height over width (the frame's aspect ratio is kept inside them).
+_MIN_VIEW_RATIO, _MAX_VIEW_RATIO = 0.1, 3.0
+
+
+def _count_limits(img: np.ndarray, full_scale: float) -> tuple[float, float]:
+    """Grey-scale limits of a camera view: 0 to ``full_scale``, or the finite range of the image
+    where that is no range (a float frame of negative or non-finite counts: -1e30 everywhere)."""
+    if math.isfinite(full_scale) and full_scale > 0:
+        return 0.0, float(full_scale)
+    finite = np.asarray(img, dtype=np.float64)
+    finite = finite[np.isfinite(finite)]
+    if not finite.size:
+        return 0.0, 1.0
+    return float(finite.min()), float(finite.max())  # equal limits draw one flat grey
+
+
 # ------------------------------------------------------------------------------------- plot types
 
 
@@ -140,9 +156,21 @@ def camera_view(
     """
     img = np.asarray(image)
     h, w = img.shape
-    fig = _figure((6.6, 6.6 * h / w * 0.92 + 0.6))
+    # The figure follows the frame's aspect ratio within bounds: a 480x1 frame would otherwise
+    # ask for a figure thousands of inches tall. Beyond them the pixels are stretched instead.
+    ratio = h / w
+    shown = min(max(ratio, _MIN_VIEW_RATIO), _MAX_VIEW_RATIO)
+    fig = _figure((6.6, 6.6 * shown * 0.92 + 0.6))
     ax = fig.add_subplot()
-    ax.imshow(img, cmap="gray_r" if inverted else "gray", vmin=0, vmax=full_scale, interpolation="nearest")
+    vmin, vmax = _count_limits(img, full_scale)
+    ax.imshow(
+        img,
+        cmap="gray_r" if inverted else "gray",
+        vmin=vmin,
+        vmax=vmax,
+        interpolation="nearest",
+        aspect="equal" if shown == ratio else "auto",
+    )
     handles = _shade(ax, spans, alpha=0.12)
     for label, runs in spans.items():
         for x0, x1 in runs:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+from bench import markdown
 from bench.metrics.derived import column_errors, true_top_heights
 from bench.reporting.document import Document, write_pages
 from bench.reporting.results import (
@@ -70,7 +71,7 @@ def build_document(root: Path, scenes: list[SceneResults]) -> Document:
     perf = (root / "perf" / "perf.json").is_file()
     doc = Document()
     doc.text(
-        f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(s.name for s in scenes)}. "
+        f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(markdown.name(s.name) for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
     # Matplotlib's advice (an empty legend, a log axis with nothing positive, an all-NaN plot) is

@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from bench import markdown
 from bench.reporting.document import Document, Table, make_figure, write_pages
 
 #: Error column plotted against the parameters, and its label.
@@ -161,7 +162,9 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
     )
     if summary.get("failed"):
         first = summary["failed"][0]
-        doc.note(f"{cells['failed']} cell(s) failed; first: {first['cell']}: {first['error']}")
+        doc.note(
+            f"{cells['failed']} cell(s) failed; first: {markdown.name(first['cell'])}: {markdown.name(first['error'])}"
+        )
     doc.heading(2, "Summary (normal columns)")
     doc.table(_summary_table(rows))
     items = []

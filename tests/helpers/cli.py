@@ -9,6 +9,7 @@ typer's ``CliRunner``, for message and exit-code tests: about 0.1 s instead of 2
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import subprocess
 import sys
@@ -59,6 +60,14 @@ def laserbench_inprocess(*args, env=None, cwd=None):
         stack.enter_context(warnings.catch_warnings())
         warnings.simplefilter("default")
         warnings.showwarning = _show_warning
+        # The bench's log warnings reach a user's stderr through logging's last-resort handler;
+        # under pytest its own handlers take them, so give the call a plain one on the captured stream.
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        handler.setLevel(logging.WARNING)
+        logger = logging.getLogger("laserbench")
+        logger.addHandler(handler)
+        stack.callback(logger.removeHandler, handler)
         try:
             code = run([str(a) for a in args], prog_name=_PROG_NAME)
         except SystemExit as exc:  # a command that calls sys.exit itself

@@ -85,7 +85,7 @@ def test_truth_read_accepts_nan_text_and_rejects_bad_header(tmp_path):
     "kwargs, match",
     [
         ({"state": ["valid", "bogus"]}, "unknown value 'bogus'"),
-        ({"cols": [0, 2]}, "misses 1 column"),
+        ({"cols": [0, 2]}, r"runs to column 2 \(first missing: 1\)"),
         ({"rows": [1.0, np.nan]}, "finite row"),
         ({"saturated": [0, 2]}, "saturated"),
         ({"rows": [1.0]}, "rows has shape"),

@@ -6,7 +6,7 @@ import pytest
 
 from bench.pipeline.frames.frame import frame_key, produce_frame
 from bench.render import scene
-from tests.helpers.cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
 
 @pytest.fixture
@@ -63,14 +63,18 @@ def test_analytic_frame_records_and_applies_overrides():
 
 
 def test_cli_set_unknown_key_is_one_line(tmp_path):
-    rc, out, err = laserbench("render", "textbook_profile", "--set", "nope=1", "--out", tmp_path / "o")
+    rc, out, err = laserbench_inprocess(
+        "render", "textbook_profile", "--set", "nope=1", "--out", tmp_path / "o"
+    )
     assert_clean_failure(rc, out, err, "nope", "peak")
 
 
 def test_cli_render_set_goes_into_meta(tmp_path):
     import json
 
-    rc, _, err = laserbench("render", "textbook_profile", "--set", "peak=150", "--out", tmp_path / "o")
+    rc, _, err = laserbench_inprocess(
+        "render", "textbook_profile", "--set", "peak=150", "--out", tmp_path / "o"
+    )
     assert rc == 0, err
     meta = json.loads((tmp_path / "o" / "meta.json").read_text())
     assert meta["overrides"] == {"peak": 150.0}
@@ -96,7 +100,9 @@ def test_scene_import_error_names_the_line(tmp_path):
 def test_debug_env_shows_the_scene_traceback(tmp_path):
     path = tmp_path / "broken.py"
     path.write_text("x = 1\nraise RuntimeError('no belt')\n")
-    rc, out, err = laserbench("render", path, "--out", tmp_path / "o")
+    rc, out, err = laserbench_inprocess("render", path, "--out", tmp_path / "o")
     assert_clean_failure(rc, out, err, "RuntimeError", "broken.py:2")
-    rc, out, err = laserbench("render", path, "--out", tmp_path / "o", env={"LASERBENCH_DEBUG": "1"})
+    rc, out, err = laserbench_inprocess(
+        "render", path, "--out", tmp_path / "o", env={"LASERBENCH_DEBUG": "1"}
+    )
     assert rc == 2 and "Traceback" in err and "no belt" in err

@@ -26,7 +26,7 @@ import numpy as np
 from bench.pipeline.isolation import DEFAULT_TIMEOUT_S
 from bench.pipeline.isolation.framing import recv, send
 from bench.pipeline.isolation.outcomes import HARD_STATUSES, CallOutcome
-from bench.pipeline.isolation.worker import worker_main
+from bench.pipeline.isolation.worker import descendants, kill_processes, worker_main
 from extractors.base import Extractor
 
 __all__ = ["LOG_TAIL_BYTES", "LOG_TAIL_CHARS", "WorkerHandle"]
@@ -89,6 +89,8 @@ class WorkerHandle:
         self.killed_by_us = False
         self.log_fd: int | None = None
         self.log_path: str | None = None
+        #: (pid, start time) of every descendant seen: killed with the worker, wherever they went.
+        self.tracked: set[tuple[int, float]] = set()
 
     @property
     def alive(self) -> bool:
@@ -170,6 +172,7 @@ class WorkerHandle:
             self.kill()
             return dataclasses.replace(reply, wall_seconds=wall)
         _, status, result, seconds, message, log = reply
+        self._track()  # what this call started, before the worker can die and orphan it
         extra = self.read_log()
         log = "\n".join(part for part in (log, extra) if part)
         if status in HARD_STATUSES:
@@ -217,16 +220,24 @@ class WorkerHandle:
         if self.process is None:
             return
         if self.process.is_alive():
+            self._track()
             self.killed_by_us = True
             self.process.kill()
         self.process.join(5.0)
         self._kill_group()
+        kill_processes(self.tracked)
+        self.tracked.clear()
         with contextlib.suppress(Exception):
             self.conn.close()
         with contextlib.suppress(Exception):
             self.process.close()
         self.process = None
         self.conn = None
+
+    def _track(self) -> None:
+        """Remember the worker's descendants now (the process tree: sessions of their own too)."""
+        if self.process is not None and self.process.pid is not None:
+            self.tracked.update(descendants(self.process.pid))
 
     def _kill_group(self) -> None:
         """SIGKILL what is left of the worker's process group (its session, see ``worker_main``):

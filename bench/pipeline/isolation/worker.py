@@ -44,9 +44,51 @@ def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(1.0)
         if os.getppid() != parent_pid:
+            kill_processes(descendants(os.getpid()))  # children in sessions of their own
             with contextlib.suppress(OSError):
                 os.killpg(0, signal.SIGKILL)  # the worker's session: it and the plugin's children
             os._exit(70)
+
+
+def descendants(pid: int) -> list[tuple[int, float]]:
+    """Every live descendant of process ``pid`` as (pid, start time), [] without psutil.
+
+    The start time tells a descendant from a later process that reuses its pid. Through the
+    process tree, not the process group: a plugin's child that starts a session of its own
+    (``setsid``, ``start_new_session=True``, a double fork, which the worker reaps as a
+    subreaper) leaves the worker's group but not its tree.
+    """
+    try:
+        import psutil
+    except ImportError:
+        return []
+    try:
+        return [(c.pid, c.create_time()) for c in psutil.Process(pid).children(recursive=True)]
+    except (psutil.Error, OSError):
+        return []
+
+
+def kill_processes(tracked) -> None:
+    """SIGKILL each (pid, start time) of :func:`descendants` still running as that same process."""
+    try:
+        import psutil
+    except ImportError:
+        return
+    for pid, started in tracked:
+        with contextlib.suppress(psutil.Error, OSError):
+            proc = psutil.Process(pid)
+            if proc.create_time() == started:
+                proc.kill()
+
+
+def _become_subreaper() -> None:
+    """Orphaned descendants (a double fork) are reparented to this worker, not to init, so they
+    stay in its process tree where :func:`descendants` finds them."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # 36 = PR_SET_CHILD_SUBREAPER
 
 
 def _die_with_parent(parent_pid: int, tie_to_thread_ok: bool) -> None:
@@ -78,6 +120,7 @@ def worker_main(
     # parent kills whole when the worker ends (a child left behind would hold files and pipes).
     with contextlib.suppress(OSError):
         os.setsid()
+    _become_subreaper()
     _die_with_parent(parent_pid, parent_on_main_thread)
     # Ctrl-C goes to the whole process group; the parent decides, the worker must not die mid-call.
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -39,7 +39,7 @@ import numpy as np
 
 from bench import fileio
 from bench.errors import UserInputError
-from bench.metrics import point_cloud, scan_truth
+from bench.metrics import point_cloud, point_sigma, scan_truth
 from bench.metrics.partial_lines import cut_at_gap
 from bench.metrics.range_scores import compare, top_height
 from bench.metrics.rangeimage import (
@@ -75,7 +75,9 @@ class ScanResult:
         The per-column image: row k is frame k, column c is image column c.
     truth_rectified : (H, W') float64 or None, the truth on the rectified grid
     points : dict of (N,) arrays or None
-        The measured points (``bench.metrics.point_cloud`` fields).
+        The measured points (``bench.metrics.point_cloud`` fields, plus ``sigma_mm``: the
+        predicted 1-sigma height uncertainty, NaN where the model does not hold).
+    sigma_rectified : (H, W') float64 or None, mm: the sigma of the point each rectified cell holds
     """
 
     heights: np.ndarray
@@ -87,6 +89,7 @@ class ScanResult:
     native: RangeImage | None = None
     truth_rectified: np.ndarray | None = None
     points: dict | None = None
+    sigma_rectified: np.ndarray | None = None
 
 
 def _move(params, moving: dict, shift: float) -> None:
@@ -190,6 +193,33 @@ def _rectified_truth(calibration, plane, motion, grid, rule, points, truth_rows,
     return heights, np.where(source >= 0, flags[np.maximum(source, 0)], False)
 
 
+def _point_sigmas(
+    points, calibration, line_rows, line_model, line_flags, cut, heights, settings, extractor, render_noise
+):
+    """(sigma_mm (N,) NaN flagged, flags (N,) int) of the measured points
+    (``bench.metrics.point_sigma``): the line model of each point's column, the calibration's
+    sensitivity at its row, the settings the frames were exposed with, the extractor's measured
+    efficiency and the range image's height step."""
+    from bench.metrics import efficiency
+
+    f, c = points["frame"], points["col"]
+    flags = line_flags[f, c].copy()
+    flags |= np.where(cut[f, c], point_sigma.FLAGS["cut"], 0)
+    flags |= np.where(point_sigma.edge_flags(heights)[f, c], point_sigma.FLAGS["edge"], 0)
+    sensitivity = point_sigma.sensitivity_px_per_mm(calibration, c.astype(np.float64), line_rows[f, c])
+    return point_sigma.point_sigma_mm(
+        line_model["peak"][f, c],
+        line_model["width"][f, c],
+        line_model["background"][f, c],
+        settings,
+        sensitivity,
+        efficiency=efficiency.efficiency(extractor),
+        resolution_z_mm=SCAN_RESOLUTION_Z_MM,
+        flags=flags,
+        render_noise=render_noise,
+    )
+
+
 def _native_note(row: float) -> dict:
     """What the per-column image's x and y mean (range_native.json)."""
     return {
@@ -291,12 +321,26 @@ def run_scan(
             loaded, seed=loaded.seed, band=band, background_spp=0, integrator=integrator
         )
         settings, exposure_used = exposure.resolve(settings, laser, ambient, auto=True)
+    # The renderer's Monte Carlo noise at this spp, a relative std of a line pixel's laser light:
+    # the middle frame rendered with two seeds (bench.metrics.point_sigma adds it to the bound).
+    _move(params, moving, start + (frames // 2) * step)
+    mc = [
+        render.render_radiance(
+            loaded, seed=loaded.seed + 7919 + i, band=band, background_spp=0, integrator=integrator
+        )[0]
+        for i in range(2)
+    ]
+    render_noise = point_sigma.render_noise(mc[0][row0:row1], mc[1][row0:row1])
     true_calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     measure = true_calibration if calibration is None else calibration
     W = loaded.camera.width
     heights = np.full((frames, W), np.nan)
     line_rows = np.full((frames, W), np.nan)  # measured subpixel rows (full-image px)
     peaks = np.full((frames, W), np.nan)
+    # The line model of every measured point (bench.metrics.point_sigma): peak above background
+    # (counts), width (px), background (counts) and why the model fails (flag bits).
+    line_model = {name: np.full((frames, W), np.nan) for name in ("peak", "width", "background")}
+    line_flags = np.zeros((frames, W), dtype=np.int64)
     truth_line_rows = np.full((frames, W), np.nan)
     truth_heights = np.full((frames, W), np.nan)
     edge = np.zeros((frames, W), dtype=bool)
@@ -410,6 +454,12 @@ def run_scan(
                 heights[k] = measure.height_mm(cols, rows)
                 line_rows[k] = rows
                 peaks[k] = outcome.result.peak
+                model = point_sigma.frame_line_model(
+                    frame.frame, outcome.result.rows, outcome.result.width, outcome.result.saturated
+                )
+                for name in line_model:
+                    line_model[name][k] = model[name]
+                line_flags[k] = model["flags"]
                 pending.append(writer.submit(c2m_frame, cols, rows, heights[k].copy(), shift))
             else:  # the frame's profile stays invalid (NaN): missing data stays missing
                 failures[outcome.status] = failures.get(outcome.status, 0) + 1
@@ -434,7 +484,10 @@ def run_scan(
     )
     points = scan_points(measure, plane, line_rows, motion, keep=np.isfinite(heights))
     points["peak"] = peaks[points["frame"], points["col"]]
-    rectified, _ = rectify(points["x_mm"], points["y_mm"], points["z_mm"], grid, rule=rule)
+    points["sigma_mm"], point_flags = _point_sigmas(
+        points, measure, line_rows, line_model, line_flags, cut, heights, settings, extractor, render_noise
+    )
+    rectified, source_index = rectify(points["x_mm"], points["y_mm"], points["z_mm"], grid, rule=rule)
     truth_grid, truth_edge = _rectified_truth(
         true_calibration, plane, motion, grid, rule, points, truth_line_rows, truth_heights, edge
     )
@@ -446,6 +499,11 @@ def run_scan(
     )
     image.meta.update(grid="rectified", rule=rule, x_spacing_mm=grid.resolution_x, scan=motion.record())
     scores = compare(image, truth_grid, truth_edge)
+    sigma_grid = np.where(source_index >= 0, points["sigma_mm"][np.maximum(source_index, 0)], np.nan)
+    scores["uncertainty"] = point_sigma.summary(
+        image.heights_mm, truth_grid, sigma_grid, point_flags, extractor=extractor
+    )
+    scores["uncertainty"]["render_noise"] = render_noise
     scores["grid"] = {
         "rectified": {**grid.geometry(), "width": grid.width, "height": grid.height, "rule": rule}
     }
@@ -471,7 +529,9 @@ def run_scan(
         "band_rows": [row0, row1],
         "full_frame": full_frame,
     }
-    return ScanResult(heights, truth_heights, image, scores, timings, states, native, truth_grid, points)
+    return ScanResult(
+        heights, truth_heights, image, scores, timings, states, native, truth_grid, points, sigma_grid
+    )
 
 
 def write_scan(
@@ -513,6 +573,10 @@ def write_scan(
         truth = result.truth if result.truth_rectified is None else result.truth_rectified
         RangeImage.heights_to_exr(staging / "truth_range.exr", truth.astype(np.float32))
         result.range_image.write_exr(staging / "range.exr")
+        if result.sigma_rectified is not None:
+            # The predicted 1-sigma height uncertainty of the point each cell holds, mm (NaN:
+            # no point, or a point the model does not hold for: scan_scores.json "uncertainty").
+            RangeImage.heights_to_exr(staging / "range_sigma.exr", result.sigma_rectified.astype(np.float32))
         result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
         fileio.write_tiff_float(staging / "range.tif", result.range_image.heights_mm.astype(np.float32))
         if result.native is not None:

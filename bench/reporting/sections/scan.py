@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import markdown
 from bench.reporting import figures
 from bench.reporting.document import Document, Table, make_figure, plain
 from bench.reporting.results import ReportError, read_json
@@ -48,7 +49,7 @@ def scan_section(doc: Document, results_dir: Path) -> None:
         try:
             ri = RangeImage.read_png(folder / "range.png", folder / "range.json")
         except (ValueError, OSError) as exc:
-            doc.note(f"{label}: range image unreadable ({exc}); left out.")
+            doc.note(f"{markdown.name(label)}: range image unreadable ({exc}); left out.")
             continue
         heights = ri.heights_mm
         x, y = ri.x_mm, ri.y_mm
@@ -91,10 +92,10 @@ def scan_section(doc: Document, results_dir: Path) -> None:
                 )
             else:
                 doc.note(
-                    f"{label}: truth_range.exr is {truth.shape}, range.png {heights.shape}: no error map."
+                    f"{markdown.name(label)}: truth_range.exr is {truth.shape}, range.png {heights.shape}: no error map."
                 )
         else:
-            doc.note(f"{label}: no truth_range.exr beside range.png: error map left out.")
+            doc.note(f"{markdown.name(label)}: no truth_range.exr beside range.png: error map left out.")
         doc.figure_row(items)
         scores_path = folder / "scan_scores.json"
         try:

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from bench import markdown
 from bench.metrics.derived import column_errors, true_top_heights
 from bench.model.calibration import Calibration
 from bench.model.truthtable import TruthTable
@@ -147,7 +148,7 @@ def scene_section(
     segments = truth.column_segments()
     spans = {s: figures.segment_spans(segments, s) for s in ("saturated", "shadowed")}
     fs = scene.full_scale
-    doc.heading(2, f"Scene {name}")
+    doc.heading(2, f"Scene {markdown.name(name)}")
     doc.heading(3, "Scores per segment")
     doc.text(
         "Per-segment scores from `scores.csv` (errors: extracted row minus the nearest valid true crossing). "
@@ -178,7 +179,7 @@ def scene_section(
     for kind, col in picks.items():
         if col is None:
             doc.note(
-                f"No {kind} column with a single valid crossing in {name}: that cross-section is left out."
+                f"No {kind} column with a single valid crossing in {markdown.name(name)}: that cross-section is left out."
             )
             continue
         tr = true_rows[col][np.isfinite(true_rows[col])]
@@ -245,7 +246,9 @@ def scene_section(
             ]
         )
     else:
-        doc.note(f"No extractor produced a line on {name}'s frame.png: per-column figures left out.")
+        doc.note(
+            f"No extractor produced a line on {markdown.name(name)}'s frame.png: per-column figures left out."
+        )
 
     names = scene.extractors
     by = {(r["extractor"], r["segment"]): r for r in scene.scores}

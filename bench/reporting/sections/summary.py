@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from bench import markdown
 from bench.metrics import robust_stats
 from bench.pipeline.jobs.suite import DEFAULT_SUITE
 from bench.reporting.document import Document, Table, make_figure
@@ -235,7 +236,7 @@ def summary_section(doc: Document, scenes: Sequence[Any], results_dir: Path) -> 
             "`comparisons`): " + "; ".join(ties) + "."
         )
     if scenes:
-        doc.heading(3, f"Time against error: {scenes[0].name}")
+        doc.heading(3, f"Time against error: {markdown.name(scenes[0].name)}")
         _pareto(doc, scenes[0])
     _chapter(doc, results_dir, scenes)
     doc.text("The scenes follow, headline scene first.")

@@ -10,7 +10,7 @@ import pytest
 
 from bench.metrics.rangeimage import RangeImage
 from bench.pipeline.experiments import chapter
-from tests.helpers.cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
 
 @pytest.fixture(scope="module")
@@ -95,17 +95,17 @@ def test_ridge_top_reads_a_sharp_ridge_that_a_5x5_window_straddles():
 
 
 def test_cli_chapter_refuses_a_scene_and_others_need_one(tmp_path):
-    rc, out, err = laserbench("experiment", "chapter", "textbook_profile", "--out", tmp_path / "c")
+    rc, out, err = laserbench_inprocess("experiment", "chapter", "textbook_profile", "--out", tmp_path / "c")
     assert_clean_failure(rc, out, err, "chapter takes no scene")
     assert rc == 2
-    rc, out, err = laserbench("experiment", "repeatability", "--out", tmp_path / "r")
+    rc, out, err = laserbench_inprocess("experiment", "repeatability", "--out", tmp_path / "r")
     assert_clean_failure(rc, out, err, "needs a scene")
-    rc, out, err = laserbench("experiment", "nope", "--out", tmp_path / "r")
+    rc, out, err = laserbench_inprocess("experiment", "nope", "--out", tmp_path / "r")
     assert_clean_failure(rc, out, err, "known: segments, repeatability, exposure, chapter")
 
 
 def test_run_writes_comparisons_and_the_gross_threshold(tmp_path):
-    rc, out, err = laserbench(
+    rc, out, err = laserbench_inprocess(
         "run", "textbook_profile", "--out", tmp_path, "--extractors", "cog,cog_window", "--gross-px", "0.5",
         "--no-report",
     )  # fmt: skip
@@ -118,5 +118,5 @@ def test_run_writes_comparisons_and_the_gross_threshold(tmp_path):
     assert sat["significant"] and sat["ci95"][1] < 0  # cog's plateau centring beats the fixed window
     assert "gross_errors (>0.5 px)" in (tmp_path / "textbook_profile" / "scores.md").read_text()
     assert "gross (>0.5 px)" in out
-    rc, out, err = laserbench("run", "textbook_profile", "--out", tmp_path / "x", "--gross-px", "0")
+    rc, out, err = laserbench_inprocess("run", "textbook_profile", "--out", tmp_path / "x", "--gross-px", "0")
     assert_clean_failure(rc, out, err, "--gross-px")

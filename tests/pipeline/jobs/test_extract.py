@@ -19,7 +19,7 @@ from bench.model.user_calibration import (
     load_calibration,
 )
 from bench.pipeline.jobs import extract as ex
-from tests.helpers.cli import assert_clean_failure, laserbench
+from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
 W, H = 160, 96
 
@@ -209,7 +209,7 @@ def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
     fileio.write_png(tmp_path / "a.png", img)
     (tmp_path / "cal.txt").write_text("1 0 0\n0 -1.25 75\n0 0 1\n")
     out = tmp_path / "x"
-    rc, stdout, err = laserbench(
+    rc, stdout, err = laserbench_inprocess(
         "extract",
         tmp_path / "a.png",
         "--extractors",
@@ -237,7 +237,7 @@ def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
 def test_cli_extract_bad_image_is_one_line(tmp_path):
     bad = tmp_path / "bad.png"
     bad.write_text("not an image")
-    rc, out, err = laserbench("extract", bad, "--out", tmp_path / "x")
+    rc, out, err = laserbench_inprocess("extract", bad, "--out", tmp_path / "x")
     assert_clean_failure(rc, out, err, "bad.png")
     assert not (tmp_path / "x" / "profiles.csv").exists()
 

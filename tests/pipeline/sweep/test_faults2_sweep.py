@@ -100,3 +100,20 @@ def test_a_server_that_speaks_first_but_not_dask_is_refused(monkeypatch):
     with pytest.raises(engine.SweepError, match="not a Dask scheduler"):
         engine._probe_scheduler(f"tcp://127.0.0.1:{srv.getsockname()[1]}")
     srv.close()
+
+
+def test_a_second_sweep_into_a_folder_in_use_is_refused_and_writes_nothing(tmp_path):
+    from bench import fileio
+    from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
+
+    path = tmp_path / "s.toml"
+    path.write_text('scenes = ["textbook_profile"]\nextractors = ["cog"]\nseeds = [0]\n')
+    out = tmp_path / "out"
+    out.mkdir()
+    with fileio.folder_lock(out, "sweep"):  # the first sweep, still running
+        rc, stdout, err = laserbench_inprocess("sweep", path, "--out", out)
+        assert rc == 2
+        assert_clean_failure(rc, stdout, err, str(out), "in use by another sweep")
+        assert list(out.iterdir()) == []
+    with fileio.folder_lock(out, "sweep"):  # released with its holder: free again
+        pass

@@ -20,7 +20,7 @@ import pytest
 from bench.pipeline.sweep import engine as sweep
 from bench.pipeline.sweep.spec import SweepSpecError, parse_spec_text
 from bench.render import scene as scenes
-from tests.helpers.cli import laserbench
+from tests.helpers.cli import laserbench, laserbench_inprocess
 from tests.helpers.paths import ROOT
 
 TEXTBOOK = """
@@ -274,7 +274,7 @@ def test_a_frame_does_not_depend_on_the_render_thread_count():
 def test_command_refuses_a_bad_spec_in_one_line_and_writes_nothing(tmp_path, text, word):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    rc, out, err = laserbench("sweep", path, "--out", tmp_path / "o")
+    rc, out, err = laserbench_inprocess("sweep", path, "--out", tmp_path / "o")
     assert rc == 2 and "Traceback" not in out + err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and word in lines[0], err
@@ -284,7 +284,9 @@ def test_command_refuses_a_bad_spec_in_one_line_and_writes_nothing(tmp_path, tex
 def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
     path = tmp_path / "a.toml"
     path.write_text(TEXTBOOK)
-    rc, out, err = laserbench("sweep", path, "--out", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1")
+    rc, out, err = laserbench_inprocess(
+        "sweep", path, "--out", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1"
+    )
     assert rc == 2 and "Traceback" not in out + err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "tcp://127.0.0.1:1" in lines[0], err
