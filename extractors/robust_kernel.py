@@ -5,7 +5,8 @@ filters it, labels a dilated candidate image and scores every pixel: ~25 ms a 64
 This kernel gives the same answer while touching most pixels once:
 
 1. one row-major pass keeps per-column maxima over blocks of ``BLOCK`` rows and smooths only the
-   rows the background median samples (every ``peaks.BACKGROUND_STRIDE``-th);
+   rows the background median samples (every ``peaks.BACKGROUND_STRIDE``-th); the medians of all
+   columns come from row-major bisection passes over those samples (vectorised across columns);
 2. per column, the level ``median + threshold`` rules out every block whose raw maximum is below it
    (a smoothed sample is a convex combination of raw samples, so it cannot exceed their maximum
    by more than rounding, bounded by ``MARGIN``); the column is smoothed only around the remaining

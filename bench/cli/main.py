@@ -36,6 +36,7 @@ COMMAND_MODULES = (
     "sweep",
     "perf",
     "regression",
+    "cache",
 )
 
 #: User-input errors that do not subclass UserInputError (yet): (module, class). Looked up in

@@ -153,7 +153,8 @@ def measure_floor_ratios(
 
 
 def floor_ratio_json(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
-    """``{name: {"ms": ms per call, "x_floor": ratio to one memory pass}}`` of :func:`measure_floor_ratios`."""
+    """``{name: {"ms": ms per call, "x_floor": ratio to one memory pass}}`` of the rows of
+    :func:`measure_floor_ratios`."""
     return {r["name"]: {"ms": float(r["ms"]), "x_floor": float(r["ratio"])} for r in rows}
 
 

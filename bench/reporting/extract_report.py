@@ -95,7 +95,8 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
     doc = Document()
     doc.text(
         f"`laserbench extract` on {len(result.images)} image(s) with {len(result.names)} extractor(s): "
-        f"{', '.join(markdown.name(n) for n in result.names)}. Rows have pixel centres at integers; a column without a line stays "
+        f"{', '.join(markdown.name(n) for n in result.names)}. Rows have pixel centres at integers; "
+        "a column without a line stays "
         "empty, never interpolated. Clipped columns: at least 2 pixels at the full-scale level "
         "(found from the image itself)."
     )

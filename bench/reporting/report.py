@@ -71,7 +71,8 @@ def build_document(root: Path, scenes: list[SceneResults]) -> Document:
     perf = (root / "perf" / "perf.json").is_file()
     doc = Document()
     doc.text(
-        f"Laser-line extractors compared on {len(scenes)} scene(s): {', '.join(markdown.name(s.name) for s in scenes)}. "
+        f"Laser-line extractors compared on {len(scenes)} scene(s): "
+        f"{', '.join(markdown.name(s.name) for s in scenes)}. "
         "Row coordinates have pixel centres at integers; missing data is never interpolated."
     )
     # Matplotlib's advice (an empty legend, a log axis with nothing positive, an all-NaN plot) is

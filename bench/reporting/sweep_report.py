@@ -163,7 +163,8 @@ def write_sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], summa
     if summary.get("failed"):
         first = summary["failed"][0]
         doc.note(
-            f"{cells['failed']} cell(s) failed; first: {markdown.name(first['cell'])}: {markdown.name(first['error'])}"
+            f"{cells['failed']} cell(s) failed; first: {markdown.name(first['cell'])}: "
+            f"{markdown.name(first['error'])}"
         )
     doc.heading(2, "Summary (normal columns)")
     doc.table(_summary_table(rows))

@@ -161,9 +161,12 @@ def test_translucent_block_widens_the_line_below_the_surface(variant):
     """Subsurface light widens the block-top line and shifts it down; an absorbing medium does not."""
     width, tail = {}, {}
     for albedo in (0.9, 0.0):
-        laser, loaded = _laser("translucent_block", 16, albedo=albedo, max_depth=12)
+        loaded = scene.load(scene.resolve("translucent_block"), spp=16, albedo=albedo, max_depth=12)
         cols, rows, h = _valid(truth.compute_truth(loaded.scene, loaded.camera, loaded.lasers[0]))
         top = (np.abs(h - 20.0) < 1e-6) & (np.abs(cols - 320) < 100)
+        # Only the rows around the block-top line are read below: render just that band.
+        band = (int(rows[top].min()) - 16, int(rows[top].max()) + 17)
+        laser, _, _ = render.render_radiance(loaded, band=band)
         r = np.arange(laser.shape[0], dtype=np.float64)[:, None]
         img = laser[:, cols[top]].astype(np.float64) * (np.abs(r - rows[top]) <= 12)
         mu = (img * r).sum(0) / img.sum(0)

@@ -28,20 +28,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
-from bench import fileio
 from bench.errors import UserInputError
-from bench.metrics import point_cloud, point_sigma, scan_truth
+from bench.metrics import point_sigma, scan_truth
 from bench.metrics.partial_lines import cut_at_gap
-from bench.metrics.range_scores import compare, top_height
+from bench.metrics.range_scores import compare
 from bench.metrics.rangeimage import (
     SCAN_OFFSET_Z_MM,
     SCAN_RESOLUTION_Z_MM,
@@ -54,7 +49,9 @@ from bench.metrics.scan_geometry import LaserPlane, ScanMotion, measuring_grid, 
 from bench.model import exposure, sensor
 from bench.pipeline.frames import cached_frames
 from bench.pipeline.frames import render_cache as cache
-from bench.pipeline.frames.frame import Frame, FrameRequest, versions
+from bench.pipeline.frames.frame import Frame, FrameRequest
+from bench.pipeline.jobs import scan_metric
+from bench.pipeline.jobs.scan_files import write_scan  # noqa: F401 (callers know it as scan.write_scan)
 
 
 @dataclasses.dataclass
@@ -143,90 +140,6 @@ def _moving_shapes(loaded):
         if key.endswith(".vertex_positions") and "belt" not in key.split(".")[0]:
             moving[key] = np.array(params[key], dtype=np.float64).reshape(-1, 3)
     return params, moving
-
-
-#: Truth heights above this (mm) belong to an object riding the belt, not to the belt.
-OBJECT_MIN_HEIGHT_MM = 1.0
-
-
-def _object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
-    """Per riding shape: its top read from the range image (``range_scores.top_height``) against
-    the true top, over the pixels whose truth lies on it (above the belt, within its x and y
-    extent at rest: the rectified image is in the scene's frame with the motion undone).
-    Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
-    x, y = image.x_mm[None, :], image.y_mm[:, None]
-    measured_heights = np.where(edge, np.nan, image.heights_mm)
-    out = {}
-    for key, vertices in moving.items():
-        (x0, y0, _), (x1, y1, _) = vertices.min(axis=0) - 5.0, vertices.max(axis=0) + 5.0
-        region = (truth > OBJECT_MIN_HEIGHT_MM) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-        if not region.any():
-            continue
-        measured = top_height(measured_heights, region)
-        true_top = float(truth[region].max())
-        out[key.split(".")[0]] = {
-            "top_mm": measured,
-            "truth_top_mm": true_top,
-            "error_mm": measured - true_top,
-        }
-    return out
-
-
-def _rectified_truth(calibration, plane, motion, grid, rule, points, truth_rows, truth_heights, edge):
-    """The truth on the rectified grid: (heights (H, W') mm NaN invalid, edge (H, W') bool).
-
-    A pixel's true height goes into the cell its measured point fell in (so a cell boundary
-    between the measured and the true position, a fraction of a pixel apart, does not count as a
-    false hole next to a filled one); a pixel measured nowhere goes where its true crossing lies.
-    """
-    f, w = truth_heights.shape
-    at = np.full((f, w, 2), np.nan)
-    at[points["frame"], points["col"]] = np.column_stack([points["x_mm"], points["y_mm"]])
-    true_pts = scan_points(calibration, plane, truth_rows, motion, keep=np.isfinite(truth_heights))
-    unmeasured = np.isnan(at[true_pts["frame"], true_pts["col"], 0])
-    fr, co = true_pts["frame"][unmeasured], true_pts["col"][unmeasured]
-    at[fr, co] = np.column_stack([true_pts["x_mm"][unmeasured], true_pts["y_mm"][unmeasured]])
-    frame, col = np.nonzero(np.isfinite(truth_heights) & np.isfinite(at[..., 0]))
-    x, y = at[frame, col, 0], at[frame, col, 1]
-    heights, source = rectify(x, y, truth_heights[frame, col], grid, rule=rule)
-    flags = edge[frame, col]
-    return heights, np.where(source >= 0, flags[np.maximum(source, 0)], False)
-
-
-def _point_sigmas(
-    points, calibration, line_rows, line_model, line_flags, cut, heights, settings, extractor, render_noise
-):
-    """(sigma_mm (N,) NaN flagged, flags (N,) int) of the measured points
-    (``bench.metrics.point_sigma``): the line model of each point's column, the calibration's
-    sensitivity at its row, the settings the frames were exposed with, the extractor's measured
-    efficiency and the range image's height step."""
-    from bench.metrics import efficiency
-
-    f, c = points["frame"], points["col"]
-    flags = line_flags[f, c].copy()
-    flags |= np.where(cut[f, c], point_sigma.FLAGS["cut"], 0)
-    flags |= np.where(point_sigma.edge_flags(heights)[f, c], point_sigma.FLAGS["edge"], 0)
-    sensitivity = point_sigma.sensitivity_px_per_mm(calibration, c.astype(np.float64), line_rows[f, c])
-    return point_sigma.point_sigma_mm(
-        line_model["peak"][f, c],
-        line_model["width"][f, c],
-        line_model["background"][f, c],
-        settings,
-        sensitivity,
-        efficiency=efficiency.efficiency(extractor),
-        resolution_z_mm=SCAN_RESOLUTION_Z_MM,
-        flags=flags,
-        render_noise=render_noise,
-    )
-
-
-def _native_note(row: float) -> dict:
-    """What the per-column image's x and y mean (range_native.json)."""
-    return {
-        "x_note": f"x = col * resolution_x + offset_x holds at image row {row:g} only (one row's scale); "
-        "metric x is in range.json (rectified) and cloud.ply",
-        "y_note": "row k is frame k; y = -(start + k * step) is the world y of a vertical sheet at y = 0",
-    }
 
 
 def run_scan(
@@ -478,17 +391,17 @@ def run_scan(
     native, heights, out_of_range = scan_range_image(
         heights, measure, step_mm=-step, row=row1 - 1.0, offset_y=-start
     )
-    native.meta.update(grid="native", **_native_note(row1 - 1.0))
+    native.meta.update(grid="native", **scan_metric.native_note(row1 - 1.0))
     grid = measuring_grid(
         measure, plane, width=W, band_rows=(row0, row1 - 1.0), motion=motion, x_spacing_mm=x_spacing_mm
     )
     points = scan_points(measure, plane, line_rows, motion, keep=np.isfinite(heights))
     points["peak"] = peaks[points["frame"], points["col"]]
-    points["sigma_mm"], point_flags = _point_sigmas(
+    points["sigma_mm"], point_flags = scan_metric.point_sigmas(
         points, measure, line_rows, line_model, line_flags, cut, heights, settings, extractor, render_noise
     )
     rectified, source_index = rectify(points["x_mm"], points["y_mm"], points["z_mm"], grid, rule=rule)
-    truth_grid, truth_edge = _rectified_truth(
+    truth_grid, truth_edge = scan_metric.rectified_truth(
         true_calibration, plane, motion, grid, rule, points, truth_line_rows, truth_heights, edge
     )
     image = RangeImage.from_heights(
@@ -499,7 +412,8 @@ def run_scan(
     )
     image.meta.update(grid="rectified", rule=rule, x_spacing_mm=grid.resolution_x, scan=motion.record())
     scores = compare(image, truth_grid, truth_edge)
-    sigma_grid = np.where(source_index >= 0, points["sigma_mm"][np.maximum(source_index, 0)], np.nan)
+    sigma_of = np.append(points["sigma_mm"], np.nan)  # index -1 (an empty cell) reads NaN
+    sigma_grid = sigma_of[source_index]
     scores["uncertainty"] = point_sigma.summary(
         image.heights_mm, truth_grid, sigma_grid, point_flags, extractor=extractor
     )
@@ -513,7 +427,7 @@ def run_scan(
     scores["cut_lines"] = int(cut.sum())
     scores["truth_states"] = scan_truth.truth_states(states)
     scores["cloud_to_mesh_mm"] = c2m["d"].summary()
-    scores["objects"] = _object_tops(image, truth_grid, moving, truth_edge)
+    scores["objects"] = scan_metric.object_tops(image, truth_grid, moving, truth_edge)
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
     scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
@@ -532,65 +446,3 @@ def run_scan(
     return ScanResult(
         heights, truth_heights, image, scores, timings, states, native, truth_grid, points, sigma_grid
     )
-
-
-def write_scan(
-    result: ScanResult,
-    out_dir: Path,
-    *,
-    source,
-    extractor: str,
-    step_mm: float,
-    overrides: dict | None = None,
-    calibration: str | None = None,
-) -> None:
-    """Write every scan output into ``out_dir``: all are written into a staging folder first and
-    then moved in, so a failure while writing leaves the previous scan's files untouched;
-    ``overrides`` (``--set``) are recorded in ``range.json`` and ``scan_scores.json``."""
-    from bench.render import scene
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    extra = {
-        "frames": int(result.heights.shape[0]),
-        "step_mm": step_mm,
-        "extractor": extractor,
-        "scene": source.name,
-        "scene_hash": scene.scene_hash(source, inputs=result.scores.get("scene_inputs")),
-        "invalid": "raw 0 (height = raw * resolution_z + offset_z for raw > 0)",
-    }
-    if overrides:
-        extra["overrides"] = dict(overrides)
-    extra["calibration"] = calibration or "the scene's true map (ray-cast homography)"
-    staging = Path(tempfile.mkdtemp(dir=out_dir, prefix=".scan-staging-"))
-    try:
-        fileio.write_json(
-            staging / "scan_scores.json",
-            {**result.scores, **extra, "timings": result.timings, "versions": versions()},
-        )
-        # The rectified grid (metric x, y in the world frame) is the range image; the per-column
-        # grid the sensor saw is kept as range_native.*.
-        truth = result.truth if result.truth_rectified is None else result.truth_rectified
-        RangeImage.heights_to_exr(staging / "truth_range.exr", truth.astype(np.float32))
-        result.range_image.write_exr(staging / "range.exr")
-        if result.sigma_rectified is not None:
-            # The predicted 1-sigma height uncertainty of the point each cell holds, mm (NaN:
-            # no point, or a point the model does not hold for: scan_scores.json "uncertainty").
-            RangeImage.heights_to_exr(staging / "range_sigma.exr", result.sigma_rectified.astype(np.float32))
-        result.range_image.write_png(staging / "range.png", staging / "range.json", extra=extra)
-        fileio.write_tiff_float(staging / "range.tif", result.range_image.heights_mm.astype(np.float32))
-        if result.native is not None:
-            RangeImage.heights_to_exr(staging / "truth_range_native.exr", result.truth.astype(np.float32))
-            result.native.write_exr(staging / "range_native.exr")
-            result.native.write_png(staging / "range_native.png", staging / "range_native.json", extra=extra)
-        if result.states is not None:
-            fileio.write_png(staging / "truth_states.png", result.states.astype(np.uint8))
-        if result.points is not None:
-            point_cloud.write_ply(staging / "cloud.ply", result.points)
-            point_cloud.write_csv(staging / "cloud.csv", result.points)
-        else:
-            result.range_image.write_ply(staging / "cloud.ply", invalid="drop")
-        for name in sorted(os.listdir(staging)):
-            os.replace(staging / name, out_dir / name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)

@@ -92,7 +92,8 @@ def scan_section(doc: Document, results_dir: Path) -> None:
                 )
             else:
                 doc.note(
-                    f"{markdown.name(label)}: truth_range.exr is {truth.shape}, range.png {heights.shape}: no error map."
+                    f"{markdown.name(label)}: truth_range.exr is {truth.shape}, "
+                    f"range.png {heights.shape}: no error map."
                 )
         else:
             doc.note(f"{markdown.name(label)}: no truth_range.exr beside range.png: error map left out.")

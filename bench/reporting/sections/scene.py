@@ -179,7 +179,8 @@ def scene_section(
     for kind, col in picks.items():
         if col is None:
             doc.note(
-                f"No {kind} column with a single valid crossing in {markdown.name(name)}: that cross-section is left out."
+                f"No {kind} column with a single valid crossing in {markdown.name(name)}: "
+                "that cross-section is left out."
             )
             continue
         tr = true_rows[col][np.isfinite(true_rows[col])]

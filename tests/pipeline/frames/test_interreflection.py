@@ -110,7 +110,7 @@ def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypat
     from bench.pipeline.jobs.scan import run_scan
 
     source = scene.resolve("ghost_corner")
-    kept = run_scan(source, frames=2, step_mm=5.0, extractor="cog", cache_root=tmp_path / "a")
+    kept = run_scan(source, frames=2, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "a")
     assert kept.scores["interreflection"]["depth"] == 2
     assert kept.timings["band_rows"] == [0, 480]
 
@@ -125,16 +125,25 @@ def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypat
         }
 
     monkeypatch.setattr(interreflection, "probe", empty)
-    dropped = run_scan(source, frames=2, step_mm=5.0, extractor="cog", cache_root=tmp_path / "b")
+    dropped = run_scan(source, frames=2, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "b")
     rows = dropped.timings["band_rows"]
     assert rows[1] - rows[0] < 0.3 * 480
 
 
 def test_the_scan_cli_warns_about_light_the_scene_leaves_out(tmp_path):
-    from tests.helpers.cli import laserbench
+    from tests.helpers.cli import laserbench_inprocess
 
-    rc, _, err = laserbench(
-        "scan", "profile_target", "--frames", "2", "--out", tmp_path / "s", "--cache", tmp_path / "c"
+    rc, _, err = laserbench_inprocess(
+        "scan",
+        "profile_target",
+        "--frames",
+        "2",
+        "--spp",
+        "4",
+        "--out",
+        tmp_path / "s",
+        "--cache",
+        tmp_path / "c",
     )
     assert rc == 0, err
     warning = [line for line in err.splitlines() if line.startswith("warning:")]

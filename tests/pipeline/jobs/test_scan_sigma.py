@@ -55,8 +55,6 @@ def test_sigma_is_written_beside_the_range_image_and_in_the_cloud(target_scan):
 def test_sigma_holds_on_a_designed_part_of_boxes(variant, tmp_path):
     import trimesh
 
-    from bench.pipeline.jobs import design
-
     def box(x0, x1, y0, y1, z0, z1):
         b = trimesh.creation.box(extents=(x1 - x0, y1 - y0, z1 - z0))
         b.apply_translation(((x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2))
@@ -65,11 +63,10 @@ def test_sigma_holds_on_a_designed_part_of_boxes(variant, tmp_path):
     part = trimesh.util.concatenate([box(-40, 40, -25, 25, 0, 12), box(10, 40, -25, 25, 12, 20)])
     stl = tmp_path / "plate.stl"
     part.export(stl)
-    assert design  # the CLI's design job; run through the CLI for its defaults
     from tests.helpers.cli import laserbench
 
     d = tmp_path / "design"
-    proc = laserbench(
+    rc, _, err = laserbench(
         "design",
         str(d),
         "--part",
@@ -87,7 +84,7 @@ def test_sigma_holds_on_a_designed_part_of_boxes(variant, tmp_path):
         "--name",
         "plate",
     )
-    assert proc.returncode == 0, proc.stderr
+    assert rc == 0, err
     result = run_scan(
         scene.resolve(str(d / "scene.xml")),
         frames=40,
