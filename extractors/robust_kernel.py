@@ -34,6 +34,8 @@ BLOCK = 16
 MARGIN = 1e-9
 #: Bisection passes of the column medians: the bracket shrinks 2^12-fold, a few samples stay inside.
 MEDIAN_PASSES = 12
+#: Columns per tile of the medians: 128 columns of 136 float64 samples (1088 rows) are ~140 kB.
+MEDIAN_TILE = 128
 #: Policy codes of the kernel.
 POLICY_CODES = {"continuity": 0, "first": 1, "last": 2, "brightest": 3}
 
@@ -101,10 +103,21 @@ if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True)
     def _column_medians(samples, passes):  # pragma: no cover - compiled
-        # np.median of every column of samples (n, W), all columns at once: bisect a bracket
-        # [lo, hi] per column with row-major counting passes (they vectorise across columns),
-        # keeping #(x < lo) <= ka and #(x <= hi) > kb for the middle order statistics ka, kb;
-        # then rank the few samples left inside without branches, or quickselect if too many.
+        # np.median of every column of samples (n, W), in tiles of columns that stay in cache
+        # across the passes (a 2048-wide frame's samples are ~2 MB).
+        n, w = samples.shape
+        out = np.empty(w)
+        for c0 in range(0, w, MEDIAN_TILE):
+            c1 = min(c0 + MEDIAN_TILE, w)
+            out[c0:c1] = _tile_medians(samples[:, c0:c1], passes)
+        return out
+
+    @numba.njit(cache=True, nogil=True)
+    def _tile_medians(samples, passes):  # pragma: no cover - compiled
+        # All columns at once: bisect a bracket [lo, hi] per column with row-major counting
+        # passes (they vectorise across columns), keeping #(x < lo) <= ka and #(x <= hi) > kb for
+        # the middle order statistics ka, kb; then rank the few samples left inside without
+        # branches, or quickselect if too many.
         n, w = samples.shape
         kb = n // 2
         ka = kb - 1 if n % 2 == 0 else kb

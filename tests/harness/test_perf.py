@@ -240,6 +240,7 @@ def test_mitsuba_sections_on_a_tiny_run(tmp_path):
     assert doc["growth"]["frames"]["slope"] is not None
 
 
+@pytest.mark.slow  # two full `laserbench run` processes, cold then warm (acceptance/perf checks it too)
 def test_main_job_cold_then_warm(tmp_path):
     """Both runs timed in fresh processes; the warm one takes everything from the caches."""
     m = perf.measure_main_job("textbook_profile")

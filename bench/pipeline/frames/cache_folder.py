@@ -52,13 +52,7 @@ def cache_dir(explicit: str | os.PathLike | None = None) -> Path:
         if str(explicit) == "":
             raise ValueError("cache_dir: explicit must be a directory path, got ''")
         return Path(explicit).expanduser()
-    env = settings.cache_dir()
-    if env is not None:
-        return env
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    if xdg and os.path.isabs(xdg):
-        return Path(xdg) / "laserbench"
-    return Path.home() / ".cache" / "laserbench"
+    return settings.default_cache_dir()
 
 
 def writer_tag() -> str:

@@ -192,6 +192,7 @@ def test_sweep_report_has_a_band_figure_per_swept_parameter(tmp_path, monkeypatc
     assert "data:image/png;base64" in pages[0].read_text()
 
 
+@pytest.mark.slow  # a LocalCluster, a killed worker and its resubmitted cells: ~12 s on 2 cores
 def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_path, monkeypatch):
     """Kill one worker process of a 2-worker LocalCluster after the first result: Dask re-runs its
     task on the other worker and the table has every cell exactly once."""
