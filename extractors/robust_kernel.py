@@ -36,6 +36,8 @@ MARGIN = 1e-9
 MEDIAN_PASSES = 12
 #: Columns per tile of the medians: 128 columns of 136 float64 samples (1088 rows) are ~140 kB.
 MEDIAN_TILE = 128
+#: Samples left inside a bracket that are ranked directly (quadratic); more are quickselected.
+INSIDE_MAX = 32
 #: Policy codes of the kernel.
 POLICY_CODES = {"continuity": 0, "first": 1, "last": 2, "brightest": 3}
 
@@ -109,7 +111,7 @@ if HAVE_NUMBA:
         out = np.empty(w)
         for c0 in range(0, w, MEDIAN_TILE):
             c1 = min(c0 + MEDIAN_TILE, w)
-            out[c0:c1] = _tile_medians(samples[:, c0:c1], passes)
+            out[c0:c1] = _tile_medians(np.ascontiguousarray(samples[:, c0:c1]), passes)
         return out
 
     @numba.njit(cache=True, nogil=True)
@@ -144,29 +146,29 @@ if HAVE_NUMBA:
                 elif cnt[c] > kb:
                     hi[c] = mid[c]
                 # else the two middle samples straddle mid: the bracket stays as it is.
+        # Row-major again: count the samples below each bracket and copy those inside to the
+        # column's slots (branch-free; a column with more than INSIDE_MAX inside is quickselected).
         below = np.zeros(w, dtype=np.int64)
         inside = np.zeros(w, dtype=np.int64)
+        kept = np.empty((w, INSIDE_MAX + 1))
         for s in range(n):
             row = samples[s]
             for c in range(w):
                 v = row[c]
                 below[c] += v < lo[c]
+                kept[c, min(inside[c], INSIDE_MAX)] = v
                 inside[c] += (v >= lo[c]) & (v <= hi[c])
         out = np.empty(w)
         buf = np.empty(n)
         for c in range(w):
-            m = 0
-            if inside[c] <= 32:
-                for s in range(n):
-                    v = samples[s, c]
-                    buf[m] = v
-                    m += (v >= lo[c]) & (v <= hi[c])
+            m = inside[c]
+            if m <= INSIDE_MAX:
                 a = b = 0.0
                 for i in range(m):
-                    v = buf[i]
+                    v = kept[c, i]
                     rank = below[c]
                     for j in range(m):
-                        u = buf[j]
+                        u = kept[c, j]
                         rank += (u < v) | ((u == v) & (j < i))
                     a = v if rank == ka else a
                     b = v if rank == kb else b

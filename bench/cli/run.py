@@ -53,6 +53,13 @@ def run(
     ] = None,
     timeout: TimeoutOption = DEFAULT_TIMEOUT_S,
     memory_limit: MemoryOption = DEFAULT_MEMORY_MB,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="Measure heights, x_mm and mm scores with this calibration.json (from `laserbench "
+            "calibrate`, a 3x3 homography or a polynomial) instead of each scene's true map."
+        ),
+    ] = None,
 ):
     """The main job: render each scene, run every extractor, score, write tables, print a summary.
 
@@ -72,6 +79,11 @@ def run(
     sources = [scenes.resolve(s) for s in (scenes_ or DEFAULT_SUITE)]
     overrides = {s.name: scenes.parse_overrides(s, set_) for s in sources}
     names = extractor_names(extractors, exclude)
+    fitted = None
+    if calibration is not None:  # a bad file fails in one line before anything renders
+        from bench.model.user_calibration import load_calibration
+
+        fitted = load_calibration(calibration)
     options = runner_options(timeout, memory_limit)
     out = output_dir(out)
     get_frame = frame_getter(variant, cache, seed=seed, overrides=overrides)
@@ -87,6 +99,8 @@ def run(
             gross_px=gross_px,
             runner_options=options,
             outcomes_by_scene=outcomes,
+            calibration=fitted,
+            calibration_file=str(calibration) if calibration is not None else None,
         )
     print_summary(results, gross_px)
     print_reasons(outcomes)

@@ -423,6 +423,15 @@ def run_scan(
     }
     scores["scan"] = motion.record()
     scores["native"] = compare(native, truth_heights, edge)
+    if calibration is not None:
+        # The same measured rows through the scene's true map: the calibration's share of the
+        # error, with no extra render (bench.metrics.calibration_budget).
+        from bench.metrics.calibration_budget import budget
+
+        cols = np.broadcast_to(np.arange(W, dtype=np.float64), line_rows.shape)
+        true_map = np.asarray(true_calibration.height_mm(cols, line_rows), dtype=np.float64)
+        true_map[~np.isfinite(heights)] = np.nan  # the same points: cut and out-of-range ones too
+        scores["calibration_budget"] = budget(heights, true_map, truth_heights, edge)
     scores["out_of_range"] = int(out_of_range.sum())
     scores["cut_lines"] = int(cut.sum())
     scores["truth_states"] = scan_truth.truth_states(states)

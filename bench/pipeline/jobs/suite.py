@@ -65,8 +65,12 @@ def score_frame(
     gross_px: float = score.GROSS_ERROR_PX,
     lines: dict | None = None,
     lines_out: dict | None = None,
+    calibration=None,
 ):
     """Per-segment score rows of every extractor on one frame; returns (rows, outcomes by name).
+
+    ``calibration``: the image -> laser-plane map the mm scores measure with (a fitted one from
+    ``laserbench calibrate``); None: the frame's own (true) map. The truth is the ray caster's either way.
 
     ``lines``, when given, receives each extractor's ``LineResult`` by name (None when it did not
     finish; a memoised result stored without peak/width comes back with those NaN); ``lines_out``
@@ -117,7 +121,7 @@ def score_frame(
         rows += score.score_line(
             frame.truth,
             line,
-            frame.calibration,
+            frame.calibration if calibration is None else calibration,
             scene=scene_name,
             extractor=name,
             status=status,
@@ -144,6 +148,15 @@ def comparisons(frame: Frame, lines: dict) -> list[dict]:
     return robust_stats.compare_extractors(errors)
 
 
+def calibration_record(calibration=None, file: str | None = None) -> dict:
+    """What ``scores.json`` ``"calibration"`` says about the map the mm figures used:
+    ``{"source": "scene", "file": None}`` (the scene's true map) or ``{"source": "file", "file": path,
+    "type": class name}`` (``--calibration``)."""
+    if calibration is None:
+        return {"source": "scene", "file": None}
+    return {"source": "file", "file": file, "type": type(calibration).__name__}
+
+
 def write_scene_scores(
     out_dir: Path,
     rows: list[dict],
@@ -151,9 +164,13 @@ def write_scene_scores(
     outcomes: dict | None = None,
     comparisons: list[dict] | None = None,
     gross_px: float = score.GROSS_ERROR_PX,
+    calibration: dict | None = None,
 ) -> None:
-    """``scores.csv``, ``scores.json`` (with provenance, the gross-error threshold and the paired
-    ``comparisons``) and ``scores.md`` for one scene."""
+    """``scores.csv``, ``scores.json`` (with provenance, the gross-error threshold, the paired
+    ``comparisons`` and the ``calibration`` the mm figures used) and ``scores.md`` for one scene.
+
+    ``calibration``: the record of :func:`calibration_record`; None: the scene's true map.
+    """
     from bench.metrics.robust_stats import best_not_significant
 
     comparisons = comparisons or []
@@ -173,6 +190,7 @@ def write_scene_scores(
             "gross_error_px": gross_px,
             "rows": rows,
             "comparisons": comparisons,
+            "calibration": calibration or {"source": "scene", "file": None},
         },
     )
     ties = best_not_significant(rows, comparisons)
@@ -193,6 +211,8 @@ def run_suite(
     gross_px: float = score.GROSS_ERROR_PX,
     runner_options: dict | None = None,
     outcomes_by_scene: dict | None = None,
+    calibration=None,
+    calibration_file: str | None = None,
 ) -> dict[str, list[dict]]:
     """Run the main job; returns score rows per scene name.
 
@@ -201,6 +221,8 @@ def run_suite(
     ``runner_options`` go to :class:`ExtractorRunner` (``timeout_s``, ``memory_mb``);
     ``outcomes_by_scene``, when given, receives each scene's outcomes (status and reason by name).
     Besides the scores, every scene gets ``rows.csv`` (``bench.metrics.rows``).
+    ``calibration`` (loaded from ``calibration_file``): measure heights, ``x_mm`` and the mm scores
+    through it instead of each scene's true map (``--calibration``); checked against each frame's size.
     """
     from bench.pipeline.frames.frame import write_frame
     from bench.pipeline.isolation.runner import ExtractorRunner
@@ -220,6 +242,11 @@ def run_suite(
                 progress(f"{source.name}: frame")
             frame, key = get_frame(source)
             scene_dir = out / source.name
+            if calibration is not None:
+                from bench.model.user_calibration import check_width
+
+                h, w = frame.frame.shape[:2]
+                check_width(calibration, w, h, where=f"--calibration {calibration_file}")
             write_frame(frame, scene_dir, key=key)
             if progress:
                 progress(f"{source.name}: extracting")
@@ -236,13 +263,17 @@ def run_suite(
                 gross_px=gross_px,
                 lines=lines,
                 lines_out=line_rows,
+                calibration=calibration,
             )
             if progress:
                 progress(f"{source.name}: paired comparisons")
-            write_scene_scores(scene_dir, rows, frame, outcomes, comparisons(frame, line_rows), gross_px)
+            record = calibration_record(calibration, calibration_file)
+            write_scene_scores(
+                scene_dir, rows, frame, outcomes, comparisons(frame, line_rows), gross_px, record
+            )
             from bench.metrics.rows import write_rows
 
-            write_rows(scene_dir / "rows.csv", lines, frame.calibration)
+            write_rows(scene_dir / "rows.csv", lines, frame.calibration if calibration is None else calibration)
             if outcomes_by_scene is not None:
                 outcomes_by_scene[source.name] = outcomes
             results[source.name] = rows

@@ -3,9 +3,12 @@
 ``Summary`` holds, all read from the results folder (nothing is re-run or re-scored here; the
 statistics come from :mod:`bench.metrics.robust_stats` through ``scores.csv`` / ``scores.json``):
 
-1. a scene x extractor matrix of inlier rms error with the gross-error counts, per segment;
-2. the time/error Pareto ranked by inlier rms, with the gross-error rate beside each extractor;
-3. the textbook chapter's table (``experiments/chapter/chapter.csv`` from ``laserbench experiment
+1. a scene x extractor matrix of inlier rms error (px) with the gross-error counts and the mean
+   |error| in mm, per segment (the edge segment where a scene has one), ties marked ``≈`` where the
+   paired bootstrap (``scores.json`` ``comparisons``) does not separate an extractor from the best;
+2. the time/error Pareto ranked by inlier rms, with the gross-error rate and mm beside each extractor;
+3. the extractors over a whole scan (:func:`bench.reporting.sections.scan.scan_comparison`);
+4. the textbook chapter's table (``experiments/chapter/chapter.csv`` from ``laserbench experiment
    chapter``) beside the bench's own findings on the same frame, with the two mechanisms that make
    them differ.
 """
@@ -44,11 +47,63 @@ def _ties(scene) -> dict[str, dict]:
     return robust_stats.best_not_significant(scene.scores, comps) if isinstance(comps, list) else {}
 
 
+def tied_with_best(rows: Sequence[dict], comparisons: Sequence[dict] | None, segment: str) -> set[str]:
+    """Extractors of one segment whose mean |error| the paired bootstrap does not tell apart from
+    the best one's (95 % interval of the difference holds 0; ``scores.json`` ``comparisons``).
+
+    The best (lowest ``mean_abs_px``) is not in the set; an extractor without a comparison with it
+    (none shares a column, or the segment is not compared, e.g. ``edge``) is not either.
+    """
+    ranked = sorted(
+        (_num(r.get("mean_abs_px")), r["extractor"])
+        for r in rows
+        if r.get("segment") == segment and r.get("status") == "ok" and math.isfinite(_num(r.get("mean_abs_px")))
+    )
+    if len(ranked) < 2 or not comparisons:
+        return set()
+    best = ranked[0][1]
+    out = set()
+    for c in comparisons:
+        if c.get("segment") != segment or best not in (c.get("a"), c.get("b")):
+            continue
+        other = c["b"] if c["a"] == best else c["a"]
+        if not c.get("significant", True):
+            out.add(other)
+    return out
+
+
+#: Segments the summary tabulates, in order (``edge`` only where a scene has one).
+SUMMARY_SEGMENTS = ("normal", "saturated", "edge")
+
+
+def summary_segments(scenes: Sequence[Any]) -> list[str]:
+    """The segments of :data:`SUMMARY_SEGMENTS` some scene has scores for."""
+    present = {r["segment"] for s in scenes for r in s.scores if r.get("status") == "ok" and _num(r.get("n")) > 0}
+    return [seg for seg in SUMMARY_SEGMENTS if seg in present]
+
+
+def _cell(r: dict, tie: bool) -> str:
+    """``inlier rms px (gross count) · mean |error| mm``, ``≈`` for a tie with the best."""
+    rms, gross, mm = _num(r.get("inlier_rms_px")), _num(r.get("gross_errors")), _num(r.get("mean_abs_mm"))
+    text = "" if math.isnan(rms) else f"{rms:.3f}"
+    if math.isfinite(gross):
+        text += f" ({gross:.0f})"
+    if math.isfinite(mm):
+        text += f" · {mm:.3f} mm"
+    if tie:
+        text += " ≈"
+    return text.strip()
+
+
 def _matrix(doc, scenes: Sequence[Any], segment: str) -> None:
     names = list(dict.fromkeys(n for s in scenes for n in s.extractors))
     header = ["extractor", *(s.name for s in scenes)]
     cells, best = [], set()
     by = {(s.name, r["extractor"]): r for s in scenes for r in s.scores if r["segment"] == segment}
+    ties = {
+        s.name: tied_with_best([r for r in s.scores], s.provenance.get("comparisons"), segment)
+        for s in scenes
+    }
     for j, s in enumerate(scenes, start=1):
         values = [
             (_num(by.get((s.name, n), {}).get("inlier_rms_px")), i)
@@ -68,11 +123,7 @@ def _matrix(doc, scenes: Sequence[Any], segment: str) -> None:
             elif r["status"] != "ok":
                 row.append(r["status"])
             else:
-                rms, gross = _num(r.get("inlier_rms_px")), _num(r.get("gross_errors"))
-                text = "" if math.isnan(rms) else f"{rms:.3f}"
-                if math.isfinite(gross):
-                    text += f" ({gross:.0f})"
-                row.append(text.strip())
+                row.append(_cell(r, n in ties[s.name]))
         cells.append(row)
     doc.table(Table(header, cells, best=best, numeric=set(range(1, len(header)))))
 
@@ -81,6 +132,12 @@ def _gross_px(scenes: Sequence[Any]) -> float:
     values = {s.provenance.get("gross_error_px") for s in scenes if isinstance(s.provenance, dict)}
     values.discard(None)
     return float(values.pop()) if len(values) == 1 else robust_stats.GROSS_ERROR_PX
+
+
+def _mm(scene, extractor: str, segment: str = "normal") -> str:
+    r = next((r for r in scene.scores if r["extractor"] == extractor and r["segment"] == segment), {})
+    v = _num(r.get("mean_abs_mm"))
+    return "" if math.isnan(v) else f"{v:.3f}"
 
 
 def _pareto(doc, scene) -> None:
@@ -109,6 +166,7 @@ def _pareto(doc, scene) -> None:
             p["extractor"],
             f"{p['inlier_rms_px']:.3f}",
             "" if math.isnan(p["gross_rate"]) else f"{100 * p['gross_rate']:.1f} %",
+            _mm(scene, p["extractor"]),
             "" if math.isnan(p["ms_per_frame"]) else f"{p['ms_per_frame']:.2f}",
             "yes" if p["on_front"] else "",
         ]
@@ -116,9 +174,17 @@ def _pareto(doc, scene) -> None:
     ]
     doc.table(
         Table(
-            ["rank", "extractor", "inlier rms px (normal)", "gross-error rate", "ms/frame", "Pareto front"],
+            [
+                "rank",
+                "extractor",
+                "inlier rms px (normal)",
+                "gross-error rate",
+                "mean |err| mm (normal)",
+                "ms/frame",
+                "Pareto front",
+            ],
             cells,
-            numeric={0, 2, 3, 4},
+            numeric={0, 2, 3, 4, 5},
         )
     )
 
@@ -218,10 +284,16 @@ def summary_section(doc: Document, scenes: Sequence[Any], results_dir: Path) -> 
         "`scores.csv`; the best of each scene is highlighted. A gross error is a wrong line (a glint, "
         "the belt beside a shadow edge), not a poor centre, so it is counted, not averaged in."
     )
-    doc.heading(3, "Inlier error: normal columns")
-    _matrix(doc, scenes, "normal")
-    doc.heading(3, "Inlier error: saturated columns")
-    _matrix(doc, scenes, "saturated")
+    doc.text(
+        "Each cell: inlier rms error px (gross errors) · mean |error| in mm through the scene's "
+        "calibration (scores.json `calibration` says which). `≈` marks an extractor whose mean |error| "
+        "a paired bootstrap over the columns does not tell apart from the segment's best (95 % interval "
+        "of the difference holds 0): a tie, however the numbers rank. The edge segment (columns where the "
+        "sheet straddles a step) is shown when a scene has one; it is not bootstrapped."
+    )
+    for segment in summary_segments(scenes):
+        doc.heading(3, f"Inlier error: {segment} columns")
+        _matrix(doc, [s for s in scenes], segment)
     ties = []
     for s in scenes:
         for segment, t in _ties(s).items():
@@ -238,5 +310,9 @@ def summary_section(doc: Document, scenes: Sequence[Any], results_dir: Path) -> 
     if scenes:
         doc.heading(3, f"Time against error: {markdown.name(scenes[0].name)}")
         _pareto(doc, scenes[0])
+    from bench.reporting.sections.scan import scan_comparison
+
+    doc.heading(3, "Over a whole scan")
+    scan_comparison(doc, results_dir)
     _chapter(doc, results_dir, scenes)
     doc.text("The scenes follow, headline scene first.")
