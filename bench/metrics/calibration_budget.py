@@ -57,9 +57,7 @@ def budget(
     if edge is not None:
         m &= ~np.asarray(edge, dtype=bool)
     fitted, true = _stats(f[m] - truth[m]), _stats(t[m] - truth[m])
-    diff = {
-        k: (None if fitted[k] is None else fitted[k] - true[k]) for k in ("mean_abs_mm", "p95_abs_mm")
-    }
+    diff = {k: (None if fitted[k] is None else fitted[k] - true[k]) for k in ("mean_abs_mm", "p95_abs_mm")}
     return {
         "pixels": int(m.sum()),
         "grid": "native (frame x image column)",

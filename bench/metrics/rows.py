@@ -12,6 +12,8 @@
 ``height_mm``  the row converted through the frame's calibration, mm; empty without one
 ``x_mm``       the point's x along the laser line through the same calibration, mm (x belongs to
                the point: perspective makes mm per column change with height); empty without one
+``sigma_mm``   ``profiles.csv`` with a calibration only: the predicted 1-sigma height uncertainty,
+               mm (``bench.metrics.frame_sigma``); empty where no model holds
 
 An extractor that did not finish (status other than ``ok``) has no lines here: its status and
 reason are in ``scores.json`` / the console. Missing values stay empty, never interpolated.
@@ -26,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 ROW_COLUMNS = ("col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm")
+#: The column ``extract`` adds with a calibration (after ``x_mm``).
+SIGMA_COLUMN = "sigma_mm"
 #: The columns that need a calibration.
 METRIC_COLUMNS = ("height_mm", "x_mm")
 
@@ -75,16 +79,19 @@ def rows_text(
     image: str | None = None,
     header: bool = True,
     with_height: bool = True,
+    sigma: Mapping[str, np.ndarray] | None = None,
 ) -> str:
     """CSV text of one frame's lines (see :func:`write_rows`); ``header=False`` for appending the
-    next image's lines, ``with_height=False`` drops the ``height_mm`` and ``x_mm`` columns.
+    next image's lines, ``with_height=False`` drops the ``height_mm`` and ``x_mm`` columns;
+    ``sigma`` (extractor -> (W,) mm, NaN none) adds a ``sigma_mm`` column after them.
 
     Same cells as :func:`line_records` through ``bench.fileio.write_csv_rows``, formatted column
     by column: the per-cell path costs ~0.3 s for 9 extractors x 640 columns, which every ``run``
     would pay (measured 288 ms against 33 ms, byte-identical output).
     """
     kept = ROW_COLUMNS if with_height else ROW_COLUMNS[: -len(METRIC_COLUMNS)]
-    names = (("image",) if image is not None else ()) + kept
+    with_sigma = with_height and sigma is not None
+    names = (("image",) if image is not None else ()) + kept + ((SIGMA_COLUMN,) if with_sigma else ())
     out = [",".join(names)] if header else []
     lead = "" if image is None else _csv_text(image) + ","
     for name, line in lines.items():
@@ -105,7 +112,16 @@ def rows_text(
             ("1" if x else "0" for x in valid.tolist()),
             strict=True,
         )
-        if with_height:
+        if with_sigma:
+            height, x = _metric(calibration, rows)
+            s = np.asarray(sigma.get(name, np.full(rows.size, np.nan)), dtype=np.float64)
+            out += [
+                f"{lead}{c},{label},{r},{w},{p},{v},{h},{xm},{sm}"
+                for (c, r, w, p, v), h, xm, sm in zip(
+                    cells, _cells(height), _cells(x), _cells(s), strict=True
+                )
+            ]
+        elif with_height:
             height, x = _metric(calibration, rows)
             out += [
                 f"{lead}{c},{label},{r},{w},{p},{v},{h},{xm}"

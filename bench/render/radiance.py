@@ -72,13 +72,16 @@ def render_radiance(
                 continue
             sensor = _band_sensor(loaded, (a, b))
             part = mi.render(loaded.scene, sensor=sensor, integrator=integrator, spp=n, seed=_opaque_seed(s))
-            part = np.array(part, dtype=np.float32)
+            # Flushed part by part: the rows never rendered are zeros already (a full-frame
+            # flush cost ~3 ms a scan frame whose band is 66 of 480 rows).
+            part = flush_negligible(np.array(part, dtype=np.float32))
             if image.shape[2] != part.shape[2]:
                 image = np.zeros((H, loaded.camera.width, part.shape[2]), dtype=np.float32)
             image[a:b] = part
     dr.sync_thread()
     seconds = time.perf_counter() - start
-    flush_negligible(image)
+    if band is None or _band_sensor(loaded, band) is None:  # the banded parts are flushed above
+        flush_negligible(image)
     # AOVs come last: (..., laser, ambient).
     return image[..., -2].copy(), image[..., -1].copy(), seconds
 

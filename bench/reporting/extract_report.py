@@ -196,5 +196,23 @@ def write_extract_report(out: Path, result, *, truth=None, inputs: dict | None =
         )
     for note in result.notes:
         doc.note(note)
+    doc.note(_sigma_note(inputs or {}))
 
     return write_pages(out, doc, "laserbench extract")
+
+
+def _sigma_note(inputs: dict) -> str:
+    """What ``profiles.csv``'s ``sigma_mm`` holds, and what it cannot claim."""
+    if not inputs.get("calibration"):
+        return (
+            "No --calibration: profiles.csv has no heights and no sigma_mm (a height uncertainty "
+            "needs the image -> mm map)."
+        )
+    return (
+        "profiles.csv `sigma_mm`: the predicted 1-sigma height uncertainty from each column's own "
+        "background noise (additive-noise Cramér-Rao bound times the extractor's efficiency, over the "
+        "calibration's sensitivity). No sensor is known here, so the line's shot noise and speckle are "
+        "left out: a lower bound, optimistic for bright lines. Empty where no model holds (a clipped "
+        "line, a second line in the column, no background noise measured, an extractor without a "
+        "measured efficiency)."
+    )

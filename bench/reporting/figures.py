@@ -521,8 +521,33 @@ def pareto(
 
 
 #: Label offsets tried by :func:`place_labels`, points from the marker: rings of growing radius.
-_LABEL_RADII_PT = (5.0, 11.0, 18.0, 27.0, 38.0, 52.0)
-_LABEL_ANGLES = (30, -30, 150, -150, 90, -90, 0, 180, 60, -60, 120, -120)
+_LABEL_RADII_PT = (5.0, 11.0, 18.0, 27.0, 38.0, 52.0, 70.0, 92.0, 120.0)
+_LABEL_ANGLES = (
+    30,
+    -30,
+    150,
+    -150,
+    90,
+    -90,
+    0,
+    180,
+    60,
+    -60,
+    120,
+    -120,
+    15,
+    -15,
+    165,
+    -165,
+    45,
+    -45,
+    135,
+    -135,
+    75,
+    -75,
+    105,
+    -105,
+)
 #: Half the side of the box a marker occupies, points (a scatter marker of s=30 is ~5.5 pt wide).
 _MARKER_HALF_PT = 3.5
 

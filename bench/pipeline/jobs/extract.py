@@ -9,8 +9,10 @@ limit), so one crashing or hanging plugin is reported while the others' results 
 Outputs in the output folder (each file written atomically):
 
 ``profiles.csv``
-    ``image,col,extractor,row,width,peak,valid`` (+ ``height_mm,x_mm`` with a calibration): one line
-    per image, extractor and column (``bench.metrics.rows``).
+    ``image,col,extractor,row,width,peak,valid`` (+ ``height_mm,x_mm,sigma_mm`` with a calibration):
+    one line per image, extractor and column (``bench.metrics.rows``). ``sigma_mm`` is the predicted
+    1-sigma height uncertainty from the image's own background noise (``bench.metrics.frame_sigma``:
+    an additive-noise lower bound; no sensor is known), empty where no model holds.
 ``detection.csv``
     Per image and extractor: status, columns, detected columns, detection rate (detected /
     columns), clipped columns (found from the image: >= 2 pixels of the column at the full-scale
@@ -362,6 +364,27 @@ DETECTION_COLUMNS = (
 AGREEMENT_COLUMNS = ("image", "extractor_a", "extractor_b", "columns_both", "median_abs_drow_px")
 
 
+def line_sigmas(image: ImageFrame, lines: dict, calibration: Calibration) -> dict[str, np.ndarray]:
+    """Each finished extractor's predicted height sigma on one image, (W,) mm
+    (:func:`bench.metrics.frame_sigma.line_sigma_mm`; NaN where no model holds)."""
+    from bench.metrics.frame_sigma import line_sigma_mm
+
+    return {
+        name: line_sigma_mm(image.frame, line, calibration, name, image.full_scale)
+        for name, line in lines.items()
+        if line is not None
+    }
+
+
+def _sigma_note(calibration: Calibration | None) -> dict:
+    """``summary.json`` ``"sigma_mm"``: the model ``profiles.csv``'s sigma_mm follows, or why none."""
+    from bench.metrics.frame_sigma import MODEL
+
+    if calibration is None:
+        return {"written": False, "why": "no --calibration: no heights, so no height uncertainty"}
+    return {"written": True, "model": MODEL}
+
+
 def write_extract(
     result: ExtractResult,
     out: Path,
@@ -383,6 +406,7 @@ def write_extract(
             image=image.label,
             header=k == 0,
             with_height=calibration is not None,
+            sigma=None if calibration is None else line_sigmas(image, result.lines[image.label], calibration),
         )
         for k, image in enumerate(result.images)
     )
@@ -427,6 +451,7 @@ def write_extract(
             "detection": result.detection,
             "agreement": result.agreement,
             "notes": result.notes,
+            "sigma_mm": _sigma_note(calibration),
             "machine": machine(),
             "versions": versions(),
         },

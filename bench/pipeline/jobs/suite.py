@@ -273,7 +273,9 @@ def run_suite(
             )
             from bench.metrics.rows import write_rows
 
-            write_rows(scene_dir / "rows.csv", lines, frame.calibration if calibration is None else calibration)
+            write_rows(
+                scene_dir / "rows.csv", lines, frame.calibration if calibration is None else calibration
+            )
             if outcomes_by_scene is not None:
                 outcomes_by_scene[source.name] = outcomes
             results[source.name] = rows

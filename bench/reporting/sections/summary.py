@@ -57,7 +57,9 @@ def tied_with_best(rows: Sequence[dict], comparisons: Sequence[dict] | None, seg
     ranked = sorted(
         (_num(r.get("mean_abs_px")), r["extractor"])
         for r in rows
-        if r.get("segment") == segment and r.get("status") == "ok" and math.isfinite(_num(r.get("mean_abs_px")))
+        if r.get("segment") == segment
+        and r.get("status") == "ok"
+        and math.isfinite(_num(r.get("mean_abs_px")))
     )
     if len(ranked) < 2 or not comparisons:
         return set()
@@ -78,7 +80,9 @@ SUMMARY_SEGMENTS = ("normal", "saturated", "edge")
 
 def summary_segments(scenes: Sequence[Any]) -> list[str]:
     """The segments of :data:`SUMMARY_SEGMENTS` some scene has scores for."""
-    present = {r["segment"] for s in scenes for r in s.scores if r.get("status") == "ok" and _num(r.get("n")) > 0}
+    present = {
+        r["segment"] for s in scenes for r in s.scores if r.get("status") == "ok" and _num(r.get("n")) > 0
+    }
     return [seg for seg in SUMMARY_SEGMENTS if seg in present]
 
 

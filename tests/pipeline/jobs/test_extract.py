@@ -222,8 +222,12 @@ def test_cli_extract_writes_profiles_with_heights_and_a_report(tmp_path):
     assert rc == 0, err
     with open(out / "profiles.csv") as f:
         recs = list(csv.DictReader(f))
-    head = ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm"]
+    head = ["image", "col", "extractor", "row", "width", "peak", "valid", "height_mm", "x_mm", "sigma_mm"]
     assert list(recs[0]) == head
+    # The line is noise-free on a flat background: no noise measured, so no sigma is claimed.
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sigma_mm"]["written"] and "background" in summary["sigma_mm"]["model"]
+    assert all(r["sigma_mm"] == "" for r in recs)
     assert {r["extractor"] for r in recs} == {"cog", "cog[half_width=2]"}
     first = next(r for r in recs if r["extractor"] == "cog" and r["col"] == "0")
     assert float(first["height_mm"]) == pytest.approx(75 - 1.25 * float(first["row"]))
@@ -271,3 +275,41 @@ def test_a_hanging_ad_hoc_plugin_times_out_and_the_others_land(tmp_path):
     assert stuck["status"] == "timeout" and "1 s" in stuck["message"]
     assert result.outcomes["a.png"]["gaussian"]["status"] == "ok"
     assert result.detection[0]["detection_rate"] == 1.0
+
+
+@pytest.mark.parametrize("name", ["gaussian", "cog"])
+def test_sigma_mm_from_the_background_noise_is_honest_on_additive_noise(name):
+    """On a line under additive Gaussian noise (the model's own case) the measured height errors
+    lie within the predicted 2 sigma on 85-100 % of columns, and the rms error is the predicted
+    sigma within a factor 1.6."""
+    from bench.metrics.frame_sigma import line_sigma_mm
+    from bench.pipeline.isolation.runner import ExtractorRunner
+
+    w, h = 400, 96
+    rng = np.random.default_rng(1)
+    rows = 40.0 + 6.0 * np.sin(np.arange(w) / 25.0)
+    edges = np.arange(h + 1)[:, None] - 0.5
+    prof = ndtr((edges[1:] - rows) / 1.8) - ndtr((edges[:-1] - rows) / 1.8)
+    img = 200.0 + 300.0 * prof / prof.max(axis=0) + rng.normal(0.0, 10.0, (h, w))
+    img = np.rint(img).astype(np.uint16)
+    cal = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=60.0, px_per_mm=0.8)
+    with ExtractorRunner([name]) as runner:
+        line = runner.run(name, img, saturation_level=4095).result
+    sigma = line_sigma_mm(img, line, cal, name, 4095.0)
+    cols = np.arange(w)
+    err = cal.height_mm(cols, line.rows) - cal.height_mm(cols, rows)
+    m = np.isfinite(sigma) & np.isfinite(err)
+    assert m.mean() > 0.95
+    assert 0.85 <= np.mean(np.abs(err[m]) <= 2 * sigma[m]) <= 1.0
+    assert 1 / 1.6 < np.sqrt(np.mean(err[m] ** 2)) / np.median(sigma[m]) < 1.6
+
+
+def test_sigma_mm_is_empty_on_a_clipped_line():
+    from bench.metrics.frame_sigma import line_sigma_mm
+    from bench.pipeline.isolation.runner import ExtractorRunner
+
+    img, _ = line_image(amplitude=6000.0, clip=4095)
+    cal = Calibration.linear(col0=0.0, mm_per_col=0.5, row0=60.0, px_per_mm=0.8)
+    with ExtractorRunner(["gaussian"]) as runner:
+        line = runner.run("gaussian", img, saturation_level=4095).result
+    assert np.isfinite(line.rows).all() and np.isnan(line_sigma_mm(img, line, cal, "gaussian", 4095.0)).all()

@@ -34,7 +34,15 @@ def runs(tmp_path_factory):
     cal_file.write_text(json.dumps(cal))
     fitted = tmp / "fitted"
     rc, _, err = laserbench_inprocess(
-        "run", "textbook_profile", "--extractors", "cog", "--calibration", cal_file, "--out", fitted, "--no-report"
+        "run",
+        "textbook_profile",
+        "--extractors",
+        "cog",
+        "--calibration",
+        cal_file,
+        "--out",
+        fitted,
+        "--no-report",
     )
     assert rc == 0, err
     return base / "textbook_profile", fitted / "textbook_profile", cal_file
