@@ -104,14 +104,15 @@ if HAVE_NUMBA:
         return (lower + upper) / 2.0
 
     @numba.njit(cache=True, nogil=True)
-    def _column_medians(samples, passes):  # pragma: no cover - compiled
-        # np.median of every column of samples (n, W), in tiles of columns that stay in cache
-        # across the passes (a 2048-wide frame's samples are ~2 MB).
-        n, w = samples.shape
+    def _column_medians(samples, w, passes):  # pragma: no cover - compiled
+        # np.median of every column of the tiled samples (tiles, n, MEDIAN_TILE) of a W-column
+        # frame; each tile is contiguous and stays in cache across the passes (a 2048-wide
+        # frame's samples are ~2 MB).
         out = np.empty(w)
-        for c0 in range(0, w, MEDIAN_TILE):
+        for t in range(samples.shape[0]):
+            c0 = t * MEDIAN_TILE
             c1 = min(c0 + MEDIAN_TILE, w)
-            out[c0:c1] = _tile_medians(np.ascontiguousarray(samples[:, c0:c1]), passes)
+            out[c0:c1] = _tile_medians(samples[t], passes)[: c1 - c0]
         return out
 
     @numba.njit(cache=True, nogil=True)
@@ -212,7 +213,14 @@ if HAVE_NUMBA:
             big = max(big, abs(np.float64(lo_v[c])))
             for b in range(nb):
                 big = max(big, abs(np.float64(bmax[b, c])))
-        samples = np.empty((ns, w))
+        # The samples in tiles of MEDIAN_TILE columns; padding columns hold distinct values so
+        # that their (unused) medians cost no more than a real column's.
+        tile = MEDIAN_TILE
+        nt = (w + tile - 1) // tile
+        samples = np.empty((nt, ns, tile))
+        for s in range(ns):
+            for c in range(w - (nt - 1) * tile, tile):
+                samples[nt - 1, s, c] = s
         acc = np.empty(w)
         for s in range(ns):
             r = s * stride
@@ -223,7 +231,9 @@ if HAVE_NUMBA:
                 above, below, wj = a[max(r - j, 0)], a[min(r + j, h - 1)], wts[radius - j]
                 for c in range(w):
                     acc[c] += (np.float64(above[c]) + np.float64(below[c])) * wj
-            samples[s] = acc
+            for t in range(nt):
+                c0 = t * tile
+                samples[t, s, : min(tile, w - c0)] = acc[c0 : c0 + tile]
 
         # 2. Per column: level, candidate zones, smoothed rows there, candidates.
         src = np.empty(h)
@@ -237,7 +247,7 @@ if HAVE_NUMBA:
         bound = np.full(w, -np.inf)  # raw maximum of the blocks left out, per column
         slack = np.empty(w)
         reach = radius + sep + 1
-        medians = _column_medians(samples, MEDIAN_PASSES)
+        medians = _column_medians(samples, w, MEDIAN_PASSES)
         for c in range(w):
             col_start[c] = n
             med = medians[c]
