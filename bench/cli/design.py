@@ -21,7 +21,9 @@ def design(
         typer.Argument(metavar="DIR", help="Folder for NAME.xml/.py, target.xml, design.json."),
     ],
     part: Annotated[Path, typer.Option(help="The part's mesh file (any format trimesh reads).")],
-    units: Annotated[str, typer.Option(help="Length unit of the mesh file: mm, cm, m or inch (required).")],
+    units: Annotated[
+        str | None, typer.Option(help="Length unit of the mesh file: mm, cm, m or inch (required).")
+    ] = None,
     angle: Annotated[float, typer.Option(help="Triangulation angle between laser and camera, deg.")] = 30.0,
     standoff: Annotated[float, typer.Option(help="Camera and laser distance to mid-range, mm.")] = 300.0,
     fov: Annotated[
@@ -71,6 +73,13 @@ def design(
 
     if not out:
         raise UserInputError("design needs a folder for its files, got ''")
+    if units is None:
+        # A broken part is named first (the user fixes the file, then states its units); a
+        # readable one without units is refused: 5 mm and 5 inch are both plausible parts.
+        from bench.render import user_mesh
+
+        user_mesh.load_part(part, units="mm")
+        raise UserInputError("--units is required: the length unit of the part file (mm, cm, m or inch)")
     sheet = Datasheet(
         part,
         units,

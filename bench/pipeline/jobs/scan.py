@@ -411,7 +411,10 @@ def run_scan(
         **grid.geometry(),
     )
     image.meta.update(grid="rectified", rule=rule, x_spacing_mm=grid.resolution_x, scan=motion.record())
-    scores = compare(image, truth_grid, truth_edge)
+    # Pixel scores on the native grid, where a hole is a pixel the sensor measured nothing in; the
+    # same on the rectified grid against the truth rectified alike.
+    scores = compare(native, truth_heights, edge)
+    scores["rectified"] = compare(image, truth_grid, truth_edge)
     sigma_of = np.append(points["sigma_mm"], np.nan)  # index -1 (an empty cell) reads NaN
     sigma_grid = sigma_of[source_index]
     scores["uncertainty"] = point_sigma.summary(
@@ -422,7 +425,6 @@ def run_scan(
         "rectified": {**grid.geometry(), "width": grid.width, "height": grid.height, "rule": rule}
     }
     scores["scan"] = motion.record()
-    scores["native"] = compare(native, truth_heights, edge)
     if calibration is not None:
         # The same measured rows through the scene's true map: the calibration's share of the
         # error, with no extra render (bench.metrics.calibration_budget).
@@ -436,7 +438,7 @@ def run_scan(
     scores["cut_lines"] = int(cut.sum())
     scores["truth_states"] = scan_truth.truth_states(states)
     scores["cloud_to_mesh_mm"] = c2m["d"].summary()
-    scores["objects"] = scan_metric.object_tops(image, truth_grid, moving, truth_edge)
+    scores["objects"] = scan_metric.object_tops(native, truth_heights, moving, edge)
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
     scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}

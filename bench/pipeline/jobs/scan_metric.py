@@ -19,9 +19,10 @@ OBJECT_MIN_HEIGHT_MM = 1.0
 def object_tops(image: RangeImage, truth: np.ndarray, moving: dict, edge: np.ndarray) -> dict:
     """Per riding shape: its top read from the range image (``range_scores.top_height``) against
     the true top, over the pixels whose truth lies on it (above the belt, within its x and y
-    extent at rest: the rectified image is in the scene's frame with the motion undone).
+    extent at rest, 5 mm margin). Read on the native grid, where a pixel's truth is its own: on the
+    rectified grid a gross outlier moves to where its wrong height puts it, over another surface.
     Step-edge pixels are left out of the reading (they are scored in the ``edge`` segment)."""
-    x, y = image.x_mm[None, :], image.y_mm[:, None]
+    x, y = image.x_mm[None, :], image.y_mm[:, None]  # native row k: y = -s_k, the rest frame
     measured_heights = np.where(edge, np.nan, image.heights_mm)
     out = {}
     for key, vertices in moving.items():

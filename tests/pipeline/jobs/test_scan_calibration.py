@@ -30,4 +30,4 @@ def test_the_budget_separates_the_calibration_from_the_extractor(variant, tmp_pa
     assert b["fitted"]["bias_mm"] - b["true"]["bias_mm"] == pytest.approx(SHIFT_MM, abs=0.01)
     assert b["map_rms_mm"] == pytest.approx(SHIFT_MM, abs=0.01)
     # The true map's numbers are those of the plain scan's native grid.
-    assert b["true"]["mean_abs_mm"] == pytest.approx(plain.scores["native"]["mean_abs_mm"], rel=0.2)
+    assert b["true"]["mean_abs_mm"] == pytest.approx(plain.scores["mean_abs_mm"], rel=0.2)

@@ -50,5 +50,5 @@ def test_dome_and_prism_tops_from_the_range_image(variant, tmp_path):
     assert sum(r.scores["truth_states"].values()) == 36 * 640
     assert r.states is not None and r.states.shape == (36, 640)
     # Outside edge pixels (state 0) the truth heights are exactly the truth-valid pixels.
-    assert np.isfinite(r.truth[r.states != 0]).sum() == r.scores["native"]["truth_valid"]
-    assert (r.states == 0).sum() == r.scores["native"]["edge_pixels"]
+    assert np.isfinite(r.truth[r.states != 0]).sum() == r.scores["truth_valid"]
+    assert (r.states == 0).sum() == r.scores["edge_pixels"]
