@@ -80,10 +80,10 @@ case "$cmd" in
         # The report's browser check needs a real headless Chromium (Debian's package).
         command -v chromium >/dev/null || apt_install chromium ||
             say "chromium not installed: the report's browser check will be skipped"
-        # The 15 slowest tests are printed so a slow one is seen. On 4+ cores the suite runs on
-        # pytest-xdist workers; on 2 cores one process is faster (the renders use both cores).
+        # The 15 slowest tests are printed so a slow one is seen. With 2+ cores the suite runs on
+        # pytest-xdist workers, each rendering with its share of the cores (tests/conftest.py).
         parallel=()
-        [ "$(nproc 2>/dev/null || echo 1)" -ge 4 ] && parallel=(-n auto)
+        [ "$(nproc 2>/dev/null || echo 1)" -ge 2 ] && parallel=(-n auto)
         exec .venv/bin/python -m pytest --durations=15 "${parallel[@]}" "$@" ;;
     *) die "unknown command '$cmd' (use: demo, test, setup)" ;;
 esac

@@ -54,3 +54,13 @@ from hypothesis import settings as _hyp_settings  # noqa: E402
 _hyp_settings.register_profile("ci", derandomize=True, max_examples=20, deadline=None, database=None)
 _hyp_settings.register_profile("stress", max_examples=300, deadline=None)
 _hyp_settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def pytest_configure(config):
+    """Under pytest-xdist, each worker renders with its share of the cores: N workers with
+    Dr.Jit's default pool (one thread per core) would each take every core and oversubscribe them."""
+    workers = int(_os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+    if workers > 1:
+        import drjit
+
+        drjit.set_thread_count(max(1, (_os.cpu_count() or 1) // workers))

@@ -56,22 +56,28 @@ def sweep(
                 err=True,
             )
 
+    existed = Path(out).exists()
     out = output_dir(out)
     # One sweep at a time per folder, tables and report alike: two specs writing one --out would
     # leave the tables of one beside the report of the other.
-    with fileio.folder_lock(out, "sweep"):
-        with ProgressDisplay("sweep") as progress:
-            summary, rows = run_sweep(
-                spec,
-                out,
-                scheduler=scheduler,
-                workers=workers,
-                variant=variant,
-                cache=str(cache) if cache is not None else None,
-                on_start=started,
-                on_progress=progress.count,
-            )
-        pages = _report(out, rows, summary) if report else []
+    try:
+        with fileio.folder_lock(out, "sweep"):
+            with ProgressDisplay("sweep") as progress:
+                summary, rows = run_sweep(
+                    spec,
+                    out,
+                    scheduler=scheduler,
+                    workers=workers,
+                    variant=variant,
+                    cache=str(cache) if cache is not None else None,
+                    on_start=started,
+                    on_progress=progress.count,
+                )
+            pages = _report(out, rows, summary) if report else []
+    except BaseException:
+        if not existed and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # a sweep that never started leaves no folder behind
+        raise
     c = summary["cells"]
     typer.echo(
         f"sweep: {c['total']} cells ({c['computed_now']} computed, {c['reused']} already done, "

@@ -315,6 +315,7 @@ def test_cache_key_changes_with_anything_that_changes_pixels(source):
 SCAN_OUTPUTS = ("range.png", "range.json", "range.exr", "truth_range.exr", "cloud.ply", "scan_scores.json")
 
 
+@pytest.mark.slow  # a 24-frame scan in a child process, interrupted, then resumed (~8-11 s)
 def test_ctrl_c_mid_scan_leaves_no_outputs_and_the_rerun_resumes(tmp_path):
     """SIGINT while frames are being cached: exit 130 with one line, no output file (whole or
     partial) in the output folder, every cache entry complete; the same command again takes the

@@ -25,6 +25,7 @@ def test_parts_are_finite_watertight_and_shorter_than_the_travel():
     assert meshes["step"].bounds[1, 2] == pytest.approx(20.0)
 
 
+@pytest.mark.slow  # 36 frames of scan_target at 16 spp (~8-11 s); acceptance/parts scans it too
 def test_dome_and_prism_tops_from_the_range_image(variant, tmp_path):
     """A short scan over the dome's apex and the prism's ridge reads both tops within 0.1 mm of
     30 mm from the range image; every measured point lies near the moved meshes. At the scene's
