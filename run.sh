@@ -66,9 +66,16 @@ setup() {
         say "installing laserbench and its dependencies into .venv"
         .venv/bin/python -m pip install -q --upgrade pip >&2
         .venv/bin/python -m pip install -q -e '.[dev]' >&2
+        # numba compiles each kernel once per machine and caches it beside the source: do it here,
+        # not in the first scan or test run (~35 s on 2 cores).
+        .venv/bin/python -m bench.harness.warm_kernels >&2
         echo "$want" > "$stamp"
     fi
 }
+
+# Bytecode caches let each Python process start faster (the tests start many); an environment that
+# turns them off would make every process compile the whole package again.
+unset PYTHONDONTWRITEBYTECODE
 
 cmd=${1:-demo}
 shift || true
