@@ -13,6 +13,11 @@ from bench.pipeline.experiments import chapter
 from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
 
+# The full chapter run (a 200-line analytic scan, ~11 s) backs three tests; they run with the slow
+# set (`pytest -m slow`), and acceptance/chapter runs the same command end to end.
+slow_chapter = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     """A chapter run with a short repeatability protocol (the scan is the full 200 lines)."""
@@ -25,6 +30,7 @@ def values(rows):
     return {(r["quantity"], r["extractor"]): r["value"] for r in rows}
 
 
+@slow_chapter
 def test_every_quantity_once_per_method(out):
     folder, rows = out
     with open(folder / "chapter.csv") as f:
@@ -37,6 +43,7 @@ def test_every_quantity_once_per_method(out):
     assert all(f"| {q} |" in md for q in chapter.QUANTITIES)
 
 
+@slow_chapter
 def test_the_chapters_findings_on_the_textbook_frame(out):
     v = values(out[1])
     # cog_window: the clipped apex biased one way (up: negative rows), several times the normal error.
@@ -53,6 +60,7 @@ def test_the_chapters_findings_on_the_textbook_frame(out):
         )
 
 
+@slow_chapter
 def test_the_textbook_scan_range_image(out):
     folder, rows = out
     v = values(rows)
