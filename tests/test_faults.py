@@ -720,6 +720,7 @@ def test_report_markdown_escapes_html_in_names():
     assert "&lt;script" in text and "&amp; co" in text  # a lone ">" opens nothing (bench.markdown)
 
 
+@pytest.mark.slow  # three `run`s with the report drawn (~7 s); acceptance/faults checks it too
 def test_emptied_report_is_redrawn(tmp_path):
     out = tmp_path / "o"
     env = {"LASERBENCH_CACHE": str(tmp_path / "c")}

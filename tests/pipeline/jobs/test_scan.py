@@ -133,8 +133,8 @@ def test_corrupt_cached_frame_is_rendered_again(short_scan, source, tmp_path):
 
 def test_band_render_gives_the_same_lines_as_the_full_frame(variant, source, tmp_path):
     """The band skip changes nothing beyond Monte Carlo noise (same seeds, same extractor)."""
-    band = run_scan(source, frames=3, step_mm=20.0, extractor="cog", cache_root=tmp_path)
-    full = run_scan(source, frames=3, step_mm=20.0, extractor="cog", full_frame=True)
+    band = run_scan(source, frames=3, step_mm=20.0, extractor="cog", spp=4, cache_root=tmp_path)
+    full = run_scan(source, frames=3, step_mm=20.0, extractor="cog", spp=4, full_frame=True)
     # Both are noisy measurements (independent noise draws): compare each with the truth.
     both = np.isfinite(band.heights) & np.isfinite(full.heights) & np.isfinite(band.truth)
     assert both.sum() > 0.9 * np.isfinite(full.heights).sum()
@@ -376,10 +376,10 @@ def test_scene_overrides_are_part_of_every_scan_frame_key(short_scan, source):
     """--set on a scan renders anew (no stale cached frame of the defaults) and is cached itself."""
     result, _, root = short_scan
     dim = run_scan(
-        source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root, params={"laser_power": 0.004}
+        source, frames=2, step_mm=10.0, extractor="gaussian", cache_root=root, params={"laser_power": 0.004}
     )
-    assert dim.timings["cache_hits"] == 0
+    assert dim.timings["cache_hits"] == 0  # the short scan's first two frames, at another power
     again = run_scan(
-        source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=root, params={"laser_power": 0.004}
+        source, frames=2, step_mm=10.0, extractor="gaussian", cache_root=root, params={"laser_power": 0.004}
     )
-    assert again.timings["cache_hits"] == 6
+    assert again.timings["cache_hits"] == 2

@@ -294,6 +294,7 @@ def test_command_refuses_an_unreachable_scheduler_and_writes_nothing(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # a LocalCluster of 2 workers (~4.5 s); acceptance/sweep runs experiments on Dask
 def test_exposure_experiment_on_dask_equals_in_process():
     """`experiment exposure` is a sweep on the same engine: its cells on a cluster give the same table."""
     from bench.pipeline.experiments.catalog import exposure_experiment
