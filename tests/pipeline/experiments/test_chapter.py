@@ -12,7 +12,6 @@ from bench.metrics.rangeimage import RangeImage
 from bench.pipeline.experiments import chapter
 from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
-
 # The full chapter run (a 200-line analytic scan, ~11 s) backs three tests; they run with the slow
 # set (`pytest -m slow`), and acceptance/chapter runs the same command end to end.
 slow_chapter = pytest.mark.slow
