@@ -116,3 +116,16 @@ def test_render_message_says_nothing_untrue_on_a_cache_hit(tmp_path):
     assert first[0] == 0 and second[0] == 0, first[2] + second[2]
     assert "nan" not in first[2] and "render " in first[2]
     assert "nan" not in second[2] and "from the render cache" in second[2]
+
+
+def test_a_scene_name_with_markdown_is_escaped_in_scores_md(tmp_path):
+    from tests.helpers.paths import SCENES
+
+    scene = tmp_path / "[x](javascript:alert(1)).py"
+    scene.write_text((SCENES / "textbook_profile.py").read_text())
+    rc, out, err = laserbench_inprocess(
+        "run", scene, "--extractors", "cog", "--no-report", "--out", tmp_path / "o"
+    )
+    assert rc == 0, err
+    texts = [p.read_text() for p in (tmp_path / "o").rglob("*.md")]
+    assert texts and not any("](javascript:" in t for t in texts)

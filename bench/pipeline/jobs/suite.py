@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import fileio
+from bench import fileio, markdown
 from bench.metrics import derived, score
 from bench.pipeline.frames.frame import Frame
 
@@ -196,7 +196,9 @@ def write_scene_scores(
     ties = best_not_significant(rows, comparisons)
     fileio.write_text(
         out_dir / "scores.md",
-        f"# {frame.meta.get('scene')}\n\n" + score.scores_markdown(rows, gross_px=gross_px, ties=ties) + "\n",
+        f"# {markdown.literal(frame.meta.get('scene'))}\n\n"
+        + score.scores_markdown(rows, gross_px=gross_px, ties=ties)
+        + "\n",
     )
 
 
