@@ -284,13 +284,22 @@ def _already_written(out: Path, key: str) -> bool:
     return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
 
 
+#: meta.json keys that differ from run to run on one machine (how long, from the cache or not):
+#: a meta.json that differs only in these is left as it is, so a tracked result changes only
+#: when a result changes.
+VOLATILE_META = ("timings_s", "cache")
+
+
 def _write_meta_if_changed(path: Path, meta: dict) -> None:
     import json
 
+    def stable(d: dict) -> dict:
+        return {k: v for k, v in d.items() if k not in VOLATILE_META}
+
     try:
-        if json.loads(path.read_text()) == json.loads(json.dumps(fileio.to_jsonable(meta))):
+        if stable(json.loads(path.read_text())) == stable(json.loads(json.dumps(fileio.to_jsonable(meta)))):
             return
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         pass
     fileio.write_json(path, meta)
 

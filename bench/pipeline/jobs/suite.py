@@ -157,6 +157,36 @@ def calibration_record(calibration=None, file: str | None = None) -> dict:
     return {"source": "file", "file": file, "type": type(calibration).__name__}
 
 
+#: What differs from run to run with the same results: the timings, where the run happened, and
+#: whether a result came from the cache. Tables that differ only in these are not rewritten, so a
+#: tracked result changes only when a result changes (``./run.sh demo`` leaves git clean).
+VOLATILE_ROW_KEYS = ("ms_per_frame",)
+VOLATILE_DOC_KEYS = ("machine", "commit", "versions", "outcomes")
+
+
+def _same_scores(out_dir: Path, rows: list[dict], document: dict) -> bool:
+    """Whether ``out_dir``'s scores.csv/json/md hold these results already (volatile keys aside)."""
+    import json
+
+    paths = [out_dir / name for name in ("scores.csv", "scores.json", "scores.md")]
+    if not all(p.is_file() for p in paths):
+        return False
+    try:
+        old = json.loads(paths[1].read_text())
+    except (OSError, ValueError):
+        return False
+
+    def stable(doc: dict) -> str:
+        kept = {k: v for k, v in doc.items() if k not in VOLATILE_DOC_KEYS}
+        kept["rows"] = [
+            {k: v for k, v in r.items() if k not in VOLATILE_ROW_KEYS} for r in doc.get("rows", [])
+        ]
+        kept["statuses"] = {n: o.get("status") for n, o in (doc.get("outcomes") or {}).items()}
+        return json.dumps(fileio.to_jsonable(kept), sort_keys=True, allow_nan=True)
+
+    return stable(old) == stable(json.loads(json.dumps(fileio.to_jsonable(document))))
+
+
 def write_scene_scores(
     out_dir: Path,
     rows: list[dict],
@@ -174,25 +204,25 @@ def write_scene_scores(
     from bench.metrics.robust_stats import best_not_significant
 
     comparisons = comparisons or []
+    document = {
+        "scene": frame.meta.get("scene"),
+        "scene_hash": frame.meta.get("scene_hash"),
+        "seed": frame.meta.get("seed"),
+        "spp": frame.meta.get("spp"),
+        "variant": frame.meta.get("variant"),
+        "machine": machine(),
+        "commit": git_commit(),
+        "versions": versions(),
+        "outcomes": outcomes or {},
+        "gross_error_px": gross_px,
+        "rows": rows,
+        "comparisons": comparisons,
+        "calibration": calibration or {"source": "scene", "file": None},
+    }
+    if _same_scores(out_dir, rows, document):
+        return  # the same results: the tables (and their timings) stay as they are
     score.write_scores(out_dir / "scores.csv", rows)
-    fileio.write_json(
-        out_dir / "scores.json",
-        {
-            "scene": frame.meta.get("scene"),
-            "scene_hash": frame.meta.get("scene_hash"),
-            "seed": frame.meta.get("seed"),
-            "spp": frame.meta.get("spp"),
-            "variant": frame.meta.get("variant"),
-            "machine": machine(),
-            "commit": git_commit(),
-            "versions": versions(),
-            "outcomes": outcomes or {},
-            "gross_error_px": gross_px,
-            "rows": rows,
-            "comparisons": comparisons,
-            "calibration": calibration or {"source": "scene", "file": None},
-        },
-    )
+    fileio.write_json(out_dir / "scores.json", document)
     ties = best_not_significant(rows, comparisons)
     fileio.write_text(
         out_dir / "scores.md",
