@@ -90,7 +90,8 @@ case "$cmd" in
         # The 15 slowest tests are printed so a slow one is seen. With 2+ cores the suite runs on
         # pytest-xdist workers, each rendering with its share of the cores (tests/conftest.py).
         parallel=()
-        [ "$(nproc 2>/dev/null || echo 1)" -ge 2 ] && parallel=(-n auto)
+        # worksteal: an idle worker takes tests queued on the other (the long ones come in bursts).
+        [ "$(nproc 2>/dev/null || echo 1)" -ge 2 ] && parallel=(-n auto --dist worksteal)
         exec .venv/bin/python -m pytest --durations=15 "${parallel[@]}" "$@" ;;
     *) die "unknown command '$cmd' (use: demo, test, setup)" ;;
 esac

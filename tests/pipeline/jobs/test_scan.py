@@ -294,9 +294,9 @@ def test_no_speckle_pass_when_the_contrast_is_zero(monkeypatch):
     ],
 )
 def test_bad_scan_input(tmp_path, args, words):
-    from tests.helpers.cli import assert_clean_failure, laserbench
+    from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
 
-    rc, out, err = laserbench("scan", "profile_target", "--out", tmp_path / "o", *args)
+    rc, out, err = laserbench_inprocess("scan", "profile_target", "--out", tmp_path / "o", *args)
     assert_clean_failure(rc, out, err, *words)
     assert not (tmp_path / "o" / "range.png").exists()
 
