@@ -321,7 +321,7 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     frame.truth.write(out / "truth.csv")
     fileio.write_json(out / "calibration.json", frame.calibration.to_json())
     fileio.write_png(out / "frame.png", frame.frame)
-    fileio.write_json(out / "meta.json", frame.meta)
+    _write_meta_if_changed(out / "meta.json", frame.meta)  # a clean checkout's meta.json stays
     if key is not None:
         fileio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
     return out
