@@ -284,22 +284,13 @@ def _already_written(out: Path, key: str) -> bool:
     return isinstance(record, dict) and record.get("key") == key and record.get("sha256") == _digests(out)
 
 
-#: meta.json keys that differ from run to run on one machine (how long, from the cache or not):
-#: a meta.json that differs only in these is left as it is, so a tracked result changes only
-#: when a result changes.
-VOLATILE_META = ("timings_s", "cache")
-
-
 def _write_meta_if_changed(path: Path, meta: dict) -> None:
     import json
 
-    def stable(d: dict) -> dict:
-        return {k: v for k, v in d.items() if k not in VOLATILE_META}
-
     try:
-        if stable(json.loads(path.read_text())) == stable(json.loads(json.dumps(fileio.to_jsonable(meta)))):
+        if json.loads(path.read_text()) == json.loads(json.dumps(fileio.to_jsonable(meta))):
             return
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError):
         pass
     fileio.write_json(path, meta)
 
@@ -321,7 +312,7 @@ def write_frame(frame: Frame, out_dir: str | Path, *, key: str | None = None) ->
     frame.truth.write(out / "truth.csv")
     fileio.write_json(out / "calibration.json", frame.calibration.to_json())
     fileio.write_png(out / "frame.png", frame.frame)
-    _write_meta_if_changed(out / "meta.json", frame.meta)  # a clean checkout's meta.json stays
+    fileio.write_json(out / "meta.json", frame.meta)
     if key is not None:
         fileio.write_json(out / WRITTEN_RECORD, {"key": key, "sha256": _digests(out)})
     return out

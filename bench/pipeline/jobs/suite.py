@@ -158,8 +158,10 @@ def calibration_record(calibration=None, file: str | None = None) -> dict:
 
 
 #: What differs from run to run with the same results: the timings, where the run happened, and
-#: whether a result came from the cache. Tables that differ only in these are not rewritten, so a
-#: tracked result changes only when a result changes (``./run.sh demo`` leaves git clean).
+#: whether a result came from the cache. scores.csv and scores.md that would differ only in these
+#: are not rewritten, so a tracked table changes only when a result changes (``./run.sh demo``
+#: leaves git clean); scores.json and meta.json, which say what this run did (cache hit or miss,
+#: timings), are written every run and are not tracked in results/.
 VOLATILE_ROW_KEYS = ("ms_per_frame",)
 VOLATILE_DOC_KEYS = ("machine", "commit", "versions", "outcomes")
 
@@ -219,10 +221,11 @@ def write_scene_scores(
         "comparisons": comparisons,
         "calibration": calibration or {"source": "scene", "file": None},
     }
-    if _same_scores(out_dir, rows, document):
-        return  # the same results: the tables (and their timings) stay as they are
+    same = _same_scores(out_dir, rows, document)
+    fileio.write_json(out_dir / "scores.json", document)  # this run's cache states and provenance
+    if same:
+        return  # the same results: the tables (and the timings in them) stay as they are
     score.write_scores(out_dir / "scores.csv", rows)
-    fileio.write_json(out_dir / "scores.json", document)
     ties = best_not_significant(rows, comparisons)
     fileio.write_text(
         out_dir / "scores.md",
