@@ -163,30 +163,33 @@ def calibration_record(calibration=None, file: str | None = None) -> dict:
 #: leaves git clean); scores.json and meta.json, which say what this run did (cache hit or miss,
 #: timings), are written every run and are not tracked in results/.
 VOLATILE_ROW_KEYS = ("ms_per_frame",)
-VOLATILE_DOC_KEYS = ("machine", "commit", "versions", "outcomes")
 
 
-def _same_scores(out_dir: Path, rows: list[dict], document: dict) -> bool:
-    """Whether ``out_dir``'s scores.csv/json/md hold these results already (volatile keys aside)."""
-    import json
+def _same_scores(out_dir: Path, rows: list[dict]) -> bool:
+    """Whether ``out_dir``'s scores.csv (and scores.md beside it) hold these results already,
+    the volatile columns (:data:`VOLATILE_ROW_KEYS`) aside, cell for cell as written."""
+    import csv
+    import io
 
-    paths = [out_dir / name for name in ("scores.csv", "scores.json", "scores.md")]
-    if not all(p.is_file() for p in paths):
+    old_csv, md = out_dir / "scores.csv", out_dir / "scores.md"
+    if not (old_csv.is_file() and md.is_file()):
         return False
+
+    def table(text: str) -> list[list[str]]:
+        lines = list(csv.reader(io.StringIO(text)))
+        if not lines:
+            return []
+        keep = [i for i, name in enumerate(lines[0]) if name not in VOLATILE_ROW_KEYS]
+        return [[line[i] for i in keep if i < len(line)] for line in lines]
+
+    buffer = out_dir / ".scores.csv.compare"
     try:
-        old = json.loads(paths[1].read_text())
+        score.write_scores(buffer, rows)
+        return table(old_csv.read_text()) == table(buffer.read_text())
     except (OSError, ValueError):
         return False
-
-    def stable(doc: dict) -> str:
-        kept = {k: v for k, v in doc.items() if k not in VOLATILE_DOC_KEYS}
-        kept["rows"] = [
-            {k: v for k, v in r.items() if k not in VOLATILE_ROW_KEYS} for r in doc.get("rows", [])
-        ]
-        kept["statuses"] = {n: o.get("status") for n, o in (doc.get("outcomes") or {}).items()}
-        return json.dumps(fileio.to_jsonable(kept), sort_keys=True, allow_nan=True)
-
-    return stable(old) == stable(json.loads(json.dumps(fileio.to_jsonable(document))))
+    finally:
+        buffer.unlink(missing_ok=True)
 
 
 def write_scene_scores(
@@ -221,7 +224,7 @@ def write_scene_scores(
         "comparisons": comparisons,
         "calibration": calibration or {"source": "scene", "file": None},
     }
-    same = _same_scores(out_dir, rows, document)
+    same = _same_scores(out_dir, rows)
     fileio.write_json(out_dir / "scores.json", document)  # this run's cache states and provenance
     if same:
         return  # the same results: the tables (and the timings in them) stay as they are
