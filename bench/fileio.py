@@ -258,9 +258,14 @@ def write_csv_rows(
         A dict row must have exactly the header's keys; a sequence row one value per column.
         Cells: None and NaN are written empty, floats with the shortest exact repr, bools as 1/0.
     """
+    return _write_bytes_atomic(path, csv_text(fieldnames, rows).encode("utf-8"))
+
+
+def csv_text(fieldnames: Sequence[str], rows: Iterable[Mapping[str, Any] | Sequence[Any]]) -> str:
+    """The text :func:`write_csv_rows` writes, cell for cell (for comparing a table with a file)."""
     fieldnames = list(fieldnames)
     if not fieldnames:
-        raise ValueError("write_csv_rows: fieldnames is empty")
+        raise ValueError("csv_text: fieldnames is empty")
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(fieldnames)
@@ -269,18 +274,16 @@ def write_csv_rows(
             if set(row) != set(fieldnames):
                 missing, extra = set(fieldnames) - set(row), set(row) - set(fieldnames)
                 raise ValueError(
-                    f"write_csv_rows: row {i} keys differ from fieldnames "
+                    f"csv_text: row {i} keys differ from fieldnames "
                     f"(missing {sorted(missing)}, extra {sorted(extra)})"
                 )
             values = [row[k] for k in fieldnames]
         else:
             values = list(row)
             if len(values) != len(fieldnames):
-                raise ValueError(
-                    f"write_csv_rows: row {i} has {len(values)} cells, expected {len(fieldnames)}"
-                )
+                raise ValueError(f"csv_text: row {i} has {len(values)} cells, expected {len(fieldnames)}")
         writer.writerow([_csv_cell(v) for v in values])
-    return _write_bytes_atomic(path, buf.getvalue().encode("utf-8"))
+    return buf.getvalue()
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from bench import markdown
-from bench.fileio import write_csv_rows
+from bench.fileio import csv_text, write_csv_rows
 from bench.metrics import derived
 from bench.metrics.robust_stats import GROSS_ERROR_PX, ROBUST_COLUMNS, robust_error_stats
 from bench.model.calibration import Calibration
@@ -200,6 +200,11 @@ def score_line(
 def write_scores(path_csv: str | os.PathLike, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Write ``scores.csv`` (header :data:`SCORE_COLUMNS`, NaN as empty cells), atomically."""
     return write_csv_rows(path_csv, SCORE_COLUMNS, [{k: r[k] for k in SCORE_COLUMNS} for r in rows])
+
+
+def scores_text(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The text :func:`write_scores` writes for ``rows``."""
+    return csv_text(SCORE_COLUMNS, [{k: r[k] for k in SCORE_COLUMNS} for r in rows])
 
 
 def read_scores(path_csv: str | os.PathLike) -> list[dict[str, Any]]:

@@ -182,14 +182,10 @@ def _same_scores(out_dir: Path, rows: list[dict]) -> bool:
         keep = [i for i, name in enumerate(lines[0]) if name not in VOLATILE_ROW_KEYS]
         return [[line[i] for i in keep if i < len(line)] for line in lines]
 
-    buffer = out_dir / ".scores.csv.compare"
     try:
-        score.write_scores(buffer, rows)
-        return table(old_csv.read_text()) == table(buffer.read_text())
+        return table(old_csv.read_text()) == table(score.scores_text(rows))
     except (OSError, ValueError):
         return False
-    finally:
-        buffer.unlink(missing_ok=True)
 
 
 def write_scene_scores(
