@@ -31,15 +31,12 @@ def warm() -> float:
         extractor = registry.load(name)
         for frame in frames:
             extractor.extract(frame)
-    try:
-        from bench.metrics import scan_truth
+    from bench.metrics import scan_truth
 
-        triangle = (np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]]), np.array([[0, 1, 2]]))
-        distances = scan_truth.CloudToMesh([triangle], [])
-        distances.add(np.array([[1.0, 1.0, 1.0]]), 0.0)
-        distances.summary()
-    except (ImportError, AttributeError, TypeError, ValueError):  # a changed API: skip, not fail set-up
-        pass
+    triangle = (np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]]), np.array([[0, 1, 2]]))
+    distances = scan_truth.CloudToMesh([triangle], [])
+    distances.add(np.array([[1.0, 1.0, 1.0]]), 0.0)
+    distances.summary()
     return time.perf_counter() - t0
 
 
