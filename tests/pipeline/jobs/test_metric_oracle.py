@@ -94,9 +94,8 @@ def test_scan_target_range_image_matches_its_meshes(tmp_path):
     truth, edge = lookup(image.x_mm[cols], image.y_mm[rows])
     on_part = (truth > 1.0) & ~edge
     err_mm = np.abs(image.heights_mm[rows, cols] - truth)[on_part]
-    print(
-        f"scan_target against its meshes: median {np.median(err_mm):.3f}, p95 {np.percentile(err_mm, 95):.3f} mm"
-    )
+    med, p95 = np.median(err_mm), np.percentile(err_mm, 95)
+    print(f"scan_target against its meshes: median {med:.3f}, p95 {p95:.3f} mm")
     assert err_mm.size > 1000
     # scan_target's lines are noisier than the designed part's (0.1 mm mean |err| against its own
     # ray-cast truth too): measured 0.065 mm median and 0.281 mm p95 here, above the designed
