@@ -154,6 +154,7 @@ def test_write_scan_failing_midway_keeps_the_previous_scan(tmp_path, monkeypatch
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before  # nothing mixed, no staging left
 
 
+@pytest.mark.slow  # two scans (~4.5 s); acceptance/faults checks no-valid-point scans
 def test_scan_with_no_valid_point_after_a_scan_completes_and_replaces_it(tmp_path):
     # The first scan also runs with the cache root a file (defect 2): it must still scan.
     out = tmp_path / "scan"
@@ -187,6 +188,7 @@ def test_scan_with_no_valid_point_after_a_scan_completes_and_replaces_it(tmp_pat
     assert not [p for p in out.iterdir() if p.name.startswith(".scan-staging")]
 
 
+@pytest.mark.slow  # two scans in child processes (~4.8 s); acceptance/faults checks them
 def test_scan_with_a_nan_extractor_completes_with_an_invalid_range_image(tmp_path):
     plugins = fake_plugins(
         tmp_path / "plugins",
