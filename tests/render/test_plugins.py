@@ -173,6 +173,7 @@ def _line_widths(img: np.ndarray) -> np.ndarray:
     return np.sqrt((w * (rows - mean) ** 2).sum(0) / w.sum(0))
 
 
+@pytest.mark.slow  # renders of the tilted and untilted camera (~4 s)
 def test_scheimpflug_tilt_keeps_the_line_in_focus(mi, profile_module):
     """With the Scheimpflug tilt the line width is nearly constant across the image; untilted with a
     wide aperture, focused at the middle, it grows toward the ends.

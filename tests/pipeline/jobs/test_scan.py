@@ -131,6 +131,7 @@ def test_corrupt_cached_frame_is_rendered_again(short_scan, source, tmp_path):
     assert again.timings["cache_hits"] == 5
 
 
+@pytest.mark.slow  # a full-frame scan beside a band scan (~5 s)
 def test_band_render_gives_the_same_lines_as_the_full_frame(variant, source, tmp_path):
     """The band skip changes nothing beyond Monte Carlo noise (same seeds, same extractor)."""
     band = run_scan(source, frames=3, step_mm=20.0, extractor="cog", spp=4, cache_root=tmp_path)
@@ -175,6 +176,7 @@ def test_band_holds_every_true_line_of_the_scan(variant, source):
     assert band[1] - hi < 10 + 4
 
 
+@pytest.mark.slow  # two scans with the kernel history on (~4 s)
 def test_frames_after_the_first_compile_nothing(variant, source, tmp_path):
     """Moving meshes through traverse and an opaque seed per frame reuse the compiled kernels."""
     import drjit as dr
