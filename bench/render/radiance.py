@@ -86,6 +86,89 @@ def render_radiance(
     return image[..., -2].copy(), image[..., -1].copy(), seconds
 
 
+#: Samples per pixel of the ambient term in a windowed scan frame, as a fraction of the laser's:
+#: the ambient light is smooth and is only the background the extractors subtract (see
+#: :func:`render_windowed`).
+AMBIENT_SPP_FRACTION = 0.5
+#: Rows and columns a laser window reaches past each truth crossing, px: the band's margin
+#: (``laser_band``); 8 already hold all but 2e-7 of profile_target's laser light, 10 all but 1e-10.
+LASER_WINDOW_MARGIN_PX = 10
+
+
+def ambient_spp(spp: int) -> int:
+    """The ambient sample count a windowed frame of ``spp`` laser samples uses."""
+    return max(1, int(round(spp * AMBIENT_SPP_FRACTION)))
+
+
+def can_render_windowed(loaded, band: tuple[int, int], integrator=None) -> bool:
+    """True when a scan frame may be rendered by :func:`render_windowed`: direct light only from
+    a ``laser_split`` integrator (light can then fall only near the truth's crossings) and a box
+    pixel filter (the estimate ``pixel_render`` reproduces)."""
+    from bench.render.plugins.laser_split import LaserSplitIntegrator
+
+    chosen = integrator or loaded.scene.integrator()
+    sensor = loaded.scene.sensors()[0]
+    return (
+        isinstance(chosen, LaserSplitIntegrator)
+        and chosen.max_depth == 1
+        and chosen.gather_laser
+        and sensor.film().rfilter().class_name() == "BoxFilter"
+        and _band_sensor(loaded, band) is not None
+    )
+
+
+def render_windowed(
+    loaded, truth, band: tuple[int, int], *, seed: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """One scan frame of the band, traced where it matters at the scene's spp and elsewhere at
+    the ambient's own, lower sample count.
+
+    The pixels of ``pixel_render.laser_window`` (every truth crossing widened by
+    :data:`LASER_WINDOW_MARGIN_PX`: ~40 % of profile_target's band) get the scene's integrator at
+    the scene's spp: the laser line and the background under it exactly as the band render gives
+    them. Every other pixel of the band can receive no direct laser light; it gets the ambient
+    term alone at :func:`ambient_spp` samples (no laser next-event estimation). Both are the
+    estimators ``mi.render`` uses (box filter, the scene's sampler kind), with other random numbers.
+
+    Measured on profile_target (200-frame scan, see ``results/perf/perf.md``): the traced samples
+    fall to ~0.6 of the band render's; the laser light outside the windows is < 1e-9 of the total.
+
+    Returns
+    -------
+    laser, ambient : (row1 - row0, W) float32, W/(mm² sr)
+    seconds : float, wall time of both renders
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from bench.render import pixel_render
+
+    start = time.perf_counter()
+    row0, row1 = band
+    W = loaded.camera.width
+    if loaded.laser_integrator is None:  # the scene's laser_split (direct light), both terms
+        loaded.laser_integrator = mi.load_dict({"type": "laser_split", "max_depth": 1})
+    mask = pixel_render.laser_window(truth, band, W, LASER_WINDOW_MARGIN_PX)
+    laser = np.zeros(mask.shape, dtype=np.float32)
+    ambient = np.zeros(mask.shape, dtype=np.float32)
+    rr, cc = np.nonzero(mask)
+    laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels(
+        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=loaded.laser_integrator
+    )
+    rr, cc = np.nonzero(~mask)
+    ambient[rr, cc] = pixel_render.render_pixels(
+        loaded,
+        rr + row0,
+        cc,
+        spp=ambient_spp(loaded.spp),
+        seed=seed + 104729,
+        integrator=_ambient_integrator(loaded),
+    )[1]
+    dr.sync_thread()
+    seconds = time.perf_counter() - start
+    return flush_negligible(laser), flush_negligible(ambient), seconds
+
+
 #: Radiance below this is zero, W/(mm² sr): ~1e-21 photo-electrons in any exposure the sensor
 #: model accepts.
 NEGLIGIBLE_RADIANCE = 1e-30

@@ -221,6 +221,7 @@ def run_scan(
         integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
     band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
     row0, row1 = band or (0, loaded.camera.height)
+    windowed = band is not None and render.can_render_windowed(loaded, band, integrator)
     # Every crossing of the whole travel lies in the band: the truth searches it instead of
     # recomputing the rows from the surfaces each frame.
     truth_rows = (float(row0), float(row1 - 1)) if band else None
@@ -310,19 +311,21 @@ def run_scan(
                 nonlocal t_render, t_truth
                 _move(params, moving, shift)
                 t0 = time.perf_counter()
-                # Only the band is exposed and searched: rows outside it are not rendered at all.
-                laser, ambient, _ = render.render_radiance(
-                    loaded, seed=seed, band=band, background_spp=0, integrator=integrator
-                )
-                t1 = time.perf_counter()
                 table = truth.compute_truth(
                     loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
                 )
+                t1 = time.perf_counter()
+                if windowed:  # the laser only where the truth says it can fall
+                    laser, ambient, _ = render.render_windowed(loaded, table, band, seed=seed)
+                else:  # only the band is exposed and searched: rows outside it are not rendered
+                    laser, ambient, _ = render.render_radiance(
+                        loaded, seed=seed, band=band, background_spp=0, integrator=integrator
+                    )
+                    laser, ambient = laser[row0:row1], ambient[row0:row1]
                 t2 = time.perf_counter()
-                laser, ambient = laser[row0:row1], ambient[row0:row1]
                 counts = sensor.expose(laser, ambient, settings, seed=seed)
-                t_render += t1 - t0
-                t_truth += t2 - t1
+                t_truth += t1 - t0
+                t_render += t2 - t1
                 meta = {
                     "scene": source.name,
                     "scan_shift_mm": shift,
@@ -342,6 +345,12 @@ def run_scan(
                         "band": f"{row0}:{row1}",
                         "max_depth": depth,
                         "exposure_time_us": f"{settings.exposure_time_us:.9g}",
+                        # How the frame was traced: laser windows and the ambient's own spp.
+                        "render": (
+                            f"windowed:{render.LASER_WINDOW_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
+                            if windowed
+                            else "band"
+                        ),
                     },
                 )
 
@@ -453,6 +462,8 @@ def run_scan(
         "frames": frames,
         "band_rows": [row0, row1],
         "full_frame": full_frame,
+        # windowed: laser windows from the truth (render.render_windowed); band: the band render
+        "render_mode": "windowed" if windowed else ("full_frame" if full_frame else "band"),
     }
     return ScanResult(
         heights, truth_heights, image, scores, timings, states, native, truth_grid, points, sigma_grid

@@ -72,6 +72,27 @@ def test_scan_heights_match_the_target_and_the_truth(short_scan):
     assert (~holes & ~valid).sum() <= 0.01 * (~holes).sum()
 
 
+def test_laser_windows_give_the_lines_the_band_render_gives(short_scan, source, tmp_path, monkeypatch):
+    """The windowed frames (laser only where the truth says it can fall, ambient at its own
+    spp) against the band render of the same scan: the same truth, the same coverage and the
+    same error against it, within Monte Carlo noise (the two use their random numbers differently)."""
+    windowed = short_scan[0]
+    assert (
+        json.loads((short_scan[1] / "scan_scores.json").read_text())["timings"]["render_mode"] == "windowed"
+    )
+    monkeypatch.setattr(render, "can_render_windowed", lambda *args, **kwargs: False)
+    band = run_scan(source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=tmp_path)
+    assert band.timings["render_mode"] == "band"
+    assert np.array_equal(np.isfinite(band.truth), np.isfinite(windowed.truth))
+    both = np.isfinite(band.heights) & np.isfinite(windowed.heights) & np.isfinite(band.truth)
+    assert both.sum() > 0.98 * np.isfinite(band.heights).sum()
+    err_band = band.heights[both] - band.truth[both]
+    err_win = windowed.heights[both] - windowed.truth[both]
+    assert np.mean(np.abs(err_win)) == pytest.approx(np.mean(np.abs(err_band)), rel=0.15)
+    sigma = np.std(err_band) * np.sqrt(2.0 / both.sum())
+    assert abs(err_win.mean() - err_band.mean()) < 4 * sigma
+
+
 def test_object_tops_read_from_the_range_image(short_scan):
     """The prism (50 mm) and the bump (30 mm) as a user reads them off the range image: the
     highest 5 x 5 median, within 0.2 mm; a single pixel's maximum rides on the noise."""
