@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import sys
 import warnings
@@ -37,18 +38,26 @@ def test_the_guide_documents_every_plugin_parameter():
     assert not missing, missing
 
 
-def test_worked_example_renders_both_forms(variant, tmp_path):
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    """A folder holding the guide's files, with the part its ``make_part.py`` writes (run once,
+    as a user runs it: a separate ``python make_part.py`` in that folder)."""
+    folder = tmp_path_factory.mktemp("worked_example")
+    for name, body in _example_files().items():
+        (folder / name).write_text(body)
+    subprocess.run([sys.executable, str(folder / "make_part.py")], check=True, cwd=folder)
+    return folder
+
+
+def test_worked_example_renders_both_forms(variant, example):
     from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene
 
     files = _example_files()
     assert set(files) == {"make_part.py", "bracket.py", "bracket.xml"}
-    for name, body in files.items():
-        (tmp_path / name).write_text(body)
-    subprocess.run([sys.executable, str(tmp_path / "make_part.py")], check=True, cwd=tmp_path)
     truths = {}
     for name in ("bracket.py", "bracket.xml"):
-        frame = produce_frame(scene.resolve(tmp_path / name), spp=4)
+        frame = produce_frame(scene.resolve(example / name), spp=4)
         t = frame.truth
         heights = t.height_mm[t.state == "valid"]
         # The guide: the base is 0.25 in = 6.35 mm thick, the web 1.0 in = 25.4 mm high.
@@ -61,7 +70,7 @@ def test_worked_example_renders_both_forms(variant, tmp_path):
     assert len(common) > 300 and np.median([abs(a[c] - b[c]) for c in common]) < 0.01
 
 
-def test_a_recorded_parameter_the_sensor_does_not_use_warns(variant, tmp_path):
+def test_a_recorded_parameter_the_sensor_does_not_use_warns(variant, example, tmp_path):
     """DEFAULTS records speckle 0.2, the sensor is built with 0.1: a warning, meta.json says 0.1."""
     from bench.pipeline.frames.frame import produce_frame
     from bench.render import scene
@@ -77,10 +86,9 @@ def test_a_recorded_parameter_the_sensor_does_not_use_warns(variant, tmp_path):
         )
     )
     assert liar.read_text() != body
-    for name, body_text in _example_files().items():
-        if name == "make_part.py":
-            (tmp_path / name).write_text(body_text)
-    subprocess.run([sys.executable, str(tmp_path / "make_part.py")], check=True, cwd=tmp_path)
+    for made in example.iterdir():  # the part make_part.py wrote (the scenes read it from beside them)
+        if made.suffix not in (".py", ".xml"):
+            shutil.copy2(made, tmp_path / made.name)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         frame = produce_frame(scene.resolve(liar), spp=2)

@@ -94,9 +94,9 @@ def _scipy_paired_interval(abs_a: np.ndarray, abs_b: np.ndarray) -> tuple[float,
 
     res = stats.bootstrap(
         (abs_a, abs_b),
-        lambda a, b: np.mean(a - b),
+        lambda a, b, axis: np.mean(a - b, axis=axis),
         paired=True,
-        vectorized=False,
+        vectorized=True,  # one numpy call per batch of resamples, not 20 000 Python calls
         n_resamples=20_000,
         method="percentile",
         random_state=np.random.default_rng(11),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import math
 import re
@@ -117,12 +118,18 @@ def full(base, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def bare(base, tmp_path_factory):
-    """Only `laserbench run` output plus a stale figure; report written. Returns (folder, paths)."""
+    """Only `laserbench run` output plus a stale figure; report written. Returns (folder, paths).
+
+    Its tests read which pages, notes and figure files there are, never the figures' pixels (the
+    full report's tests do): its PNGs are drawn at a third of the report's resolution.
+    """
     root = tmp_path_factory.mktemp("bare") / "results"
     shutil.copytree(base, root)
     (root / "figures").mkdir()
     (root / "figures" / "old-plot.png").write_bytes(b"x")
-    return root, report.write_report(root)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "to_png", functools.partial(figures.to_png, dpi=figures.DPI // 3))
+        return root, report.write_report(root)
 
 
 # ------------------------------------------------------------------------------------ outputs

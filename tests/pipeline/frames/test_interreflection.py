@@ -68,33 +68,45 @@ def test_a_flat_belt_needs_no_bounces_and_dropping_them_changes_no_pixel(belt_on
     np.testing.assert_array_equal(frames[0], frames[1])
 
 
-def test_the_glossy_prism_reflects_the_line_that_direct_lighting_leaves_out(variant):
-    loaded = scene.load(scene.resolve("profile_target"))
-    found = interreflection.measure(loaded)
+@pytest.fixture(scope="module")
+def profile_probe(variant):
+    """``(source, loaded, measure(loaded))`` of profile_target: one probe (two full-frame renders)
+    shared by the tests that read it."""
+    source = scene.resolve("profile_target")
+    loaded = scene.load(source)
+    return source, loaded, interreflection.measure(loaded)
+
+
+def test_the_glossy_prism_reflects_the_line_that_direct_lighting_leaves_out(profile_probe):
+    _, _, found = profile_probe
     assert found["declared_depth"] == 1 and found["compared"] == [1, interreflection.PROBE_DEPTH]
     assert found["max_counts"] > 5 and found["pixels_over"] > 100
     assert not found["negligible"] and found["depth"] == 1  # the declaration stands, with a warning
 
 
-def test_the_ghost_corner_keeps_its_second_bounce(variant):
-    loaded = scene.load(scene.resolve("ghost_corner"))
-    found = interreflection.measure(loaded)
+@pytest.fixture(scope="module")
+def ghost_probe(variant):
+    """``measure()`` of ghost_corner, taken once for the module (two full-frame renders)."""
+    return interreflection.measure(scene.load(scene.resolve("ghost_corner")))
+
+
+def test_the_ghost_corner_keeps_its_second_bounce(ghost_probe):
+    found = ghost_probe
     assert found["compared"] == [1, 2]
     assert found["max_counts"] > 20 and found["depth"] == 2
 
 
-def test_probe_results_are_cached_and_a_damaged_entry_is_measured_again(variant, tmp_path, monkeypatch):
-    source = scene.resolve("profile_target")
-    loaded = scene.load(source)
+def test_probe_results_are_cached_and_a_damaged_entry_is_measured_again(profile_probe, tmp_path, monkeypatch):
+    source, loaded, measured = profile_probe
     calls = []
-    real = interreflection.measure
 
-    def counting(loaded):
+    def counting(loaded):  # the real measurement of this scene, taken once for the module
         calls.append(1)
-        return real(loaded)
+        return json.loads(json.dumps(measured))  # a fresh copy each call, as measure() returns
 
     monkeypatch.setattr(interreflection, "measure", counting)
     first = interreflection.probe(loaded, source, cache_root=tmp_path)
+    assert first == measured
     assert interreflection.probe(loaded, source, cache_root=tmp_path) == first
     assert len(calls) == 1
     (entry,) = (tmp_path / "probes").glob("*.json")
@@ -104,13 +116,15 @@ def test_probe_results_are_cached_and_a_damaged_entry_is_measured_again(variant,
     assert json.loads(entry.read_text()) == first
 
 
-def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypatch):
+def test_a_scan_drops_bounces_the_probe_finds_empty(ghost_probe, tmp_path, monkeypatch):
     """ghost_corner declares 2 bounces, so it scans the full frame; told by the probe that they
     add nothing, the scan renders direct light in the laser band instead."""
     from bench.pipeline.jobs.scan import run_scan
 
     source = scene.resolve("ghost_corner")
-    kept = run_scan(source, frames=2, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "a")
+    # The scan's probe measures what ghost_probe measured (same scene, same probe renders).
+    monkeypatch.setattr(interreflection, "measure", lambda loaded: dict(ghost_probe))
+    kept = run_scan(source, frames=1, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "a")
     assert kept.scores["interreflection"]["depth"] == 2
     assert kept.timings["band_rows"] == [0, 480]
 
@@ -125,19 +139,24 @@ def test_a_scan_drops_bounces_the_probe_finds_empty(variant, tmp_path, monkeypat
         }
 
     monkeypatch.setattr(interreflection, "probe", empty)
-    dropped = run_scan(source, frames=2, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "b")
+    dropped = run_scan(source, frames=1, step_mm=5.0, extractor="cog", spp=4, cache_root=tmp_path / "b")
     rows = dropped.timings["band_rows"]
     assert rows[1] - rows[0] < 0.3 * 480
 
 
-def test_the_scan_cli_warns_about_light_the_scene_leaves_out(tmp_path):
+def test_the_scan_cli_warns_about_light_the_scene_leaves_out(profile_probe, tmp_path, monkeypatch):
     from tests.helpers.cli import laserbench_inprocess
 
+    # The probe of profile_target is measured once for the module (the command runs in this
+    # process); what is tested here is what the scan command does with it.
+    _, _, measured = profile_probe
+    scanned = []
+    monkeypatch.setattr(interreflection, "measure", lambda loaded: scanned.append(1) or dict(measured))
     rc, _, err = laserbench_inprocess(
         "scan",
         "profile_target",
         "--frames",
-        "2",
+        "1",
         "--spp",
         "4",
         "--out",
@@ -150,3 +169,4 @@ def test_the_scan_cli_warns_about_light_the_scene_leaves_out(tmp_path):
     assert len(warning) == 1 and "max_depth 1" in warning[0] and "interreflected" in warning[0]
     scores = json.loads((tmp_path / "s" / "scan_scores.json").read_text())
     assert scores["interreflection"]["negligible"] is False
+    assert scanned == [1]  # the scan probed the scene (a cold cache)
