@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from collections.abc import Callable
 
@@ -302,96 +303,112 @@ def run_scan(
     # Cache writes overlap the next frame's render (Dr.Jit releases the GIL while it runs).
     writer = ThreadPoolExecutor(max_workers=1)  # one thread: its jobs run in submission order
     pending = [writer.submit(c2m_start)]
-    with writer, ExtractorRunner([extractor]) as runner:
-        for k in range(frames):
-            shift = start + k * step
-            seed = loaded.seed + k
+    stopped = threading.Event()  # set when the scan is interrupted: queued measurements skip
 
-            def build(k=k, shift=shift, seed=seed):
-                nonlocal t_render, t_truth
-                _move(params, moving, shift)
-                t0 = time.perf_counter()
-                table = truth.compute_truth(
-                    loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
-                )
-                t1 = time.perf_counter()
-                if windowed:  # the laser only where the truth says it can fall
-                    laser, ambient, _ = render.render_windowed(loaded, table, band, seed=seed)
-                else:  # only the band is exposed and searched: rows outside it are not rendered
-                    laser, ambient, _ = render.render_radiance(
-                        loaded, seed=seed, band=band, background_spp=0, integrator=integrator
-                    )
-                    laser, ambient = laser[row0:row1], ambient[row0:row1]
-                t2 = time.perf_counter()
-                counts = sensor.expose(laser, ambient, settings, seed=seed)
-                t_truth += t1 - t0
-                t_render += t2 - t1
-                meta = {
-                    "scene": source.name,
-                    "scan_shift_mm": shift,
-                    "band_rows": [row0, row1],
-                    "seed": seed,
-                    "inputs": loaded.inputs,
-                }
-                return Frame(counts, laser, ambient, table, true_calibration, settings, meta)
-
-            if full_frame:
-                frame = build()
-            else:
-                key = request.key_for(
-                    seed=seed,
-                    extra={
-                        "scan_shift_mm": f"{shift:.9g}",
-                        "band": f"{row0}:{row1}",
-                        "max_depth": depth,
-                        "exposure_time_us": f"{settings.exposure_time_us:.9g}",
-                        # How the frame was traced: laser windows and the ambient's own spp.
-                        "render": (
-                            f"windowed:{render.LASER_WINDOW_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
-                            if windowed
-                            else "band"
-                        ),
-                    },
-                )
-
-                def store_async(fn, *args, **kwargs):
-                    pending.append(writer.submit(fn, *args, **kwargs))
-
-                frame, _, hit = cached_frames.obtain(
-                    source.path,
-                    key,
-                    build,
-                    root=cache.cache_dir(cache_root),
-                    store_async=store_async,
-                )
-                hits += hit
-            t3 = time.perf_counter()
-            outcome = runner.run(
-                extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
+    def measure_frame(runner, k: int, frame: Frame, shift: float) -> None:
+        """Extract frame ``k`` and record its line, line model and truth (writer thread)."""
+        nonlocal t_extract, first_failure
+        if stopped.is_set():
+            return
+        t3 = time.perf_counter()
+        outcome = runner.run(
+            extractor, frame.frame, saturation_level=sensor.full_scale(settings), params=extract_params
+        )
+        t_extract += time.perf_counter() - t3
+        if outcome.status == "ok":
+            rows = outcome.result.rows + row0
+            cols = np.arange(W, dtype=np.float64)
+            heights[k] = measure.height_mm(cols, rows)
+            line_rows[k] = rows
+            peaks[k] = outcome.result.peak
+            model = point_sigma.frame_line_model(
+                frame.frame, outcome.result.rows, outcome.result.width, outcome.result.saturated
             )
-            t_extract += time.perf_counter() - t3
-            if outcome.status == "ok":
-                rows = outcome.result.rows + row0
-                cols = np.arange(W, dtype=np.float64)
-                heights[k] = measure.height_mm(cols, rows)
-                line_rows[k] = rows
-                peaks[k] = outcome.result.peak
-                model = point_sigma.frame_line_model(
-                    frame.frame, outcome.result.rows, outcome.result.width, outcome.result.saturated
-                )
-                for name in line_model:
-                    line_model[name][k] = model[name]
-                line_flags[k] = model["flags"]
-                pending.append(writer.submit(c2m_frame, cols, rows, heights[k].copy(), shift))
-            else:  # the frame's profile stays invalid (NaN): missing data stays missing
-                failures[outcome.status] = failures.get(outcome.status, 0) + 1
-                first_failure = first_failure or outcome.message
-            truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
-            truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
-            if progress:
-                progress(k + 1, frames)
-        for job in pending:
-            job.result()  # surface a bench bug in the cache writer (an unusable cache only warns)
+            for name in line_model:
+                line_model[name][k] = model[name]
+            line_flags[k] = model["flags"]
+            c2m_frame(cols, rows, heights[k].copy(), shift)
+        else:  # the frame's profile stays invalid (NaN): missing data stays missing
+            failures[outcome.status] = failures.get(outcome.status, 0) + 1
+            first_failure = first_failure or outcome.message
+        truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
+        truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
+
+    with writer, ExtractorRunner([extractor]) as runner:
+        try:
+            for k in range(frames):
+                shift = start + k * step
+                seed = loaded.seed + k
+
+                def build(k=k, shift=shift, seed=seed):
+                    nonlocal t_render, t_truth
+                    _move(params, moving, shift)
+                    t0 = time.perf_counter()
+                    table = truth.compute_truth(
+                        loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
+                    )
+                    t1 = time.perf_counter()
+                    if windowed:  # the laser only where the truth says it can fall
+                        laser, ambient, _ = render.render_windowed(loaded, table, band, seed=seed)
+                    else:  # only the band is exposed and searched: rows outside it are not rendered
+                        laser, ambient, _ = render.render_radiance(
+                            loaded, seed=seed, band=band, background_spp=0, integrator=integrator
+                        )
+                        laser, ambient = laser[row0:row1], ambient[row0:row1]
+                    t2 = time.perf_counter()
+                    counts = sensor.expose(laser, ambient, settings, seed=seed)
+                    t_truth += t1 - t0
+                    t_render += t2 - t1
+                    meta = {
+                        "scene": source.name,
+                        "scan_shift_mm": shift,
+                        "band_rows": [row0, row1],
+                        "seed": seed,
+                        "inputs": loaded.inputs,
+                    }
+                    return Frame(counts, laser, ambient, table, true_calibration, settings, meta)
+
+                if full_frame:
+                    frame = build()
+                else:
+                    key = request.key_for(
+                        seed=seed,
+                        extra={
+                            "scan_shift_mm": f"{shift:.9g}",
+                            "band": f"{row0}:{row1}",
+                            "max_depth": depth,
+                            "exposure_time_us": f"{settings.exposure_time_us:.9g}",
+                            # How the frame was traced: laser windows and the ambient's own spp.
+                            "render": (
+                                f"windowed:{render.LASER_WINDOW_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
+                                if windowed
+                                else "band"
+                            ),
+                        },
+                    )
+
+                    def store_async(fn, *args, **kwargs):
+                        pending.append(writer.submit(fn, *args, **kwargs))
+
+                    frame, _, hit = cached_frames.obtain(
+                        source.path,
+                        key,
+                        build,
+                        root=cache.cache_dir(cache_root),
+                        store_async=store_async,
+                    )
+                    hits += hit
+                # Extraction and the frame's measurements run on the writer thread, in frame order,
+                # while this thread moves the objects and renders the next frame.
+                pending.append(writer.submit(measure_frame, runner, k, frame, shift))
+                if progress:
+                    progress(k + 1, frames)
+            for job in pending:
+                # Surface a bench bug in the writer's jobs (an unusable cache only warns).
+                job.result()
+        except BaseException:
+            stopped.set()
+            raise
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
     # A line cut by a shadow or occlusion boundary is no measurement (bench.metrics.partial_lines).
