@@ -31,6 +31,7 @@ __all__ = [
     "read_png",
     "read_text_bounded",
     "safe_filename",
+    "write_csv_columns",
     "write_csv_rows",
     "write_exr",
     "write_json",
@@ -284,6 +285,58 @@ def csv_text(fieldnames: Sequence[str], rows: Iterable[Mapping[str, Any] | Seque
                 raise ValueError(f"csv_text: row {i} has {len(values)} cells, expected {len(fieldnames)}")
         writer.writerow([_csv_cell(v) for v in values])
     return buf.getvalue()
+
+
+def _column_cells(name: str, values: np.ndarray) -> list[str]:
+    """One numeric column's cells as :func:`_csv_cell` formats them, converted in one pass."""
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        raise ValueError(f"csv_columns_text: column {name!r} must be 1-D, got shape {arr.shape}")
+    kind = arr.dtype.kind
+    if kind == "b":
+        return ["1" if v else "0" for v in arr.tolist()]
+    if kind in "iu":
+        return list(map(str, arr.tolist()))
+    if kind == "f":
+        arr = arr.astype(np.float64, copy=False)
+        cells = list(map(repr, arr.tolist()))  # repr of a Python float: shortest exact, "inf"
+        for i in np.flatnonzero(np.isnan(arr)).tolist():
+            cells[i] = ""
+        return cells
+    raise ValueError(f"csv_columns_text: column {name!r} has dtype {arr.dtype}, expected bool, int or float")
+
+
+def csv_columns_text(columns: Mapping[str, np.ndarray]) -> str:
+    """The text :func:`write_csv_rows` writes for a table given column by column.
+
+    Parameters
+    ----------
+    columns : dict of str -> (N,) bool, int or float array
+        Header name -> the column's values, all of one length, in column order.
+
+    Returns
+    -------
+    str
+        Byte for byte what :func:`csv_text` gives for the same table as rows of Python scalars
+        (NaN empty, floats with the shortest exact repr, bools as 1/0), formatted a column at a
+        time: for a scan's ~120k points x 7 columns ~5 x faster than cell by cell.
+    """
+    names = list(columns)
+    if not names:
+        raise ValueError("csv_columns_text: no columns")
+    cells = [_column_cells(name, values) for name, values in columns.items()]
+    lengths = {len(c) for c in cells}
+    if len(lengths) > 1:
+        raise ValueError(f"csv_columns_text: columns differ in length ({sorted(lengths)})")
+    header = csv_text(names, [])  # the csv module quotes the names exactly as for rows
+    if not cells[0]:
+        return header
+    return header + "\n".join(map(",".join, zip(*cells, strict=True))) + "\n"
+
+
+def write_csv_columns(path: str | os.PathLike, columns: Mapping[str, np.ndarray]) -> Path:
+    """Write a numeric table given column by column (:func:`csv_columns_text`), atomically."""
+    return _write_bytes_atomic(path, csv_columns_text(columns).encode("utf-8"))
 
 
 def to_jsonable(obj: Any) -> Any:

@@ -73,6 +73,34 @@ def test_csv_json_text(tmp_path):
     assert listing(tmp_path) == ["m.json", "r.md", "t.csv"]
 
 
+def test_columns_are_written_as_the_rows_would_be(tmp_path):
+    # The columnar writer against the cell-by-cell one on the same table: floats of both widths
+    # (NaN, +-inf, -0.0, subnormal, huge), ints, bools; and the empty table.
+    rng = np.random.default_rng(0)
+    n = 500
+    f64 = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
+    f64[:6] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1 / 3]
+    f32 = rng.standard_normal(n).astype(np.float32)
+    f32[::7] = np.nan
+    columns = {
+        "a": f64,
+        "b": f32,
+        "n,1": rng.integers(-(2**62), 2**62, n),
+        "u": rng.integers(0, 255, n).astype(np.uint8),
+        "flag": rng.random(n) < 0.5,
+    }
+    rows = [[col[i].item() for col in columns.values()] for i in range(n)]
+    assert fileio.csv_columns_text(columns) == fileio.csv_text(list(columns), rows)
+    empty = {k: v[:0] for k, v in columns.items()}
+    assert fileio.csv_columns_text(empty) == fileio.csv_text(list(columns), [])
+    fileio.write_csv_columns(tmp_path / "c.csv", columns)
+    assert (tmp_path / "c.csv").read_text() == fileio.csv_text(list(columns), rows)
+    with pytest.raises(ValueError, match="length"):
+        fileio.csv_columns_text({"a": f64, "b": f64[:3]})
+    with pytest.raises(ValueError, match="dtype"):
+        fileio.csv_columns_text({"s": np.array(["x"])})
+
+
 def test_written_files_get_normal_permissions(tmp_path):
     fileio.write_text(tmp_path / "p.txt", "x")
     mask = os.umask(0)

@@ -84,12 +84,24 @@ def read_ply(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return {name: data[name].copy() for name, _ in spec}
 
 
+def _whole(name: str, values: np.ndarray) -> np.ndarray:
+    """An integer column as ``int()`` of each value reads it (floats truncate toward zero)."""
+    if values.dtype.kind in "iub":
+        return values
+    v = values.astype(np.float64)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"point cloud: {name} must be a finite whole number for every point")
+    return np.trunc(v).astype(np.int64)
+
+
 def write_csv(path: str | os.PathLike, points: Mapping[str, np.ndarray]) -> Path:
-    """Write the points as CSV: ``x_mm,y_mm,z_mm,frame,col,peak`` then any extra fields."""
+    """Write the points as CSV: ``x_mm,y_mm,z_mm,frame,col,peak`` then any extra fields.
+
+    ``frame`` and ``col`` are written as integers, every other field as a float (the shortest
+    repr that reads back exactly; NaN empty), a column at a time (``fileio.write_csv_columns``).
+    """
     cols = _columns(points)
     names = list(BASE_FIELDS) + [k for k in cols if k not in BASE_FIELDS]
     ints = {"frame", "col"}
-    rows = (
-        [int(cols[k][i]) if k in ints else float(cols[k][i]) for k in names] for i in range(len(cols["x_mm"]))
-    )
-    return fileio.write_csv_rows(path, names, rows)
+    table = {k: _whole(k, cols[k]) if k in ints else cols[k].astype(np.float64) for k in names}
+    return fileio.write_csv_columns(path, table)

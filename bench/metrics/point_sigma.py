@@ -92,13 +92,33 @@ def column_background(counts: np.ndarray, rows: np.ndarray, width_px: np.ndarray
     guard = np.maximum(3.0, BACKGROUND_GUARD_WIDTHS * np.nan_to_num(np.broadcast_to(width_px, (w,)), nan=1.0))
     r = np.arange(h, dtype=np.float64)[:, None]
     near = np.abs(r - rows[None, :]) <= guard[None, :]  # NaN rows: False everywhere
-    masked = np.where(near, np.nan, img)
     out = np.full(w, np.nan)
     some = (~near).any(axis=0)
-    if some.any():
-        out[some] = np.nanmedian(masked[:, some], axis=0)
+    if some.all():  # the usual frame: no fancy-indexed copies
+        out[:] = _masked_median(img, near)
+    elif some.any():
+        out[some] = _masked_median(img[:, some], near[:, some])
     out[~some] = np.median(img[:, ~some], axis=0) if (~some).any() else out[~some]
     return out
+
+
+def _masked_median(img: np.ndarray, masked: np.ndarray) -> np.ndarray:
+    """Per column of ``img`` (H, W) the median of its entries neither ``masked`` nor NaN, (W,);
+    NaN for a column with none.
+
+    ``np.nanmedian`` of the masked image, value for value (the mean of the two middle values, as
+    ``(lo + hi) / 2``), from one sort with the masked entries as +inf behind the valid ones: a
+    quarter of the time ``np.nanmedian`` spends in ``numpy.ma``.
+    """
+    drop = masked | np.isnan(img)
+    valid = img.shape[0] - drop.sum(axis=0)
+    ordered = np.sort(np.where(drop, np.inf, img).T, axis=1)  # (W, H), valid values first
+    hi = valid // 2
+    lo = np.where(valid % 2 == 1, hi, hi - 1)
+    take = np.arange(ordered.shape[0])
+    with np.errstate(invalid="ignore"):
+        median = (ordered[take, np.maximum(lo, 0)] + ordered[take, np.minimum(hi, img.shape[0] - 1)]) / 2.0
+    return np.where(valid > 0, median, np.nan)
 
 
 def line_width_px(

@@ -151,13 +151,41 @@ def line_mean(rows, params) -> np.ndarray:
 def line_jacobian(rows, params) -> np.ndarray:
     """Derivatives of :func:`line_mean` in ``(a, r0, c, b)``, (..., N, 4) float64."""
     p = _check_params(params)
-    lo, hi = _edges(rows, p)
+    g, d_r0, d_c = _line_terms(p, *_edge_values(*_edges(rows, p)))
+    return np.stack([g, d_r0, d_c, np.ones_like(g)], axis=-1)
+
+
+def _edge_values(lo, hi):
+    """``(lo, hi, Phi(lo), Phi(hi), phi~(lo), phi~(hi))`` with ``phi~(u) = exp(-u^2 / 2)``."""
+    return lo, hi, ndtr(lo), ndtr(hi), np.exp(-0.5 * lo * lo), np.exp(-0.5 * hi * hi)
+
+
+def _line_terms(p, lo, hi, n_lo, n_hi, e_lo, e_hi):
+    """The pixel integral ``g`` (..., N) and the derivatives of the mean in ``r0`` and ``c``, from
+    the standardised pixel edges ``lo``, ``hi``, their normal CDFs ``n_*`` and Gaussians ``e_*``."""
     a, c = p[..., 0:1], p[..., 2:3]
-    e_lo, e_hi = np.exp(-0.5 * lo * lo), np.exp(-0.5 * hi * hi)
-    g = _SQRT_2PI * c * (ndtr(hi) - ndtr(lo))
+    g = _SQRT_2PI * c * (n_hi - n_lo)
     d_r0 = a * (e_lo - e_hi)  # d/dr0 of the integral of f(r - r0) over the pixel
     d_c = a * (g / c - (hi * e_hi - lo * e_lo))  # d/dc with the edges u = (r -+ 1/2 - r0) / c
-    return np.stack([g, d_r0, d_c, np.ones_like(g)], axis=-1)
+    return g, d_r0, d_c
+
+
+def _fisher(p, noise: NoiseModel, edge_values) -> np.ndarray:
+    """Fisher matrix (..., 4, 4) of ``(a, r0, c, b)`` from the pixel edges' values (:func:`_edge_values`).
+
+    Each entry is its own weighted sum over the rows, ``sum_n J_ni w_n J_nj`` (the background's
+    derivative is 1), without forming ``J``: term for term and in the same order as
+    ``einsum("...ni,...n,...nj->...ij", J, w, J)``, so the same bits, in a third of its time.
+    """
+    g, d_r0, d_c = _line_terms(p, *edge_values)
+    v = noise.variance(p[..., 3:4] + p[..., 0:1] * g)  # the mean of line_mean, from the same g
+    w = np.divide(1.0, v, out=np.zeros_like(v), where=v > 0)
+    jac = (g, d_r0, d_c, np.ones_like(g))
+    out = np.empty(g.shape[:-1] + (4, 4))
+    for i, x in enumerate(jac):
+        for j, y in enumerate(jac):
+            out[..., i, j] = np.einsum("...n,...n,...n->...", x, w, y)
+    return out
 
 
 def fisher_matrix(rows, params, noise: NoiseModel) -> np.ndarray:
@@ -167,10 +195,31 @@ def fisher_matrix(rows, params, noise: NoiseModel) -> np.ndarray:
     """
     if not isinstance(noise, NoiseModel):
         raise ValueError(f"noise must be a NoiseModel, got {type(noise).__name__}")
-    jac = line_jacobian(rows, params)
-    v = noise.variance(line_mean(rows, params))
-    w = np.divide(1.0, v, out=np.zeros_like(v), where=v > 0)
-    return np.einsum("...ni,...n,...nj->...ij", jac, w, jac)
+    p = _check_params(params)
+    return _fisher(p, noise, _edge_values(*_edges(rows, p)))
+
+
+def _window_fisher(p, noise: NoiseModel, reach: int) -> np.ndarray:
+    """:func:`fisher_matrix` over the rows ``rint(r0) - reach .. rint(r0) + reach`` of each column.
+
+    Neighbouring pixels share an edge, so the normal CDF and the Gaussian are evaluated once per
+    edge (``2 reach + 2`` of them, not ``2 (2 reach + 1)``); the shared edges are the very numbers
+    the per-pixel formula computes (half-integers are exact), so the result is the same.
+    """
+    if not isinstance(noise, NoiseModel):
+        raise ValueError(f"noise must be a NoiseModel, got {type(noise).__name__}")
+    r0, c = p[..., 1:2], p[..., 2:3]
+    rows = np.rint(r0) + np.arange(-reach, reach + 2, dtype=np.float64)  # one past the last row
+    u = (rows - 0.5 - r0) / c  # the lower edge of each row; row k's upper edge is row k+1's lower
+    cdf, gauss = ndtr(u), np.exp(-0.5 * u * u)
+    lo, hi = u[..., :-1], u[..., 1:]
+    return _fisher(p, noise, (lo, hi, cdf[..., :-1], cdf[..., 1:], gauss[..., :-1], gauss[..., 1:]))
+
+
+def window_reach(width_px, half_window: float = 8.0) -> np.ndarray:
+    """Rows either side of the centre that :func:`row_crlb` sees for lines of sigma ``width_px``:
+    ``ceil(half_window * c) + 1`` (int array of the input's shape)."""
+    return np.ceil(half_window * np.asarray(width_px, dtype=np.float64)).astype(np.int64) + 1
 
 
 def row_crlb(params, noise: NoiseModel, rows=None, *, half_window: float = 8.0) -> dict[str, np.ndarray]:
@@ -183,7 +232,8 @@ def row_crlb(params, noise: NoiseModel, rows=None, *, half_window: float = 8.0) 
     noise : NoiseModel
     rows : (N,) float or None
         Rows the estimator sees; None: integers within ``half_window * c`` of the centre (a line's
-        information lies there; far rows only inform the background).
+        information lies there; far rows only inform the background), with ``c`` the largest
+        width of ``params`` (one window for all; :func:`window_reach`).
     half_window : float
         Window half-width in units of ``c`` when ``rows`` is None.
 
@@ -195,24 +245,41 @@ def row_crlb(params, noise: NoiseModel, rows=None, *, half_window: float = 8.0) 
     """
     p = _check_params(params)
     if rows is None:
-        reach = int(math.ceil(half_window * float(np.max(p[..., 2])))) + 1
-        centre = np.rint(p[..., 1:2])
-        rows = centre + np.arange(-reach, reach + 1, dtype=np.float64)
-        if p.ndim == 1:
-            rows = rows[0]
-    fisher = fisher_matrix(rows, p, noise)
+        fisher = _window_fisher(p, noise, int(window_reach(np.max(p[..., 2]), half_window)))
+    else:
+        fisher = fisher_matrix(rows, p, noise)
     f_rr = fisher[..., 1, 1]
     known = np.divide(1.0, f_rr, out=np.full(f_rr.shape, np.inf), where=f_rr > 0)
     # Invert the diagonally scaled matrix: the background's information far from the line can
     # exceed the centre's by many decades; a singular one (no line) gives inf, not an exception.
     d = np.sqrt(np.clip(np.diagonal(fisher, axis1=-2, axis2=-1), 0.0, None))
-    ok = np.all(d > 0, axis=-1)
+    ok = np.array(np.all(d > 0, axis=-1))
     d_safe = np.where(d > 0, d, 1.0)
     scaled = fisher / (d_safe[..., :, None] * d_safe[..., None, :])
-    ok &= np.linalg.cond(np.where(ok[..., None, None], scaled, np.eye(4))) < 1e12
+    ok &= _well_conditioned(np.where(ok[..., None, None], scaled, np.eye(4)))
     inv = np.linalg.inv(np.where(ok[..., None, None], scaled, np.eye(4)))
     estimated = np.where(ok, inv[..., 1, 1] / d_safe[..., 1] ** 2, np.inf)
     return {"estimated": estimated, "known": known}
+
+
+#: Largest condition number (2-norm) of the scaled Fisher matrix that :func:`row_crlb` inverts.
+MAX_CONDITION = 1e12
+
+
+def _well_conditioned(scaled: np.ndarray) -> np.ndarray:
+    """``np.linalg.cond(scaled) < MAX_CONDITION`` for (..., 4, 4) positive semi-definite matrices of
+    unit diagonal, (...) bool, with the SVD only where a determinant cannot decide.
+
+    Such a matrix has ``lambda_max <= trace = 4`` and ``lambda_min >= det / lambda_max^3``, so
+    ``cond <= 256 / det``: a determinant above ``2560 / MAX_CONDITION`` proves the condition
+    number a decade below the limit (a margin far beyond rounding), at a tenth of the SVD's cost.
+    """
+    flat = scaled.reshape(-1, 4, 4)
+    ok = np.linalg.det(flat) > 2560.0 / MAX_CONDITION
+    unsure = np.flatnonzero(~ok)
+    if unsure.size:
+        ok[unsure] = np.linalg.cond(flat[unsure]) < MAX_CONDITION
+    return ok.reshape(scaled.shape[:-2])
 
 
 def gaussian_noise_limit(a: float, c: float, sigma_n: float) -> float:

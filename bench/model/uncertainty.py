@@ -41,7 +41,7 @@ from bench.model import sensor as sensor_model
 
 __all__ = ["SpeckledNoise", "amplitude_from_peak", "row_sigma_px", "sigma_z_mm", "speckle_mm"]
 
-#: Points handled per call of the bound (its Jacobians hold ~35 rows x 4 floats a point).
+#: Points handled per call of the bound (its sums hold ~35 rows of floats a point).
 CHUNK = 65536
 
 
@@ -121,18 +121,28 @@ def row_sigma_px(
     params = np.stack(
         [a, np.zeros_like(a), width.reshape(-1)[idx], background.reshape(-1)[idx]], axis=-1
     )  # (N, 4): the bound does not depend on where the centre is, only on its pixel phase
-    for start in range(0, idx.size, CHUNK):
-        part = params[start : start + CHUNK]
-        if pixel_speckle and settings.speckle_contrast > 0:
-            noise = SpeckledNoise(
-                gain=noise.gain,
-                read_noise_e=noise.read_noise_e,
-                black_level=noise.black_level,
-                contrast=float(settings.speckle_contrast),
-                background=part[:, 3:4],
-            )
-        var = crlb.row_crlb(part, noise)["estimated"]
-        flat[idx[start : start + CHUNK]] = np.sqrt(var)
+    # Each line is bounded over its own window (crlb.window_reach of its width): lines of one
+    # reach go to the bound together, so a wide line does not widen every other line's window.
+    # The rows a narrower window leaves out carry no information on a centred line's row (its
+    # derivative there is below exp(-32) of the peak's, and the centre is orthogonal to the
+    # other parameters by symmetry): the result is the same to ~1e-15.
+    reach = crlb.window_reach(params[:, 2])
+    order = np.argsort(reach, kind="stable")
+    bounds = np.flatnonzero(np.diff(reach[order])) + 1
+    for group in np.split(order, bounds):
+        for start in range(0, group.size, CHUNK):
+            take = group[start : start + CHUNK]
+            part = params[take]
+            if pixel_speckle and settings.speckle_contrast > 0:
+                noise = SpeckledNoise(
+                    gain=noise.gain,
+                    read_noise_e=noise.read_noise_e,
+                    black_level=noise.black_level,
+                    contrast=float(settings.speckle_contrast),
+                    background=part[:, 3:4],
+                )
+            var = crlb.row_crlb(part, noise)["estimated"]
+            flat[idx[take]] = np.sqrt(var)
     return out
 
 

@@ -67,3 +67,32 @@ def test_calibration_table_bins_by_sigma():
     assert len(table) == 4 and sum(b["n"] for b in table) == 20000
     for b in table:
         assert b["within_2sigma"] == pytest.approx(0.9545, abs=0.02)
+
+
+def test_background_median_equals_nanmedian():
+    # The sort-based median against np.nanmedian of the masked image, value for value: odd and
+    # even counts, NaN and inf pixels, a line at the border, columns without a line, a column
+    # whose every pixel is NaN outside the line (NaN), and one whose whole column is the line.
+    rng = np.random.default_rng(9)
+    h, w = 40, 300
+    img = rng.integers(0, 255, (h, w)).astype(np.float64) + rng.choice([0.0, 0.25, 0.5], (h, w))
+    img[rng.random((h, w)) < 0.05] = np.nan
+    img[rng.random((h, w)) < 0.02] = np.inf
+    rows = rng.uniform(-2, h + 2, w)
+    rows[::9] = np.nan
+    width = rng.uniform(0.3, 3.0, w)
+    width[5] = 30.0  # the guard covers the whole column: the column's plain median
+    img[:, 6] = np.nan
+    rows[6], width[6] = 20.0, 1.0
+    got = point_sigma.column_background(img, rows, width)
+    guard = np.maximum(3.0, point_sigma.BACKGROUND_GUARD_WIDTHS * width)
+    near = np.abs(np.arange(h)[:, None] - rows[None, :]) <= guard[None, :]
+    with np.errstate(invalid="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # the all-NaN column
+            expected = np.nanmedian(np.where(near, np.nan, img), axis=0)
+    expected[5] = np.median(img[:, 5])
+    assert np.isnan(got[6]) and np.isfinite(got[1])
+    np.testing.assert_array_equal(got, expected)

@@ -66,6 +66,71 @@ def test_no_line_is_uninformative_not_an_error():
     assert bound["known"] == math.inf and bound["estimated"] == math.inf
 
 
+def _dense_bound(params, noise, rows):
+    """The bound straight from its definition: ``F = J^T diag(1/v) J`` over ``rows`` (..., N),
+    then ``1 / F_rr`` and ``[F^-1]_rr`` of the diagonally scaled matrix (inf where cond >= 1e12)."""
+    jac = crlb.line_jacobian(rows, params)
+    v = noise.variance(crlb.line_mean(rows, params))
+    fisher = np.einsum("...ni,...n,...nj->...ij", jac, np.where(v > 0, 1.0 / v, 0.0), jac)
+    d = np.sqrt(np.diagonal(fisher, axis1=-2, axis2=-1))
+    scaled = fisher / (d[..., :, None] * d[..., None, :])
+    ok = np.linalg.cond(scaled) < 1e12
+    inv = np.linalg.inv(np.where(ok[..., None, None], scaled, np.eye(4)))
+    return {
+        "known": 1.0 / fisher[..., 1, 1],
+        "estimated": np.where(ok, inv[..., 1, 1] / d[..., 1] ** 2, np.inf),
+    }
+
+
+@pytest.mark.parametrize("speckle", [False, True])
+def test_the_window_path_equals_the_dense_formula_for_mixed_widths(speckle):
+    # rows=None: one window of the widest line's reach for all, its shared pixel edges evaluated
+    # once; the Fisher matrix as ten explicit sums. Random lines: phases, widths 0.3..7 px mixed.
+    from bench.model import uncertainty
+
+    rng = np.random.default_rng(11)
+    n = 400
+    params = np.column_stack(
+        [rng.uniform(1, 300, n), rng.uniform(-20, 20, n), rng.uniform(0.3, 7.0, n), rng.uniform(0, 40, n)]
+    )
+    params[::50, 2] = 0.05  # a line far below a pixel: a and c indistinguishable, no finite bound
+    noise = crlb.NoiseModel(gain=0.0255, read_noise_e=5.0)
+    if speckle:
+        noise = uncertainty.SpeckledNoise(
+            gain=0.0255, read_noise_e=5.0, contrast=0.2, background=params[:, 3:4]
+        )
+    reach = int(math.ceil(8.0 * params[:, 2].max())) + 1
+    rows = np.rint(params[:, 1:2]) + np.arange(-reach, reach + 1.0)
+    fast, dense = crlb.row_crlb(params, noise), _dense_bound(params, noise, rows)
+    assert np.isinf(fast["estimated"][::50]).all()
+    for key in ("known", "estimated"):
+        assert np.array_equal(np.isinf(fast[key]), np.isinf(dense[key]))
+        finite = np.isfinite(dense[key])
+        np.testing.assert_allclose(fast[key][finite], dense[key][finite], rtol=1e-9)
+
+
+def test_the_condition_shortcut_decides_like_the_svd():
+    # Scaled Fisher-like matrices (PSD, unit diagonal) from well to badly conditioned: the
+    # determinant shortcut must give np.linalg.cond(m) < 1e12 wherever it decides.
+    rng = np.random.default_rng(2)
+    base = rng.standard_normal((3000, 4, 6))
+    base[:, 3] = base[:, 2] + rng.choice([1e-1, 1e-3, 1e-5, 1e-6, 1e-7, 1e-9], 3000)[:, None] * base[:, 3]
+    m = base @ base.transpose(0, 2, 1)
+    d = np.sqrt(np.diagonal(m, axis1=1, axis2=2))
+    m /= d[:, :, None] * d[:, None, :]
+    expected = np.linalg.cond(m) < 1e12
+    assert expected.any() and not expected.all()
+    assert np.array_equal(crlb._well_conditioned(m), expected)
+
+
+def test_one_line_gets_the_window_of_a_batch_of_one():
+    noise = crlb.NoiseModel(gain=0.03, read_noise_e=5.0)
+    line = np.array([120.0, 10.3, 1.7, 6.0])
+    one, batch = crlb.row_crlb(line, noise), crlb.row_crlb(line[None, :], noise)
+    assert one["estimated"].shape == () and np.isfinite(one["estimated"])
+    assert one["estimated"] == batch["estimated"][0] and one["known"] == batch["known"][0]
+
+
 def test_fit_recovers_noise_free_parameters():
     rows = np.arange(21.0)
     truth = np.array([[150.0, 10.37, 1.8, 30.0], [40.0, 9.6, 3.1, 2.0]])

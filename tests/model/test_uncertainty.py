@@ -85,3 +85,21 @@ def test_arrays_are_chunked_without_changing_the_result(monkeypatch):
     np.testing.assert_allclose(
         uncertainty.sigma_z_mm(peak, width, 2.0, settings, 2.5, 0.01), whole, rtol=1e-12
     )
+
+
+def test_each_line_is_bounded_over_its_own_window():
+    # Lines of mixed widths in one call: each gets the bound it gets alone (one wide line does
+    # not widen the others' windows), to rounding.
+    settings = sensor.SensorSettings(speckle_contrast=0.1)
+    rng = np.random.default_rng(4)
+    peak = rng.uniform(20, 200, 60)
+    width = rng.uniform(0.6, 3.0, 60)
+    width[7] = 9.0
+    background = rng.uniform(0, 20, 60)
+    together = uncertainty.row_sigma_px(peak, width, background, settings, pixel_speckle=True)
+    alone = [
+        uncertainty.row_sigma_px(peak[i], width[i], background[i], settings, pixel_speckle=True)
+        for i in range(60)
+    ]
+    assert np.isfinite(together).all()
+    np.testing.assert_allclose(together, alone, rtol=1e-12)
