@@ -25,10 +25,15 @@ render
     process vs warm vs a cached frame loaded from :mod:`bench.pipeline.frames.render_cache`.
 scan
     Frames per second of :func:`bench.pipeline.jobs.scan.run_scan` (band, per-frame cache) against the naive
-    path (``full_frame=True``), with both paths' height errors.
+    path (``full_frame=True``), with both paths' height errors, and where each cold scan's time
+    goes (``breakdown``: render, truth wait, the rest; the truth's share against its 15 % target).
 main_job
     ``laserbench run`` of the Mitsuba scene in fresh processes: cold (new render cache) then warm
     (everything cached), and the ratio.
+sweep
+    The sweep engine with 1 and 2 workers, whole runs and split into start-up and steady state
+    (cells/s, the 2-vs-1 ratio against 1.8), Dask's overhead, and a many-machine projection
+    (:mod:`bench.harness.perf_sweep`).
 growth
     Time against image width, height and number of scan frames, with log-log slopes.
 
@@ -221,7 +226,7 @@ def run_perf(
         else:
             stage("scan")
             scan = measure_scan(mitsuba_scene, params.scan_frames)
-            doc["scan"] = scan
+            doc["scan"] = {**scan, "command": _command(quick, frames)}
             done("scan")
 
     if "main_job" in sections:
@@ -240,6 +245,7 @@ def run_perf(
 
             stage("sweep")
             doc["sweep"] = measure_sweep(mitsuba_scene.name, seeds=2 if quick else 6, variants=not quick)
+            doc["sweep"]["command"] = _command(quick, None)
             done("sweep")
 
     if "growth" in sections:
@@ -257,6 +263,11 @@ def run_perf(
         doc["plots"] = report(out, doc)
     fileio.write_json(out / "perf.json", _public(doc))
     return _public(doc)
+
+
+def _command(quick: bool, frames: int | None) -> str:
+    """The command line that measures a section of this run (quoted in perf.md)."""
+    return "laserbench perf" + (" --quick" if quick else "") + (f" --frames {frames}" if frames else "")
 
 
 def _public(obj):
@@ -339,6 +350,17 @@ def _figures(doc, throughput) -> dict[str, dict[str, Any]]:
         fig["scan/ms_per_frame"] = _figure([1e3 * x for x in s.get("_per_frame_s", [])], "ms")
         fig["scan/mean_abs_mm"] = _figure([s["mean_abs_mm"]], "mm", "error")
         fig["scan/naive_mean_abs_mm"] = _figure([s["naive_mean_abs_mm"]], "mm", "error")
+        band = (s.get("breakdown") or {}).get("band")
+        if band:
+            for k in ("render_s", "truth_s", "truth_thread_s"):
+                if band[k] is not None:
+                    fig[f"scan/band_{k}"] = _figure([band[k]], "s")
+    w = doc.get("sweep", {})
+    for workers, ph in (w.get("speedup") or {}).get("phases", {}).items():
+        fig[f"sweep/workers_{workers}/startup_s"] = _figure([ph["startup_s"]], "s")
+        if ph["steady_cells_per_s"]:
+            # Seconds per steady-state cell, so that larger is slower like every other timed figure.
+            fig[f"sweep/workers_{workers}/steady_s_per_cell"] = _figure([1.0 / ph["steady_cells_per_s"]], "s")
     m = doc.get("main_job", {})
     if "speedup" in m:
         fig["main_job/cold_s"] = _figure([m["cold_s"]], "s")

@@ -1,5 +1,6 @@
 """Pipeline timings of the performance harness: the scan (band and per-frame cache against the naive
-full-frame path) and the main job cold then warm in fresh processes."""
+full-frame path, and where each timed scan's time goes) and the main job cold then warm in fresh
+processes."""
 
 from __future__ import annotations
 
@@ -22,14 +23,52 @@ from bench.harness.perf_common import (
 
 # ----------------------------------------------------------------------------------------- scan
 
+#: The issue's bound on the truth's share of a scan's time on the built-in scenes (``truth_s /
+#: total_s``); on a user mesh of 20k triangles it is 20 %, which this harness does not scan.
+TRUTH_SHARE_TARGET = 0.15
+#: Phases of ``run_scan``'s frame loop, on the loop's own thread (they add up with ``other_s``).
+_LOOP_PHASES = ("render_s", "truth_s")
+#: Phases on other threads, overlapped with the loop (each within ``total_s``, not additive).
+_OVERLAPPED_PHASES = ("truth_thread_s", "extract_s", "cloud_to_mesh_s")
+
+
+def scan_breakdown(timings: dict[str, Any]) -> dict[str, Any]:
+    """Where one ``run_scan`` call's time went, from its ``ScanResult.timings``.
+
+    Returns
+    -------
+    dict
+        ``render_mode``; ``total_s``; the loop's phases ``render_s`` and ``truth_s`` (the time the
+        frames waited for their truth) and ``other_s`` = total - render - truth (scene load, probe,
+        exposure, cache writes waited for, range image and scores); the overlapped phases
+        ``truth_thread_s`` (the batched truth's casting on its thread; None when cast per frame),
+        ``extract_s`` and ``cloud_to_mesh_s`` (on the writer thread); ``shares`` of ``total_s``
+        for each phase (each in [0, 1]); ``truth_share`` = truth_s / total_s against
+        :data:`TRUTH_SHARE_TARGET` with ``truth_meets``.
+    """
+    total = float(timings["total_s"])
+    out: dict[str, Any] = {"render_mode": timings.get("render_mode"), "total_s": total}
+    for k in (*_LOOP_PHASES, *_OVERLAPPED_PHASES):
+        out[k] = None if timings.get(k) is None else float(timings[k])
+    out["other_s"] = total - out["render_s"] - out["truth_s"]
+    phases = (*_LOOP_PHASES, "other_s", *_OVERLAPPED_PHASES)
+    out["shares"] = {k: None if out[k] is None or total <= 0 else out[k] / total for k in phases}
+    out["truth_share"] = out["shares"]["truth_s"]
+    out["truth_share_target"] = TRUTH_SHARE_TARGET
+    share = out["truth_share"]
+    out["truth_meets"] = None if share is None else bool(share <= TRUTH_SHARE_TARGET)
+    return out
+
 
 def measure_scan(source, frames: int) -> dict[str, Any]:
     """Band scan (cold cache, then all hits) against the naive full-frame path, same frames.
 
     Both paths are warmed first (kernels, JIT) in throw-away caches, so the timed runs compare
     steady-state costs. ``seconds`` / ``naive_seconds`` are the whole ``run_scan`` calls (scene
-    load included). A path that fails after its frames (e.g. a height the range image cannot hold)
-    keeps its time, with its error recorded instead of its scores.
+    load included). ``breakdown`` splits the cold band (windowed where the scene allows) scan and
+    the naive one by phase (:func:`scan_breakdown`), the truth's share against its target. A path
+    that fails after its frames (e.g. a height the range image cannot hold) keeps its time, with
+    its error recorded instead of its scores.
     """
     from bench.pipeline.jobs.scan import run_scan
 
@@ -102,6 +141,10 @@ def measure_scan(source, frames: int) -> dict[str, Any]:
         "timings": {
             "band": None if band is None else band.timings,
             "naive": None if naive is None else naive.timings,
+        },
+        "breakdown": {
+            "band": None if band is None else scan_breakdown(band.timings),
+            "naive": None if naive is None else scan_breakdown(naive.timings),
         },
         "_per_frame_s": [float(x) for x in per_frame],
         "_stamps_s": [float(s - stamps[0]) for s in stamps] if stamps else [],

@@ -4,7 +4,12 @@ and a projection to large sweeps from those measurements.
 ``speedup``     the same 24-cell sweep (``laserbench sweep``, a fresh process and a fresh render
                 cache each) with 1 and with 2 local workers: wall times and their ratio; again
                 with every worker rendering on all cores (Dr.Jit's default thread pool instead of
-                one render thread per worker thread), and on the analytic scene.
+                one render thread per worker thread), and on the analytic scene. Each run is also
+                split by :func:`sweep_phases` (``phases``) into start-up and steady state, from
+                the time each cell reached the client (``finished_unix_s`` of its record):
+``steady_state`` the default sweep's steady-state throughput (cells/s) with 1 and 2 workers, their
+                ratio against :data:`STEADY_TARGET` (the issue's >= 1.8 x on 2 workers), and the
+                start-up of each.
 ``overhead``    the same cells (fresh caches, Mitsuba warmed in both) called directly in this
                 process and through a 1-worker ``LocalCluster``, alternating cell by cell, both
                 with one render thread: the difference per cell against the cell's own time;
@@ -12,6 +17,27 @@ and a projection to large sweeps from those measurements.
 ``projection``  on paper, a 10,000-cell sweep on 1, 8 and 64 machines of this machine's cores:
                 compute, scheduler, client-side writes and a shared cache filesystem, each as a
                 wall time from the measured per-cell figures; the largest is the bottleneck.
+
+Start-up and steady state. A run's time splits at its cells' finish times ``t_1 <= ... <= t_n``
+(as the client received them) with ``w`` workers:
+
+    start-up   launch -> t_1          interpreter, Dask cluster, Mitsuba import, first kernels, and
+                                      the first cell's own compute
+    ramp       t_1 -> t_w             the other workers' first cells (each pays its own start-up)
+    steady     t_w -> t_n             ``n - w`` cells: throughput = (n - w) / (t_n - t_w)
+    tail       t_n -> exit            tables written, cluster closed, interpreter exit
+
+and start-up + ramp + steady + tail = the whole run. The steady window starts at the ``w``-th finish,
+not the first: after it every worker has finished a cell, so every worker is past its start-up;
+counting from ``t_1`` would credit the second worker's first cell to the window and overstate a
+2-worker throughput by (n - 1) / (n - 2) (17 % on the 8 cells of ``--quick``). With 1 worker both
+rules agree and the ramp is 0.
+
+The projection's machine pace is the 2-worker steady-state throughput (one worker per core), and
+each projected wall time adds the 2-worker run's start-up and ramp (launch to ``t_w``, where the
+steady pace begins) once, the machines starting together:
+``wall = (start-up + ramp) + max(compute, scheduler, client)``. A pace from whole runs would
+charge the start-up again for every 24 cells (8 with ``--quick``).
 """
 
 from __future__ import annotations
@@ -42,6 +68,8 @@ laser_power = [0.005, 0.01]
 SHARED_FS_BYTES_PER_S = 110e6
 PROJECTED_CELLS = 10_000
 PROJECTED_MACHINES = (1, 8, 64)
+#: The issue's target for the steady-state throughput of 2 workers over 1 worker.
+STEADY_TARGET = 1.8
 
 
 def _noop(x):
@@ -71,16 +99,82 @@ def _write_spec(folder: Path, scene: str, seeds: range, spp: int) -> Path:
     return path
 
 
-def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int, extra_env: dict | None = None) -> float:
+def sweep_phases(launched: float, finished: list[float], ended: float, workers: int) -> dict[str, Any]:
+    """Split one sweep run into start-up, ramp, steady state and tail (see the module docstring).
+
+    Parameters
+    ----------
+    launched, ended : float
+        Unix s when the command was started and when it exited.
+    finished : list of float
+        Unix s at which each cell reached the client (any order); ``n`` cells.
+    workers : int
+        Worker count ``w`` (1 for cells run in the client's process).
+
+    Returns
+    -------
+    dict
+        ``workers``, ``cells`` (n), ``startup_s``, ``ramp_s``, ``steady_s`` (seconds, each >= 0
+        for ordered inputs), ``steady_cells`` (n - w), ``steady_cells_per_s`` (None without a
+        steady window: n <= w or all its cells at one instant), ``tail_s``, ``whole_s``
+        (ended - launched = the sum of the four) and ``whole_cells_per_s`` (n / whole_s).
+    """
+    t = sorted(finished)
+    n, w = len(t), max(int(workers), 1)
+    whole = ended - launched
+    out: dict[str, Any] = {"workers": w, "cells": n, "whole_s": whole}
+    out["whole_cells_per_s"] = n / whole if n and whole > 0 else None
+    if not n:
+        return {
+            **out,
+            "startup_s": None,
+            "ramp_s": None,
+            "steady_s": None,
+            "steady_cells": 0,
+            "steady_cells_per_s": None,
+            "tail_s": None,
+        }
+    k = min(w, n) - 1  # index of the w-th finish
+    steady = t[-1] - t[k]
+    return {
+        **out,
+        "startup_s": t[0] - launched,
+        "ramp_s": t[k] - t[0],
+        "steady_s": steady,
+        "steady_cells": n - 1 - k,
+        "steady_cells_per_s": (n - 1 - k) / steady if n - 1 - k > 0 and steady > 0 else None,
+        "tail_s": ended - t[-1],
+    }
+
+
+def _cli_sweep(spec: Path, out: Path, cache: Path, workers: int, extra_env: dict | None = None) -> dict:
+    """One ``laserbench sweep`` in a fresh process: ``wall_s`` (perf counter) and its :func:`sweep_phases`."""
+    from bench.pipeline.sweep.engine import CELLS_DIR
+
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "LASERBENCH_CACHE": str(cache), "CI": "1", **(extra_env or {})}
     command = [sys.executable, "-m", "bench.cli", "sweep", str(spec), "--out", str(out)]
     command += ["--workers", str(workers), "--no-report"]
-    t0 = time.perf_counter()
+    launched, t0 = time.time(), time.perf_counter()
     proc = subprocess.run(command, capture_output=True, text=True, timeout=1800, env=env, cwd=root)
+    wall, ended = time.perf_counter() - t0, time.time()
     if proc.returncode != 0:
         raise RuntimeError(f"sweep benchmark failed: {(proc.stderr.strip().splitlines() or ['?'])[-1]}")
-    return time.perf_counter() - t0
+    records = [json.loads(p.read_text()) for p in (out / CELLS_DIR).glob("*.json")]
+    finished = [r["finished_unix_s"] for r in records if r.get("finished_unix_s") is not None]
+    return {"wall_s": wall, "phases": sweep_phases(launched, finished, ended, workers)}
+
+
+def _speedup(runs: dict[int, dict]) -> dict[str, Any]:
+    """The 1- and 2-worker runs of one sweep: whole-run wall times and ratio, phases, steady ratio."""
+    a, b = runs[1]["phases"]["steady_cells_per_s"], runs[2]["phases"]["steady_cells_per_s"]
+    return {
+        "workers_1_s": runs[1]["wall_s"],
+        "workers_2_s": runs[2]["wall_s"],
+        "ratio": runs[1]["wall_s"] / runs[2]["wall_s"],
+        "phases": {str(w): runs[w]["phases"] for w in (1, 2)},
+        "steady_ratio": b / a if a and b else None,
+    }
 
 
 def measure_sweep(
@@ -103,19 +197,16 @@ def measure_sweep(
         n = len(spec.cells())
         doc["cells"] = n
 
-        wall = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
-        doc["speedup"] = {"workers_1_s": wall[1], "workers_2_s": wall[2], "ratio": wall[1] / wall[2]}
+        runs = {w: _cli_sweep(spec_path, tmp / f"out{w}", tmp / f"cache{w}", w) for w in (1, 2)}
+        doc["speedup"] = _speedup(runs)
+        doc["steady_state"] = steady_state(doc["speedup"])
         if variants:
             # The same with every worker's render on all cores (Dr.Jit's default pool): what one
             # render thread per worker thread avoids; and on the analytic scene, whose cells are
             # single-threaded numpy.
             every = {RENDER_THREADS_ENV: str(os.cpu_count() or 1)}
             tc = {w: _cli_sweep(spec_path, tmp / f"oc-{w}", tmp / f"cc-{w}", w, every) for w in (1, 2)}
-            doc["speedup_all_core_renders"] = {
-                "workers_1_s": tc[1],
-                "workers_2_s": tc[2],
-                "ratio": tc[1] / tc[2],
-            }
+            doc["speedup_all_core_renders"] = _speedup(tc)
             (tmp / "analytic").mkdir()
             analytic = _write_spec(tmp / "analytic", "textbook_profile", range(seeds), spp).read_text()
             analytic_path = tmp / "analytic" / "bench.toml"
@@ -125,12 +216,7 @@ def measure_sweep(
                 )
             )
             ta = {w: _cli_sweep(analytic_path, tmp / f"oa-{w}", tmp / f"ca-{w}", w) for w in (1, 2)}
-            doc["speedup_analytic"] = {
-                "scene": "textbook_profile",
-                "workers_1_s": ta[1],
-                "workers_2_s": ta[2],
-                "ratio": ta[1] / ta[2],
-            }
+            doc["speedup_analytic"] = {"scene": "textbook_profile", **_speedup(ta)}
 
         # Overhead: the same cells, fresh caches, one render thread in both places (as a 1-thread
         # worker renders); Mitsuba, JIT kernels and extractors warmed on a cell outside the sweep
@@ -193,21 +279,46 @@ def measure_sweep(
         for i in range(50):
             store.put({**sample, "key": f"k{i}"})
         client_write_s = (time.perf_counter() - t0) / 50
-    # A machine's measured pace: the 2-worker sweep (this machine's 2 cores), start-up included.
-    machine_cells_per_s = n / wall[2]
+    # A machine's measured pace: the 2-worker sweep (this machine's 2 cores) in steady state, its
+    # start-up added once to the projection; the whole-run pace where there is no steady window.
+    two = runs[2]["phases"]
+    whole_pace = n / runs[2]["wall_s"]
+    machine_cells_per_s = two["steady_cells_per_s"] or whole_pace
+    startup_s = two["startup_s"] + two["ramp_s"] if two["steady_cells_per_s"] else 0.0
     doc["per_cell"] = {
         "cell_s": cell_s,
         "machine_cells_per_s": machine_cells_per_s,
+        "machine_cells_per_s_whole_run": whole_pace,
+        "startup_s": startup_s,
         "cache_entry_bytes": entry_bytes,
         "record_bytes": record_bytes,
         "client_write_s": client_write_s,
         "scheduler_task_s": noop_s,
     }
-    doc["projection"] = project(machine_cells_per_s, noop_s, client_write_s, entry_bytes)
+    doc["projection"] = project(machine_cells_per_s, noop_s, client_write_s, entry_bytes, startup_s=startup_s)
     return doc
 
 
-def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, entry_bytes: float) -> dict:
+def steady_state(speedup: dict[str, Any]) -> dict[str, Any]:
+    """The ``steady_state`` summary of one :func:`_speedup` entry: throughput and start-up per worker
+    count, the 2-vs-1 steady ratio and whether it meets :data:`STEADY_TARGET` (None: not measured)."""
+    ratio = speedup.get("steady_ratio")
+    out: dict[str, Any] = {"target_ratio": STEADY_TARGET, "ratio": ratio}
+    out["meets"] = None if ratio is None else bool(ratio >= STEADY_TARGET)
+    for w, ph in speedup["phases"].items():
+        out[f"workers_{w}_cells_per_s"] = ph["steady_cells_per_s"]
+        out[f"workers_{w}_startup_s"] = ph["startup_s"]
+    return out
+
+
+def project(
+    machine_cells_per_s: float,
+    scheduler_s: float,
+    client_s: float,
+    entry_bytes: float,
+    *,
+    startup_s: float = 0.0,
+) -> dict:
     """Wall time of :data:`PROJECTED_CELLS` cells on each of :data:`PROJECTED_MACHINES` machines.
 
     Four limits, each a wall time; the sweep takes about the largest: ``compute`` (cells spread
@@ -216,9 +327,15 @@ def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, ent
     client writes each cell's record),
     ``shared_cache_fs`` (only if the render cache is on a shared filesystem: every frame written
     to it once, at :data:`SHARED_FS_BYTES_PER_S`). Our default keeps caches local, so the last
-    applies only to that option.
+    applies only to that option. ``startup_s`` (s, the machines starting together) is added once
+    to ``wall_s``; the limits are steady-state times.
     """
-    out = {"cells": PROJECTED_CELLS, "machine_cells_per_s": machine_cells_per_s, "machines": {}}
+    out = {
+        "cells": PROJECTED_CELLS,
+        "machine_cells_per_s": machine_cells_per_s,
+        "startup_s": startup_s,
+        "machines": {},
+    }
     for m in PROJECTED_MACHINES:
         limits = {
             "compute_s": PROJECTED_CELLS / (m * machine_cells_per_s),
@@ -229,7 +346,7 @@ def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, ent
         local = {k: v for k, v in limits.items() if k != "shared_cache_fs_s"}
         out["machines"][str(m)] = {
             **limits,
-            "wall_s": max(local.values()),
+            "wall_s": startup_s + max(local.values()),
             "bottleneck": max(local, key=local.get).removesuffix("_s"),
             "bottleneck_with_shared_cache": max(limits, key=limits.get).removesuffix("_s"),
         }
@@ -245,20 +362,60 @@ def project(machine_cells_per_s: float, scheduler_s: float, client_s: float, ent
     return out
 
 
+def _num(x, digits: int = 1) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
 def sweep_markdown(section: dict) -> list[str]:
     """perf.md lines for the ``sweep`` section."""
     if "speedup" not in section:
         return []
+    command = section.get("command", "laserbench perf")
     lines = [f"## Sweep engine: {section['scene']}, {section['cells']} cells, spp {section['spp']}\n"]
+    lines.append(
+        f"Measured by `{command}` (`laserbench perf`: 24 cells and every variant; `--quick`: 8 cells, "
+        "the default sweep only): each sweep a `laserbench sweep` in a fresh process with a fresh "
+        "render cache. Steady state from the time each cell reached the client (`finished_unix_s` "
+        "in its record): start-up = launch to the first finished cell (its compute included), ramp = "
+        "to the w-th (every worker past its first cell), steady = (n - w) cells over the w-th to the "
+        "last finish, tail = last finish to exit; the four add up to the whole run.\n"
+    )
     rows = [("one render thread per worker thread (default)", section["speedup"])]
     rows += [("every worker renders on all cores", section.get("speedup_all_core_renders"))]
     rows += [("analytic scene", section.get("speedup_analytic"))]
-    lines.append("| sweep | 1 worker s | 2 workers s | speed-up |\n| --- | ---: | ---: | ---: |")
+    rows = [(label, r) for label, r in rows if r]
+    lines.append(
+        "| sweep | 1 worker s | 2 workers s | speed-up | steady speed-up |\n"
+        "| --- | ---: | ---: | ---: | ---: |"
+    )
     for label, r in rows:
-        if r:
-            lines.append(
-                f"| {label} | {r['workers_1_s']:.1f} | {r['workers_2_s']:.1f} | {r['ratio']:.2f} x |"
-            )
+        lines.append(
+            f"| {label} | {r['workers_1_s']:.1f} | {r['workers_2_s']:.1f} | {r['ratio']:.2f} x | "
+            f"{_num(r.get('steady_ratio'), 2)} x |"
+        )
+    phased = [(label, r) for label, r in rows if r.get("phases")]
+    if phased:
+        lines.append(
+            "\n| sweep | workers | start-up s | ramp s | steady s | steady cells | steady cells/s | "
+            "tail s | whole s |\n| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+        )
+        for label, r in phased:
+            for w, p in r["phases"].items():
+                lines.append(
+                    f"| {label} | {w} | {_num(p['startup_s'])} | {_num(p['ramp_s'])} | "
+                    f"{_num(p['steady_s'])} | {p['steady_cells']} | {_num(p['steady_cells_per_s'], 3)} | "
+                    f"{_num(p['tail_s'])} | {_num(p['whole_s'])} |"
+                )
+    st = section.get("steady_state")
+    if st:
+        verdict = {True: "meets", False: "misses", None: "not measured"}[st["meets"]]
+        one, two = st["workers_1_cells_per_s"], st["workers_2_cells_per_s"]
+        lines.append(
+            f"\nSteady state, 2 workers against 1: {_num(st['ratio'], 2)} x "
+            f"({_num(two, 3)} against {_num(one, 3)} cells/s; target ≥ {st['target_ratio']:g} x: "
+            f"**{verdict}**). Start-up {_num(st['workers_1_startup_s'])} s with 1 worker, "
+            f"{_num(st['workers_2_startup_s'])} s with 2.\n"
+        )
     o = section["overhead"]
     lines.append(
         f"\nDask against direct calls: {o['direct_s']:.1f} s direct, {o['dask_1_worker_s']:.1f} s through a "
@@ -268,15 +425,23 @@ def sweep_markdown(section: dict) -> list[str]:
         f"{1e3 * o['dispatch_per_cell_s']:.1f} ms = "
         f"{100 * o['dispatch_share']:.1f} %; an empty task {1e3 * o['noop_task_s']:.1f} ms.\n"
     )
-    lines.append("| machines | compute s | scheduler s | client s | shared cache FS s | bottleneck |")
-    lines.append("| ---: | ---: | ---: | ---: | ---: | --- |")
-    for m, r in section["projection"]["machines"].items():
+    proj = section["projection"]
+    lines.append(
+        f"Projection of {proj['cells']:,} cells: a machine's pace {proj['machine_cells_per_s']:.3f} cells/s "
+        "(the 2-worker steady state), wall = start-up and ramp of the 2-worker run "
+        f"({proj.get('startup_s', 0.0):.1f} s, once) + the largest limit.\n"
+    )
+    lines.append(
+        "| machines | compute s | scheduler s | client s | shared cache FS s | wall s | bottleneck |"
+    )
+    lines.append("| ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+    for m, r in proj["machines"].items():
         lines.append(
             f"| {m} | {r['compute_s']:.0f} | {r['scheduler_s']:.0f} | {r['client_s']:.0f} | "
-            f"{r['shared_cache_fs_s']:.0f} | {r['bottleneck']} "
+            f"{r['shared_cache_fs_s']:.0f} | {r['wall_s']:.0f} | {r['bottleneck']} "
             f"(shared cache: {r['bottleneck_with_shared_cache']}) |"
         )
-    meets = section["projection"].get("compute_meets_at_machines", {})
+    meets = proj.get("compute_meets_at_machines", {})
     if meets:
         lines.append(
             "\nCompute falls to the other limits at about "

@@ -316,6 +316,7 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
             f"Peak threshold {s['threshold_counts']:g} counts on both paths (the naive path searches whole "
             "columns, where the default noise threshold reads ambient-lit shadow edges as lines).\n"
         )
+        lines += scan_breakdown_markdown(s)
         if any((s.get("errors") or {}).values()):
             lines.append(f"Failures: {s['errors']}.\n")
     m = doc.get("main_job", {})
@@ -372,6 +373,44 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
         lines.append("## Plots\n")
         lines += [f"![{Path(q).stem}]({q})\n" for q in doc["plots"]]
     return "\n".join(lines)
+
+
+def _pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def scan_breakdown_markdown(s: Mapping[str, Any]) -> list[str]:
+    """perf.md lines: where the timed cold scans' time went (``scan.breakdown``), and the truth's share."""
+    parts = [(path, b) for path, b in (s.get("breakdown") or {}).items() if b]
+    if not parts:
+        return []
+    command = s.get("command", "laserbench perf")
+    lines = [
+        f"Where the cold scans' time goes (`ScanResult.timings`, measured by `{command}`; "
+        f"`laserbench perf`: 200 frames, `--quick`: 20). On the frame loop's thread: render, truth "
+        "(the time the frames waited for their truth) and other (scene load, probe, cache writes "
+        "waited for, range image, scores) add up to the total. Overlapped, on their own threads: "
+        "the batched truth's casting, extraction and cloud-to-mesh (share of the total each).\n"
+    ]
+    header = ["path", "mode", "total s", "render", "truth wait", "other", "truth thread", "extract"]
+    header.append("cloud-to-mesh")
+    rows = []
+    for path, b in parts:
+        sh = b["shares"]
+        cells = [
+            f"{_f(b[k], 2)} s ({_pct(sh[k])})" if b[k] is not None else "–"
+            for k in ("render_s", "truth_s", "other_s", "truth_thread_s", "extract_s", "cloud_to_mesh_s")
+        ]
+        rows.append([path, str(b["render_mode"]), _f(b["total_s"], 2), *cells])
+    lines.append(markdown.table(header, rows, numeric=range(2, len(header))))
+    band = (s.get("breakdown") or {}).get("band")
+    if band and band.get("truth_share") is not None:
+        verdict = "meets" if band["truth_meets"] else "misses"
+        lines.append(
+            f"\nThe truth's share of the cold {band['render_mode']} scan: {_pct(band['truth_share'])} "
+            f"(target ≤ {100 * band['truth_share_target']:g} % on the built-in scenes: **{verdict}**).\n"
+        )
+    return lines
 
 
 def write_perf_report(out: Path, doc: Mapping[str, Any]) -> list[str]:

@@ -18,12 +18,13 @@ worker). A shared cache filesystem is optional: it saves re-rendering when a cel
 but a sweep needs neither NFS nor a common path. Frames (~0.7 MB) never travel; rows do.
 
 Resuming: every finished cell is stored as ``OUT/cells/<key>.json`` (written whole, then renamed)
-as soon as its result arrives. The key hashes the frame's render-cache key (scene content,
-parameters, render code, versions, seed) and the extractor specs with their code, so a re-run skips
-every cell already done, and an interrupted sweep (Ctrl-C, a lost client) computes only the rest
-when started again. The tables (``sweep.csv``, ``sweep.parquet``, ``sweep.json``) are written
-only when every cell has a record, each atomically. Exactly once: a task killed with its worker is
-re-run by Dask elsewhere; the client keeps one record per key whatever arrives.
+as soon as its result arrives, with ``finished_unix_s``, the client's wall clock at its arrival.
+The key hashes the frame's render-cache key (scene content, parameters, render code, versions,
+seed) and the extractor specs with their code, so a re-run skips every cell already done, and an
+interrupted sweep (Ctrl-C, a lost client) computes only the rest when started again. The tables
+(``sweep.csv``, ``sweep.parquet``, ``sweep.json``) are written only when every cell has a record,
+each atomically. Exactly once: a task killed with its worker is re-run by Dask elsewhere; the
+client keeps one record per key whatever arrives.
 """
 
 from __future__ import annotations
@@ -444,6 +445,9 @@ def run_sweep(
     def on_result(record: dict) -> None:
         if record["key"] in records and records[record["key"]].get("status") == "ok":
             return  # a duplicate delivery: exactly one record per cell
+        # When the client got the cell (Unix s, this machine's clock: one clock for every worker),
+        # so the perf harness can split a run into start-up and steady state. In no table or key.
+        record = {**record, "finished_unix_s": time.time()}
         records[record["key"]] = record
         store.put(record)
         done[0] += 1
