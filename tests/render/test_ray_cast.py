@@ -59,7 +59,8 @@ def test_the_batched_truth_of_a_scan_is_each_frame_cast_in_the_moved_scene(varia
     meshes (the scan's old path): the same crossings, states, rows and heights (float32 ray
     rounding apart), in frames where objects enter, stand and leave."""
     from bench.metrics import scan_truth
-    from bench.pipeline.jobs.scan import _chunked_truth, _move, _moving_shapes
+    from bench.pipeline.jobs.scan import _move, _moving_shapes
+    from bench.pipeline.jobs.scan_truth_ahead import truth_ahead
 
     loaded = scene.load(scene.resolve(name))
     params, moving = _moving_shapes(loaded)
@@ -68,7 +69,7 @@ def test_the_batched_truth_of_a_scan_is_each_frame_cast_in_the_moved_scene(varia
     shifts = [-95.0, -30.0, 0.0, 42.5]
     band = render.laser_band(loaded, sweeps={r: (min(shifts), max(shifts)) for r in riding})
     rows = (float(band[0]), float(band[1] - 1))
-    truth_of, pool = _chunked_truth(loaded, rest, riding, rows, shifts)
+    truth_of, pool = truth_ahead(loaded, rest, riding, rows, shifts)
     with pool:
         batched = [truth_of(k) for k in range(len(shifts))]
     assert truth_of.cast_s > 0

@@ -53,6 +53,7 @@ from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.frames.frame import Frame, FrameRequest
 from bench.pipeline.jobs import scan_metric
 from bench.pipeline.jobs.scan_files import write_scan  # noqa: F401 (callers know it as scan.write_scan)
+from bench.pipeline.jobs.scan_truth_ahead import truth_ahead
 
 
 @dataclasses.dataclass
@@ -103,52 +104,6 @@ MAX_STEP_MM = 1000.0
 
 class ScanError(UserInputError):
     """Bad scan input (one line)."""
-
-
-#: Frames whose truth is ray-cast together (``bench.render.ray_cast``): 25 frames of a 640-column
-#: band of 66 rows are ~1M coarse rays, one launch per stage of the truth.
-TRUTH_CHUNK_FRAMES = 25
-
-
-def _chunked_truth(loaded, rest_meshes: dict, riding: set, row_range, shifts: list[float]):
-    """``(truth_of, close)``: ``truth_of(k)`` is the truth of frame ``k`` (riding shapes shifted by
-    ``shifts[k]``), cast :data:`TRUTH_CHUNK_FRAMES` frames at a time from the meshes at rest, on
-    a thread of its own one chunk ahead of the frame asked for (no mesh of the rendered scene
-    moves for it, so it overlaps the renders). None when the scene has a shape that is not a
-    triangle mesh (its frames are then cast one by one in the moved scene)."""
-    if len(loaded.scene.shapes()) != len(rest_meshes):
-        return None
-    from concurrent.futures import ThreadPoolExecutor
-
-    from bench.render import truth
-    from bench.render.ray_cast import Tracer, mesh_scene
-
-    static = {name: m for name, m in rest_meshes.items() if name not in riding}
-    static_scene = mesh_scene(static) if static else None
-    riding_scene = mesh_scene({name: m for name, m in rest_meshes.items() if name in riding})
-    pool = ThreadPoolExecutor(max_workers=1)
-    chunks: dict[int, object] = {}
-    n_chunks = -(-len(shifts) // TRUTH_CHUNK_FRAMES)
-
-    def cast(j: int) -> list:
-        t0 = time.perf_counter()
-        ks = range(j * TRUTH_CHUNK_FRAMES, min((j + 1) * TRUTH_CHUNK_FRAMES, len(shifts)))
-        tracer = Tracer(static_scene, riding_scene, [shifts[k] for k in ks])
-        tables = truth.truth_of_frames(tracer, loaded.camera, loaded.lasers[0], row_range)
-        truth_of.cast_s += time.perf_counter() - t0
-        return tables
-
-    def truth_of(k: int):
-        j = k // TRUTH_CHUNK_FRAMES
-        for ahead in (j, j + 1):
-            if ahead < n_chunks and ahead not in chunks:
-                chunks[ahead] = pool.submit(cast, ahead)
-        for old in [c for c in chunks if c < j]:  # chunks are asked for in frame order
-            del chunks[old]
-        return chunks[j].result()[k - j * TRUTH_CHUNK_FRAMES]
-
-    truth_of.cast_s = 0.0  # seconds spent casting, on the truth's thread
-    return truth_of, pool
 
 
 def check_scan_args(
@@ -381,7 +336,7 @@ def run_scan(
         truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
 
     chunked = (
-        _chunked_truth(loaded, rest_meshes, riding, truth_rows, [start + k * step for k in range(frames)])
+        truth_ahead(loaded, rest_meshes, riding, truth_rows, [start + k * step for k in range(frames)])
         if truth_rows is not None
         else None
     )
