@@ -6,6 +6,7 @@ is flushed between rendering tests so one test's kernels and buffers don't leak 
 
 from __future__ import annotations
 
+import json
 import sys
 
 import pytest
@@ -41,6 +42,41 @@ def profile_module():
     import profile_target
 
     return profile_target
+
+
+@pytest.fixture(scope="module")
+def shared_probe(tmp_path_factory):
+    """The interreflection probe measured once per test run and scene, for tests that scan but
+    do not test the probe (its own tests, tests/pipeline/frames/test_interreflection.py, measure).
+
+    Every ``run_scan`` with a fresh cache root measures the probe again (two full-frame renders).
+    Here ``probe`` first runs for real against a cache folder the whole run shares (any xdist
+    worker; keyed by the probe's own cache key, so another scene, variant, override or input file
+    is measured anew), then runs for real against the caller's cache root with that measurement:
+    the caller's cache gets the same entry, read and written by the same code. A test that
+    replaces ``measure`` itself gets its replacement, unshared.
+    """
+    from bench.pipeline.frames import interreflection
+    from tests.helpers.shared import run_folder
+
+    store = run_folder(tmp_path_factory) / "probe-cache"
+    real_probe, real_measure = interreflection.probe, interreflection.measure
+
+    def probe(loaded, source, *, variant=None, cache_root=None):
+        if interreflection.measure is not real_measure:
+            return real_probe(loaded, source, variant=variant, cache_root=cache_root)
+        found = real_probe(loaded, source, variant=variant, cache_root=store)
+        if found is None:  # not a laser_split scene
+            return None
+        interreflection.measure = lambda _loaded: json.loads(json.dumps(found))  # a fresh copy
+        try:
+            return real_probe(loaded, source, variant=variant, cache_root=cache_root)
+        finally:
+            interreflection.measure = real_measure
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(interreflection, "probe", probe)
+        yield
 
 
 # --------------------------------------------------------------------------- Hypothesis profiles

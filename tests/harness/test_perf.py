@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 
 from bench.harness import perf
 from bench.reporting import perf_report
+from tests.helpers.shared import build_once
 
 TINY = perf.PerfParams(
     repeats=3,
@@ -31,16 +32,21 @@ TINY = perf.PerfParams(
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("perf")
-    doc = perf.run_perf(
-        out,
-        quick=True,
-        scenes=("textbook_profile",),
-        extractors=("cog", "gaussian", "max"),
-        params=TINY,
-        report=perf_report.write_perf_report,
-    )
-    return out, doc
+    """``(output folder, perf.json's document)`` of one tiny run per test run (any xdist worker);
+    the tests only read the folder (and deep-copy the document before changing it)."""
+
+    def build(out):
+        doc = perf.run_perf(
+            out,
+            quick=True,
+            scenes=("textbook_profile",),
+            extractors=("cog", "gaussian", "max"),
+            params=TINY,
+            report=perf_report.write_perf_report,
+        )
+        return out, doc
+
+    return build_once(tmp_path_factory, "perf-tiny-run", build)
 
 
 def test_perf_json_schema(tiny_run):
@@ -238,6 +244,16 @@ def test_mitsuba_sections_on_a_tiny_run(tmp_path):
     # Same extraction error on both paths (same frames, same seeds, same extractor and threshold).
     assert s["mean_abs_mm"] == pytest.approx(s["naive_mean_abs_mm"], abs=0.02)
     assert doc["growth"]["frames"]["slope"] is not None
+    # Where the cold scans' time went: within the timed calls, the loop's phases within the total.
+    band, naive = s["breakdown"]["band"], s["breakdown"]["naive"]
+    assert band["render_mode"] in ("windowed", "band") and naive["render_mode"] == "full_frame"
+    assert 0 < band["total_s"] <= s["seconds"] and 0 < naive["total_s"] <= s["naive_seconds"]
+    for b in (band, naive):
+        assert b["render_s"] > 0 and b["truth_s"] >= 0 and b["other_s"] >= 0
+        assert all(0 <= v <= 1 for v in b["shares"].values() if v is not None), b["shares"]
+        assert b["truth_share"] == pytest.approx(b["truth_s"] / b["total_s"])
+    assert s["command"] == "laserbench perf"
+    assert "The truth's share of the cold" in perf_report.perf_markdown(doc)
 
 
 @pytest.mark.slow  # two full `laserbench run` processes, cold then warm (acceptance/perf checks it too)

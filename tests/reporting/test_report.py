@@ -32,6 +32,7 @@ from bench.reporting.sections.perf import perf_section
 from bench.reporting.sections.provenance import rows_source
 from bench.reporting.sections.score_table import score_table
 from tests.helpers.paths import ROOT
+from tests.helpers.shared import build_once
 
 NAMES = ["cog", "gaussian", "max"]
 SCENE = "textbook_profile"
@@ -100,20 +101,28 @@ def _add_optionals(root: Path) -> None:
     fileio.write_json(root / "perf" / "perf.json", {"extractors": perf})
 
 
+# The three results folders are built once per test run and shared by the xdist workers
+# (tests.helpers.shared): every test only reads them, or copies one before changing it.
+
+
 @pytest.fixture(scope="module")
 def base(tmp_path_factory) -> Path:
     """`laserbench run` output only, no report (copy it before changing anything)."""
-    return _results(tmp_path_factory.mktemp("base"))
+    return build_once(tmp_path_factory, "report-base", lambda folder: _results(folder / "results"))
 
 
 @pytest.fixture(scope="module")
 def full(base, tmp_path_factory) -> Path:
     """A results folder with every optional input, report written."""
-    root = tmp_path_factory.mktemp("full") / "results"
-    shutil.copytree(base, root)
-    _add_optionals(root)
-    report.write_report(root)
-    return root
+
+    def build(folder: Path) -> Path:
+        root = folder / "results"
+        shutil.copytree(base, root)
+        _add_optionals(root)
+        report.write_report(root)
+        return root
+
+    return build_once(tmp_path_factory, "report-full", build)
 
 
 @pytest.fixture(scope="module")
@@ -123,13 +132,17 @@ def bare(base, tmp_path_factory):
     Its tests read which pages, notes and figure files there are, never the figures' pixels (the
     full report's tests do): its PNGs are drawn at a third of the report's resolution.
     """
-    root = tmp_path_factory.mktemp("bare") / "results"
-    shutil.copytree(base, root)
-    (root / "figures").mkdir()
-    (root / "figures" / "old-plot.png").write_bytes(b"x")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(figures, "to_png", functools.partial(figures.to_png, dpi=figures.DPI // 3))
-        return root, report.write_report(root)
+
+    def build(folder: Path) -> tuple[Path, list[Path]]:
+        root = folder / "results"
+        shutil.copytree(base, root)
+        (root / "figures").mkdir()
+        (root / "figures" / "old-plot.png").write_bytes(b"x")
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(figures, "to_png", functools.partial(figures.to_png, dpi=figures.DPI // 3))
+            return root, report.write_report(root)
+
+    return build_once(tmp_path_factory, "report-bare", build)
 
 
 # ------------------------------------------------------------------------------------ outputs

@@ -17,6 +17,7 @@ from bench.pipeline.experiments.tradeoff import (
     run_tradeoff,
 )
 from tests.helpers.cli import assert_clean_failure, laserbench_inprocess
+from tests.helpers.shared import build_once
 
 STANDOFF, RANGE, FOV = 200.0, 40.0, 120.0
 #: The slot: a block 80 x 50 x 20 mm with a slot 10 mm wide and 10 mm deep across the scan.
@@ -53,8 +54,12 @@ def _sheet(stl):
 
 @pytest.fixture(scope="module")
 def run(slot_stl, tmp_path_factory):
-    out = tmp_path_factory.mktemp("tradeoff")
-    return out, run_tradeoff(_sheet(slot_stl), [15, 45], out, step_mm=STEP_MM)
+    """``(output folder, run_tradeoff's result)``, once per test run (any xdist worker); read only."""
+
+    def build(out):
+        return out, run_tradeoff(_sheet(slot_stl), [15, 45], out, step_mm=STEP_MM)
+
+    return build_once(tmp_path_factory, "tradeoff-run", build)
 
 
 def _hidden_floor_mm(angle_deg: float) -> float:

@@ -11,6 +11,7 @@ import pytest
 from bench.pipeline.frames import interreflection
 from bench.render import radiance as render
 from bench.render import scene
+from tests.helpers.shared import build_once
 
 BELT_ONLY = textwrap.dedent(
     '''
@@ -69,12 +70,13 @@ def test_a_flat_belt_needs_no_bounces_and_dropping_them_changes_no_pixel(belt_on
 
 
 @pytest.fixture(scope="module")
-def profile_probe(variant):
+def profile_probe(variant, tmp_path_factory):
     """``(source, loaded, measure(loaded))`` of profile_target: one probe (two full-frame renders)
-    shared by the tests that read it."""
+    per test run (whichever xdist worker asks first), shared by the tests that read it."""
     source = scene.resolve("profile_target")
     loaded = scene.load(source)
-    return source, loaded, interreflection.measure(loaded)
+    measured = build_once(tmp_path_factory, "probe-profile_target", lambda _: interreflection.measure(loaded))
+    return source, loaded, measured
 
 
 def test_the_glossy_prism_reflects_the_line_that_direct_lighting_leaves_out(profile_probe):
@@ -85,9 +87,13 @@ def test_the_glossy_prism_reflects_the_line_that_direct_lighting_leaves_out(prof
 
 
 @pytest.fixture(scope="module")
-def ghost_probe(variant):
-    """``measure()`` of ghost_corner, taken once for the module (two full-frame renders)."""
-    return interreflection.measure(scene.load(scene.resolve("ghost_corner")))
+def ghost_probe(variant, tmp_path_factory):
+    """``measure()`` of ghost_corner, taken once per test run (two full-frame renders)."""
+
+    def build(_folder):
+        return interreflection.measure(scene.load(scene.resolve("ghost_corner")))
+
+    return build_once(tmp_path_factory, "probe-ghost_corner", build)
 
 
 def test_the_ghost_corner_keeps_its_second_bounce(ghost_probe):

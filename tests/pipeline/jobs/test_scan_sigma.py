@@ -10,6 +10,7 @@ from bench.metrics import point_cloud, point_sigma
 from bench.metrics.rangeimage import read_heights_exr
 from bench.pipeline.jobs.scan import run_scan, write_scan
 from bench.render import scene
+from tests.helpers.shared import build_once
 
 
 def _within_2sigma(result):
@@ -20,13 +21,17 @@ def _within_2sigma(result):
 
 @pytest.fixture(scope="module")
 def target_scan(variant, tmp_path_factory):
-    source = scene.resolve("scan_target")
-    result = run_scan(
-        source, frames=8, step_mm=1.0, extractor="gaussian", spp=4, cache_root=tmp_path_factory.mktemp("c")
-    )
-    out = tmp_path_factory.mktemp("scan")
-    write_scan(result, out, source=source, extractor="gaussian", step_mm=1.0)
-    return result, out
+    """``(ScanResult, its output folder)``: 8 frames of scan_target, scanned once per test run
+    (whichever xdist worker asks first); the tests only read them."""
+
+    def build(folder):
+        source = scene.resolve("scan_target")
+        result = run_scan(source, frames=8, step_mm=1.0, extractor="gaussian", spp=4, cache_root=folder / "c")
+        out = folder / "scan"
+        write_scan(result, out, source=source, extractor="gaussian", step_mm=1.0)
+        return result, out
+
+    return build_once(tmp_path_factory, "scan-sigma-target", build)
 
 
 def test_sigma_holds_on_flat_pixels_of_scan_target(target_scan):
