@@ -26,7 +26,7 @@ render
 scan
     Frames per second of :func:`bench.pipeline.jobs.scan.run_scan` (band, per-frame cache) against the naive
     path (``full_frame=True``), with both paths' height errors, and where each cold scan's time
-    goes (``breakdown``: render, truth wait, the rest; the truth's share against its 15 % target).
+    goes (``breakdown``: render, truth, the rest; the truth's share against its 15 % target).
 main_job
     ``laserbench run`` of the Mitsuba scene in fresh processes: cold (new render cache) then warm
     (everything cached), and the ratio.
@@ -352,7 +352,7 @@ def _figures(doc, throughput) -> dict[str, dict[str, Any]]:
         fig["scan/naive_mean_abs_mm"] = _figure([s["naive_mean_abs_mm"]], "mm", "error")
         band = (s.get("breakdown") or {}).get("band")
         if band:
-            for k in ("render_s", "truth_s", "truth_thread_s"):
+            for k in ("render_s", "truth_s"):
                 if band[k] is not None:
                     fig[f"scan/band_{k}"] = _figure([band[k]], "s")
     w = doc.get("sweep", {})

@@ -29,7 +29,7 @@ TRUTH_SHARE_TARGET = 0.15
 #: Phases of ``run_scan``'s frame loop, on the loop's own thread (they add up with ``other_s``).
 _LOOP_PHASES = ("render_s", "truth_s")
 #: Phases on other threads, overlapped with the loop (each within ``total_s``, not additive).
-_OVERLAPPED_PHASES = ("truth_thread_s", "extract_s", "cloud_to_mesh_s")
+_OVERLAPPED_PHASES = ("extract_s", "cloud_to_mesh_s")
 
 
 def scan_breakdown(timings: dict[str, Any]) -> dict[str, Any]:
@@ -38,12 +38,11 @@ def scan_breakdown(timings: dict[str, Any]) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``render_mode``; ``total_s``; the loop's phases ``render_s`` and ``truth_s`` (the time the
-        frames waited for their truth) and ``other_s`` = total - render - truth (scene load, probe,
-        exposure, cache writes waited for, range image and scores); the overlapped phases
-        ``truth_thread_s`` (the batched truth's casting on its thread; None when cast per frame),
-        ``extract_s`` and ``cloud_to_mesh_s`` (on the writer thread); ``shares`` of ``total_s``
-        for each phase (each in [0, 1]); ``truth_share`` = truth_s / total_s against
+        ``render_mode``; ``total_s``; the loop's phases ``render_s`` and ``truth_s`` (the truth's
+        casting, in chunks of frames or frame by frame) and ``other_s`` = total - render - truth
+        (scene load, probe, exposure, cache writes waited for, range image and scores); the
+        overlapped phases ``extract_s`` and ``cloud_to_mesh_s`` (on the writer thread);
+        ``shares`` of ``total_s`` for each phase (each in [0, 1]); ``truth_share`` = truth_s / total_s against
         :data:`TRUTH_SHARE_TARGET` with ``truth_meets``.
     """
     total = float(timings["total_s"])

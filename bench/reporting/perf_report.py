@@ -388,18 +388,18 @@ def scan_breakdown_markdown(s: Mapping[str, Any]) -> list[str]:
     lines = [
         f"Where the cold scans' time goes (`ScanResult.timings`, measured by `{command}`; "
         f"`laserbench perf`: 200 frames, `--quick`: 20). On the frame loop's thread: render, truth "
-        "(the time the frames waited for their truth) and other (scene load, probe, cache writes "
-        "waited for, range image, scores) add up to the total. Overlapped, on their own threads: "
-        "the batched truth's casting, extraction and cloud-to-mesh (share of the total each).\n"
+        "(its ray casts, in chunks of frames) and other (scene load, probe, cache writes waited "
+        "for, range image, scores) add up to the total. Overlapped, on the writer thread: "
+        "extraction and cloud-to-mesh (share of the total each).\n"
     ]
-    header = ["path", "mode", "total s", "render", "truth wait", "other", "truth thread", "extract"]
+    header = ["path", "mode", "total s", "render", "truth", "other", "extract"]
     header.append("cloud-to-mesh")
     rows = []
     for path, b in parts:
         sh = b["shares"]
         cells = [
             f"{_f(b[k], 2)} s ({_pct(sh[k])})" if b[k] is not None else "–"
-            for k in ("render_s", "truth_s", "other_s", "truth_thread_s", "extract_s", "cloud_to_mesh_s")
+            for k in ("render_s", "truth_s", "other_s", "extract_s", "cloud_to_mesh_s")
         ]
         rows.append([path, str(b["render_mode"]), _f(b["total_s"], 2), *cells])
     lines.append(markdown.table(header, rows, numeric=range(2, len(header))))

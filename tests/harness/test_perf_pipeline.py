@@ -14,7 +14,6 @@ WINDOWED = {
     "total_s": 20.0,
     "render_s": 12.0,
     "truth_s": 1.0,
-    "truth_thread_s": 3.0,
     "extract_s": 4.0,
     "cloud_to_mesh_s": 0.5,
     "cache_hits": 0,
@@ -33,7 +32,6 @@ def test_breakdown_splits_the_loop_and_shares_the_total():
             "render_s": 0.6,
             "truth_s": 0.05,
             "other_s": 0.35,
-            "truth_thread_s": 0.15,
             "extract_s": 0.2,
             "cloud_to_mesh_s": 0.025,
         }
@@ -42,11 +40,10 @@ def test_breakdown_splits_the_loop_and_shares_the_total():
     assert b["truth_meets"] is True
 
 
-def test_truth_over_its_share_misses_and_a_per_frame_truth_has_no_thread():
-    naive = {**WINDOWED, "truth_s": 4.0, "truth_thread_s": None, "render_mode": "full_frame"}
+def test_truth_over_its_share_misses():
+    naive = {**WINDOWED, "truth_s": 4.0, "render_mode": "full_frame"}
     b = scan_breakdown(naive)
     assert b["truth_share"] == pytest.approx(0.2) and b["truth_meets"] is False
-    assert b["truth_thread_s"] is None and b["shares"]["truth_thread_s"] is None
     assert b["other_s"] == pytest.approx(4.0)
 
 

@@ -69,9 +69,8 @@ def test_the_batched_truth_of_a_scan_is_each_frame_cast_in_the_moved_scene(varia
     shifts = [-95.0, -30.0, 0.0, 42.5]
     band = render.laser_band(loaded, sweeps={r: (min(shifts), max(shifts)) for r in riding})
     rows = (float(band[0]), float(band[1] - 1))
-    truth_of, pool = truth_ahead(loaded, rest, riding, rows, shifts)
-    with pool:
-        batched = [truth_of(k) for k in range(len(shifts))]
+    truth_of = truth_ahead(loaded, rest, riding, rows, shifts)
+    batched = [truth_of(k) for k in range(len(shifts))]
     assert truth_of.cast_s > 0
     for k, shift in enumerate(shifts):
         _move(params, moving, shift)

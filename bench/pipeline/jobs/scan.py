@@ -335,13 +335,12 @@ def run_scan(
         truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
         truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
 
-    chunked = (
+    scan_truth_of = (
         truth_ahead(loaded, rest_meshes, riding, truth_rows, [start + k * step for k in range(frames)])
         if truth_rows is not None
         else None
     )
-    scan_truth_of, truth_pool = chunked or (None, ThreadPoolExecutor(max_workers=1))
-    with writer, truth_pool, ExtractorRunner([extractor]) as runner:
+    with writer, ExtractorRunner([extractor]) as runner:
         try:
             for k in range(frames):
                 shift = start + k * step
@@ -350,7 +349,7 @@ def run_scan(
                 def build(k=k, shift=shift, seed=seed):
                     nonlocal t_render, t_truth
                     t0 = time.perf_counter()
-                    if scan_truth_of is not None:  # cast with the other frames of its chunk
+                    if scan_truth_of is not None:  # cast with the next frames of its chunk
                         table = scan_truth_of(k)
                         t1 = time.perf_counter()
                         _move(params, moving, shift)
@@ -484,10 +483,7 @@ def run_scan(
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
-        # The time the frames waited for their truth; the batched truth is cast on its own
-        # thread, ahead of the renders (truth_thread_s: its own casting time, overlapped).
-        "truth_s": t_truth,
-        "truth_thread_s": getattr(scan_truth_of, "cast_s", None),
+        "truth_s": t_truth,  # cast in chunks of frames (scan_truth_ahead) or frame by frame
         "extract_s": t_extract,
         "cloud_to_mesh_s": t_c2m[0],  # on the writer thread, overlapping the renders
         "cache_hits": hits,
