@@ -87,7 +87,7 @@ def test_a_recorded_parameter_the_sensor_does_not_use_warns(variant, example, tm
     )
     assert liar.read_text() != body
     for made in example.iterdir():  # the part make_part.py wrote (the scenes read it from beside them)
-        if made.suffix not in (".py", ".xml"):
+        if made.is_file() and made.suffix not in (".py", ".xml"):  # not __pycache__/
             shutil.copy2(made, tmp_path / made.name)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
