@@ -39,7 +39,7 @@ def scan_breakdown(timings: dict[str, Any]) -> dict[str, Any]:
     -------
     dict
         ``render_mode``; ``total_s``; the loop's phases ``render_s`` and ``truth_s`` (the truth's
-        casting, in chunks of frames or frame by frame) and ``other_s`` = total - render - truth
+        casting, before each frame's render) and ``other_s`` = total - render - truth
         (scene load, probe, exposure, cache writes waited for, range image and scores); the
         overlapped phases ``extract_s`` and ``cloud_to_mesh_s`` (on the writer thread);
         ``shares`` of ``total_s`` for each phase (each in [0, 1]); ``truth_share`` = truth_s / total_s against

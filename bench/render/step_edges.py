@@ -58,31 +58,30 @@ def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarra
     return w0 * np.sqrt(1.0 + z * z)
 
 
-def edge_columns(tracer, camera, plane, laser_geometry: dict) -> np.ndarray:
-    """(F, W) bool: per frame, columns where the sheet's width straddles a depth or visibility
-    discontinuity.
+def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
+    """(W,) bool: columns where the sheet's width straddles a depth or visibility discontinuity.
 
     Parameters
     ----------
-    tracer : bench.render.ray_cast.Tracer (one frame per row of the result)
+    scene : mitsuba.Scene
     camera : bench.model.camera_model.CameraModel
     plane : bench.render.truth.LaserPlane
     laser_geometry : dict from ``LaserSheet.geometry()`` (waist, waist distance, wavelength).
     """
-    W, H, F = camera.width, camera.height, tracer.n_frames
-    fan = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    dirs = np.tile(fan, (F, 1))
-    frames = np.repeat(np.arange(F), len(fan))
-    hit0, p0, _ = tracer.intersect(plane.origin, dirs, frames)
-    dirs, p0, frames = dirs[hit0], p0[hit0], frames[hit0]
+    from bench.render.truth import _intersect, _occluded
+
+    W, H = camera.width, camera.height
+    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
+    hit0, p0, _ = _intersect(scene, plane.origin, dirs)
+    dirs, p0 = dirs[hit0], p0[hit0]
     if not len(p0):
-        return np.zeros((F, W), dtype=bool)
+        return np.zeros(W, dtype=bool)
     cols, rows = camera.project(p0)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    dirs, p0, cols, frames = dirs[inside], p0[inside], cols[inside], frames[inside]
+    dirs, p0, cols = dirs[inside], p0[inside], cols[inside]
     n = len(p0)
     if not n:
-        return np.zeros((F, W), dtype=bool)
+        return np.zeros(W, dtype=bool)
     t0 = np.linalg.norm(p0 - plane.origin, axis=1)
     w = sheet_half_width(laser_geometry, t0)
     fractions = np.linspace(-REACH, REACH, OFFSETS)
@@ -90,13 +89,12 @@ def edge_columns(tracer, camera, plane, laser_geometry: dict) -> np.ndarray:
     origins = plane.origin + (fractions[:, None, None] * w[None, :, None]) * plane.normal
     o = origins.reshape(-1, 3)
     d = np.broadcast_to(dirs, (OFFSETS, n, 3)).reshape(-1, 3)
-    ray_frames = np.tile(frames, OFFSETS)
-    hit, p, _ = tracer.intersect(o, d, ray_frames)
+    hit, p, _ = _intersect(scene, o, d)
     dist = np.where(hit, np.einsum("ij,ij->i", p - o, d), np.nan).reshape(OFFSETS, n)
     eye = camera.to_world[:3, 3]
     seen = np.zeros(OFFSETS * n, dtype=bool)
     if hit.any():
-        seen[hit] = ~tracer.occluded(p[hit], np.broadcast_to(eye, p[hit].shape), ray_frames[hit])
+        seen[hit] = ~_occluded(scene, p[hit], np.broadcast_to(eye, p[hit].shape))
     seen = seen.reshape(OFFSETS, n)
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
@@ -113,12 +111,11 @@ def edge_columns(tracer, camera, plane, laser_geometry: dict) -> np.ndarray:
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
     hidden = hit.reshape(OFFSETS, n) & ~seen
     straddles = jump.any(axis=0) | (seen.any(axis=0) & hidden.any(axis=0))
-    col = frames * W + np.rint(cols).astype(np.int64)
-    total = np.bincount(col, minlength=F * W).reshape(F, W)
-    edge = np.bincount(col, weights=straddles.astype(np.float64), minlength=F * W).reshape(F, W)
-    # The share is of the rays a column normally receives (the median column's of its frame), not
-    # of those it got: a column cut by an in-plane shadow edge receives only a few rays, all near
-    # that edge.
-    usual = np.array([max(float(np.median(t[t > 0])) if (t > 0).any() else 1.0, 1.0) for t in total])
-    share = edge / np.maximum(total, usual[:, None])
+    col = np.rint(cols).astype(np.int64)
+    total = np.bincount(col, minlength=W)
+    edge = np.bincount(col, weights=straddles.astype(np.float64), minlength=W)
+    # The share is of the rays a column normally receives (the median column's), not of those it
+    # got: a column cut by an in-plane shadow edge receives only a few rays, all near that edge.
+    usual = max(float(np.median(total[total > 0])), 1.0)
+    share = edge / np.maximum(total, usual)
     return share >= MIN_EDGE_SHARE

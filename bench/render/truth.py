@@ -28,7 +28,6 @@ import math
 import numpy as np
 
 from bench.model.truthtable import TruthTable
-from bench.render.ray_cast import Tracer
 
 #: A refined crossing must lie this close to the laser plane (mm) or it is an occlusion edge.
 PLANE_TOLERANCE_MM = 1e-4
@@ -45,17 +44,37 @@ FAN_RAYS_PER_COLUMN = 16
 FOOTPRINT_SAMPLES = 8
 
 
-def _coarse_signed_distance(tracer: Tracer, camera, plane, rows: np.ndarray) -> np.ndarray:
+def _rays(origins: np.ndarray, directions: np.ndarray):
+    import mitsuba as mi
+
+    o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
+    d = np.ascontiguousarray(directions.T, dtype=np.float32)
+    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d))
+
+
+def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
+    """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
+    if len(directions) == 0:  # Dr.Jit cannot trace an empty wavefront
+        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
+    import drjit as dr
+
+    si = scene.ray_intersect(_rays(origins, directions))
+    valid, p, n = si.is_valid(), si.p, si.n
+    dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
+    return valid.numpy().astype(bool), p.numpy().T.astype(np.float64), n.numpy().T.astype(np.float64)
+
+
+def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarray:
     """Signed distance (mm, float32 precision) to the laser plane of the first hit of every chief
-    ray (frames x rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit, so
-    only one float per ray comes back to numpy."""
+    ray (rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit, so only one
+    float per ray comes back to numpy."""
     import drjit as dr
     import mitsuba as mi
 
-    W, R, F = camera.width, len(rows), tracer.n_frames
-    idx = dr.arange(mi.UInt32, F * R * W)
+    W = camera.width
+    idx = dr.arange(mi.UInt32, len(rows) * W)
     col = mi.Float(idx % W)
-    row = dr.gather(mi.Float, mi.Float(rows.astype(np.float32)), (idx // W) % R)
+    row = dr.gather(mi.Float, mi.Float(rows.astype(np.float32)), idx // W)
     pitch = camera.pitch_mm
     beta = math.radians(camera.tilt_deg)
     xs = (col + 0.5 - W / 2) * pitch
@@ -63,11 +82,27 @@ def _coarse_signed_distance(tracer: Tracer, camera, plane, rows: np.ndarray) -> 
     local = mi.Vector3f(-xs, -ys * math.cos(beta), camera.image_distance - ys * math.sin(beta))
     to_world = mi.AffineTransform4f(mi.ScalarMatrix4f(camera.to_world))
     ray = mi.Ray3f(mi.Point3f(*map(float, camera.to_world[:3, 3])), dr.normalize(to_world @ local))
-    valid, p, _ = tracer.hits(ray, idx // (R * W) if F > 1 else None)
+    si = scene.ray_intersect(ray)
     n = mi.Vector3f(*map(float, plane.normal))
-    dist = dr.dot(p - mi.Point3f(*map(float, plane.origin)), n)
+    dist = dr.dot(si.p - mi.Point3f(*map(float, plane.origin)), n)
+    valid = si.is_valid()
     dr.eval(valid, dist)
-    return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(F, R, W)
+    return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
+
+
+def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """True where the segment origin -> target is blocked (ends shortened by a relative epsilon)."""
+    if len(targets) == 0:
+        return np.zeros(0, dtype=bool)
+    import mitsuba as mi
+
+    delta = targets - origins
+    dist = np.linalg.norm(delta, axis=1)
+    d = delta / dist[:, None]
+    eps = 1e-4 * np.maximum(dist, 1.0)
+    ray = _rays(origins + d * eps[:, None], d)
+    ray.maxt = mi.Float((dist - 2 * eps).astype(np.float32))
+    return np.array(scene.ray_test(ray), dtype=bool)
 
 
 class LaserPlane:
@@ -121,79 +156,51 @@ def compute_truth(
     -------
     TruthTable with one entry per crossing, saturated all False (see :func:`mark_saturated`).
     """
-    if row_range is None:
-        row_range = _row_band(scene, camera, LaserPlane(laser_geometry))
-    return truth_of_frames(
-        Tracer(scene), camera, laser_geometry, row_range, row_step=row_step, step_edges=step_edges
-    )[0]
-
-
-def truth_of_frames(
-    tracer: Tracer,
-    camera,
-    laser_geometry: dict,
-    row_range: tuple[float, float],
-    *,
-    row_step: float = 1.0,
-    step_edges: bool = True,
-) -> list[TruthTable]:
-    """:func:`compute_truth` of every frame of ``tracer`` (``bench.render.ray_cast``), each
-    stage's rays of all frames cast together. ``row_range`` must hold every frame's crossings.
-    Returns one TruthTable per frame."""
     plane = LaserPlane(laser_geometry)
-    W, H, F = camera.width, camera.height, tracer.n_frames
-    lo, hi = row_range
+    W, H = camera.width, camera.height
+    lo, hi = _row_band(scene, camera, plane) if row_range is None else row_range
     rows = np.arange(lo, hi + 1e-9, row_step)
     if len(rows) < 2:  # the sheet crosses no row of the view (a tiny film): no target anywhere
-        empty = TruthTable(
+        return TruthTable(
             cols=np.arange(W, dtype=np.int64),
             rows=np.full(W, np.nan),
             height_mm=np.full(W, np.nan),
             state=np.full(W, "no_target", dtype=object),
             saturated=np.zeros(W, dtype=bool),
         )
-        return [empty] * F
-    s = _coarse_signed_distance(tracer, camera, plane, rows)  # (F, R, W)
+    s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
-    sign_change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
-    bf, bi, bc = np.nonzero(sign_change)
+    sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)
+    bi, bc = np.nonzero(sign_change)
     r0, r1 = rows[bi], rows[bi + 1]
-    s0, s1 = s[bf, bi, bc], s[bf, bi + 1, bc]
+    s0, s1 = s[bi, bc], s[bi + 1, bc]
     cols = bc.astype(np.float64)
-    found_row, found_p, found_s = _refine(tracer, camera, plane, cols, r0, r1, s0, s1, frames=bf)
+    found_row, found_p, found_s = _refine(scene, camera, plane, cols, r0, r1, s0, s1)
     keep = np.abs(found_s) < PLANE_TOLERANCE_MM
-    frames_k, cols_k, rows_k, p_k = bf[keep], bc[keep], found_row[keep], found_p[keep]
+    cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
     # A bracket across an occluding edge can still hold a crossing on a strip of surface narrower
     # than one row (the belt just visible past a block's top edge): look again at sub-rows.
-    more = _sub_row_crossings(tracer, camera, plane, bc[~keep], r0[~keep], r1[~keep], bf[~keep])
+    more = _sub_row_crossings(scene, camera, plane, bc[~keep], r0[~keep], r1[~keep])
     if more[0].size:
         cols_k = np.concatenate([cols_k, more[0]])
         rows_k = np.concatenate([rows_k, more[1]])
         p_k = np.concatenate([p_k, more[2]])
-        frames_k = np.concatenate([frames_k, more[3]])
-    lit = plane.inside_fan(p_k) & ~tracer.occluded(p_k, np.broadcast_to(plane.origin, p_k.shape), frames_k)
+    lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
     states = np.where(lit, "valid", "laser_shadow")
-    entries: list[list] = [[] for _ in range(F)]
-    for k, c, r, pt, st in zip(frames_k, cols_k, rows_k, p_k, states, strict=True):
-        entries[k].append((int(c), float(r), float(pt[2]), str(st)))
-    seen_valid = [set() for _ in range(F)]
-    for k, c in zip(frames_k[lit], cols_k[lit], strict=True):
-        seen_valid[k].add(int(c))
-    for k, found in enumerate(_camera_occluded(tracer, camera, plane, W, H, seen_valid)):
-        entries[k] += found
-    entries = _edge_columns(tracer, camera, plane, entries, W)
+    entries = [
+        (int(c), float(r), float(pt[2]), str(st))
+        for c, r, pt, st in zip(cols_k, rows_k, p_k, states, strict=True)
+    ]
+
+    seen_valid = set(int(c) for c in cols_k[lit])
+    entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
+    entries = _edge_columns(scene, camera, plane, entries, W)
     if step_edges:
         from bench.render.step_edges import edge_columns
 
-        edges = edge_columns(tracer, camera, plane, laser_geometry)
-        entries = [_mark_step_edges(e, edges[k]) for k, e in enumerate(entries)]
-    return [_table(e, W) for e in entries]
-
-
-def _table(entries: list, W: int) -> TruthTable:
-    """One frame's crossings as a TruthTable: columns without any get a ``no_target`` line."""
+        entries = _mark_step_edges(entries, edge_columns(scene, camera, plane, laser_geometry))
     have = {e[0] for e in entries}
-    entries = entries + [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
+    entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
     entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
     cols_a, rows_a, h_a, st_a = zip(*entries, strict=True)
     return TruthTable(
@@ -304,15 +311,14 @@ def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> t
 SUB_ROWS = 16
 
 
-def _sub_row_crossings(tracer: Tracer, camera, plane: LaserPlane, cols, r0, r1, frames):
+def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
     """Crossings inside coarse brackets that straddle a depth discontinuity.
 
-    Each bracket [r0, r1] of column ``cols`` (of frame ``frames``) is sampled at :data:`SUB_ROWS`
-    sub-rows; sign changes between consecutive sub-samples are refined like coarse brackets and
-    kept where they converge to the plane. Returns (cols (K,) int64, rows (K,), points (K, 3),
-    frames (K,) int64).
+    Each bracket [r0, r1] of column ``cols`` is sampled at :data:`SUB_ROWS` sub-rows; sign changes
+    between consecutive sub-samples are refined like coarse brackets and kept where they converge
+    to the plane. Returns (cols (K,) int64, rows (K,), points (K, 3)).
     """
-    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int64))
+    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)))
     if not len(cols):
         return empty
     t = np.linspace(0.0, 1.0, SUB_ROWS + 1)
@@ -320,7 +326,7 @@ def _sub_row_crossings(tracer: Tracer, camera, plane: LaserPlane, cols, r0, r1, 
     sub_cols = np.repeat(cols.astype(np.float64), SUB_ROWS + 1)
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, rows.ravel())
-    hit, p, _ = tracer.intersect(origin, d, np.repeat(frames, SUB_ROWS + 1))
+    hit, p, _ = _intersect(scene, origin, d)
     s = np.where(hit, plane.signed_distance(p), np.nan).reshape(rows.shape)
     change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
     bi, si = np.nonzero(change)
@@ -328,7 +334,7 @@ def _sub_row_crossings(tracer: Tracer, camera, plane: LaserPlane, cols, r0, r1, 
         return empty
     # A sub-bracket is 1/16 row wide: three false-position steps already converge.
     row, point, dist = _refine(
-        tracer,
+        scene,
         camera,
         plane,
         cols[bi].astype(np.float64),
@@ -336,26 +342,13 @@ def _sub_row_crossings(tracer: Tracer, camera, plane: LaserPlane, cols, r0, r1, 
         rows[bi, si + 1],
         s[bi, si],
         s[bi, si + 1],
-        frames=frames[bi],
         iterations=3,
     )
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
-    return cols[bi][ok].astype(np.int64), row[ok], point[ok], frames[bi][ok].astype(np.int64)
+    return cols[bi][ok].astype(np.int64), row[ok], point[ok]
 
 
-def _refine(
-    tracer: Tracer,
-    camera,
-    plane: LaserPlane,
-    cols,
-    r0,
-    r1,
-    s0,
-    s1,
-    *,
-    frames,
-    iterations: int = REFINE_ITERATIONS,
-):
+def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
     """Illinois false position on the row for every bracket; returns (row, point, distance).
 
     Every bracket takes ``iterations`` steps; those still farther than :data:`PLANE_TOLERANCE_MM`
@@ -365,7 +358,6 @@ def _refine(
     origin = camera.to_world[:3, 3]
     n_brackets = len(cols)
     r0, r1, s0, s1 = (np.array(a, dtype=np.float64) for a in (r0, r1, s0, s1))
-    frames = np.zeros(n_brackets, dtype=np.int64) if frames is None else np.asarray(frames)
     row = (r0 + r1) / 2
     point = np.zeros((n_brackets, 3))
     dist = np.full(n_brackets, np.inf)
@@ -381,7 +373,7 @@ def _refine(
             guess = np.where(b1 != b0, a1 - b1 * (a1 - a0) / (b1 - b0), (a0 + a1) / 2)
         guess = np.clip(guess, np.minimum(a0, a1), np.maximum(a0, a1))
         _, d = camera.chief_rays(cols[active], guess)
-        valid, p, n = tracer.intersect(origin, d, frames[active])
+        valid, p, n = _intersect(scene, origin, d)
         # Re-intersect in float64 with the plane of the hit facet.
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.einsum("ij,ij->i", p - origin, n) / np.einsum("ij,ij->i", d, n)
@@ -399,9 +391,15 @@ def _refine(
     return row, point, dist
 
 
-def _footprint_windows(entries: list, W: int) -> tuple[dict, dict, dict]:
-    """One frame's candidate edge columns: ``(windows {col: (lo, hi) rows}, valid rows by column,
-    hidden entry indices by column)`` (see :func:`_edge_columns`)."""
+def _edge_columns(scene, camera, plane: LaserPlane, entries: list, W: int) -> list:
+    """Columns a shadow or occlusion edge runs through, judged over the pixel's width.
+
+    A column whose centre sees no lit line but which borders a column that does is sampled at
+    :data:`FOOTPRINT_SAMPLES` positions across its width. Where any of them sees the lit line the
+    pixel does record laser light (a real sensor sees it, and extractors report it), so the column
+    gets a ``valid`` crossing at the mean row and height of the lit samples, replacing the
+    centre's hidden crossing of the same line (within one row).
+    """
     valid_rows: dict[int, list[float]] = {}
     hidden: dict[int, list[int]] = {}
     for i, (c, r, _, st) in enumerate(entries):
@@ -415,36 +413,20 @@ def _footprint_windows(entries: list, W: int) -> tuple[dict, dict, dict]:
         near = valid_rows.get(c - 1, []) + valid_rows.get(c + 1, [])
         near += [entries[i][1] for i in hidden.get(c, []) if math.isfinite(entries[i][1])]
         windows[c] = (math.floor(min(near)) - 2.0, math.ceil(max(near)) + 2.0)
-    return windows, valid_rows, hidden
-
-
-def _edge_columns(tracer: Tracer, camera, plane: LaserPlane, entries: list[list], W: int) -> list[list]:
-    """Columns a shadow or occlusion edge runs through, judged over the pixel's width.
-
-    A column whose centre sees no lit line but which borders a column that does is sampled at
-    :data:`FOOTPRINT_SAMPLES` positions across its width. Where any of them sees the lit line the
-    pixel does record laser light (a real sensor sees it, and extractors report it), so the column
-    gets a ``valid`` crossing at the mean row and height of the lit samples, replacing the
-    centre's hidden crossing of the same line (within one row). ``entries``: one list of
-    crossings per frame; the samples of every frame are cast together.
-    """
-    per_frame = [_footprint_windows(e, W) for e in entries]
-    offsets = (np.arange(FOOTPRINT_SAMPLES) + 0.5) / FOOTPRINT_SAMPLES - 0.5
-    sub_cols, row_grid, owner = [], [], []  # owner: frame * W + column
-    for k, (windows, _, _) in enumerate(per_frame):
-        for c, (lo, hi) in sorted(windows.items()):
-            rows = np.arange(lo, hi + 1e-9, 1.0)
-            for u in offsets:
-                sub_cols.append(np.full(rows.size, c + u))
-                row_grid.append(rows)
-                owner.append(np.full(rows.size, k * W + c))
-    if not sub_cols:
+    if not windows:
         return entries
+    offsets = (np.arange(FOOTPRINT_SAMPLES) + 0.5) / FOOTPRINT_SAMPLES - 0.5
+    sub_cols, row_grid, owner = [], [], []
+    for c, (lo, hi) in sorted(windows.items()):
+        rows = np.arange(lo, hi + 1e-9, 1.0)
+        for u in offsets:
+            sub_cols.append(np.full(rows.size, c + u))
+            row_grid.append(rows)
+            owner.append(np.full(rows.size, c))
     sub_cols, row_grid, owner = map(np.concatenate, (sub_cols, row_grid, owner))
-    frames = owner // W
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, row_grid)
-    hit, p, _ = tracer.intersect(origin, d, frames)
+    hit, p, _ = _intersect(scene, origin, d)
     s = np.where(hit, plane.signed_distance(p), np.nan)
     # Brackets within one sub-column (consecutive samples of the same sub-column and owner).
     same = (sub_cols[:-1] == sub_cols[1:]) & (owner[:-1] == owner[1:])
@@ -453,57 +435,42 @@ def _edge_columns(tracer: Tracer, camera, plane: LaserPlane, entries: list[list]
     if not i.size:
         return entries
     row, point, dist = _refine(
-        tracer, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1], frames=frames[i]
+        scene, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1]
     )
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
     lit = np.zeros(i.size, dtype=bool)
-    lit[ok] = plane.inside_fan(point[ok]) & ~tracer.occluded(
-        point[ok], np.broadcast_to(plane.origin, point[ok].shape), frames[i][ok]
+    lit[ok] = plane.inside_fan(point[ok]) & ~_occluded(
+        scene, point[ok], np.broadcast_to(plane.origin, point[ok].shape)
     )
-    out = []
-    for k, frame_entries in enumerate(entries):
-        hidden = per_frame[k][2]
-        drop = set()
-        added = []
-        for g in np.unique(owner[i][lit & (frames[i] == k)]):
-            c = int(g - k * W)
-            sel = np.nonzero(lit & (owner[i] == g))[0]
-            sel = sel[np.argsort(row[sel])]
-            # One crossing per line: lit samples more than a row apart belong to different lines.
-            for group in np.split(sel, np.nonzero(np.diff(row[sel]) > 1.0)[0] + 1):
-                r, h = float(row[group].mean()), float(point[group, 2].mean())
-                added.append((c, r, h, "valid"))
-                drop |= {j for j in hidden.get(c, []) if abs(frame_entries[j][1] - r) <= 1.0}
-        out.append([e for j, e in enumerate(frame_entries) if j not in drop] + added)
-    return out
+    drop = set()
+    added = []
+    for c in np.unique(owner[i][lit]):
+        sel = np.nonzero(lit & (owner[i] == c))[0]
+        sel = sel[np.argsort(row[sel])]
+        # One crossing per line: lit samples more than a row apart belong to different lines.
+        for group in np.split(sel, np.nonzero(np.diff(row[sel]) > 1.0)[0] + 1):
+            r, h = float(row[group].mean()), float(point[group, 2].mean())
+            added.append((int(c), r, h, "valid"))
+            drop |= {k for k in hidden.get(int(c), []) if abs(entries[k][1] - r) <= 1.0}
+    return [e for k, e in enumerate(entries) if k not in drop] + added
 
 
-def _camera_occluded(
-    tracer: Tracer, camera, plane: LaserPlane, W: int, H: int, seen_valid: list[set]
-) -> list[list]:
-    """Lit points hidden from the camera, in columns without a valid crossing: one list of
-    crossings per frame (``seen_valid``: each frame's columns with a valid one)."""
-    F = tracer.n_frames
-    fan = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    dirs = np.tile(fan, (F, 1))
-    frames = np.repeat(np.arange(F), len(fan))
-    valid, p, _ = tracer.intersect(plane.origin, dirs, frames)
-    p, frames = p[valid], frames[valid]
-    out: list[list] = [[] for _ in range(F)]
+def _camera_occluded(scene, camera, plane: LaserPlane, W: int, H: int, seen_valid: set) -> list:
+    """Lit points hidden from the camera, in columns without a valid crossing."""
+    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
+    valid, p, _ = _intersect(scene, plane.origin, dirs)
+    p = p[valid]
     if not len(p):
-        return out
+        return []
     cols, rows = camera.project(p)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    p, cols, rows, frames = p[inside], cols[inside], rows[inside], frames[inside]
-    hidden = tracer.occluded(p, np.broadcast_to(camera.to_world[:3, 3], p.shape), frames)
-    taken: list[set] = [set() for _ in range(F)]
-    for k, c, r, pt in zip(
-        frames[hidden], np.rint(cols[hidden]).astype(int), rows[hidden], p[hidden], strict=True
-    ):
-        if c not in seen_valid[k] and c not in taken[k]:
-            taken[k].add(c)
-            out[k].append((int(c), float(r), float(pt[2]), "camera_occluded"))
-    return out
+    p, cols, rows = p[inside], cols[inside], rows[inside]
+    hidden = _occluded(scene, p, np.broadcast_to(camera.to_world[:3, 3], p.shape))
+    out = {}
+    for c, r, pt in zip(np.rint(cols[hidden]).astype(int), rows[hidden], p[hidden], strict=True):
+        if c not in seen_valid and c not in out:
+            out[c] = (int(c), float(r), float(pt[2]), "camera_occluded")
+    return list(out.values())
 
 
 def mark_saturated(

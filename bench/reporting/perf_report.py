@@ -388,7 +388,7 @@ def scan_breakdown_markdown(s: Mapping[str, Any]) -> list[str]:
     lines = [
         f"Where the cold scans' time goes (`ScanResult.timings`, measured by `{command}`; "
         f"`laserbench perf`: 200 frames, `--quick`: 20). On the frame loop's thread: render, truth "
-        "(its ray casts, in chunks of frames) and other (scene load, probe, cache writes waited "
+        "(its ray casts, before each frame's render) and other (scene load, probe, cache writes waited "
         "for, range image, scores) add up to the total. Overlapped, on the writer thread: "
         "extraction and cloud-to-mesh (share of the total each).\n"
     ]

@@ -4,8 +4,10 @@ Every shape whose id does not contain ``belt`` rides the belt: between frames it
 by the scan step through ``mitsuba.traverse`` (no reload, no recompile; the seed is an opaque
 value, so a new seed per frame compiles nothing either). Each frame is rendered only in the band
 of rows where the laser can appear (``render.laser_band``; a scene with interreflections renders
-in full), exposed, extracted inside that band, converted to heights through the calibration and
-stacked into a range image; the ray-cast truth of the same frame gives the truth range image.
+in full), and inside the band the laser only in windows around the frame's true crossings, the
+rest at the ambient's own lower spp (``render.render_windowed``); it is then exposed, extracted
+inside that band, converted to heights through the calibration and stacked into a range image.
+The ray-cast truth of the same frame, cast before its render, gives the truth range image.
 
 Frames are cached (band-sized, uncompressed) under the render cache, keyed by everything that
 changes their pixels, so an interrupted scan resumes where it stopped and a re-run with another
@@ -53,7 +55,6 @@ from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.frames.frame import Frame, FrameRequest
 from bench.pipeline.jobs import scan_metric
 from bench.pipeline.jobs.scan_files import write_scan  # noqa: F401 (callers know it as scan.write_scan)
-from bench.pipeline.jobs.scan_truth_ahead import truth_ahead
 
 
 @dataclasses.dataclass
@@ -335,11 +336,6 @@ def run_scan(
         truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
         truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
 
-    scan_truth_of = (
-        truth_ahead(loaded, rest_meshes, riding, truth_rows, [start + k * step for k in range(frames)])
-        if truth_rows is not None
-        else None
-    )
     with writer, ExtractorRunner([extractor]) as runner:
         try:
             for k in range(frames):
@@ -348,17 +344,13 @@ def run_scan(
 
                 def build(k=k, shift=shift, seed=seed):
                     nonlocal t_render, t_truth
+                    _move(params, moving, shift)
                     t0 = time.perf_counter()
-                    if scan_truth_of is not None:  # cast with the next frames of its chunk
-                        table = scan_truth_of(k)
-                        t1 = time.perf_counter()
-                        _move(params, moving, shift)
-                    else:
-                        _move(params, moving, shift)
-                        table = truth.compute_truth(
-                            loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
-                        )
-                        t1 = time.perf_counter()
+                    # The truth first: the windowed render traces the laser around its crossings.
+                    table = truth.compute_truth(
+                        loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
+                    )
+                    t1 = time.perf_counter()
                     if windowed:  # the laser only where the truth says it can fall
                         laser, ambient, _ = render.render_windowed(loaded, table, band, seed=seed)
                     else:  # only the band is exposed and searched: rows outside it are not rendered
@@ -483,7 +475,7 @@ def run_scan(
     timings = {
         "total_s": time.perf_counter() - t_start,
         "render_s": t_render,
-        "truth_s": t_truth,  # cast in chunks of frames (scan_truth_ahead) or frame by frame
+        "truth_s": t_truth,
         "extract_s": t_extract,
         "cloud_to_mesh_s": t_c2m[0],  # on the writer thread, overlapping the renders
         "cache_hits": hits,

@@ -84,13 +84,20 @@ def test_laser_windows_give_the_lines_the_band_render_gives(short_scan, source, 
     band = run_scan(source, frames=6, step_mm=10.0, extractor="gaussian", cache_root=tmp_path)
     assert band.timings["render_mode"] == "band"
     assert np.array_equal(np.isfinite(band.truth), np.isfinite(windowed.truth))
-    both = np.isfinite(band.heights) & np.isfinite(windowed.heights) & np.isfinite(band.truth)
-    assert both.sum() > 0.98 * np.isfinite(band.heights).sum()
-    err_band = band.heights[both] - band.truth[both]
-    err_win = windowed.heights[both] - windowed.truth[both]
-    assert np.mean(np.abs(err_win)) == pytest.approx(np.mean(np.abs(err_band)), rel=0.15)
-    sigma = np.std(err_band) * np.sqrt(2.0 / both.sum())
-    assert abs(err_win.mean() - err_band.mean()) < 4 * sigma
+    _assert_same_errors_within_noise(windowed, band, coverage=0.98, rel=0.15)
+
+
+def _assert_same_errors_within_noise(a, ref, *, coverage: float, rel: float) -> None:
+    """Two scans of the same frames, rendered differently (independent Monte Carlo noise), each
+    compared with its truth: ``a`` measures nearly every pixel ``ref`` does, with the same mean
+    |error| (within ``rel``) and the same bias (within 4 sigma of the difference of two means)."""
+    both = np.isfinite(ref.heights) & np.isfinite(a.heights) & np.isfinite(ref.truth)
+    assert both.sum() > coverage * np.isfinite(ref.heights).sum()
+    err_ref = ref.heights[both] - ref.truth[both]
+    err_a = a.heights[both] - a.truth[both]
+    assert np.mean(np.abs(err_a)) == pytest.approx(np.mean(np.abs(err_ref)), rel=rel)
+    sigma = np.std(err_ref) * np.sqrt(2.0 / both.sum())
+    assert abs(err_a.mean() - err_ref.mean()) < 4 * sigma
 
 
 def test_object_tops_read_from_the_range_image(short_scan):
@@ -158,13 +165,7 @@ def test_band_render_gives_the_same_lines_as_the_full_frame(variant, source, tmp
     band = run_scan(source, frames=3, step_mm=20.0, extractor="cog", spp=4, cache_root=tmp_path)
     full = run_scan(source, frames=3, step_mm=20.0, extractor="cog", spp=4, full_frame=True)
     # Both are noisy measurements (independent noise draws): compare each with the truth.
-    both = np.isfinite(band.heights) & np.isfinite(full.heights) & np.isfinite(band.truth)
-    assert both.sum() > 0.9 * np.isfinite(full.heights).sum()
-    err_band = band.heights[both] - band.truth[both]
-    err_full = full.heights[both] - full.truth[both]
-    assert np.mean(np.abs(err_band)) == pytest.approx(np.mean(np.abs(err_full)), rel=0.2)
-    sigma = np.std(err_full) * np.sqrt(2.0 / both.sum())
-    assert abs(err_band.mean() - err_full.mean()) < 4 * sigma
+    _assert_same_errors_within_noise(band, full, coverage=0.9, rel=0.2)
     assert np.array_equal(np.isfinite(band.truth), np.isfinite(full.truth))
     assert band.timings["band_rows"][1] - band.timings["band_rows"][0] < 0.3 * 480
 
