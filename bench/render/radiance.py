@@ -118,7 +118,7 @@ def can_render_windowed(loaded, band: tuple[int, int], integrator=None) -> bool:
 
 
 def render_windowed(
-    loaded, truth, band: tuple[int, int], *, seed: int
+    loaded, truth, band: tuple[int, int], *, seed: int, integrator=None
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """One scan frame of the band, traced where it matters at the scene's spp and elsewhere at
     the ambient's own, lower sample count.
@@ -128,7 +128,9 @@ def render_windowed(
     the scene's spp: the laser line and the background under it exactly as the band render gives
     them. Every other pixel of the band can receive no direct laser light; it gets the ambient
     term alone at :func:`ambient_spp` samples (no laser next-event estimation). Both are the
-    estimators ``mi.render`` uses (box filter, the scene's sampler kind), with other random numbers.
+    estimators ``mi.render`` uses (box filter, the scene's sampler kind), with other random numbers,
+    and both passes are ``integrator`` (default: the scene's; see :func:`can_render_windowed`) with
+    its own properties, the outer one with its laser term off.
 
     Measured on profile_target (200-frame scan, see ``results/perf/perf.md``): the traced samples
     fall to ~0.6 of the band render's; the laser light outside the windows is < 1e-9 of the total.
@@ -139,21 +141,19 @@ def render_windowed(
     seconds : float, wall time of both renders
     """
     import drjit as dr
-    import mitsuba as mi
 
     from bench.render import pixel_render
 
     start = time.perf_counter()
     row0, row1 = band
     W = loaded.camera.width
-    if loaded.laser_integrator is None:  # the scene's laser_split (direct light), both terms
-        loaded.laser_integrator = mi.load_dict({"type": "laser_split", "max_depth": 1})
+    window_pass, outer_pass = _window_integrators(loaded, integrator)
     mask = pixel_render.laser_window(truth, band, W, LASER_WINDOW_MARGIN_PX)
     laser = np.zeros(mask.shape, dtype=np.float32)
     ambient = np.zeros(mask.shape, dtype=np.float32)
     rr, cc = np.nonzero(mask)
     laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels(
-        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=loaded.laser_integrator
+        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=window_pass
     )
     rr, cc = np.nonzero(~mask)
     ambient[rr, cc] = pixel_render.render_pixels(
@@ -162,11 +162,27 @@ def render_windowed(
         cc,
         spp=ambient_spp(loaded.spp),
         seed=seed + 104729,
-        integrator=_ambient_integrator(loaded),
+        integrator=outer_pass,
     )[1]
     dr.sync_thread()
     seconds = time.perf_counter() - start
     return flush_negligible(laser), flush_negligible(ambient), seconds
+
+
+def _window_integrators(loaded, integrator=None):
+    """``(window, outer)``: the chosen ``laser_split`` (``integrator`` or the scene's) as it is,
+    and the same with its laser term off; built once per loaded scene and set of properties."""
+    import mitsuba as mi
+
+    props = (integrator or loaded.scene.integrator()).property_values()
+    key = tuple(sorted(props.items()))
+    if loaded.window_integrators is None or loaded.window_integrators[0] != key:
+        loaded.window_integrators = (
+            key,
+            mi.load_dict({"type": "laser_split", **props}),
+            mi.load_dict({"type": "laser_split", **props, "laser": False}),
+        )
+    return loaded.window_integrators[1:]
 
 
 #: Radiance below this is zero, W/(mm² sr): ~1e-21 photo-electrons in any exposure the sensor

@@ -91,3 +91,18 @@ def test_a_windowed_frame_has_no_laser_light_outside_its_windows(frame_inputs):
     assert laser[~mask].max() == 0.0 and laser[mask].max() > 0
     assert (ambient > 0).mean() > 0.9  # the ambient is traced over the whole band
     assert seconds > 0
+
+
+def test_both_passes_are_the_chosen_integrator_and_the_outer_one_has_no_laser(frame_inputs):
+    """A scan whose probe dropped the scene's bounces renders its windows and the rest of the band
+    with that shallower integrator, never with the scene's deeper one."""
+    import mitsuba as mi
+
+    loaded = frame_inputs[0]
+    chosen = mi.load_dict({"type": "laser_split", "max_depth": 1, "visibility_shortcut": False})
+    window, outer = render._window_integrators(loaded, chosen)
+    assert window.property_values() == chosen.property_values()
+    assert outer.property_values() == {**chosen.property_values(), "laser": False}
+    assert render._window_integrators(loaded, chosen)[0] is window  # built once
+    default = render._window_integrators(loaded)[0]
+    assert default.property_values() == loaded.scene.integrator().property_values()

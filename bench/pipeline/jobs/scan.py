@@ -352,7 +352,9 @@ def run_scan(
                     )
                     t1 = time.perf_counter()
                     if windowed:  # the laser only where the truth says it can fall
-                        laser, ambient, _ = render.render_windowed(loaded, table, band, seed=seed)
+                        laser, ambient, _ = render.render_windowed(
+                            loaded, table, band, seed=seed, integrator=integrator
+                        )
                     else:  # only the band is exposed and searched: rows outside it are not rendered
                         laser, ambient, _ = render.render_radiance(
                             loaded, seed=seed, band=band, background_spp=0, integrator=integrator
