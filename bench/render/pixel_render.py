@@ -40,8 +40,6 @@ def laser_window(truth, band: tuple[int, int], width: int, margin_px: int) -> np
         return mask
     # Dilate by a (2m+1)^2 square: rows by spans, then columns by a running maximum.
     m = int(margin_px)
-    seed = np.zeros_like(mask)
-    np.put(seed, np.clip(r, 0, mask.shape[0] - 1) * width + c, True)
     # Row dilation: a crossing within m rows of a pixel lights it (clipped crossings just outside
     # the band still reach in).
     lo = np.clip(r - m, 0, mask.shape[0])
@@ -54,8 +52,7 @@ def laser_window(truth, band: tuple[int, int], width: int, margin_px: int) -> np
     padded = np.pad(rows_mask, ((0, 0), (m, m)))
     run = np.cumsum(padded, axis=1, dtype=np.int32)
     run = np.pad(run, ((0, 0), (1, 0)))
-    mask = (run[:, 2 * m + 1 :] - run[:, : -(2 * m + 1)]) > 0
-    return mask
+    return (run[:, 2 * m + 1 :] - run[:, : -(2 * m + 1)]) > 0
 
 
 def render_pixels(
@@ -102,18 +99,3 @@ def render_pixels(
     out = [dr.block_sum(a, spp) / spp for a in samples]
     dr.eval(*out)
     return [np.array(a, dtype=np.float32) for a in out]
-
-
-def box_smooth(image: np.ndarray, radius: int = 1) -> np.ndarray:
-    """Mean over a (2r+1)^2 square around each pixel (edges: the square clipped to the image),
-    float32 like the input."""
-    img = np.asarray(image, dtype=np.float64)
-    h, w = img.shape
-    k = 2 * radius + 1
-    c = np.pad(img, radius, mode="constant").cumsum(0).cumsum(1)
-    c = np.pad(c, ((1, 0), (1, 0)))
-    total = c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]
-    ones = np.pad(np.ones((h, w)), radius).cumsum(0).cumsum(1)
-    ones = np.pad(ones, ((1, 0), (1, 0)))
-    count = ones[k:, k:] - ones[:-k, k:] - ones[k:, :-k] + ones[:-k, :-k]
-    return (total / count).astype(image.dtype)

@@ -86,13 +86,15 @@ def render_radiance(
     return image[..., -2].copy(), image[..., -1].copy(), seconds
 
 
+#: Rows (and, for a scan frame's laser windows, columns) past a true line where its light can
+#: still fall, px: the line's width, defocus and speckle. The band (``laser_band``) and the laser
+#: windows (``render_windowed``) both use it; on profile_target 8 already hold all but 2e-7 of
+#: the laser light, 10 all but 1e-10.
+LASER_MARGIN_PX = 10
 #: Samples per pixel of the ambient term in a windowed scan frame, as a fraction of the laser's:
 #: the ambient light is smooth and is only the background the extractors subtract (see
 #: :func:`render_windowed`).
 AMBIENT_SPP_FRACTION = 0.5
-#: Rows and columns a laser window reaches past each truth crossing, px: the band's margin
-#: (``laser_band``); 8 already hold all but 2e-7 of profile_target's laser light, 10 all but 1e-10.
-LASER_WINDOW_MARGIN_PX = 10
 
 
 def ambient_spp(spp: int) -> int:
@@ -100,20 +102,18 @@ def ambient_spp(spp: int) -> int:
     return max(1, int(round(spp * AMBIENT_SPP_FRACTION)))
 
 
-def can_render_windowed(loaded, band: tuple[int, int], integrator=None) -> bool:
+def can_render_windowed(loaded, integrator=None) -> bool:
     """True when a scan frame may be rendered by :func:`render_windowed`: direct light only from
     a ``laser_split`` integrator (light can then fall only near the truth's crossings) and a box
-    pixel filter (the estimate ``pixel_render`` reproduces)."""
+    pixel filter (the estimate ``pixel_render`` reproduces, with any sampler the scene has)."""
     from bench.render.plugins.laser_split import LaserSplitIntegrator
 
     chosen = integrator or loaded.scene.integrator()
-    sensor = loaded.scene.sensors()[0]
     return (
         isinstance(chosen, LaserSplitIntegrator)
         and chosen.max_depth == 1
         and chosen.gather_laser
-        and sensor.film().rfilter().class_name() == "BoxFilter"
-        and _band_sensor(loaded, band) is not None
+        and loaded.scene.sensors()[0].film().rfilter().class_name() == "BoxFilter"
     )
 
 
@@ -124,7 +124,7 @@ def render_windowed(
     the ambient's own, lower sample count.
 
     The pixels of ``pixel_render.laser_window`` (every truth crossing widened by
-    :data:`LASER_WINDOW_MARGIN_PX`: ~40 % of profile_target's band) get the scene's integrator at
+    :data:`LASER_MARGIN_PX`: ~40 % of profile_target's band) get the scene's integrator at
     the scene's spp: the laser line and the background under it exactly as the band render gives
     them. Every other pixel of the band can receive no direct laser light; it gets the ambient
     term alone at :func:`ambient_spp` samples (no laser next-event estimation). Both are the
@@ -132,8 +132,8 @@ def render_windowed(
     and both passes are ``integrator`` (default: the scene's; see :func:`can_render_windowed`) with
     its own properties, the outer one with its laser term off.
 
-    Measured on profile_target (200-frame scan, see ``results/perf/perf.md``): the traced samples
-    fall to ~0.6 of the band render's; the laser light outside the windows is < 1e-9 of the total.
+    On profile_target the windows are ~40 % of the band, and the laser light outside them is
+    below 1e-6 of the total (checked by ``tests/render/test_pixel_render.py``).
 
     Returns
     -------
@@ -148,7 +148,7 @@ def render_windowed(
     row0, row1 = band
     W = loaded.camera.width
     window_pass, outer_pass = _window_integrators(loaded, integrator)
-    mask = pixel_render.laser_window(truth, band, W, LASER_WINDOW_MARGIN_PX)
+    mask = pixel_render.laser_window(truth, band, W, LASER_MARGIN_PX)
     laser = np.zeros(mask.shape, dtype=np.float32)
     ambient = np.zeros(mask.shape, dtype=np.float32)
     rr, cc = np.nonzero(mask)
@@ -233,7 +233,7 @@ def _ambient_integrator(loaded):
 
 
 def laser_band(
-    loaded, margin_px: int = 10, sweeps: dict | None = None, max_depth: int | None = None
+    loaded, margin_px: int = LASER_MARGIN_PX, sweeps: dict | None = None, max_depth: int | None = None
 ) -> tuple[int, int] | None:
     """Rows where the laser line, its glints and their blur can appear; None = render everything.
 

@@ -57,7 +57,7 @@ def test_windows_hold_the_laser_light_and_pixels_render_as_mi_render_does(frame_
 
     loaded, band, table = frame_inputs
     row0, row1 = band
-    mask = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_WINDOW_MARGIN_PX)
+    mask = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_MARGIN_PX)
     assert 0.1 < mask.mean() < 0.7  # the point: far fewer pixels than the band
     rr, cc = np.nonzero(mask)
     integrator = mi.load_dict({"type": "laser_split", "max_depth": 1})
@@ -86,7 +86,7 @@ def test_windows_hold_the_laser_light_and_pixels_render_as_mi_render_does(frame_
 def test_a_windowed_frame_has_no_laser_light_outside_its_windows(frame_inputs):
     loaded, band, table = frame_inputs
     laser, ambient, seconds = render.render_windowed(loaded, table, band, seed=7)
-    mask = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_WINDOW_MARGIN_PX)
+    mask = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_MARGIN_PX)
     assert laser.shape == ambient.shape == mask.shape
     assert laser[~mask].max() == 0.0 and laser[mask].max() > 0
     assert (ambient > 0).mean() > 0.9  # the ambient is traced over the whole band

@@ -224,7 +224,7 @@ def run_scan(
         integrator = mi.load_dict({"type": "laser_split", "max_depth": depth})
     band = None if full_frame else render.laser_band(loaded, sweeps=sweeps, max_depth=depth)
     row0, row1 = band or (0, loaded.camera.height)
-    windowed = band is not None and render.can_render_windowed(loaded, band, integrator)
+    windowed = band is not None and render.can_render_windowed(loaded, integrator)
     # Every crossing of the whole travel lies in the band: the truth searches it instead of
     # recomputing the rows from the surfaces each frame.
     truth_rows = (float(row0), float(row1 - 1)) if band else None
@@ -385,7 +385,7 @@ def run_scan(
                             "exposure_time_us": f"{settings.exposure_time_us:.9g}",
                             # How the frame was traced: laser windows and the ambient's own spp.
                             "render": (
-                                f"windowed:{render.LASER_WINDOW_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
+                                f"windowed:{render.LASER_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
                                 if windowed
                                 else "band"
                             ),
