@@ -288,7 +288,7 @@ def csv_text(fieldnames: Sequence[str], rows: Iterable[Mapping[str, Any] | Seque
 
 
 def _column_cells(name: str, values: np.ndarray) -> list[str]:
-    """One numeric column's cells as :func:`_csv_cell` formats them, converted in one pass."""
+    """One column's cells as :func:`_csv_cell` formats them, converted in one pass."""
     arr = np.asarray(values)
     if arr.ndim != 1:
         raise ValueError(f"csv_columns_text: column {name!r} must be 1-D, got shape {arr.shape}")
@@ -303,7 +303,16 @@ def _column_cells(name: str, values: np.ndarray) -> list[str]:
         for i in np.flatnonzero(np.isnan(arr)).tolist():
             cells[i] = ""
         return cells
-    raise ValueError(f"csv_columns_text: column {name!r} has dtype {arr.dtype}, expected bool, int or float")
+    if kind in "UO":
+        cells = ["" if v is None else str(v) for v in arr.tolist()]
+        # The csv module's minimal quoting for the cells that need it (a comma, quote or newline).
+        odd = [i for i, v in enumerate(cells) if any(ch in v for ch in ',"\r\n')]
+        for i in odd:
+            cells[i] = csv_text(["x"], [[cells[i]]]).split("\n", 1)[1].rstrip("\n")
+        return cells
+    raise ValueError(
+        f"csv_columns_text: column {name!r} has dtype {arr.dtype}, expected bool, int, float or str"
+    )
 
 
 def csv_columns_text(columns: Mapping[str, np.ndarray]) -> str:
@@ -311,7 +320,7 @@ def csv_columns_text(columns: Mapping[str, np.ndarray]) -> str:
 
     Parameters
     ----------
-    columns : dict of str -> (N,) bool, int or float array
+    columns : dict of str -> (N,) bool, int, float or str array
         Header name -> the column's values, all of one length, in column order.
 
     Returns

@@ -98,7 +98,20 @@ def test_columns_are_written_as_the_rows_would_be(tmp_path):
     with pytest.raises(ValueError, match="length"):
         fileio.csv_columns_text({"a": f64, "b": f64[:3]})
     with pytest.raises(ValueError, match="dtype"):
-        fileio.csv_columns_text({"s": np.array(["x"])})
+        fileio.csv_columns_text({"z": np.array([1j])})
+
+
+def test_text_columns_are_quoted_as_the_rows_would_be():
+    # Cells that need the csv module's quoting (comma, quote, CR, LF) and ones that do not, in a
+    # str column and an object column (None is an empty cell, as in the row writer).
+    words = ["valid", "a,b", 'say "x"', "", "two\nlines", "cr\r", " space", "edge"]
+    rng = np.random.default_rng(1)
+    pick = rng.integers(0, len(words), 300)
+    text = np.array(words)[pick]
+    objects = np.array([None, *words], dtype=object)[pick]
+    columns = {"col": np.arange(300), "state": text, "note": objects}
+    rows = [[i, text[i], objects[i]] for i in range(300)]
+    assert fileio.csv_columns_text(columns) == fileio.csv_text(list(columns), rows)
 
 
 def test_written_files_get_normal_permissions(tmp_path):

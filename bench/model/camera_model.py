@@ -89,6 +89,43 @@ class CameraModel:
         d = d_local @ R.T
         return self.to_world[:3, 3].copy(), d / np.linalg.norm(d, axis=-1, keepdims=True)
 
+    def chief_row_on_planes(self, cols, point_a, normal_a, point_b, normal_b) -> np.ndarray:
+        """Row (px) at which column ``cols``' chief ray meets the line where two planes cross.
+
+        The chief ray's direction is affine in the sensor's ``ys`` (``-P`` above, turned to the
+        world), so the ray point on plane a lies on plane b for one ``ys``, in closed form. The
+        truth uses it to step from a hit triangle straight to its crossing with the laser plane.
+
+        Parameters
+        ----------
+        cols : (N,) px (fractional columns allowed)
+        point_a, normal_a, point_b, normal_b : (N, 3) or (3,) world mm: a point and a normal of
+            each plane (normals need not be unit length).
+
+        Returns
+        -------
+        (N,) float64 rows; NaN where the ray runs parallel to the line or meets it behind the lens.
+        """
+        cols = np.asarray(cols, dtype=np.float64)
+        R = self.to_world[:3, :3]
+        eye = self.to_world[:3, 3]
+        beta = math.radians(self.tilt_deg)
+        xs = (cols + 0.5 - self.width / 2) * self.pitch_mm
+        # World direction (unnormalised) = A + ys * B.
+        A = np.stack([-xs, np.zeros_like(xs), np.full_like(xs, self.image_distance)], -1) @ R.T
+        B = R @ np.array([0.0, -math.cos(beta), -math.sin(beta)])
+        na, nb = np.asarray(normal_a, dtype=np.float64), np.asarray(normal_b, dtype=np.float64)
+        k = np.sum(na * (np.asarray(point_a, dtype=np.float64) - eye), axis=-1)  # n_a·(p_a - o)
+        dist = np.sum(nb * (eye - np.asarray(point_b, dtype=np.float64)), axis=-1)  # n_b·(o - p_b)
+        na_a, na_b = np.sum(na * A, axis=-1), np.sum(na * B, axis=-1)
+        nb_a, nb_b = np.sum(nb * A, axis=-1), np.sum(nb * B, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ys = -(dist * na_a + k * nb_a) / (dist * na_b + k * nb_b)
+            # In front of the lens: the ray parameter k / (n_a·u) must be positive.
+            ahead = k / (na_a + ys * na_b) > 0
+        rows = ys / self.pitch_mm + self.height / 2 - 0.5
+        return np.where(np.isfinite(rows) & ahead, rows, np.nan)
+
     def project(self, points_world) -> tuple[np.ndarray, np.ndarray]:
         """Chief-ray image (col, row) in px of world points (..., 3); NaN behind the lens."""
         pts = np.asarray(points_world, dtype=np.float64)

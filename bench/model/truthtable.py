@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.fileio import write_csv_rows
+from bench.fileio import write_csv_columns
 
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 
@@ -224,15 +224,8 @@ class TruthTable:
     def write(self, path: str | os.PathLike) -> Path:
         """Write ``truth.csv`` atomically, sorted by column (stable); NaN cells are empty."""
         order = np.argsort(self.cols, kind="stable")
-        records = zip(
-            self.cols[order].tolist(),
-            self.rows[order].tolist(),
-            self.height_mm[order].tolist(),
-            self.state[order].tolist(),
-            self.saturated[order].astype(int).tolist(),
-            strict=True,
-        )
-        return write_csv_rows(path, HEADER, records)
+        columns = (self.cols, self.rows, self.height_mm, self.state, self.saturated.astype(np.int64))
+        return write_csv_columns(path, {name: col[order] for name, col in zip(HEADER, columns, strict=True)})
 
     # ------------------------------------------------------------------------------ column views
 

@@ -58,21 +58,19 @@ def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarra
     return w0 * np.sqrt(1.0 + z * z)
 
 
-def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
+def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     """(W,) bool: columns where the sheet's width straddles a depth or visibility discontinuity.
 
     Parameters
     ----------
-    scene : mitsuba.Scene
+    hits : bench.render.hits.SceneHits of the scene as it stands
     camera : bench.model.camera_model.CameraModel
     plane : bench.render.truth.LaserPlane
     laser_geometry : dict from ``LaserSheet.geometry()`` (waist, waist distance, wavelength).
     """
-    from bench.render.truth import _intersect, _occluded
-
     W, H = camera.width, camera.height
     dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    hit0, p0, _ = _intersect(scene, plane.origin, dirs)
+    hit0, p0, _ = hits.first(plane.origin, dirs)
     dirs, p0 = dirs[hit0], p0[hit0]
     if not len(p0):
         return np.zeros(W, dtype=bool)
@@ -89,12 +87,19 @@ def edge_columns(scene, camera, plane, laser_geometry: dict) -> np.ndarray:
     origins = plane.origin + (fractions[:, None, None] * w[None, :, None]) * plane.normal
     o = origins.reshape(-1, 3)
     d = np.broadcast_to(dirs, (OFFSETS, n, 3)).reshape(-1, 3)
-    hit, p, _ = _intersect(scene, o, d)
+    # The centre sheet is the fan itself, whose hits are p0: only the others are cast.
+    centre = np.zeros((OFFSETS, n), dtype=bool)
+    centre[OFFSETS // 2] = True
+    centre = centre.ravel()
+    hit = np.ones(OFFSETS * n, dtype=bool)
+    p = np.empty((OFFSETS * n, 3))
+    hit[~centre], p[~centre], _ = hits.first(o[~centre], d[~centre])
+    p[centre] = p0
     dist = np.where(hit, np.einsum("ij,ij->i", p - o, d), np.nan).reshape(OFFSETS, n)
     eye = camera.to_world[:3, 3]
     seen = np.zeros(OFFSETS * n, dtype=bool)
     if hit.any():
-        seen[hit] = ~_occluded(scene, p[hit], np.broadcast_to(eye, p[hit].shape))
+        seen[hit] = ~hits.occluded(p[hit], np.broadcast_to(eye, p[hit].shape))
     seen = seen.reshape(OFFSETS, n)
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).

@@ -23,51 +23,38 @@ Heights are world z of the crossing point (the belt top is z = 0 in every bench 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 
 import numpy as np
 
 from bench.model.truthtable import TruthTable
+from bench.render.hits import SceneHits
 
 #: A refined crossing must lie this close to the laser plane (mm) or it is an occlusion edge.
 PLANE_TOLERANCE_MM = 1e-4
-#: False-position iterations; the bracket is already one row wide (4 already agree to 2e-5 px
-#: with a 0.37-row coarse step).
-REFINE_ITERATIONS = 5
-#: Further steps for brackets not yet within the plane tolerance (they then reach ~1e-6 mm).
-EXTRA_ITERATIONS = 3
+#: Refinement steps per bracket. A step meets the chief ray with the scene; the next step goes
+#: straight to where the hit triangle's plane crosses the laser plane (exact when the crossing
+#: lies on that triangle, so most brackets are done in two), else takes a false-position step.
+REFINE_ITERATIONS = 4
+#: A step this close to the laser plane (mm) has found the crossing: its bracket stops.
+CONVERGED_MM = 1e-9
 #: Fan rays per image column used to find camera-occluded lit points (the fan is wider than the
 #: image, so only part of them land in it; 4 left some columns without any).
 FAN_RAYS_PER_COLUMN = 16
 #: Positions across a pixel's width at which a shadow or occlusion edge column is judged (the
 #: smallest lit share it resolves is ~1/16 of the pixel, ~6 % of a line's light).
 FOOTPRINT_SAMPLES = 8
-
-
-def _rays(origins: np.ndarray, directions: np.ndarray):
-    import mitsuba as mi
-
-    o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
-    d = np.ascontiguousarray(directions.T, dtype=np.float32)
-    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d))
-
-
-def _intersect(scene, origins: np.ndarray, directions: np.ndarray):
-    """First hits: (valid (N,) bool, p (N,3) float64, n (N,3) float64 geometric normals)."""
-    if len(directions) == 0:  # Dr.Jit cannot trace an empty wavefront
-        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
-    import drjit as dr
-
-    si = scene.ray_intersect(_rays(origins, directions))
-    valid, p, n = si.is_valid(), si.p, si.n
-    dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
-    return valid.numpy().astype(bool), p.numpy().T.astype(np.float64), n.numpy().T.astype(np.float64)
+#: The states of a crossing the laser or the camera cannot reach.
+_HIDDEN = ("laser_shadow", "camera_occluded")
 
 
 def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarray:
     """Signed distance (mm, float32 precision) to the laser plane of the first hit of every chief
-    ray (rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit, so only one
-    float per ray comes back to numpy."""
+    ray (rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit from the
+    preliminary intersection (the distance along the ray is all it needs), so only one float per
+    ray comes back to numpy."""
     import drjit as dr
     import mitsuba as mi
 
@@ -82,27 +69,12 @@ def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarra
     local = mi.Vector3f(-xs, -ys * math.cos(beta), camera.image_distance - ys * math.sin(beta))
     to_world = mi.AffineTransform4f(mi.ScalarMatrix4f(camera.to_world))
     ray = mi.Ray3f(mi.Point3f(*map(float, camera.to_world[:3, 3])), dr.normalize(to_world @ local))
-    si = scene.ray_intersect(ray)
+    hit = scene.ray_intersect_preliminary(ray, True)  # coherent: neighbouring pixels' chief rays
     n = mi.Vector3f(*map(float, plane.normal))
-    dist = dr.dot(si.p - mi.Point3f(*map(float, plane.origin)), n)
-    valid = si.is_valid()
+    dist = dr.dot(ray(hit.t) - mi.Point3f(*map(float, plane.origin)), n)
+    valid = hit.is_valid()
     dr.eval(valid, dist)
     return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
-
-
-def _occluded(scene, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    """True where the segment origin -> target is blocked (ends shortened by a relative epsilon)."""
-    if len(targets) == 0:
-        return np.zeros(0, dtype=bool)
-    import mitsuba as mi
-
-    delta = targets - origins
-    dist = np.linalg.norm(delta, axis=1)
-    d = delta / dist[:, None]
-    eps = 1e-4 * np.maximum(dist, 1.0)
-    ray = _rays(origins + d * eps[:, None], d)
-    ray.maxt = mi.Float((dist - 2 * eps).astype(np.float32))
-    return np.array(scene.ray_test(ray), dtype=bool)
 
 
 class LaserPlane:
@@ -123,8 +95,17 @@ class LaserPlane:
         return (z > 0) & (np.abs(x) <= z * math.tan(self.half_fan) + 1e-9)
 
     def fan_directions(self, count: int) -> np.ndarray:
-        angles = np.linspace(-self.half_fan, self.half_fan, count)
-        return np.cos(angles)[:, None] * self.axis + np.sin(angles)[:, None] * self.fan_axis
+        """(count, 3) unit directions spread evenly over the fan (read-only: shared by every
+        frame of a scan, whose laser does not move)."""
+        return _fan_directions(tuple(self.axis), tuple(self.fan_axis), self.half_fan, count)
+
+
+@functools.lru_cache(maxsize=8)
+def _fan_directions(axis: tuple, fan_axis: tuple, half_fan: float, count: int) -> np.ndarray:
+    angles = np.linspace(-half_fan, half_fan, count)
+    directions = np.cos(angles)[:, None] * np.asarray(axis) + np.sin(angles)[:, None] * np.asarray(fan_axis)
+    directions.setflags(write=False)
+    return directions
 
 
 def compute_truth(
@@ -168,6 +149,7 @@ def compute_truth(
             state=np.full(W, "no_target", dtype=object),
             saturated=np.zeros(W, dtype=bool),
         )
+    hits = SceneHits(scene)
     s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
     sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)
@@ -175,56 +157,77 @@ def compute_truth(
     r0, r1 = rows[bi], rows[bi + 1]
     s0, s1 = s[bi, bc], s[bi + 1, bc]
     cols = bc.astype(np.float64)
-    found_row, found_p, found_s = _refine(scene, camera, plane, cols, r0, r1, s0, s1)
+    found_row, found_p, found_s = _refine(hits, camera, plane, cols, r0, r1, s0, s1)
     keep = np.abs(found_s) < PLANE_TOLERANCE_MM
     cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
     # A bracket across an occluding edge can still hold a crossing on a strip of surface narrower
     # than one row (the belt just visible past a block's top edge): look again at sub-rows.
-    more = _sub_row_crossings(scene, camera, plane, bc[~keep], r0[~keep], r1[~keep])
+    more = _sub_row_crossings(hits, camera, plane, bc[~keep], r0[~keep], r1[~keep])
     if more[0].size:
         cols_k = np.concatenate([cols_k, more[0]])
         rows_k = np.concatenate([rows_k, more[1]])
         p_k = np.concatenate([p_k, more[2]])
-    lit = plane.inside_fan(p_k) & ~_occluded(scene, p_k, np.broadcast_to(plane.origin, p_k.shape))
-    states = np.where(lit, "valid", "laser_shadow")
-    entries = [
-        (int(c), float(r), float(pt[2]), str(st))
-        for c, r, pt, st in zip(cols_k, rows_k, p_k, states, strict=True)
-    ]
-
-    seen_valid = set(int(c) for c in cols_k[lit])
-    entries += _camera_occluded(scene, camera, plane, W, H, seen_valid)
-    entries = _edge_columns(scene, camera, plane, entries, W)
+    lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, np.broadcast_to(plane.origin, p_k.shape))
+    found = _Crossings(
+        cols_k.astype(np.int64), rows_k, p_k[:, 2].copy(), np.where(lit, "valid", "laser_shadow")
+    )
+    found = found.joined(_camera_occluded(hits, camera, plane, W, H, np.unique(cols_k[lit])))
+    found = _edge_columns(hits, camera, plane, found, W)
     if step_edges:
         from bench.render.step_edges import edge_columns
 
-        entries = _mark_step_edges(entries, edge_columns(scene, camera, plane, laser_geometry))
-    have = {e[0] for e in entries}
-    entries += [(c, math.nan, math.nan, "no_target") for c in range(W) if c not in have]
-    entries.sort(key=lambda e: (e[0], -1 if math.isnan(e[1]) else e[1]))
-    cols_a, rows_a, h_a, st_a = zip(*entries, strict=True)
+        found = _mark_step_edges(found, edge_columns(hits, camera, plane, laser_geometry))
+    missing = np.setdiff1d(np.arange(W), found.col)
+    found = found.joined(
+        _Crossings(
+            missing,
+            np.full(missing.size, np.nan),
+            np.full(missing.size, np.nan),
+            np.full(missing.size, "no_target"),
+        )
+    )
+    # By column, then row (a crossing without a row first); stable, so ties keep their order.
+    order = np.lexsort((np.where(np.isnan(found.row), -1.0, found.row), found.col))
     return TruthTable(
-        cols=np.asarray(cols_a, dtype=np.int64),
-        rows=np.asarray(rows_a, dtype=np.float64),
-        height_mm=np.asarray(h_a, dtype=np.float64),
-        state=np.asarray(st_a, dtype=object),
-        saturated=np.zeros(len(entries), dtype=bool),
+        cols=found.col[order],
+        rows=found.row[order],
+        height_mm=found.height[order],
+        state=found.state[order].astype(object),
+        saturated=np.zeros(order.size, dtype=bool),
     )
 
 
-def _mark_step_edges(entries: list, edge: np.ndarray) -> list:
+@dataclasses.dataclass(frozen=True)
+class _Crossings:
+    """Crossings of one frame while they are found: (K,) column (int64), row (px), height (mm)
+    and state (str) arrays."""
+
+    col: np.ndarray
+    row: np.ndarray
+    height: np.ndarray
+    state: np.ndarray
+
+    def joined(self, other: _Crossings) -> _Crossings:
+        return _Crossings(
+            *(np.concatenate([a, b]) for a, b in zip(self.fields(), other.fields(), strict=True))
+        )
+
+    def fields(self) -> tuple:
+        return self.col, self.row, self.height, self.state
+
+    def where(self, keep: np.ndarray) -> _Crossings:
+        return _Crossings(*(a[keep] for a in self.fields()))
+
+
+def _mark_step_edges(found: _Crossings, edge: np.ndarray) -> _Crossings:
     """Crossings of step-edge columns become ``edge``: a valid one keeps its row and height, a hidden
     one (shadowed or occluded) keeps its row and loses its height (the centre plane sees no surface
     there). Columns with no crossing at all stay as they are."""
-    out = []
-    for c, r, h, st in entries:
-        if edge[c] and st == "valid":
-            out.append((c, r, h, "edge"))
-        elif edge[c] and st in ("laser_shadow", "camera_occluded"):
-            out.append((c, r, math.nan, "edge"))
-        else:
-            out.append((c, r, h, st))
-    return out
+    at_edge = edge[found.col]
+    hidden = at_edge & np.isin(found.state, _HIDDEN)
+    to_edge = hidden | (at_edge & (found.state == "valid"))
+    state = np.where(to_edge, "edge", found.state)
+    return _Crossings(found.col, found.row, np.where(hidden, np.nan, found.height), state)
 
 
 def _one_sided(shape) -> bool:
@@ -311,7 +314,7 @@ def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> t
 SUB_ROWS = 16
 
 
-def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
+def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, r0, r1):
     """Crossings inside coarse brackets that straddle a depth discontinuity.
 
     Each bracket [r0, r1] of column ``cols`` is sampled at :data:`SUB_ROWS` sub-rows; sign changes
@@ -326,15 +329,15 @@ def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
     sub_cols = np.repeat(cols.astype(np.float64), SUB_ROWS + 1)
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, rows.ravel())
-    hit, p, _ = _intersect(scene, origin, d)
+    hit, p, _ = hits.first(origin, d)
     s = np.where(hit, plane.signed_distance(p), np.nan).reshape(rows.shape)
     change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
     bi, si = np.nonzero(change)
     if not bi.size:
         return empty
-    # A sub-bracket is 1/16 row wide: three false-position steps already converge.
+    # A sub-bracket is 1/16 row wide: three steps already converge.
     row, point, dist = _refine(
-        scene,
+        hits,
         camera,
         plane,
         cols[bi].astype(np.float64),
@@ -348,12 +351,16 @@ def _sub_row_crossings(scene, camera, plane: LaserPlane, cols, r0, r1):
     return cols[bi][ok].astype(np.int64), row[ok], point[ok]
 
 
-def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
-    """Illinois false position on the row for every bracket; returns (row, point, distance).
+def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
+    """Refine every bracket [r0, r1] of column ``cols`` to its crossing; returns (row, point, distance).
 
-    Every bracket takes ``iterations`` steps; those still farther than :data:`PLANE_TOLERANCE_MM`
-    from the plane then take up to :data:`EXTRA_ITERATIONS` more (a curved facetted surface seen
-    at a grazing angle converges slowly; a bracket across an occlusion edge never does).
+    Each step casts the chief ray at the current guess (``hits``: :class:`~bench.render.hits.SceneHits`)
+    and keeps the half-bracket whose ends are on opposite sides of the laser plane. The next guess
+    is the row where the hit triangle's own plane crosses the laser plane
+    (``CameraModel.chief_row_on_planes``) when that row lies inside the bracket, else an Illinois
+    false-position step. A bracket stops once a step lies within :data:`CONVERGED_MM` of the
+    plane; one across an occlusion edge never gets there and keeps its last step, which the
+    caller drops (farther than :data:`PLANE_TOLERANCE_MM`).
     """
     origin = camera.to_world[:3, 3]
     n_brackets = len(cols)
@@ -362,36 +369,40 @@ def _refine(scene, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: 
     point = np.zeros((n_brackets, 3))
     dist = np.full(n_brackets, np.inf)
     last_side = np.zeros(n_brackets)
+    guess = _false_position(r0, r1, s0, s1)
     active = np.arange(n_brackets)
-    for step in range(iterations + EXTRA_ITERATIONS):
-        if step >= iterations:
-            active = active[~(np.abs(dist[active]) < PLANE_TOLERANCE_MM)]
-            if not active.size:
-                break
-        a0, a1, b0, b1 = r0[active], r1[active], s0[active], s1[active]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            guess = np.where(b1 != b0, a1 - b1 * (a1 - a0) / (b1 - b0), (a0 + a1) / 2)
-        guess = np.clip(guess, np.minimum(a0, a1), np.maximum(a0, a1))
-        _, d = camera.chief_rays(cols[active], guess)
-        valid, p, n = _intersect(scene, origin, d)
-        # Re-intersect in float64 with the plane of the hit facet.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.einsum("ij,ij->i", p - origin, n) / np.einsum("ij,ij->i", d, n)
-        exact = np.where(valid[:, None], origin + t[:, None] * d, np.nan)
+    for _ in range(iterations):
+        if not active.size:
+            break
+        a0, a1, b0, b1, g = r0[active], r1[active], s0[active], s1[active], guess[active]
+        _, d = camera.chief_rays(cols[active], g)
+        valid, exact, normal = hits.first(origin, d)
         found = np.where(valid, plane.signed_distance(exact), np.nan)
         left = np.sign(found) == np.sign(b0)
         side = last_side[active]
         # Illinois: halve the retained end's value when the same side is kept twice in a row.
-        s1[active] = np.where(left, np.where(side == 1, b1 / 2, b1), found)
-        r1[active] = np.where(left, a1, guess)
-        s0[active] = np.where(left, found, np.where(side == -1, b0 / 2, b0))
-        r0[active] = np.where(left, guess, a0)
+        s1[active] = b1 = np.where(left, np.where(side == 1, b1 / 2, b1), found)
+        r1[active] = a1 = np.where(left, a1, g)
+        s0[active] = b0 = np.where(left, found, np.where(side == -1, b0 / 2, b0))
+        r0[active] = a0 = np.where(left, g, a0)
         last_side[active] = np.where(left, 1, -1)
-        row[active], point[active], dist[active] = guess, exact, found
+        row[active], point[active], dist[active] = g, exact, found
+        on_facet = camera.chief_row_on_planes(cols[active], exact, normal, plane.origin, plane.normal)
+        inside = valid & (on_facet > np.minimum(a0, a1)) & (on_facet < np.maximum(a0, a1))
+        guess[active] = np.where(inside, on_facet, _false_position(a0, a1, b0, b1))
+        active = active[~(np.abs(found) < CONVERGED_MM)]
     return row, point, dist
 
 
-def _edge_columns(scene, camera, plane: LaserPlane, entries: list, W: int) -> list:
+def _false_position(r0, r1, s0, s1) -> np.ndarray:
+    """The false-position row of brackets (r0, r1) with plane distances (s0, s1), inside them."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        guess = np.where(s1 != s0, r1 - s1 * (r1 - r0) / (s1 - s0), (r0 + r1) / 2)
+    guess = np.where(np.isfinite(guess), guess, (r0 + r1) / 2)
+    return np.clip(guess, np.minimum(r0, r1), np.maximum(r0, r1))
+
+
+def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int) -> _Crossings:
     """Columns a shadow or occlusion edge runs through, judged over the pixel's width.
 
     A column whose centre sees no lit line but which borders a column that does is sampled at
@@ -400,77 +411,89 @@ def _edge_columns(scene, camera, plane: LaserPlane, entries: list, W: int) -> li
     gets a ``valid`` crossing at the mean row and height of the lit samples, replacing the
     centre's hidden crossing of the same line (within one row).
     """
-    valid_rows: dict[int, list[float]] = {}
-    hidden: dict[int, list[int]] = {}
-    for i, (c, r, _, st) in enumerate(entries):
-        if st == "valid":
-            valid_rows.setdefault(c, []).append(r)
-        elif st in ("laser_shadow", "camera_occluded"):
-            hidden.setdefault(c, []).append(i)
-    # Candidate columns with the row window their line can take: the neighbours' lit rows.
-    windows = {}
-    for c in {n + d for n in valid_rows for d in (-1, 1)} - set(valid_rows) - {-1, W}:
-        near = valid_rows.get(c - 1, []) + valid_rows.get(c + 1, [])
-        near += [entries[i][1] for i in hidden.get(c, []) if math.isfinite(entries[i][1])]
-        windows[c] = (math.floor(min(near)) - 2.0, math.ceil(max(near)) + 2.0)
-    if not windows:
-        return entries
+    valid = found.state == "valid"
+    hidden = np.isin(found.state, _HIDDEN)
+    valid_cols = np.unique(found.col[valid])
+    candidates = np.setdiff1d(np.union1d(valid_cols - 1, valid_cols + 1), valid_cols)
+    candidates = candidates[(candidates >= 0) & (candidates < W)]
+    if not candidates.size:
+        return found
+    # The row window a candidate's line can take: its neighbours' lit rows and its own hidden ones.
+    low, high = np.full(W + 2, np.inf), np.full(W + 2, -np.inf)  # by column + 1
+    np.minimum.at(low, found.col[valid] + 1, found.row[valid])
+    np.maximum.at(high, found.col[valid] + 1, found.row[valid])
+    own = hidden & np.isfinite(found.row)
+    own_low, own_high = np.full(W + 2, np.inf), np.full(W + 2, -np.inf)
+    np.minimum.at(own_low, found.col[own] + 1, found.row[own])
+    np.maximum.at(own_high, found.col[own] + 1, found.row[own])
+    lo = np.floor(np.minimum.reduce([low[candidates], low[candidates + 2], own_low[candidates + 1]])) - 2.0
+    hi = np.ceil(np.maximum.reduce([high[candidates], high[candidates + 2], own_high[candidates + 1]])) + 2.0
+    # Every candidate's rows lo..hi at each sub-column offset, candidate by candidate.
     offsets = (np.arange(FOOTPRINT_SAMPLES) + 0.5) / FOOTPRINT_SAMPLES - 0.5
-    sub_cols, row_grid, owner = [], [], []
-    for c, (lo, hi) in sorted(windows.items()):
-        rows = np.arange(lo, hi + 1e-9, 1.0)
-        for u in offsets:
-            sub_cols.append(np.full(rows.size, c + u))
-            row_grid.append(rows)
-            owner.append(np.full(rows.size, c))
-    sub_cols, row_grid, owner = map(np.concatenate, (sub_cols, row_grid, owner))
+    n_rows = np.floor(hi - lo + 1e-9).astype(np.int64) + 1
+    per_candidate = n_rows * FOOTPRINT_SAMPLES
+    owner = np.repeat(candidates, per_candidate)
+    start = np.repeat(np.cumsum(per_candidate) - per_candidate, per_candidate)
+    within = np.arange(owner.size) - start  # index inside the candidate's block
+    n_own = np.repeat(n_rows, per_candidate)
+    sub_cols = owner + offsets[within // n_own]
+    row_grid = np.repeat(lo, per_candidate) + (within % n_own)
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, row_grid)
-    hit, p, _ = _intersect(scene, origin, d)
+    hit, p, _ = hits.first(origin, d)
     s = np.where(hit, plane.signed_distance(p), np.nan)
     # Brackets within one sub-column (consecutive samples of the same sub-column and owner).
     same = (sub_cols[:-1] == sub_cols[1:]) & (owner[:-1] == owner[1:])
     bracket = same & ((np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0))
     i = np.nonzero(bracket)[0]
     if not i.size:
-        return entries
-    row, point, dist = _refine(
-        scene, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1]
-    )
+        return found
+    row, point, dist = _refine(hits, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1])
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
     lit = np.zeros(i.size, dtype=bool)
-    lit[ok] = plane.inside_fan(point[ok]) & ~_occluded(
-        scene, point[ok], np.broadcast_to(plane.origin, point[ok].shape)
+    lit[ok] = plane.inside_fan(point[ok]) & ~hits.occluded(
+        point[ok], np.broadcast_to(plane.origin, point[ok].shape)
     )
-    drop = set()
-    added = []
+    drop = np.zeros(found.col.size, dtype=bool)
+    added_col, added_row, added_height = [], [], []
     for c in np.unique(owner[i][lit]):
         sel = np.nonzero(lit & (owner[i] == c))[0]
         sel = sel[np.argsort(row[sel])]
         # One crossing per line: lit samples more than a row apart belong to different lines.
         for group in np.split(sel, np.nonzero(np.diff(row[sel]) > 1.0)[0] + 1):
-            r, h = float(row[group].mean()), float(point[group, 2].mean())
-            added.append((int(c), r, h, "valid"))
-            drop |= {k for k in hidden.get(int(c), []) if abs(entries[k][1] - r) <= 1.0}
-    return [e for k, e in enumerate(entries) if k not in drop] + added
+            r = row[group].mean()
+            added_col.append(c)
+            added_row.append(r)
+            added_height.append(point[group, 2].mean())
+            drop |= hidden & (found.col == c) & (np.abs(found.row - r) <= 1.0)
+    added = _Crossings(
+        np.asarray(added_col, dtype=np.int64),
+        np.asarray(added_row, dtype=np.float64),
+        np.asarray(added_height, dtype=np.float64),
+        np.full(len(added_col), "valid"),
+    )
+    return found.where(~drop).joined(added)
 
 
-def _camera_occluded(scene, camera, plane: LaserPlane, W: int, H: int, seen_valid: set) -> list:
-    """Lit points hidden from the camera, in columns without a valid crossing."""
+def _camera_occluded(hits, camera, plane: LaserPlane, W: int, H: int, seen_valid: np.ndarray) -> _Crossings:
+    """Lit points hidden from the camera, one per column without a valid crossing (``seen_valid``:
+    the columns with one): the first of the fan's rays that lands there."""
+    none = _Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, dtype="<U15"))
     dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    valid, p, _ = _intersect(scene, plane.origin, dirs)
+    valid, p, _ = hits.first(plane.origin, dirs)
     p = p[valid]
     if not len(p):
-        return []
+        return none
     cols, rows = camera.project(p)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
     p, cols, rows = p[inside], cols[inside], rows[inside]
-    hidden = _occluded(scene, p, np.broadcast_to(camera.to_world[:3, 3], p.shape))
-    out = {}
-    for c, r, pt in zip(np.rint(cols[hidden]).astype(int), rows[hidden], p[hidden], strict=True):
-        if c not in seen_valid and c not in out:
-            out[c] = (int(c), float(r), float(pt[2]), "camera_occluded")
-    return list(out.values())
+    hidden = hits.occluded(p, np.broadcast_to(camera.to_world[:3, 3], p.shape))
+    col = np.rint(cols[hidden]).astype(np.int64)
+    new = ~np.isin(col, seen_valid)
+    col, rows, heights = col[new], rows[hidden][new], p[hidden][new, 2]
+    _, first = np.unique(col, return_index=True)
+    first = np.sort(first)  # in the fan's order
+    return _Crossings(col[first], rows[first], heights[first], np.full(first.size, "camera_occluded"))
 
 
 def mark_saturated(
