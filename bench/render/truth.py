@@ -2,11 +2,13 @@
 
 The true line is the chief-ray image of the curve where the laser sheet's centre plane meets the
 surfaces. Per column the camera's chief rays are cast down every row; the line crosses the column
-where the first surface hit changes side of the laser plane. Each such bracket is refined by
-false position (Illinois variant) on the row, re-intersecting the chief ray in float64 with the
-plane of the hit facet, so the row is exact to far below 1e-3 px (float32 hit positions are
-only used to pick the facet). Brackets across a depth discontinuity (an occlusion edge) do not
-converge to the plane and are dropped.
+where the first surface hit changes side of the laser plane. Each such bracket is refined on the
+row: a hit is the chief ray's float64 intersection with the plane of the hit triangle
+(:mod:`bench.render.hits`), and the next step goes straight to the row where that triangle's plane
+crosses the laser plane (closed form; an Illinois false-position step when that row leaves the
+bracket). A crossing on one triangle is found in two casts and exact to float64 rounding.
+Brackets across a depth discontinuity (an occlusion edge) do not converge to the plane and are
+dropped (a strip narrower than a row inside one is looked for at sub-rows).
 
 Each crossing is then ``valid`` if the laser reaches it (inside the fan, shadow ray unblocked),
 ``laser_shadow`` otherwise. Laser-lit points hidden from the camera are found from the laser's
