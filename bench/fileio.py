@@ -305,11 +305,14 @@ def _column_cells(name: str, values: np.ndarray) -> list[str]:
         return cells
     if kind in "UO":
         cells = ["" if v is None else str(v) for v in arr.tolist()]
-        # The csv module's minimal quoting for the cells that need it (a comma, quote or newline).
-        odd = [i for i, v in enumerate(cells) if any(ch in v for ch in ',"\r\n')]
-        for i in odd:
-            cells[i] = csv_text(["x"], [[cells[i]]]).split("\n", 1)[1].rstrip("\n")
-        return cells
+        # The csv module's minimal quoting for the texts that need it (a comma, quote or newline),
+        # judged once per distinct text (a state column holds a handful).
+        quoted = {
+            v: csv_text(["x"], [[v]]).split("\n", 1)[1].rstrip("\n")
+            for v in set(cells)
+            if any(ch in v for ch in ',"\r\n')
+        }
+        return [quoted.get(v, v) for v in cells] if quoted else cells
     raise ValueError(
         f"csv_columns_text: column {name!r} has dtype {arr.dtype}, expected bool, int, float or str"
     )

@@ -306,6 +306,16 @@ def run_scan(
     writer = ThreadPoolExecutor(max_workers=1)  # one thread: its jobs run in submission order
     pending = [writer.submit(c2m_start)]
     stopped = threading.Event()  # set when the scan is interrupted: queued measurements skip
+    exposure_failed = threading.Event()  # queued cache stores skip (an interrupt still stores)
+
+    def expose_frame(frame: Frame, seed: int) -> None:
+        """Fill in a built frame's counts from its radiance (writer thread)."""
+        try:
+            frame.frame = sensor.expose(frame.laser, frame.ambient, settings, seed=seed)
+        except BaseException:
+            exposure_failed.set()  # nothing queued after it may store or measure the frame
+            stopped.set()
+            raise
 
     def measure_frame(runner, k: int, frame: Frame, shift: float) -> None:
         """Extract frame ``k`` and record its line, line model and truth (writer thread)."""
@@ -361,7 +371,6 @@ def run_scan(
                         )
                         laser, ambient = laser[row0:row1], ambient[row0:row1]
                     t2 = time.perf_counter()
-                    counts = sensor.expose(laser, ambient, settings, seed=seed)
                     t_truth += t1 - t0
                     t_render += t2 - t1
                     meta = {
@@ -371,7 +380,13 @@ def run_scan(
                         "seed": seed,
                         "inputs": loaded.inputs,
                     }
-                    return Frame(counts, laser, ambient, table, true_calibration, settings, meta)
+                    unexposed = np.zeros((0, 0), dtype=np.uint8)
+                    built = Frame(unexposed, laser, ambient, table, true_calibration, settings, meta)
+                    # The exposure (numpy: speckle, photon and read noise) is this frame's first job
+                    # on the writer thread, while this thread traces the next frame; the cache store
+                    # and the measurements queued after it see the counts.
+                    pending.append(writer.submit(expose_frame, built, seed))
+                    return built
 
                 if full_frame:
                     frame = build()
@@ -393,7 +408,11 @@ def run_scan(
                     )
 
                     def store_async(fn, *args, **kwargs):
-                        pending.append(writer.submit(fn, *args, **kwargs))
+                        def store():
+                            if not exposure_failed.is_set():  # a frame without counts is never stored
+                                fn(*args, **kwargs)
+
+                        pending.append(writer.submit(store))
 
                     frame, _, hit = cached_frames.obtain(
                         source.path,
