@@ -128,15 +128,27 @@ class SceneHits:
 
     def occluded(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """(N,) bool: True where the segment origin -> target is blocked (ends shortened by a
-        relative epsilon, so the surfaces the segment starts or ends on do not count)."""
-        if len(targets) == 0:
+        relative epsilon, so the surfaces the segment starts or ends on do not count).
+
+        ``origins`` (N, 3), ``targets`` (N, 3) or (3,) world mm; the segments are built in Dr.Jit.
+        """
+        if len(origins) == 0:
             return np.zeros(0, dtype=bool)
+        import drjit as dr
         import mitsuba as mi
 
-        delta = targets - origins
-        dist = np.linalg.norm(delta, axis=1)
-        d = delta / dist[:, None]
-        eps = 1e-4 * np.maximum(dist, 1.0)
-        ray = rays(origins + d * eps[:, None], d)
-        ray.maxt = mi.Float((dist - 2 * eps).astype(np.float32))
-        return np.array(self.scene.ray_test(ray), dtype=bool)
+        # In float64, then rounded to the float32 ray (as the hits' points are float64).
+        start = mi.Point3d(np.ascontiguousarray(np.asarray(origins, dtype=np.float64).T))
+        targets = np.asarray(targets, dtype=np.float64)
+        end = (
+            mi.Point3d(*map(float, targets))
+            if targets.ndim == 1
+            else mi.Point3d(np.ascontiguousarray(targets.T))
+        )
+        delta = end - start
+        dist = dr.norm(delta)
+        d = delta / dist
+        eps = 1e-4 * dr.maximum(dist, 1.0)
+        ray = mi.Ray3f(mi.Point3f(start + d * eps), mi.Vector3f(d))
+        ray.maxt = mi.Float(dist - 2 * eps)
+        return self.scene.ray_test(ray).numpy().astype(bool)

@@ -83,34 +83,26 @@ def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     t0 = np.linalg.norm(p0 - plane.origin, axis=1)
     w = sheet_half_width(laser_geometry, t0)
     fractions = np.linspace(-REACH, REACH, OFFSETS)
-    # (K, n, 3) origins of the parallel sheets; the same directions.
-    origins = plane.origin + (fractions[:, None, None] * w[None, :, None]) * plane.normal
-    o = origins.reshape(-1, 3)
-    d = np.broadcast_to(dirs, (OFFSETS, n, 3)).reshape(-1, 3)
-    # The centre sheet is the fan itself, whose hits are p0: only the others are cast.
-    centre = np.zeros((OFFSETS, n), dtype=bool)
-    centre[OFFSETS // 2] = True
-    centre = centre.ravel()
-    hit = np.ones(OFFSETS * n, dtype=bool)
-    p = np.empty((OFFSETS * n, 3))
-    hit[~centre], p[~centre], _ = hits.first(o[~centre], d[~centre])
-    p[centre] = p0
-    dist = np.where(hit, np.einsum("ij,ij->i", p - o, d), np.nan).reshape(OFFSETS, n)
+    # (K, n, 3) origins of the parallel sheets, with the fan's directions. The centre sheet is
+    # the fan itself, whose hits are p0: only the others are cast.
+    origins = plane.origin + (fractions[:, None] * w[None, :])[..., None] * plane.normal
+    side = np.delete(np.arange(OFFSETS), OFFSETS // 2)
+    hit_side, p_side, _ = hits.first(origins[side].reshape(-1, 3), np.tile(dirs, (side.size, 1)))
+    hit = np.ones((OFFSETS, n), dtype=bool)
+    p = np.empty((OFFSETS, n, 3))
+    hit[side], p[side] = hit_side.reshape(side.size, n), p_side.reshape(side.size, n, 3)
+    p[OFFSETS // 2] = p0
+    dist = np.where(hit, np.einsum("knj,nj->kn", p - origins, dirs), np.nan)
+    hit, p = hit.ravel(), p.reshape(-1, 3)
     eye = camera.to_world[:3, 3]
     seen = np.zeros(OFFSETS * n, dtype=bool)
     if hit.any():
-        seen[hit] = ~hits.occluded(p[hit], np.broadcast_to(eye, p[hit].shape))
+        seen[hit] = ~hits.occluded(p[hit], eye)
     seen = seen.reshape(OFFSETS, n)
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
     step = np.diff(dist, axis=0)
-    # The trend of a column none of whose offsets hit stays NaN (no jump), without the All-NaN
-    # warning nanmedian would raise for it.
-    finite = np.isfinite(step)
-    trend = np.full(step.shape[1:], np.nan)
-    some = finite.any(axis=0)
-    if some.any():
-        trend[some] = np.nanmedian(np.where(finite[:, some], step[:, some], np.nan), axis=0)
+    trend = _finite_median(step)
     with np.errstate(invalid="ignore"):
         jump = np.abs(step - trend) > JUMP_MM
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
@@ -124,3 +116,15 @@ def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     usual = max(float(np.median(total[total > 0])), 1.0)
     share = edge / np.maximum(total, usual)
     return share >= MIN_EDGE_SHARE
+
+
+def _finite_median(values: np.ndarray) -> np.ndarray:
+    """Median over axis 0 of the finite values of (K, n) ``values``, NaN where none is finite:
+    ``np.nanmedian`` without its All-NaN warning, and much faster for a handful of rows."""
+    ordered = np.sort(values, axis=0)  # NaN sorts last
+    count = np.isfinite(values).sum(axis=0)
+    safe = np.maximum(count, 1)
+    lo = np.take_along_axis(ordered, ((safe - 1) // 2)[None], axis=0)[0]
+    hi = np.take_along_axis(ordered, (safe // 2)[None], axis=0)[0]
+    with np.errstate(invalid="ignore"):
+        return np.where(count > 0, (lo + hi) / 2, np.nan)

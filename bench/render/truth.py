@@ -169,7 +169,7 @@ def compute_truth(
         cols_k = np.concatenate([cols_k, more[0]])
         rows_k = np.concatenate([rows_k, more[1]])
         p_k = np.concatenate([p_k, more[2]])
-    lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, np.broadcast_to(plane.origin, p_k.shape))
+    lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, plane.origin)
     found = _Crossings(
         cols_k.astype(np.int64), rows_k, p_k[:, 2].copy(), np.where(lit, "valid", "laser_shadow")
     )
@@ -453,9 +453,7 @@ def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int) ->
     row, point, dist = _refine(hits, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1])
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
     lit = np.zeros(i.size, dtype=bool)
-    lit[ok] = plane.inside_fan(point[ok]) & ~hits.occluded(
-        point[ok], np.broadcast_to(plane.origin, point[ok].shape)
-    )
+    lit[ok] = plane.inside_fan(point[ok]) & ~hits.occluded(point[ok], plane.origin)
     drop = np.zeros(found.col.size, dtype=bool)
     added_col, added_row, added_height = [], [], []
     for c in np.unique(owner[i][lit]):
@@ -489,7 +487,7 @@ def _camera_occluded(hits, camera, plane: LaserPlane, W: int, H: int, seen_valid
     cols, rows = camera.project(p)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
     p, cols, rows = p[inside], cols[inside], rows[inside]
-    hidden = hits.occluded(p, np.broadcast_to(camera.to_world[:3, 3], p.shape))
+    hidden = hits.occluded(p, camera.to_world[:3, 3])
     col = np.rint(cols[hidden]).astype(np.int64)
     new = ~np.isin(col, seen_valid)
     col, rows, heights = col[new], rows[hidden][new], p[hidden][new, 2]

@@ -133,3 +133,19 @@ def test_sheet_half_width_grows_like_a_gaussian_beam():
     z_r = math.pi * 1.0 / 660e-6
     assert sheet_half_width(geo, 400.0) == pytest.approx(1.0)
     assert sheet_half_width(geo, 400.0 + z_r) == pytest.approx(math.sqrt(2))
+
+
+def test_the_trend_is_numpys_median_of_the_finite_steps():
+    """The step edges' per-ray trend equals ``np.nanmedian`` bit for bit, NaN where no offset hit."""
+    import warnings
+
+    from bench.render.step_edges import _finite_median
+
+    rng = np.random.default_rng(0)
+    for rows in (1, 2, 3, 4, 5):
+        values = rng.normal(size=(rows, 3000))
+        values[rng.random(values.shape) < 0.3] = np.nan
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # its All-NaN columns
+            want = np.nanmedian(values, axis=0)
+        np.testing.assert_array_equal(_finite_median(values), want)
