@@ -145,6 +145,27 @@ def _moving_shapes(loaded):
     return params, moving
 
 
+def _preload_extractor(name: str) -> threading.Thread | None:
+    """Start importing a built-in extractor on a daemon thread (None for a plugin: those are
+    only ever imported in their worker). A failure there is left for the runner to report."""
+    from extractors import registry
+
+    def load():
+        try:
+            registry.load(name)
+        except Exception:  # noqa: BLE001 - the runner loads it again and says what is wrong
+            pass
+
+    try:
+        if not registry.is_trusted(name):
+            return None
+    except Exception:  # noqa: BLE001 - an unknown name is the runner's one-line error
+        return None
+    thread = threading.Thread(target=load, name="extractor-preload", daemon=True)
+    thread.start()
+    return thread
+
+
 def run_scan(
     source,
     *,
@@ -188,6 +209,9 @@ def run_scan(
         x_spacing_mm=x_spacing_mm,
         rule=rule,
     )
+    # A built-in extractor's module (numba and its kernels, ~0.5 s) imports on a helper thread
+    # while the scene loads and the probe renders (Dr.Jit releases the GIL while it traces).
+    preload = _preload_extractor(extractor)
     from bench.pipeline.frames import interreflection
     from bench.pipeline.isolation.runner import ExtractorRunner
     from bench.render import param_check, scene, truth
@@ -346,6 +370,8 @@ def run_scan(
         truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
         truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
 
+    if preload is not None:
+        preload.join()
     with writer, ExtractorRunner([extractor]) as runner:
         try:
             for k in range(frames):
