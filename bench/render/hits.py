@@ -84,8 +84,14 @@ class SceneHits:
         import drjit as dr
         import mitsuba as mi
 
-        origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
-        hit = self.scene.ray_intersect_preliminary(rays(origins, directions), False)
+        origins = np.asarray(origins, dtype=np.float64)
+        d = mi.Vector3d(np.ascontiguousarray(directions.T))
+        if origins.ndim == 1:
+            # One shared origin (the lens centre, the laser), opaque: another one compiles nothing.
+            o = mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in origins))
+        else:
+            o = mi.Point3d(np.ascontiguousarray(origins.T))
+        hit = self.scene.ray_intersect_preliminary(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), False)
         valid = hit.is_valid()
         # The hit triangle's corners, gathered in float64 from the table.
         shape_id = dr.reinterpret_array(mi.UInt32, hit.shape)
@@ -96,19 +102,14 @@ class SceneHits:
             for i in corner
         )
         normal = dr.normalize(dr.cross(p1 - p0, p2 - p0))
-        o = mi.Vector3d(np.ascontiguousarray(origins.T))
-        d = mi.Vector3d(np.ascontiguousarray(directions.T))
         along = dr.dot(p0 - o, normal) / dr.dot(d, normal)
         # A degenerate (zero-area) triangle has no plane: its float32 distance stands.
         along = dr.select(dr.isfinite(along), along, mi.Float64(hit.t))
-        point = o + along * d
+        nan = mi.Vector3d(dr.nan)
+        point = dr.select(valid, o + along * d, nan)
+        normal = dr.select(valid, normal, nan)
         dr.eval(valid, point, normal)  # one kernel for the hit and its plane
-        valid = valid.numpy().astype(bool)
-        point = point.numpy().T
-        normal = normal.numpy().T
-        point[~valid] = np.nan
-        normal[~valid] = np.nan
-        return valid, point, normal
+        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
 
     def _surface_interaction(self, origins, directions):
         import drjit as dr
@@ -140,11 +141,10 @@ class SceneHits:
         # In float64, then rounded to the float32 ray (as the hits' points are float64).
         start = mi.Point3d(np.ascontiguousarray(np.asarray(origins, dtype=np.float64).T))
         targets = np.asarray(targets, dtype=np.float64)
-        end = (
-            mi.Point3d(*map(float, targets))
-            if targets.ndim == 1
-            else mi.Point3d(np.ascontiguousarray(targets.T))
-        )
+        if targets.ndim == 1:  # one shared target, opaque (as in :meth:`first`)
+            end = mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in targets))
+        else:
+            end = mi.Point3d(np.ascontiguousarray(targets.T))
         delta = end - start
         dist = dr.norm(delta)
         d = delta / dist
