@@ -361,8 +361,9 @@ def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: i
     is the row where the hit triangle's own plane crosses the laser plane
     (``CameraModel.chief_row_on_planes``) when that row lies inside the bracket, else an Illinois
     false-position step. A bracket stops once a step lies within :data:`CONVERGED_MM` of the
-    plane; one across an occlusion edge never gets there and keeps its last step, which the
-    caller drops (farther than :data:`PLANE_TOLERANCE_MM`).
+    plane. One across an occlusion edge never gets there: it stops when two hit triangles in a
+    row have their crossings outside the bracket and it is still farther than
+    :data:`PLANE_TOLERANCE_MM`, and keeps its last step, which the caller drops.
     """
     origin = camera.to_world[:3, 3]
     n_brackets = len(cols)
@@ -372,6 +373,7 @@ def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: i
     dist = np.full(n_brackets, np.inf)
     last_side = np.zeros(n_brackets)
     guess = _false_position(r0, r1, s0, s1)
+    misses = np.zeros(n_brackets, dtype=np.int64)  # steps in a row whose triangle's crossing fell outside
     active = np.arange(n_brackets)
     for _ in range(iterations):
         if not active.size:
@@ -392,7 +394,14 @@ def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: i
         on_facet = camera.chief_row_on_planes(cols[active], exact, normal, plane.origin, plane.normal)
         inside = valid & (on_facet > np.minimum(a0, a1)) & (on_facet < np.maximum(a0, a1))
         guess[active] = np.where(inside, on_facet, _false_position(a0, a1, b0, b1))
-        active = active[~(np.abs(found) < CONVERGED_MM)]
+        misses[active] = np.where(inside, 0, misses[active] + 1)
+        # Done: on the plane, or far from it with two hit triangles in a row whose crossings lie
+        # outside the bracket (an occlusion edge; a true crossing the caller's sub-row search
+        # then finds on its own strip).
+        done = (np.abs(found) < CONVERGED_MM) | (
+            (misses[active] >= 2) & ~(np.abs(found) < PLANE_TOLERANCE_MM)
+        )
+        active = active[~done]
     return row, point, dist
 
 
