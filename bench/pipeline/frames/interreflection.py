@@ -50,7 +50,9 @@ def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_S
 
     laser = []
     for depth in (shallow, deep):
-        integrator = mi.load_dict({"type": "laser_split", "max_depth": int(depth)})
+        # Laser light only: the ambient term (its own BSDF samples come after each bounce's laser
+        # sample, so the laser AOV is the same) is not traced.
+        integrator = mi.load_dict({"type": "laser_split", "max_depth": int(depth), "ambient": False})
         image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=render._opaque_seed(seed))
         laser.append(np.array(image, dtype=np.float64)[..., -2])
     extra = np.maximum(laser[1] - laser[0], 0.0)

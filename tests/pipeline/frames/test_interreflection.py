@@ -176,3 +176,20 @@ def test_the_scan_cli_warns_about_light_the_scene_leaves_out(profile_probe, tmp_
     scores = json.loads((tmp_path / "s" / "scan_scores.json").read_text())
     assert scores["interreflection"]["negligible"] is False
     assert scanned == [1]  # the scan probed the scene (a cold cache)
+
+
+def test_the_probe_traces_the_laser_alone_and_gets_the_full_integrators_laser(variant):
+    """The probe's renders leave the ambient term out; their laser AOV is the full integrator's,
+    bit for bit (the ambient's samples come after each bounce's laser sample). 2 spp keeps it
+    quick."""
+    import mitsuba as mi
+
+    loaded = scene.load(scene.resolve("profile_target"), spp=2)
+    for depth in (1, 3):
+        full = mi.load_dict({"type": "laser_split", "max_depth": depth})
+        alone = mi.load_dict({"type": "laser_split", "max_depth": depth, "ambient": False})
+        seed = render._opaque_seed(3)
+        a = np.array(mi.render(loaded.scene, integrator=full, spp=2, seed=seed))[..., -2]
+        b = np.array(mi.render(loaded.scene, integrator=alone, spp=2, seed=seed))[..., -2]
+        assert a.max() > 0
+        np.testing.assert_array_equal(a, b)
