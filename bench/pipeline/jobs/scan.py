@@ -54,6 +54,7 @@ from bench.pipeline.frames import cached_frames
 from bench.pipeline.frames import render_cache as cache
 from bench.pipeline.frames.frame import Frame, FrameRequest
 from bench.pipeline.jobs import scan_metric
+from bench.pipeline.jobs.render_gate import RenderGate
 from bench.pipeline.jobs.scan_files import write_scan  # noqa: F401 (callers know it as scan.write_scan)
 
 
@@ -331,9 +332,11 @@ def run_scan(
     pending = [writer.submit(c2m_start)]
     stopped = threading.Event()  # set when the scan is interrupted: queued measurements skip
     exposure_failed = threading.Event()  # queued cache stores skip (an interrupt still stores)
+    gate = RenderGate()  # frame k's writer jobs wait for frame k+1's render (bench.pipeline.jobs.render_gate)
 
-    def expose_frame(frame: Frame, seed: int) -> None:
-        """Fill in a built frame's counts from its radiance (writer thread)."""
+    def expose_frame(k: int, frame: Frame, seed: int) -> None:
+        """Fill in frame ``k``'s counts from its radiance (writer thread)."""
+        gate.wait(k)
         try:
             frame.frame = sensor.expose(frame.laser, frame.ambient, settings, seed=seed)
         except BaseException:
@@ -344,6 +347,7 @@ def run_scan(
     def measure_frame(runner, k: int, frame: Frame, shift: float) -> None:
         """Extract frame ``k`` and record its line, line model and truth (writer thread)."""
         nonlocal t_extract, first_failure
+        gate.wait(k)
         if stopped.is_set():
             return
         t3 = time.perf_counter()
@@ -387,6 +391,7 @@ def run_scan(
                         loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
                     )
                     t1 = time.perf_counter()
+                    gate.begin(k)  # the writer takes up frame k-1 while this render runs
                     if windowed:  # the laser only where the truth says it can fall
                         laser, ambient, _ = render.render_windowed(
                             loaded, table, band, seed=seed, integrator=integrator
@@ -411,7 +416,7 @@ def run_scan(
                     # The exposure (numpy: speckle, photon and read noise) is this frame's first job
                     # on the writer thread, while this thread traces the next frame; the cache store
                     # and the measurements queued after it see the counts.
-                    pending.append(writer.submit(expose_frame, built, seed))
+                    pending.append(writer.submit(expose_frame, k, built, seed))
                     return built
 
                 if full_frame:
@@ -448,16 +453,19 @@ def run_scan(
                         store_async=store_async,
                     )
                     hits += hit
+                gate.begin(k)  # a cached frame: nothing renders, nothing to wait for
                 # Extraction and the frame's measurements run on the writer thread, in frame order,
-                # while this thread moves the objects and renders the next frame.
+                # while this thread renders the next frame.
                 pending.append(writer.submit(measure_frame, runner, k, frame, shift))
                 if progress:
                     progress(k + 1, frames)
+            gate.open_all()
             for job in pending:
                 # Surface a bench bug in the writer's jobs (an unusable cache only warns).
                 job.result()
         except BaseException:
             stopped.set()
+            gate.open_all()
             raise
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
