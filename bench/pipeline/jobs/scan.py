@@ -8,6 +8,9 @@ in full), and inside the band the laser only in windows around the frame's true 
 rest at the ambient's own lower spp (``render.render_windowed``); it is then exposed, extracted
 inside that band, converted to heights through the calibration and stacked into a range image.
 The ray-cast truth of the same frame, cast before its render, gives the truth range image.
+Tracing (truth, render) runs on the calling thread; exposure, cache store, extraction and the
+frame's measurements run on one writer thread, frame k's while frame k+1 renders
+(:mod:`bench.pipeline.jobs.render_gate`).
 
 Frames are cached (band-sized, uncompressed) under the render cache, keyed by everything that
 changes their pixels, so an interrupted scan resumes where it stopped and a re-run with another
