@@ -96,11 +96,9 @@ class SceneHits:
         # The hit triangle's corners, gathered in float64 from the table.
         shape_id = dr.reinterpret_array(mi.UInt32, hit.shape)
         row = dr.gather(mi.UInt32, self._base, shape_id, valid) + hit.prim_index
-        corner = [dr.gather(mi.UInt32, self._faces, 3 * row + k, valid) for k in range(3)]
-        p0, p1, p2 = (
-            mi.Vector3d([dr.gather(mi.Float64, self._vertices, 3 * i + c, valid) for c in range(3)])
-            for i in corner
-        )
+        # A gather of a 3-vector type reads three consecutive entries (a triangle, a vertex).
+        corner = dr.gather(mi.Vector3u, self._faces, row, valid)
+        p0, p1, p2 = (dr.gather(mi.Vector3d, self._vertices, corner[k], valid) for k in range(3))
         normal = dr.normalize(dr.cross(p1 - p0, p2 - p0))
         along = dr.dot(p0 - o, normal) / dr.dot(d, normal)
         # A degenerate (zero-area) triangle has no plane: its float32 distance stands.
