@@ -19,13 +19,24 @@ from __future__ import annotations
 import numpy as np
 
 
-def rays(origins: np.ndarray, directions: np.ndarray):
-    """A ``mi.Ray3f`` wavefront from (3,) or (N, 3) origins and (N, 3) directions (float64 in)."""
+def _points(values: np.ndarray):
+    """``mi.Point3d`` of (N, 3) world points, or of one (3,) point as an opaque value (a point
+    shared by every ray, the lens centre or the laser: another one compiles nothing)."""
+    import drjit as dr
     import mitsuba as mi
 
-    o = np.ascontiguousarray(np.broadcast_to(origins, directions.shape).T, dtype=np.float32)
-    d = np.ascontiguousarray(directions.T, dtype=np.float32)
-    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d))
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 1:
+        return mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in values))
+    return mi.Point3d(np.ascontiguousarray(values.T))
+
+
+def _ray(origins, directions: np.ndarray):
+    """The float32 ray wavefront and its float64 origins and directions (``Point3d``, ``Vector3d``)."""
+    import mitsuba as mi
+
+    o, d = _points(origins), mi.Vector3d(np.ascontiguousarray(directions.T))
+    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), o, d
 
 
 def _all_triangle_meshes(scene) -> bool:
@@ -84,14 +95,8 @@ class SceneHits:
         import drjit as dr
         import mitsuba as mi
 
-        origins = np.asarray(origins, dtype=np.float64)
-        d = mi.Vector3d(np.ascontiguousarray(directions.T))
-        if origins.ndim == 1:
-            # One shared origin (the lens centre, the laser), opaque: another one compiles nothing.
-            o = mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in origins))
-        else:
-            o = mi.Point3d(np.ascontiguousarray(origins.T))
-        hit = self.scene.ray_intersect_preliminary(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), False)
+        ray, o, d = _ray(origins, directions)
+        hit = self.scene.ray_intersect_preliminary(ray, False)
         valid = hit.is_valid()
         # The hit triangle's corners, gathered in float64 from the table.
         shape_id = dr.reinterpret_array(mi.UInt32, hit.shape)
@@ -112,7 +117,7 @@ class SceneHits:
     def _surface_interaction(self, origins, directions):
         import drjit as dr
 
-        si = self.scene.ray_intersect(rays(origins, directions))
+        si = self.scene.ray_intersect(_ray(origins, directions)[0])
         valid, p, n = si.is_valid(), si.p, si.n
         dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
         valid = valid.numpy().astype(bool)
@@ -137,12 +142,7 @@ class SceneHits:
         import mitsuba as mi
 
         # In float64, then rounded to the float32 ray (as the hits' points are float64).
-        start = mi.Point3d(np.ascontiguousarray(np.asarray(origins, dtype=np.float64).T))
-        targets = np.asarray(targets, dtype=np.float64)
-        if targets.ndim == 1:  # one shared target, opaque (as in :meth:`first`)
-            end = mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in targets))
-        else:
-            end = mi.Point3d(np.ascontiguousarray(targets.T))
+        start, end = _points(origins), _points(targets)
         delta = end - start
         dist = dr.norm(delta)
         d = delta / dist
