@@ -106,13 +106,11 @@ class CameraModel:
         -------
         (N,) float64 rows; NaN where the ray runs parallel to the line or meets it behind the lens.
         """
-        cols = np.asarray(cols, dtype=np.float64)
         R = self.to_world[:3, :3]
         eye = self.to_world[:3, 3]
         beta = math.radians(self.tilt_deg)
-        xs = (cols + 0.5 - self.width / 2) * self.pitch_mm
-        # World direction (unnormalised) = A + ys * B.
-        A = np.stack([-xs, np.zeros_like(xs), np.full_like(xs, self.image_distance)], -1) @ R.T
+        # World direction (unnormalised) -P = A + ys * B; A is -P at ys = 0 (the middle row).
+        A = -self.sensor_points(cols, self.height / 2 - 0.5) @ R.T
         B = R @ np.array([0.0, -math.cos(beta), -math.sin(beta)])
         na, nb = np.asarray(normal_a, dtype=np.float64), np.asarray(normal_b, dtype=np.float64)
         k = np.sum(na * (np.asarray(point_a, dtype=np.float64) - eye), axis=-1)  # n_a·(p_a - o)
