@@ -21,12 +21,15 @@ from __future__ import annotations
 import numpy as np
 
 
-def laser_window(truth, band: tuple[int, int], width: int, margin_px: int) -> np.ndarray:
+def laser_window(
+    truth, band: tuple[int, int], width: int, margin_px: int, col_margin_px: int | None = None
+) -> np.ndarray:
     """Pixels of the band where a frame's laser light can fall, (band rows, W) bool.
 
     Every truth crossing (any state: a shadowed or hidden crossing still bounds where a partly
-    lit footprint can be), dilated by ``margin_px`` in rows and columns. A column with no crossing
-    gets light only from its neighbours' (the dilation covers those).
+    lit footprint can be), dilated by ``margin_px`` in rows and ``col_margin_px`` (default: the
+    same) in columns. A column with no crossing gets light only from its neighbours' (the
+    dilation covers those).
     """
     row0, row1 = band
     mask = np.zeros((row1 - row0, width), dtype=bool)
@@ -38,7 +41,7 @@ def laser_window(truth, band: tuple[int, int], width: int, margin_px: int) -> np
     r, c = r[inside], c[inside]
     if r.size == 0:
         return mask
-    # Dilate by a (2m+1)^2 square: rows by spans, then columns by a running maximum.
+    # Dilate by a (2m+1) x (2m'+1) box: rows by spans, then columns by a running maximum.
     m = int(margin_px)
     # Row dilation: a crossing within m rows of a pixel lights it (clipped crossings just outside
     # the band still reach in).
@@ -49,10 +52,25 @@ def laser_window(truth, band: tuple[int, int], width: int, margin_px: int) -> np
     np.add.at(cover, (hi, c), -1)
     rows_mask = np.cumsum(cover[:-1], axis=0) > 0
     # Column dilation: a running OR over 2m+1 columns.
+    m = m if col_margin_px is None else int(col_margin_px)
     padded = np.pad(rows_mask, ((0, 0), (m, m)))
     run = np.cumsum(padded, axis=1, dtype=np.int32)
     run = np.pad(run, ((0, 0), (1, 0)))
     return (run[:, 2 * m + 1 :] - run[:, : -(2 * m + 1)]) > 0
+
+
+def lineless_columns(truth, width: int) -> np.ndarray:
+    """(W,) bool: columns where no crossing is lit and seen (no ``valid`` or ``edge`` state).
+
+    There the extractor sees only the ambient light and its noise, with no line to rise above
+    it: a noise peak there is a false line (a filled hole).
+    """
+    lit = np.zeros(width, dtype=bool)
+    state = np.asarray(truth.state)
+    cols = np.asarray(truth.cols, dtype=np.int64)
+    seen = ((state == "valid") | (state == "edge")) & (cols >= 0) & (cols < width)
+    lit[cols[seen]] = True
+    return ~lit
 
 
 def render_pixels(
@@ -74,9 +92,96 @@ def render_pixels(
     import drjit as dr
     import mitsuba as mi
 
-    n = int(len(rows))
-    if n == 0:
+    if len(rows) == 0:
         return [np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.float32)]
+    sampler, ray, weight = _camera_samples(loaded, rows, cols, spp, seed)
+    _, _, aovs = integrator.sample(loaded.scene, sampler, ray, None, True)
+    samples = [mi.Float(a) * weight[0] for a in aovs]
+    dr.eval(*samples)  # one kernel for every AOV (each block sum would trace the path again)
+    return _pixel_means(samples, spp)
+
+
+def render_pixels_split(
+    loaded, rows: np.ndarray, cols: np.ndarray, *, spp: int, ambient_per_sample: int, seed: int, integrator
+) -> list[np.ndarray]:
+    """Like :func:`render_pixels` with a direct-lighting ``laser_split`` (``max_depth`` 1), but each
+    camera sample's hit is lit by ``ambient_per_sample`` ambient directions.
+
+    The camera ray, its hit and the laser's next-event estimate are traced ``spp`` times per pixel
+    (the laser light, its footprint in the pixel and the hit's antialiasing at ``spp``); the
+    ambient term, whose noise is the visibility of the environment from the hit (measured on
+    profile_target: all of its Monte Carlo variance), gets ``spp * ambient_per_sample`` BSDF
+    directions, stratified together over the pixel by a second sampler of the scene's kind (sample
+    j of a pixel bounces off the hit of camera sample ``j % spp``). Each direction costs a BSDF
+    sample and a visibility ray, a third of a camera sample on profile_target. The estimate is the
+    one ``render_pixels`` makes (the same expectation per pixel), with lower ambient variance per
+    second.
+
+    Returns
+    -------
+    ``[laser, ambient]``: (N,) float32 each, radiance W/(mm² sr).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    if integrator.max_depth != 1:
+        raise ValueError(
+            f"render_pixels_split traces direct light only, not max_depth {integrator.max_depth}"
+        )
+    if len(rows) == 0:
+        return [np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.float32)]
+    from bench.render.plugins.laser_split import laser_lights, laser_next_event
+
+    scene = loaded.scene
+    sampler, ray, weight = _camera_samples(loaded, rows, cols, spp, seed)
+    si = scene.ray_intersect(ray, True)
+    direct = integrator.seen_directly(scene, si, True) if integrator.has_ambient(scene) else mi.Spectrum(0.0)
+    active = si.is_valid()
+    lasers = laser_lights(scene) if integrator.gather_laser else []
+    laser = laser_next_event(scene, sampler, si, si.bsdf(ray), lasers, mi.Spectrum(1.0), active)
+    camera = [mi.Float(laser[0]) * weight[0], mi.Float(direct[0]) * weight[0]]
+    if not integrator.has_ambient(scene):
+        dr.eval(*camera)
+        return _pixel_means(camera, spp)
+    dr.eval(*camera, si, active, weight)  # the hits the ambient directions gather
+    # The ambient directions: a pixel's `per_pixel` lanes are consecutive, as for the camera.
+    bounce = sampler.clone()
+    bounce.set_sample_count(spp * int(ambient_per_sample))
+    per_pixel = bounce.sample_count()  # a stratified sampler may round the count
+    bounce.set_samples_per_wavefront(per_pixel)
+    bounce.seed(dr.opaque(mi.UInt32, seed) + 0x9E3779B9, len(rows) * per_pixel)
+    lane = dr.arange(mi.UInt32, len(rows) * per_pixel)
+    hit = (lane // per_pixel) * spp + (lane % per_pixel) % spp
+    si_b = _gather_hit(si, hit)
+    active_b = dr.gather(mi.Bool, active, hit)
+    ambient = integrator.ambient_bounce(scene, bounce, si_b, si_b.bsdf(), mi.Spectrum(1.0), active_b)
+    ambient = mi.Float(ambient[0]) * dr.gather(mi.Float, weight[0], hit)
+    dr.eval(ambient)
+    laser_mean, direct_mean = _pixel_means(camera, spp)
+    return [laser_mean, direct_mean + _pixel_means([ambient], per_pixel)[0]]
+
+
+def _gather_hit(si, index):
+    """The parts of the surface interactions ``si`` that a BSDF sample and a ray spawned from it
+    read, at ``index``: position, normals, shading frame, incident direction, uv and shape
+    (gathering the whole interaction moved twice the memory)."""
+    import drjit as dr
+    import mitsuba as mi
+
+    out = dr.zeros(mi.SurfaceInteraction3f, dr.width(index))
+    for name in ("p", "n", "sh_frame", "wi", "uv", "shape", "t", "time", "wavelengths"):
+        value = getattr(si, name)
+        setattr(out, name, dr.gather(type(value), value, index))
+    return out
+
+
+def _camera_samples(loaded, rows, cols, spp: int, seed: int):
+    """``(sampler, ray, weight)``: ``spp`` camera samples per pixel ``(rows[i], cols[i])``, laid out
+    as ``mi.render`` lays them out (a pixel's samples consecutive), the sampler seeded for them."""
+    import drjit as dr
+    import mitsuba as mi
+
+    n = int(len(rows))
     sensor = loaded.scene.sensors()[0]
     size = sensor.film().size()
     sampler = sensor.sampler().clone()
@@ -93,9 +198,13 @@ def render_pixels(
     position = mi.Point2f((col + offset.x) / size[0], (row + offset.y) / size[1])
     aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
     ray, weight = sensor.sample_ray(0.0, 0.0, position, aperture)
-    _, _, aovs = integrator.sample(loaded.scene, sampler, ray, None, True)
-    samples = [mi.Float(a) * weight[0] for a in aovs]
-    dr.eval(*samples)  # one kernel for every AOV (each block sum would trace the path again)
-    out = [dr.block_sum(a, spp) / spp for a in samples]
+    return sampler, ray, weight
+
+
+def _pixel_means(samples, per_pixel: int) -> list[np.ndarray]:
+    """Each (N * per_pixel,) evaluated Dr.Jit array averaged over its pixels' samples, (N,) float32."""
+    import drjit as dr
+
+    out = [dr.block_sum(a, per_pixel) / per_pixel for a in samples]
     dr.eval(*out)
     return [np.array(a, dtype=np.float32) for a in out]

@@ -86,20 +86,41 @@ def render_radiance(
     return image[..., -2].copy(), image[..., -1].copy(), seconds
 
 
-#: Rows (and, for a scan frame's laser windows, columns) past a true line where its light can
-#: still fall, px: the line's width, defocus and speckle. The band (``laser_band``) and the laser
-#: windows (``render_windowed``) both use it; on profile_target 8 already hold all but 2e-7 of
-#: the laser light, 10 all but 1e-10.
+#: Rows past a true line where its light can still fall, px: the line's width, defocus and
+#: speckle. The band (``laser_band``) uses it; on profile_target 8 already hold all but 2e-7 of the
+#: laser light, 10 all but 1e-10.
 LASER_MARGIN_PX = 10
-#: Samples per pixel of the ambient term in a windowed scan frame, as a fraction of the laser's:
-#: the ambient light is smooth and is only the background the extractors subtract (see
-#: :func:`render_windowed`).
+#: The laser core of a scan frame (``render_windowed``): rows and columns past a truth crossing
+#: traced at the scene's spp. On profile_target 1e-4 of the laser light falls outside it, at most
+#: 1 count of 255 in any pixel (``tests/render/test_pixel_render.py`` checks the fraction).
+LASER_CORE_ROWS = 6
+LASER_CORE_COLS = 3
+#: Camera samples per pixel outside the core: the laser's tail there is a fraction of a count and
+#: the ambient light, whose noise is the environment's visibility, gets its own directions.
+OUTER_CAMERA_SPP = 2
+#: Ambient directions per pixel outside the core, as a fraction of the scene's spp.
 AMBIENT_SPP_FRACTION = 0.5
 
 
 def ambient_spp(spp: int) -> int:
-    """The ambient sample count a windowed frame of ``spp`` laser samples uses."""
+    """The ambient directions per pixel a windowed frame of ``spp`` traces outside its core."""
     return max(1, int(round(spp * AMBIENT_SPP_FRACTION)))
+
+
+def outer_sampling(spp: int, lineless: bool = False) -> tuple[int, int]:
+    """``(camera samples, ambient directions per camera sample)`` outside a windowed frame's core:
+    :func:`ambient_spp` directions per pixel, or ``spp`` in a lineless column
+    (``pixel_render.lineless_columns``: no line lifts the signal above the ambient's noise)."""
+    camera = min(OUTER_CAMERA_SPP, spp)
+    return camera, max(1, -(-(spp if lineless else ambient_spp(spp)) // camera))
+
+
+def render_signature(spp: int) -> str:
+    """How :func:`render_windowed` traces a frame of ``spp``, for cache keys: a change here is a
+    change of every frame's noise."""
+    camera, per_sample = outer_sampling(spp)
+    dark = outer_sampling(spp, lineless=True)[1]
+    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}"
 
 
 def can_render_windowed(loaded, integrator=None) -> bool:
@@ -120,20 +141,22 @@ def can_render_windowed(loaded, integrator=None) -> bool:
 def render_windowed(
     loaded, truth, band: tuple[int, int], *, seed: int, integrator=None
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """One scan frame of the band, traced where it matters at the scene's spp and elsewhere at
-    the ambient's own, lower sample count.
+    """One scan frame of the band: the laser's core at the scene's spp, the rest with fewer camera
+    samples and the ambient light with its own directions.
 
-    The pixels of ``pixel_render.laser_window`` (every truth crossing widened by
-    :data:`LASER_MARGIN_PX`: ~40 % of profile_target's band) get the scene's integrator at
-    the scene's spp: the laser line and the background under it exactly as the band render gives
-    them. Every other pixel of the band can receive no direct laser light; it gets the ambient
-    term alone at :func:`ambient_spp` samples (no laser next-event estimation). Both are the
-    estimators ``mi.render`` uses (box filter, the scene's sampler kind), with other random numbers,
-    and both passes are ``integrator`` (default: the scene's; see :func:`can_render_windowed`) with
-    its own properties, the outer one with its laser term off.
+    Every pixel of the band is traced with ``integrator`` (default: the scene's; see
+    :func:`can_render_windowed`), laser and ambient, with the estimators ``mi.render`` uses (box
+    filter, the scene's sampler kind) and other random numbers:
 
-    On profile_target the windows are ~40 % of the band, and the laser light outside them is
-    below 1e-6 of the total (checked by ``tests/render/test_pixel_render.py``).
+    * the core (``pixel_render.laser_window`` with :data:`LASER_CORE_ROWS` x
+      :data:`LASER_CORE_COLS`: every truth crossing widened; ~20 % of profile_target's band) at
+      the scene's spp, as a band render traces it;
+    * every other pixel (the line's far tail, below one count, and the background) with
+      :func:`outer_sampling` camera samples and :func:`ambient_spp` ambient directions
+      (``pixel_render.render_pixels_split``): the laser tail is noisier there, in fractions of
+      a count, and the ambient's noise that of :func:`ambient_spp` samples; in a column where no
+      line is lit and seen (``pixel_render.lineless_columns``) the ambient gets ``spp``
+      directions, as in the core, because nothing but its noise can make a line there.
 
     Returns
     -------
@@ -146,43 +169,30 @@ def render_windowed(
 
     start = time.perf_counter()
     row0, row1 = band
-    W = loaded.camera.width
-    window_pass, outer_pass = _window_integrators(loaded, integrator)
-    mask = pixel_render.laser_window(truth, band, W, LASER_MARGIN_PX)
-    laser = np.zeros(mask.shape, dtype=np.float32)
-    ambient = np.zeros(mask.shape, dtype=np.float32)
-    rr, cc = np.nonzero(mask)
+    chosen = integrator or loaded.scene.integrator()
+    core = pixel_render.laser_window(truth, band, loaded.camera.width, LASER_CORE_ROWS, LASER_CORE_COLS)
+    laser = np.zeros(core.shape, dtype=np.float32)
+    ambient = np.zeros(core.shape, dtype=np.float32)
+    rr, cc = np.nonzero(core)
     laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels(
-        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=window_pass
+        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=chosen
     )
-    rr, cc = np.nonzero(~mask)
-    ambient[rr, cc] = pixel_render.render_pixels(
-        loaded,
-        rr + row0,
-        cc,
-        spp=ambient_spp(loaded.spp),
-        seed=seed + 104729,
-        integrator=outer_pass,
-    )[1]
+    lineless = pixel_render.lineless_columns(truth, loaded.camera.width)
+    for dark in (False, True):
+        rr, cc = np.nonzero(~core & (lineless[None, :] == dark))
+        camera, per_sample = outer_sampling(loaded.spp, lineless=dark)
+        laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels_split(
+            loaded,
+            rr + row0,
+            cc,
+            spp=camera,
+            ambient_per_sample=per_sample,
+            seed=seed + (104729 if dark else 1299709),
+            integrator=chosen,
+        )
     dr.sync_thread()
     seconds = time.perf_counter() - start
     return flush_negligible(laser), flush_negligible(ambient), seconds
-
-
-def _window_integrators(loaded, integrator=None):
-    """``(window, outer)``: the chosen ``laser_split`` (``integrator`` or the scene's) as it is,
-    and the same with its laser term off; built once per loaded scene and set of properties."""
-    import mitsuba as mi
-
-    props = (integrator or loaded.scene.integrator()).property_values()
-    key = tuple(sorted(props.items()))
-    if loaded.window_integrators is None or loaded.window_integrators[0] != key:
-        loaded.window_integrators = (
-            key,
-            mi.load_dict({"type": "laser_split", **props}),
-            mi.load_dict({"type": "laser_split", **props, "laser": False}),
-        )
-    return loaded.window_integrators[1:]
 
 
 #: Radiance below this is zero, W/(mm² sr): ~1e-21 photo-electrons in any exposure the sensor

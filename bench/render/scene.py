@@ -268,7 +268,7 @@ class LoadedScene:
         Integrator depth (1 = direct lighting only).
     inputs : dict
         Every file the scene read while loading, ``{path relative to the scene: sha256}``.
-    band_sensors, ambient_integrator, window_integrators :
+    band_sensors, ambient_integrator :
         Derived Mitsuba objects built on first use by ``bench.render.radiance`` (kept so repeated frames
         reuse them).
     """
@@ -283,7 +283,6 @@ class LoadedScene:
     inputs: dict = dataclasses.field(default_factory=dict)
     band_sensors: dict = dataclasses.field(default_factory=dict)
     ambient_integrator: Any = None
-    window_integrators: Any = None
     #: The scene-parameter overrides it was loaded with (spp and seed excluded), for cache keys.
     overrides: dict = dataclasses.field(default_factory=dict)
 

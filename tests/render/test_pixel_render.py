@@ -83,26 +83,101 @@ def test_windows_hold_the_laser_light_and_pixels_render_as_mi_render_does(frame_
     assert centroid(laser[lit]) == pytest.approx(centroid(band_laser[rr, cc][lit]), abs=0.02)
 
 
-def test_a_windowed_frame_has_no_laser_light_outside_its_windows(frame_inputs):
+def test_the_core_holds_the_laser_light_and_a_windowed_frame_is_the_band_render_in_the_mean(frame_inputs):
+    """The laser core (traced at the scene's spp) holds all but 1e-4 of the band render's laser
+    light; the tiered frame traces laser and ambient over the whole band, and over a few seeds its
+    laser and ambient agree with the band render's in total and line position."""
     loaded, band, table = frame_inputs
-    laser, ambient, seconds = render.render_windowed(loaded, table, band, seed=7)
-    mask = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_MARGIN_PX)
-    assert laser.shape == ambient.shape == mask.shape
-    assert laser[~mask].max() == 0.0 and laser[mask].max() > 0
-    assert (ambient > 0).mean() > 0.9  # the ambient is traced over the whole band
-    assert seconds > 0
+    row0, row1 = band
+    core = pixel_render.laser_window(
+        table, band, loaded.camera.width, render.LASER_CORE_ROWS, render.LASER_CORE_COLS
+    )
+    assert 0.05 < core.mean() < 0.4
+    seeds = range(3)
+    band_laser, band_ambient = (
+        np.mean(images, axis=0)[row0:row1]
+        for images in zip(
+            *(render.render_radiance(loaded, seed=s, band=band, background_spp=0)[:2] for s in seeds),
+            strict=True,
+        )
+    )
+    assert band_laser[~core].sum() < 2e-4 * band_laser.sum()
+    frames = [render.render_windowed(loaded, table, band, seed=50 + s) for s in seeds]
+    laser = np.mean([f[0] for f in frames], axis=0)
+    ambient = np.mean([f[1] for f in frames], axis=0)
+    assert laser.shape == ambient.shape == core.shape and frames[0][2] > 0
+    assert (laser[~core] > 0).any()  # the tail is traced, not cut
+    assert laser.sum() == pytest.approx(band_laser.sum(), rel=0.01)
+    assert ambient.sum() == pytest.approx(band_ambient.sum(), rel=0.01)
+    rows = np.arange(row0, row1)[:, None]
+    lit = band_laser.max(axis=0) > 0.05 * band_laser.max()
+    centroid = lambda img: (img * rows).sum(axis=0)[lit] / img.sum(axis=0)[lit]  # noqa: E731
+    assert np.median(np.abs(centroid(laser) - centroid(band_laser))) < 0.02
 
 
-def test_both_passes_are_the_chosen_integrator_and_the_outer_one_has_no_laser(frame_inputs):
-    """A scan whose probe dropped the scene's bounces renders its windows and the rest of the band
-    with that shallower integrator, never with the scene's deeper one."""
+def test_split_pixels_have_the_same_mean_and_less_ambient_noise(frame_inputs):
+    """``render_pixels_split`` against ``render_pixels`` on the same pixels: the same expectation
+    (laser and ambient sums over seeds), and at 2 camera samples its 8 stratified ambient
+    directions per sample leave less ambient error (against a 64-spp reference) than 2 or 8 plain
+    samples. A stratified sampler's rounded count (2 x 5 -> 12 for multijitter) keeps the mean."""
     import mitsuba as mi
 
-    loaded = frame_inputs[0]
-    chosen = mi.load_dict({"type": "laser_split", "max_depth": 1, "visibility_shortcut": False})
-    window, outer = render._window_integrators(loaded, chosen)
-    assert window.property_values() == chosen.property_values()
-    assert outer.property_values() == {**chosen.property_values(), "laser": False}
-    assert render._window_integrators(loaded, chosen)[0] is window  # built once
-    default = render._window_integrators(loaded)[0]
-    assert default.property_values() == loaded.scene.integrator().property_values()
+    loaded, band, table = frame_inputs
+    integrator = loaded.scene.integrator()
+    rows, cols = np.nonzero(np.ones((band[1] - band[0], 160), dtype=bool))
+    rows, cols = rows + band[0], cols + 240
+    reference = pixel_render.render_pixels(loaded, rows, cols, spp=64, seed=1, integrator=integrator)
+
+    def error(render_fn):
+        runs = [render_fn(seed) for seed in range(10, 13)]
+        laser = np.mean([r[0] for r in runs], axis=0)
+        ambient = np.mean([r[1] for r in runs], axis=0)
+        rms = np.sqrt(np.mean([(r[1] - reference[1]) ** 2 for r in runs]))
+        return laser, ambient, rms
+
+    plain2 = error(
+        lambda s: pixel_render.render_pixels(loaded, rows, cols, spp=2, seed=s, integrator=integrator)
+    )
+    plain8 = error(
+        lambda s: pixel_render.render_pixels(loaded, rows, cols, spp=8, seed=s, integrator=integrator)
+    )
+    split = error(
+        lambda s: pixel_render.render_pixels_split(
+            loaded, rows, cols, spp=2, ambient_per_sample=8, seed=s, integrator=integrator
+        )
+    )
+    rounded = error(
+        lambda s: pixel_render.render_pixels_split(
+            loaded, rows, cols, spp=2, ambient_per_sample=5, seed=s, integrator=integrator
+        )
+    )
+    for laser, ambient, _ in (split, rounded):
+        assert laser.sum() == pytest.approx(reference[0].sum(), rel=0.02)
+        assert ambient.sum() == pytest.approx(reference[1].sum(), rel=0.01)
+    assert split[2] < 0.8 * plain8[2] < 0.8 * plain2[2]
+    deeper = mi.load_dict({"type": "laser_split", "max_depth": 2})
+    with pytest.raises(ValueError, match="max_depth 2"):
+        pixel_render.render_pixels_split(
+            loaded, rows, cols, spp=2, ambient_per_sample=2, seed=0, integrator=deeper
+        )
+
+
+def test_lineless_columns_are_those_without_a_lit_seen_crossing():
+    table = types.SimpleNamespace(
+        cols=np.array([0, 1, 1, 2, 3, 4]),
+        state=np.array(["valid", "laser_shadow", "edge", "camera_occluded", "no_target", "laser_shadow"]),
+    )
+    assert pixel_render.lineless_columns(table, 6).tolist() == [False, False, True, True, True, True]
+
+
+def test_every_pass_of_a_windowed_frame_is_the_chosen_integrator(frame_inputs):
+    """A scan whose probe dropped the scene's bounces renders the core and the rest of the band
+    with that integrator, never with the scene's own: here one without ambient light."""
+    import mitsuba as mi
+
+    loaded, band, table = frame_inputs
+    chosen = mi.load_dict({"type": "laser_split", "max_depth": 1, "ambient": False})
+    assert render.can_render_windowed(loaded, chosen)
+    laser, ambient, _ = render.render_windowed(loaded, table, band, seed=3, integrator=chosen)
+    assert laser.max() > 0 and not ambient.any()
+    assert render.render_signature(16) == "tiered:6x3:2x4:8"

@@ -4,8 +4,9 @@ Every shape whose id does not contain ``belt`` rides the belt: between frames it
 by the scan step through ``mitsuba.traverse`` (no reload, no recompile; the seed is an opaque
 value, so a new seed per frame compiles nothing either). Each frame is rendered only in the band
 of rows where the laser can appear (``render.laser_band``; a scene with interreflections renders
-in full), and inside the band the laser only in windows around the frame's true crossings, the
-rest at the ambient's own lower spp (``render.render_windowed``); it is then exposed, extracted
+in full), and inside the band at the scene's spp only in the laser's core around the frame's true
+crossings, the rest with fewer camera samples and the ambient's own directions
+(``render.render_windowed``); it is then exposed, extracted
 inside that band, converted to heights through the calibration and stacked into a range image.
 The ray-cast truth of the same frame, cast before its render, gives the truth range image.
 Tracing (truth, render) runs on the calling thread; exposure, cache store, extraction and the
@@ -433,11 +434,7 @@ def run_scan(
                             "max_depth": depth,
                             "exposure_time_us": f"{settings.exposure_time_us:.9g}",
                             # How the frame was traced: laser windows and the ambient's own spp.
-                            "render": (
-                                f"windowed:{render.LASER_MARGIN_PX}:{render.ambient_spp(loaded.spp)}"
-                                if windowed
-                                else "band"
-                            ),
+                            "render": render.render_signature(loaded.spp) if windowed else "band",
                         },
                     )
 

@@ -44,54 +44,64 @@ class LaserSplitIntegrator(LaserIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         lasers = laser_lights(scene) if self.gather_laser else []
-        has_ambient = self.gather_ambient and len(scene.emitters()) > len(laser_lights(scene))
-        ctx = mi.BSDFContext()
+        has_ambient = self.has_ambient(scene)
         laser = mi.Spectrum(0.0)
-        ambient = mi.Spectrum(0.0)
         throughput = mi.Spectrum(1.0)
         ray = mi.Ray3f(ray)
         active = mi.Bool(active)
         si = scene.ray_intersect(ray, active)
-        env_only = self.visibility_shortcut and _environment_only(scene)
-        if has_ambient:
-            # Emitters seen directly by the camera (area lights, the environment).
-            if not env_only:
-                ambient += dr.select(si.is_valid(), si.emitter(scene).eval(si, active), 0.0)
-            env = scene.environment()
-            if env is not None:
-                ambient += dr.select(active & ~si.is_valid(), env.eval(si, active), 0.0)
+        ambient = self.seen_directly(scene, si, active) if has_ambient else mi.Spectrum(0.0)
         active &= si.is_valid()
         for depth in range(self.max_depth):
             bsdf = si.bsdf(ray)
             laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active)
             if not has_ambient and depth + 1 == self.max_depth:
                 break
+            if depth + 1 == self.max_depth:
+                ambient += self.ambient_bounce(scene, sampler, si, bsdf, throughput, active)
+                break
+            ctx = mi.BSDFContext()
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
             active &= bs.pdf > 0
             ray = si.spawn_ray(si.to_world(bs.wo))
             throughput *= weight
-            if depth + 1 == self.max_depth and env_only:
-                # Last bounce and no emissive shape: only the environment can be reached, so
-                # a visibility test (no surface interaction to build) gives the same estimate.
-                escaped = active & ~scene.ray_test(ray, active)
-                ambient += dr.select(escaped, throughput * _environment_radiance(scene, ray, escaped), 0.0)
-                break
             si_next = scene.ray_intersect(ray, active)
             if has_ambient:
-                if not env_only:
-                    hit_emitter = si_next.emitter(scene)
-                    ambient += dr.select(
-                        active & si_next.is_valid(), throughput * hit_emitter.eval(si_next, active), 0.0
-                    )
-                env = scene.environment()
-                if env is not None:
-                    ambient += dr.select(
-                        active & ~si_next.is_valid(), throughput * env.eval(si_next, active), 0.0
-                    )
+                ambient += throughput * self.seen_directly(scene, si_next, active)
             active &= si_next.is_valid()
             si = si_next
         total = laser + ambient
         return total, mi.Bool(True), [laser[0], ambient[0]]
+
+    def has_ambient(self, scene) -> bool:
+        """True when ambient light is gathered and some emitter other than a laser exists."""
+        return self.gather_ambient and len(scene.emitters()) > len(laser_lights(scene))
+
+    def seen_directly(self, scene, si, active):
+        """Ambient radiance along the ray that made ``si``: the emitter it hits (an area light), or
+        the environment when it escapes."""
+        ambient = mi.Spectrum(0.0)
+        if not (self.visibility_shortcut and _environment_only(scene)):
+            ambient += dr.select(active & si.is_valid(), si.emitter(scene).eval(si, active), 0.0)
+        env = scene.environment()
+        if env is not None:
+            ambient += dr.select(active & ~si.is_valid(), env.eval(si, active), 0.0)
+        return ambient
+
+    def ambient_bounce(self, scene, sampler, si, bsdf, throughput, active):
+        """Ambient light reaching the path at ``si`` along one BSDF-sampled direction (the last
+        bounce), times ``throughput``; consumes one 1-D and one 2-D sample."""
+        ctx = mi.BSDFContext()
+        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+        active = active & (bs.pdf > 0)
+        ray = si.spawn_ray(si.to_world(bs.wo))
+        throughput = throughput * weight
+        if self.visibility_shortcut and _environment_only(scene):
+            # No emissive shape: only the environment can be reached, so a visibility test (no
+            # surface interaction to build) gives the same estimate.
+            escaped = active & ~scene.ray_test(ray, active)
+            return dr.select(escaped, throughput * _environment_radiance(scene, ray, escaped), 0.0)
+        return throughput * self.seen_directly(scene, scene.ray_intersect(ray, active), active)
 
 
 def _environment_only(scene) -> bool:
