@@ -143,7 +143,8 @@ def render_pixels_split(
     if not integrator.has_ambient(scene):
         dr.eval(*camera)
         return _pixel_means(camera, spp)
-    dr.eval(*camera, si, active, weight)  # the hits the ambient directions gather
+    # Only the hit's fields the ambient directions read are stored for them to gather.
+    dr.eval(*camera, *(getattr(si, name) for name in _HIT_FIELDS), active, weight)
     # The ambient directions: a pixel's `per_pixel` lanes are consecutive, as for the camera.
     bounce = sampler.clone()
     bounce.set_sample_count(spp * int(ambient_per_sample))
@@ -161,15 +162,18 @@ def render_pixels_split(
     return [laser_mean, direct_mean + _pixel_means([ambient], per_pixel)[0]]
 
 
+#: The fields of a surface interaction that a BSDF sample and a ray spawned from it read.
+_HIT_FIELDS = ("p", "n", "sh_frame", "wi", "uv", "shape", "t", "time", "wavelengths")
+
+
 def _gather_hit(si, index):
-    """The parts of the surface interactions ``si`` that a BSDF sample and a ray spawned from it
-    read, at ``index``: position, normals, shading frame, incident direction, uv and shape
-    (gathering the whole interaction moved twice the memory)."""
+    """The :data:`_HIT_FIELDS` of the surface interactions ``si`` at ``index``, the others zero
+    (storing and gathering the whole interaction moved twice the memory)."""
     import drjit as dr
     import mitsuba as mi
 
     out = dr.zeros(mi.SurfaceInteraction3f, dr.width(index))
-    for name in ("p", "n", "sh_frame", "wi", "uv", "shape", "t", "time", "wavelengths"):
+    for name in _HIT_FIELDS:
         value = getattr(si, name)
         setattr(out, name, dr.gather(type(value), value, index))
     return out
