@@ -109,8 +109,8 @@ def ambient_spp(spp: int) -> int:
 
 def outer_sampling(spp: int, lineless: bool = False) -> tuple[int, int]:
     """``(camera samples, ambient directions per camera sample)`` outside a windowed frame's core:
-    :func:`ambient_spp` directions per pixel, or ``spp`` in a lineless column
-    (``pixel_render.lineless_columns``: no line lifts the signal above the ambient's noise)."""
+    :func:`ambient_spp` directions per pixel, or ``spp`` with ``lineless`` (near a crossing or
+    in a lineless column, see :func:`render_windowed`)."""
     camera = min(OUTER_CAMERA_SPP, spp)
     return camera, max(1, -(-(spp if lineless else ambient_spp(spp)) // camera))
 
@@ -120,7 +120,7 @@ def render_signature(spp: int) -> str:
     change of every frame's noise."""
     camera, per_sample = outer_sampling(spp)
     dark = outer_sampling(spp, lineless=True)[1]
-    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}"
+    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}@{LASER_MARGIN_PX}"
 
 
 def can_render_windowed(loaded, integrator=None) -> bool:
@@ -154,9 +154,11 @@ def render_windowed(
     * every other pixel (the line's far tail, below one count, and the background) with
       :func:`outer_sampling` camera samples and :func:`ambient_spp` ambient directions
       (``pixel_render.render_pixels_split``): the laser tail is noisier there, in fractions of
-      a count, and the ambient's noise that of :func:`ambient_spp` samples; in a column where no
-      line is lit and seen (``pixel_render.lineless_columns``) the ambient gets ``spp``
-      directions, as in the core, because nothing but its noise can make a line there.
+      a count, and the ambient's noise that of :func:`ambient_spp` samples; within
+      :data:`LASER_MARGIN_PX` of a crossing (where the line's flanks and the background under
+      them are read) and in a column where no line is lit and seen
+      (``pixel_render.lineless_columns``: nothing but the ambient's noise can make a line there)
+      the ambient gets ``spp`` directions, as in the core.
 
     Returns
     -------
@@ -177,9 +179,11 @@ def render_windowed(
     laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels(
         loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=chosen
     )
-    lineless = pixel_render.lineless_columns(truth, loaded.camera.width)
+    # Full ambient count near the line (the old laser windows) and in lineless columns.
+    full = pixel_render.laser_window(truth, band, loaded.camera.width, LASER_MARGIN_PX)
+    full |= pixel_render.lineless_columns(truth, loaded.camera.width)[None, :]
     for dark in (False, True):
-        rr, cc = np.nonzero(~core & (lineless[None, :] == dark))
+        rr, cc = np.nonzero(~core & (full == dark))
         camera, per_sample = outer_sampling(loaded.spp, lineless=dark)
         laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels_split(
             loaded,
