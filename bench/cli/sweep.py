@@ -36,6 +36,12 @@ def sweep(
         ),
     ] = None,
     report: Annotated[bool, typer.Option(help="Write OUT/report.html and OUT/report.md.")] = True,
+    dashboard: Annotated[
+        bool,
+        typer.Option(
+            help="Serve the local cluster's Dask dashboard and print its address (~1 s of start-up)."
+        ),
+    ] = False,
 ):
     """Run a parameter sweep (grid x zip x seeds x scenes) on Dask; resumable; one tidy table."""
     from bench import fileio, settings
@@ -50,9 +56,10 @@ def sweep(
     spec = load_spec(spec_file)
 
     def started(info: dict) -> None:
-        if info.get("dashboard"):
+        if info.get("scheduler"):
             typer.echo(
-                f"sweep: {info['workers']} worker(s) on {info['scheduler']}; dashboard {info['dashboard']}",
+                f"sweep: {info['workers']} worker(s) on {info['scheduler']}"
+                + (f"; dashboard {info['dashboard']}" if info.get("dashboard") else ""),
                 err=True,
             )
 
@@ -72,6 +79,7 @@ def sweep(
                     cache=str(cache) if cache is not None else None,
                     on_start=started,
                     on_progress=progress.count,
+                    dashboard=dashboard,
                 )
             pages = _report(out, rows, summary) if report else []
     except BaseException:

@@ -62,9 +62,15 @@ class SweepError(UserInputError):
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
+def dask_client(
+    scheduler: str | None = None, workers: int | None = None, *, dashboard: bool = False
+) -> Iterator[Any]:
     """A Dask client: on the scheduler at ``scheduler`` (``tcp://HOST:8786``), else on a new
     ``LocalCluster`` of ``workers`` processes (default: the machine's cores), one thread each.
+
+    ``dashboard``: the local cluster serves Dask's dashboard on a free port. Off by default: its
+    web stack (bokeh) costs ~1.1 s of every sweep's start-up on 2 cores (measured: a 2-worker
+    ``LocalCluster`` up in 1.94 s with it, 0.85 s without), serial time that no worker shares.
 
     Worker processes are started non-daemonic so extractor plugins can still get their own
     isolated processes (a daemonic process may not have children).
@@ -92,7 +98,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
             n_workers=n,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":0",  # a free port: several sweeps may run side by side
+            # A free port: several sweeps may run side by side.
+            dashboard_address=":0" if dashboard else None,
             silence_logs=logging.ERROR,
         )
     with dask.config.set({"distributed.worker.daemon": False}):
@@ -405,6 +412,7 @@ def run_sweep(
     on_start: Callable[[dict], None] | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     client=None,
+    dashboard: bool = False,
 ) -> tuple[dict, list[dict]]:
     """Run every cell of ``spec`` not yet done in ``out``; write the tables; return them.
 
@@ -422,6 +430,8 @@ def run_sweep(
         after every finished cell (``done`` counts cells done before this run too).
     client
         An existing Dask client to use instead of starting one (tests, benchmarks).
+    dashboard
+        Serve the local cluster's dashboard (:func:`dask_client`).
 
     Returns
     -------
@@ -463,11 +473,12 @@ def run_sweep(
     if todo and (client is not None or workers != 0):
         with contextlib.ExitStack() as stack:
             if client is None:  # connect first: an unreachable scheduler leaves nothing written
-                client = stack.enter_context(dask_client(scheduler, workers))
+                client = stack.enter_context(dask_client(scheduler, workers, dashboard=dashboard))
             writable()
             info.update(
                 scheduler=client.scheduler.address,
-                dashboard=client.dashboard_link,
+                # A local cluster serves one only when asked (dask_client); a scheduler has its own.
+                dashboard=client.dashboard_link if dashboard or scheduler else None,
                 workers=len(client.scheduler_info()["workers"]),
                 machines=_worker_machines(client),
             )

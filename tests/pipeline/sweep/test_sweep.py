@@ -218,6 +218,24 @@ def test_local_cluster_survives_a_killed_worker_and_keeps_each_cell_once(tmp_pat
     assert len(list((tmp_path / "out" / sweep.CELLS_DIR).glob("*.json"))) == 12
 
 
+def _dashboard_status(client) -> int:
+    """The HTTP status of the client's dashboard page."""
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(client.dashboard_link, timeout=10) as page:
+            return page.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+
+
+@pytest.mark.slow  # the dashboard's web stack: ~2 s of start-up
+def test_the_dashboard_is_served_when_asked():
+    with sweep.dask_client(workers=1, dashboard=True) as client:
+        assert _dashboard_status(client) == 200
+
+
 def test_workers_render_with_their_own_thread_count(monkeypatch):
     """A one-thread worker renders with one Dr.Jit thread (N workers = N cores, no
     oversubscription); $LASERBENCH_RENDER_THREADS overrides it; outside a worker: Dr.Jit's default."""
@@ -227,6 +245,7 @@ def test_workers_render_with_their_own_thread_count(monkeypatch):
     assert render_threads() is None
     with sweep.dask_client(workers=1) as client:
         assert client.submit(render_threads, pure=False).result() == 1
+        assert _dashboard_status(client) == 404  # no dashboard unless asked (its start-up cost)
     monkeypatch.setenv(RENDER_THREADS_ENV, "3")
     assert render_threads() == 3
     monkeypatch.setenv(RENDER_THREADS_ENV, "two")
