@@ -63,6 +63,8 @@ def sweep(
                 err=True,
             )
 
+    if report:
+        _preload_report()
     existed = Path(out).exists()
     out = output_dir(out)
     # One sweep at a time per folder, tables and report alike: two specs writing one --out would
@@ -97,6 +99,21 @@ def sweep(
         typer.echo(f"sweep: failed: {f['cell']}: {f['error']}", err=True)
     if c["total"] and c["failed"] == c["total"]:
         fail("every cell failed", code=1)
+
+
+def _preload_report() -> None:
+    """Import the report's drawing code (matplotlib: ~0.5 s on 2 cores) on a daemon thread while
+    the cells run and this process mostly waits for them, instead of after the last one. A failed
+    import is left for :func:`_report` to raise."""
+    import threading
+
+    def load():
+        try:
+            from bench.reporting import sweep_report  # noqa: F401
+        except Exception:  # noqa: BLE001 - _report imports it again and says what is wrong
+            pass
+
+    threading.Thread(target=load, name="report-preload", daemon=True).start()
 
 
 def _report(out: Path, rows: list, summary: dict) -> list[Path]:
