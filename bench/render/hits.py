@@ -12,6 +12,12 @@ than a float32 surface interaction (its point is rounded to ~2e-5 mm at 400 mm).
 A scene with any shape that is not a triangle mesh (a ``rectangle``, a ``sphere``, an instance)
 takes the full surface interaction for every ray, with the float64 plane of the hit point's
 float32 position and normal: the truth's rule before this module existed.
+
+:class:`MovingHits` answers the same questions for many frames of a scan at once: every ray
+carries its frame, the shapes that ride the belt are intersected at rest with the ray moved back
+by that frame's shift (a translation along y moves a shape by what it moves the ray the other
+way), the still shapes as they are, and the nearer hit is kept. So the truth of 50 frames is one
+wavefront per step instead of 50 small ones (:func:`bench.render.truth.compute_truths`).
 """
 
 from __future__ import annotations
@@ -81,10 +87,11 @@ class SceneHits:
             base[registry] = first_face
             self._base = mi.UInt32(base)
 
-    def first(self, origins: np.ndarray, directions: np.ndarray):
+    def first(self, origins: np.ndarray, directions: np.ndarray, frames=None):
         """First hits: (valid (N,) bool, p (N, 3) float64 mm, n (N, 3) float64 unit geometric normals).
 
-        ``origins`` (3,) or (N, 3), ``directions`` (N, 3) world mm (need not be unit length).
+        ``origins`` (3,) or (N, 3), ``directions`` (N, 3) world mm (need not be unit length);
+        ``frames`` is ignored (one still scene: the interface :class:`MovingHits` shares).
         """
         directions = np.asarray(directions, dtype=np.float64)
         n_rays = len(directions)
@@ -93,10 +100,20 @@ class SceneHits:
         if not self.exact:
             return self._surface_interaction(origins, directions)
         import drjit as dr
+
+        _, o, d = _ray(origins, directions)
+        valid, point, normal = self.plane_hit(o, d)
+        dr.eval(valid, point, normal)  # one kernel for the hit and its plane
+        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+
+    def plane_hit(self, o, d):
+        """Dr.Jit, not evaluated: ``(valid, point, normal)`` of the rays ``o`` (``Point3d``) +
+        t ``d`` (``Vector3d``): the float64 point on the plane of the hit triangle, NaN where
+        the ray escapes (an exact scene: triangle meshes only)."""
+        import drjit as dr
         import mitsuba as mi
 
-        ray, o, d = _ray(origins, directions)
-        hit = self.scene.ray_intersect_preliminary(ray, False)
+        hit = self.scene.ray_intersect_preliminary(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), False)
         valid = hit.is_valid()
         # The hit triangle's corners, gathered in float64 from the table.
         shape_id = dr.reinterpret_array(mi.UInt32, hit.shape)
@@ -109,10 +126,7 @@ class SceneHits:
         # A degenerate (zero-area) triangle has no plane: its float32 distance stands.
         along = dr.select(dr.isfinite(along), along, mi.Float64(hit.t))
         nan = mi.Vector3d(dr.nan)
-        point = dr.select(valid, o + along * d, nan)
-        normal = dr.select(valid, normal, nan)
-        dr.eval(valid, point, normal)  # one kernel for the hit and its plane
-        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+        return valid, dr.select(valid, o + along * d, nan), dr.select(valid, normal, nan)
 
     def _surface_interaction(self, origins, directions):
         import drjit as dr
@@ -130,23 +144,193 @@ class SceneHits:
         point = np.where(valid[:, None], origins + along[:, None] * directions, np.nan)
         return valid, point, np.where(valid[:, None], n, np.nan)
 
-    def occluded(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    def first_distance(self, ray, frames=None):
+        """Dr.Jit ``Float``: the distance along each ray of ``ray`` (``mi.Ray3f``) to its first hit,
+        infinite where it escapes (not evaluated); ``frames`` is ignored, as in :meth:`first`."""
+        import drjit as dr
+
+        hit = self.scene.ray_intersect_preliminary(ray, True)  # coherent: neighbouring chief rays
+        return dr.select(hit.is_valid(), hit.t, dr.inf)
+
+    def first_in_every_frame(self, origin: np.ndarray, directions: np.ndarray, n_frames: int = 1):
+        """:meth:`first` of the same rays (one ``origin`` (3,), ``directions`` (N, 3)) in each of
+        ``n_frames`` frames, frame-major ((F * N,) and (F * N, 3)); a still scene answers alike."""
+        valid, point, normal = self.first(origin, directions)
+        return np.tile(valid, n_frames), np.tile(point, (n_frames, 1)), np.tile(normal, (n_frames, 1))
+
+    def distance_in_every_frame(self, ray, n_frames: int = 1):
+        """:meth:`first_distance` of the same rays ``ray`` (N lanes) in each of ``n_frames``
+        frames, frame-major (F * N lanes, Dr.Jit, not evaluated)."""
+        import drjit as dr
+        import mitsuba as mi
+
+        t = self.first_distance(ray)
+        if n_frames == 1:
+            return t
+        dr.eval(t)
+        return dr.gather(mi.Float, t, dr.arange(mi.UInt32, n_frames * dr.width(t)) % dr.width(t))
+
+    def occluded(self, origins: np.ndarray, targets: np.ndarray, frames=None) -> np.ndarray:
         """(N,) bool: True where the segment origin -> target is blocked (ends shortened by a
         relative epsilon, so the surfaces the segment starts or ends on do not count).
 
         ``origins`` (N, 3), ``targets`` (N, 3) or (3,) world mm; the segments are built in Dr.Jit.
+        ``frames`` is ignored, as in :meth:`first`.
         """
         if len(origins) == 0:
             return np.zeros(0, dtype=bool)
+        return self.blocked(_points(origins), _points(targets)).numpy().astype(bool)
+
+    def blocked(self, start, end):
+        """Dr.Jit, not evaluated: ``Bool``, True where the segment ``start`` -> ``end``
+        (``Point3d``) is blocked, its ends shortened as in :meth:`occluded`."""
         import drjit as dr
         import mitsuba as mi
 
         # In float64, then rounded to the float32 ray (as the hits' points are float64).
-        start, end = _points(origins), _points(targets)
         delta = end - start
         dist = dr.norm(delta)
         d = delta / dist
         eps = 1e-4 * dr.maximum(dist, 1.0)
         ray = mi.Ray3f(mi.Point3f(start + d * eps), mi.Vector3f(d))
         ray.maxt = mi.Float(dist - 2 * eps)
-        return self.scene.ray_test(ray).numpy().astype(bool)
+        return self.scene.ray_test(ray)
+
+
+def mesh_scene(meshes: dict):
+    """A Mitsuba scene of bare triangle meshes (no BSDF, emitter or sensor: geometry for hit
+    queries), from ``{name: ((V, 3) vertices mm, (T, 3) faces)}``."""
+    import mitsuba as mi
+
+    shapes = {}
+    for i, (name, (vertices, faces)) in enumerate(meshes.items()):
+        mesh = mi.Mesh(str(name), len(vertices), len(faces))
+        params = mi.traverse(mesh)
+        params["vertex_positions"] = mi.Float(np.asarray(vertices, dtype=np.float32).ravel())
+        params["faces"] = mi.UInt32(np.asarray(faces, dtype=np.uint32).ravel())
+        params.update()
+        shapes[f"mesh_{i}"] = mesh
+    return mi.load_dict({"type": "scene", **shapes})
+
+
+class MovingHits:
+    """First hits and occlusion tests at many frames of a scan in one wavefront.
+
+    Frame ``k`` is the scene with every riding shape moved by ``shifts[k]`` mm along +y and the
+    still ones where they are. Every query takes ``frames`` (the frame of each ray or segment);
+    the answers are those a :class:`SceneHits` of that frame's scene gives (the same float64
+    points, from the same float32 triangles at rest).
+
+    Parameters
+    ----------
+    still, riding : {name: ((V, 3) float64 vertices mm, (T, 3) int faces)}, the meshes at rest
+        (``bench.metrics.scan_truth.scene_meshes``); either may be empty.
+    shifts : (F,) float, mm along +y of the riding shapes at each frame
+    """
+
+    exact = True
+
+    def __init__(self, still: dict, riding: dict, shifts):
+        self.still = SceneHits(mesh_scene(still)) if still else None
+        self.riding = SceneHits(mesh_scene(riding)) if riding else None
+        self.shifts = np.asarray(shifts, dtype=np.float64)
+
+    def _offsets(self, frames):
+        """Dr.Jit ``Vector3d``: how far frame ``frames[i]`` has moved the riding shapes."""
+        import drjit as dr
+        import mitsuba as mi
+
+        index = mi.UInt32(np.asarray(frames, dtype=np.uint32))
+        return mi.Vector3d(0.0, dr.gather(mi.Float64, mi.Float64(self.shifts), index), 0.0)
+
+    def first(self, origins: np.ndarray, directions: np.ndarray, frames):
+        """As :meth:`SceneHits.first`, ray ``i`` in frame ``frames[i]``: both scenes in one kernel."""
+        directions = np.asarray(directions, dtype=np.float64)
+        if len(directions) == 0:
+            return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
+        import drjit as dr
+        import mitsuba as mi
+
+        _, o, d = _ray(origins, directions)
+        valid, point, normal = mi.Bool(False), mi.Vector3d(dr.nan), mi.Vector3d(dr.nan)
+        along = mi.Float64(dr.inf)
+        for hits, moved in ((self.still, False), (self.riding, True)):
+            if hits is None:
+                continue
+            offset = self._offsets(frames) if moved else mi.Vector3d(0.0)
+            hit, p, n = hits.plane_hit(o - offset, d)
+            p = p + offset
+            t = dr.select(hit, dr.dot(p - o, d), dr.inf)
+            nearer = hit & (t < along)
+            valid |= nearer
+            along = dr.select(nearer, t, along)
+            point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
+        dr.eval(valid, point, normal)
+        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+
+    def first_in_every_frame(self, origin: np.ndarray, directions: np.ndarray, n_frames: int):
+        """As :meth:`SceneHits.first_in_every_frame`: the still scene is cast once (its hits are
+        the same in every frame), the riding one in every frame, in one more kernel."""
+        directions = np.asarray(directions, dtype=np.float64)
+        n_rays = len(directions)
+        if n_rays == 0 or self.still is None:
+            frames = np.repeat(np.arange(n_frames), n_rays)
+            return self.first(origin, np.tile(directions, (n_frames, 1)), frames)
+        import drjit as dr
+        import mitsuba as mi
+
+        _, o, d = _ray(origin, directions)
+        still = self.still.plane_hit(o, d)
+        dr.eval(*still)
+        lane = dr.arange(mi.UInt32, n_frames * n_rays)
+        ray_index = lane % n_rays
+        valid = dr.gather(mi.Bool, still[0], ray_index)
+        point = dr.gather(mi.Vector3d, still[1], ray_index)
+        normal = dr.gather(mi.Vector3d, still[2], ray_index)
+        if self.riding is not None:
+            d_all = dr.gather(mi.Vector3d, d, ray_index)
+            o_all = dr.gather(mi.Point3d, o, ray_index) if dr.width(o) > 1 else o
+            offset = mi.Vector3d(0.0, dr.gather(mi.Float64, mi.Float64(self.shifts), lane // n_rays), 0.0)
+            hit, p, n = self.riding.plane_hit(o_all - offset, d_all)
+            p = p + offset
+            nearer = hit & (~valid | (dr.dot(p - o_all, d_all) < dr.dot(point - o_all, d_all)))
+            valid |= nearer
+            point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
+        dr.eval(valid, point, normal)
+        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+
+    def distance_in_every_frame(self, ray, n_frames: int):
+        """As :meth:`SceneHits.distance_in_every_frame`: the still scene cast once, the riding
+        one with every frame's rays moved back by its shift."""
+        import drjit as dr
+        import mitsuba as mi
+
+        n_rays = dr.width(ray.d)
+        lane = dr.arange(mi.UInt32, n_frames * n_rays)
+        ray_index = lane % n_rays
+        t = mi.Float(dr.inf)
+        if self.still is not None:
+            t = self.still.distance_in_every_frame(ray, n_frames)
+        if self.riding is not None:
+            dr.eval(ray.o, ray.d)
+            o = dr.gather(mi.Point3f, ray.o, ray_index) if dr.width(ray.o) > 1 else ray.o
+            d = dr.gather(mi.Vector3f, ray.d, ray_index)
+            shift = dr.gather(mi.Float, mi.Float(self.shifts.astype(np.float32)), lane // n_rays)
+            moved = mi.Ray3f(o - mi.Vector3f(0.0, shift, 0.0), d)
+            t = dr.minimum(t, self.riding.first_distance(moved))
+        return t
+
+    def occluded(self, origins: np.ndarray, targets: np.ndarray, frames) -> np.ndarray:
+        """As :meth:`SceneHits.occluded`, segment ``i`` in frame ``frames[i]``: one kernel."""
+        if len(origins) == 0:
+            return np.zeros(0, dtype=bool)
+        import mitsuba as mi
+
+        start, end = _points(origins), _points(targets)
+        blocked = mi.Bool(False)
+        if self.still is not None:
+            blocked |= self.still.blocked(start, end)
+        if self.riding is not None:
+            offset = self._offsets(frames)
+            blocked |= self.riding.blocked(start - offset, end - offset)
+        return blocked.numpy().astype(bool)

@@ -9,12 +9,13 @@ and part another, the pixel records light from both, and an extractor reports a 
 belongs to neither the chief plane's point nor a hole. Real sensors show spikes there; the truth
 marks those columns ``edge`` instead of pretending to know what the pixel should read.
 
-Method, per frame: the laser fan is cast as rays from :data:`OFFSETS` parallel copies of the sheet
-spread across ``±REACH·w`` along the sheet normal (``w`` evaluated at each ray's distance on the
-centre plane). :data:`REACH` = 1.5 spans ±3σ of the Gaussian (99.7 % of the sheet's power): the
-1/e² half-width alone (±w) leaves 4.6 % of the power outside, and that tail is enough for an
-extractor to report a line (measured on a 25 mm block, vertical sheet, w = 1.2 mm, 0.5 mm steps:
-at ±w 170 pixels just outside the marked band still read the hidden belt; at ±1.5 w none do).
+Method, per frame (every frame of a batch in one wavefront): the laser fan is cast as rays from
+:data:`OFFSETS` parallel copies of the sheet spread across ``±REACH·w`` along the sheet normal
+(``w`` evaluated at each ray's distance on the centre plane). :data:`REACH` = 1.5 spans ±3σ of
+the Gaussian (99.7 % of the sheet's power): the 1/e² half-width alone (±w) leaves 4.6 % of the
+power outside, and that tail is enough for an extractor to report a line (measured on a 25 mm
+block, vertical sheet, w = 1.2 mm, 0.5 mm steps: at ±w 170 pixels just outside the marked band
+still read the hidden belt; at ±1.5 w none do).
 For each fan ray the offsets' first hits are compared:
 
 * a **depth jump**: the distance along the ray between two neighbouring offsets' hits departs
@@ -58,28 +59,33 @@ def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarra
     return w0 * np.sqrt(1.0 + z * z)
 
 
-def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
-    """(W,) bool: columns where the sheet's width straddles a depth or visibility discontinuity.
+def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -> np.ndarray:
+    """(F * W,) bool by key ``frame * W + column``: columns where the sheet's width straddles a
+    depth or visibility discontinuity, in each of ``n_frames`` frames ((W,) for one frame).
 
     Parameters
     ----------
-    hits : bench.render.hits.SceneHits of the scene as it stands
+    hits : bench.render.hits.SceneHits of the scene as it stands, or
+        bench.render.hits.MovingHits over a scan's frames
     camera : bench.model.camera_model.CameraModel
     plane : bench.render.truth.LaserPlane
     laser_geometry : dict from ``LaserSheet.geometry()`` (waist, waist distance, wavelength).
+    n_frames : int, the frames ``hits`` holds
     """
     W, H = camera.width, camera.height
-    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    hit0, p0, _ = hits.first(plane.origin, dirs)
-    dirs, p0 = dirs[hit0], p0[hit0]
+    fan = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
+    frames = np.repeat(np.arange(n_frames), len(fan))
+    dirs = np.tile(fan, (n_frames, 1))
+    hit0, p0, _ = hits.first_in_every_frame(plane.origin, fan, n_frames)
+    dirs, p0, frames = dirs[hit0], p0[hit0], frames[hit0]
     if not len(p0):
-        return np.zeros(W, dtype=bool)
+        return np.zeros(n_frames * W, dtype=bool)
     cols, rows = camera.project(p0)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    dirs, p0, cols = dirs[inside], p0[inside], cols[inside]
+    dirs, p0, cols, frames = dirs[inside], p0[inside], cols[inside], frames[inside]
     n = len(p0)
     if not n:
-        return np.zeros(W, dtype=bool)
+        return np.zeros(n_frames * W, dtype=bool)
     t0 = np.linalg.norm(p0 - plane.origin, axis=1)
     w = sheet_half_width(laser_geometry, t0)
     fractions = np.linspace(-REACH, REACH, OFFSETS)
@@ -87,7 +93,9 @@ def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     # the fan itself, whose hits are p0: only the others are cast.
     origins = plane.origin + (fractions[:, None] * w[None, :])[..., None] * plane.normal
     side = np.delete(np.arange(OFFSETS), OFFSETS // 2)
-    hit_side, p_side, _ = hits.first(origins[side].reshape(-1, 3), np.tile(dirs, (side.size, 1)))
+    hit_side, p_side, _ = hits.first(
+        origins[side].reshape(-1, 3), np.tile(dirs, (side.size, 1)), np.tile(frames, side.size)
+    )
     hit = np.ones((OFFSETS, n), dtype=bool)
     p = np.empty((OFFSETS, n, 3))
     hit[side], p[side] = hit_side.reshape(side.size, n), p_side.reshape(side.size, n, 3)
@@ -97,7 +105,7 @@ def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     eye = camera.to_world[:3, 3]
     seen = np.zeros(OFFSETS * n, dtype=bool)
     if hit.any():
-        seen[hit] = ~hits.occluded(p[hit], eye)
+        seen[hit] = ~hits.occluded(p[hit], eye, np.tile(frames, OFFSETS)[hit])
     seen = seen.reshape(OFFSETS, n)
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
@@ -108,14 +116,15 @@ def edge_columns(hits, camera, plane, laser_geometry: dict) -> np.ndarray:
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
     hidden = hit.reshape(OFFSETS, n) & ~seen
     straddles = jump.any(axis=0) | (seen.any(axis=0) & hidden.any(axis=0))
-    col = np.rint(cols).astype(np.int64)
-    total = np.bincount(col, minlength=W)
-    edge = np.bincount(col, weights=straddles.astype(np.float64), minlength=W)
-    # The share is of the rays a column normally receives (the median column's), not of those it
-    # got: a column cut by an in-plane shadow edge receives only a few rays, all near that edge.
-    usual = max(float(np.median(total[total > 0])), 1.0)
-    share = edge / np.maximum(total, usual)
-    return share >= MIN_EDGE_SHARE
+    key = frames * W + np.rint(cols).astype(np.int64)
+    total = np.bincount(key, minlength=n_frames * W).reshape(n_frames, W)
+    edge = np.bincount(key, weights=straddles.astype(np.float64), minlength=n_frames * W)
+    # The share is of the rays a column normally receives (the frame's median column's), not of
+    # those it got: a column cut by an in-plane shadow edge receives only a few rays, all near
+    # that edge.
+    usual = np.array([max(float(np.median(t[t > 0])) if (t > 0).any() else 1.0, 1.0) for t in total])
+    share = edge.reshape(n_frames, W) / np.maximum(total, usual[:, None])
+    return (share >= MIN_EDGE_SHARE).ravel()
 
 
 def _finite_median(values: np.ndarray) -> np.ndarray:

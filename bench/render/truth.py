@@ -52,9 +52,9 @@ FOOTPRINT_SAMPLES = 8
 _HIDDEN = ("laser_shadow", "camera_occluded")
 
 
-def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarray:
+def _coarse_signed_distance(hits, camera, plane, rows: np.ndarray, n_frames: int) -> np.ndarray:
     """Signed distance (mm, float32 precision) to the laser plane of the first hit of every chief
-    ray (rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit from the
+    ray (frames x rows x columns), NaN where the ray escapes. Traced and reduced in Dr.Jit from the
     preliminary intersection (the distance along the ray is all it needs), so only one float per
     ray comes back to numpy."""
     import drjit as dr
@@ -71,12 +71,15 @@ def _coarse_signed_distance(scene, camera, plane, rows: np.ndarray) -> np.ndarra
     local = mi.Vector3f(-xs, -ys * math.cos(beta), camera.image_distance - ys * math.sin(beta))
     to_world = mi.AffineTransform4f(mi.ScalarMatrix4f(camera.to_world))
     ray = mi.Ray3f(mi.Point3f(*map(float, camera.to_world[:3, 3])), dr.normalize(to_world @ local))
-    hit = scene.ray_intersect_preliminary(ray, True)  # coherent: neighbouring pixels' chief rays
+    t = hits.distance_in_every_frame(ray, n_frames)
+    if n_frames > 1:  # the rays of every frame: frame-major copies of this one frame's
+        lane = dr.arange(mi.UInt32, dr.width(t)) % (len(rows) * W)
+        ray = mi.Ray3f(ray.o, dr.gather(mi.Vector3f, ray.d, lane))
     n = mi.Vector3f(*map(float, plane.normal))
-    dist = dr.dot(ray(hit.t) - mi.Point3f(*map(float, plane.origin)), n)
-    valid = hit.is_valid()
+    dist = dr.dot(ray(t) - mi.Point3f(*map(float, plane.origin)), n)
+    valid = dr.isfinite(t)
     dr.eval(valid, dist)
-    return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(len(rows), W)
+    return np.where(valid.numpy(), dist.numpy(), np.nan).reshape(n_frames, len(rows), W)
 
 
 class LaserPlane:
@@ -139,47 +142,71 @@ def compute_truth(
     -------
     TruthTable with one entry per crossing, saturated all False (see :func:`mark_saturated`).
     """
+    if row_range is None:
+        row_range = _row_band(scene, camera, LaserPlane(laser_geometry))
+    return compute_truths(
+        SceneHits(scene), camera, laser_geometry, 1, row_range, row_step=row_step, step_edges=step_edges
+    )[0]
+
+
+def compute_truths(
+    hits,
+    camera,
+    laser_geometry: dict,
+    n_frames: int,
+    row_range: tuple[float, float],
+    *,
+    row_step: float = 1.0,
+    step_edges: bool = True,
+) -> list[TruthTable]:
+    """Ray-cast ground truth of ``n_frames`` frames at once, one :class:`TruthTable` each.
+
+    ``hits`` answers first-hit and occlusion queries per frame: a
+    :class:`~bench.render.hits.MovingHits` over a scan's frames, or a
+    :class:`~bench.render.hits.SceneHits` for one frame. ``row_range``: (first, last) rows that
+    hold every crossing of every frame. Each step below casts the rays of every frame in one
+    wavefront; a crossing is identified by its key ``frame * W + column`` until the tables are
+    split at the end. Other parameters as :func:`compute_truth`.
+    """
     plane = LaserPlane(laser_geometry)
-    W, H = camera.width, camera.height
-    lo, hi = _row_band(scene, camera, plane) if row_range is None else row_range
+    W = camera.width
+    lo, hi = row_range
     rows = np.arange(lo, hi + 1e-9, row_step)
     if len(rows) < 2:  # the sheet crosses no row of the view (a tiny film): no target anywhere
-        return TruthTable(
+        empty = TruthTable(
             cols=np.arange(W, dtype=np.int64),
             rows=np.full(W, np.nan),
             height_mm=np.full(W, np.nan),
             state=np.full(W, "no_target", dtype=object),
             saturated=np.zeros(W, dtype=bool),
         )
-    hits = SceneHits(scene)
-    s = _coarse_signed_distance(scene, camera, plane, rows)  # (R, W)
+        return [empty] * n_frames
+    s = _coarse_signed_distance(hits, camera, plane, rows, n_frames)  # (F, R, W)
     # Brackets: consecutive coarse samples of one column on opposite sides of the plane.
-    sign_change = (np.sign(s[:-1]) * np.sign(s[1:]) < 0) | (s[:-1] == 0)
-    bi, bc = np.nonzero(sign_change)
+    sign_change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
+    bf, bi, bc = np.nonzero(sign_change)
     r0, r1 = rows[bi], rows[bi + 1]
-    s0, s1 = s[bi, bc], s[bi + 1, bc]
-    cols = bc.astype(np.float64)
-    found_row, found_p, found_s = _refine(hits, camera, plane, cols, r0, r1, s0, s1)
+    s0, s1 = s[bf, bi, bc], s[bf, bi + 1, bc]
+    found_row, found_p, found_s = _refine(hits, camera, plane, bc.astype(np.float64), bf, r0, r1, s0, s1)
     keep = np.abs(found_s) < PLANE_TOLERANCE_MM
-    cols_k, rows_k, p_k = bc[keep], found_row[keep], found_p[keep]
+    keys_k, rows_k, p_k = bf[keep] * W + bc[keep], found_row[keep], found_p[keep]
     # A bracket across an occluding edge can still hold a crossing on a strip of surface narrower
     # than one row (the belt just visible past a block's top edge): look again at sub-rows.
-    more = _sub_row_crossings(hits, camera, plane, bc[~keep], r0[~keep], r1[~keep])
+    more = _sub_row_crossings(hits, camera, plane, bc[~keep], bf[~keep], r0[~keep], r1[~keep])
     if more[0].size:
-        cols_k = np.concatenate([cols_k, more[0]])
-        rows_k = np.concatenate([rows_k, more[1]])
-        p_k = np.concatenate([p_k, more[2]])
-    lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, plane.origin)
-    found = _Crossings(
-        cols_k.astype(np.int64), rows_k, p_k[:, 2].copy(), np.where(lit, "valid", "laser_shadow")
-    )
-    found = found.joined(_camera_occluded(hits, camera, plane, W, H, np.unique(cols_k[lit])))
-    found = _edge_columns(hits, camera, plane, found, W)
+        keys_k = np.concatenate([keys_k, more[1] * W + more[0]])
+        rows_k = np.concatenate([rows_k, more[2]])
+        p_k = np.concatenate([p_k, more[3]])
+    keys_k = keys_k.astype(np.int64)
+    lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, plane.origin, keys_k // W)
+    found = _Crossings(keys_k, rows_k, p_k[:, 2].copy(), np.where(lit, "valid", "laser_shadow"))
+    found = found.joined(_camera_occluded(hits, camera, plane, n_frames, np.unique(keys_k[lit])))
+    found = _edge_columns(hits, camera, plane, found, W, n_frames)
     if step_edges:
         from bench.render.step_edges import edge_columns
 
-        found = _mark_step_edges(found, edge_columns(hits, camera, plane, laser_geometry))
-    missing = np.setdiff1d(np.arange(W), found.col)
+        found = _mark_step_edges(found, edge_columns(hits, camera, plane, laser_geometry, n_frames))
+    missing = np.setdiff1d(np.arange(n_frames * W), found.col)
     found = found.joined(
         _Crossings(
             missing,
@@ -188,21 +215,27 @@ def compute_truth(
             np.full(missing.size, "no_target"),
         )
     )
-    # By column, then row (a crossing without a row first); stable, so ties keep their order.
+    # By frame and column, then row (a crossing without a row first); stable, so ties keep
+    # their order.
     order = np.lexsort((np.where(np.isnan(found.row), -1.0, found.row), found.col))
-    return TruthTable(
-        cols=found.col[order],
-        rows=found.row[order],
-        height_mm=found.height[order],
-        state=found.state[order].astype(object),
-        saturated=np.zeros(order.size, dtype=bool),
-    )
+    keys, state = found.col[order], found.state[order].astype(object)
+    bounds = np.searchsorted(keys, np.arange(n_frames + 1) * W)
+    return [
+        TruthTable(
+            cols=keys[a:b] - k * W,
+            rows=found.row[order][a:b],
+            height_mm=found.height[order][a:b],
+            state=state[a:b],
+            saturated=np.zeros(b - a, dtype=bool),
+        )
+        for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+    ]
 
 
 @dataclasses.dataclass(frozen=True)
 class _Crossings:
-    """Crossings of one frame while they are found: (K,) column (int64), row (px), height (mm)
-    and state (str) arrays."""
+    """Crossings of a batch of frames while they are found: (K,) key (int64: ``frame * W +
+    column``), row (px), height (mm) and state (str) arrays."""
 
     col: np.ndarray
     row: np.ndarray
@@ -316,14 +349,15 @@ def _row_band(scene, camera, plane: LaserPlane, sweeps: dict | None = None) -> t
 SUB_ROWS = 16
 
 
-def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, r0, r1):
+def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, frames, r0, r1):
     """Crossings inside coarse brackets that straddle a depth discontinuity.
 
-    Each bracket [r0, r1] of column ``cols`` is sampled at :data:`SUB_ROWS` sub-rows; sign changes
-    between consecutive sub-samples are refined like coarse brackets and kept where they converge
-    to the plane. Returns (cols (K,) int64, rows (K,), points (K, 3)).
+    Each bracket [r0, r1] of column ``cols`` in frame ``frames`` is sampled at :data:`SUB_ROWS`
+    sub-rows; sign changes between consecutive sub-samples are refined like coarse brackets and
+    kept where they converge to the plane. Returns (cols (K,) int64, frames (K,) int64, rows (K,),
+    points (K, 3)).
     """
-    empty = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)))
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3)))
     if not len(cols):
         return empty
     t = np.linspace(0.0, 1.0, SUB_ROWS + 1)
@@ -331,7 +365,7 @@ def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, r0, r1):
     sub_cols = np.repeat(cols.astype(np.float64), SUB_ROWS + 1)
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, rows.ravel())
-    hit, p, _ = hits.first(origin, d)
+    hit, p, _ = hits.first(origin, d, np.repeat(frames, SUB_ROWS + 1))
     s = np.where(hit, plane.signed_distance(p), np.nan).reshape(rows.shape)
     change = (np.sign(s[:, :-1]) * np.sign(s[:, 1:]) < 0) | (s[:, :-1] == 0)
     bi, si = np.nonzero(change)
@@ -343,6 +377,7 @@ def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, r0, r1):
         camera,
         plane,
         cols[bi].astype(np.float64),
+        frames[bi],
         rows[bi, si],
         rows[bi, si + 1],
         s[bi, si],
@@ -350,11 +385,14 @@ def _sub_row_crossings(hits, camera, plane: LaserPlane, cols, r0, r1):
         iterations=3,
     )
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
-    return cols[bi][ok].astype(np.int64), row[ok], point[ok]
+    return cols[bi][ok].astype(np.int64), frames[bi][ok].astype(np.int64), row[ok], point[ok]
 
 
-def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS):
-    """Refine every bracket [r0, r1] of column ``cols`` to its crossing; returns (row, point, distance).
+def _refine(
+    hits, camera, plane: LaserPlane, cols, frames, r0, r1, s0, s1, iterations: int = REFINE_ITERATIONS
+):
+    """Refine every bracket [r0, r1] of column ``cols`` in frame ``frames`` to its crossing;
+    returns (row, point, distance).
 
     Each step casts the chief ray at the current guess (``hits``: :class:`~bench.render.hits.SceneHits`)
     and keeps the half-bracket whose ends are on opposite sides of the laser plane. The next guess
@@ -380,7 +418,7 @@ def _refine(hits, camera, plane: LaserPlane, cols, r0, r1, s0, s1, iterations: i
             break
         a0, a1, b0, b1, g = r0[active], r1[active], s0[active], s1[active], guess[active]
         _, d = camera.chief_rays(cols[active], g)
-        valid, exact, normal = hits.first(origin, d)
+        valid, exact, normal = hits.first(origin, d, frames[active])
         found = np.where(valid, plane.signed_distance(exact), np.nan)
         left = np.sign(found) == np.sign(b0)
         side = last_side[active]
@@ -413,45 +451,54 @@ def _false_position(r0, r1, s0, s1) -> np.ndarray:
     return np.clip(guess, np.minimum(r0, r1), np.maximum(r0, r1))
 
 
-def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int) -> _Crossings:
+def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int, n_frames: int) -> _Crossings:
     """Columns a shadow or occlusion edge runs through, judged over the pixel's width.
 
-    A column whose centre sees no lit line but which borders a column that does is sampled at
-    :data:`FOOTPRINT_SAMPLES` positions across its width. Where any of them sees the lit line the
-    pixel does record laser light (a real sensor sees it, and extractors report it), so the column
-    gets a ``valid`` crossing at the mean row and height of the lit samples, replacing the
-    centre's hidden crossing of the same line (within one row).
+    A column whose centre sees no lit line but which borders a column of the same frame that does
+    is sampled at :data:`FOOTPRINT_SAMPLES` positions across its width. Where any of them sees the
+    lit line the pixel does record laser light (a real sensor sees it, and extractors report it),
+    so the column gets a ``valid`` crossing at the mean row and height of the lit samples,
+    replacing the centre's hidden crossing of the same line (within one row).
     """
     valid = found.state == "valid"
     hidden = np.isin(found.state, _HIDDEN)
-    valid_cols = np.unique(found.col[valid])
-    candidates = np.setdiff1d(np.union1d(valid_cols - 1, valid_cols + 1), valid_cols)
-    candidates = candidates[(candidates >= 0) & (candidates < W)]
+    valid_keys = np.unique(found.col[valid])
+    inner = valid_keys % W
+    # Neighbours within the frame's own row of columns.
+    candidates = np.union1d(valid_keys[inner > 0] - 1, valid_keys[inner < W - 1] + 1)
+    candidates = np.setdiff1d(candidates, valid_keys)
     if not candidates.size:
         return found
+
+    def padded(keys):
+        """Index into per-frame rows of W + 2 slots: column c of frame k at k * (W + 2) + c + 1."""
+        return (keys // W) * (W + 2) + keys % W + 1
+
     # The row window a candidate's line can take: its neighbours' lit rows and its own hidden ones.
-    low, high = np.full(W + 2, np.inf), np.full(W + 2, -np.inf)  # by column + 1
-    np.minimum.at(low, found.col[valid] + 1, found.row[valid])
-    np.maximum.at(high, found.col[valid] + 1, found.row[valid])
+    size = n_frames * (W + 2)
+    low, high = np.full(size, np.inf), np.full(size, -np.inf)
+    np.minimum.at(low, padded(found.col[valid]), found.row[valid])
+    np.maximum.at(high, padded(found.col[valid]), found.row[valid])
     own = hidden & np.isfinite(found.row)
-    own_low, own_high = np.full(W + 2, np.inf), np.full(W + 2, -np.inf)
-    np.minimum.at(own_low, found.col[own] + 1, found.row[own])
-    np.maximum.at(own_high, found.col[own] + 1, found.row[own])
-    lo = np.floor(np.minimum.reduce([low[candidates], low[candidates + 2], own_low[candidates + 1]])) - 2.0
-    hi = np.ceil(np.maximum.reduce([high[candidates], high[candidates + 2], own_high[candidates + 1]])) + 2.0
+    own_low, own_high = np.full(size, np.inf), np.full(size, -np.inf)
+    np.minimum.at(own_low, padded(found.col[own]), found.row[own])
+    np.maximum.at(own_high, padded(found.col[own]), found.row[own])
+    at = padded(candidates)
+    lo = np.floor(np.minimum.reduce([low[at - 1], low[at + 1], own_low[at]])) - 2.0
+    hi = np.ceil(np.maximum.reduce([high[at - 1], high[at + 1], own_high[at]])) + 2.0
     # Every candidate's rows lo..hi at each sub-column offset, candidate by candidate.
     offsets = (np.arange(FOOTPRINT_SAMPLES) + 0.5) / FOOTPRINT_SAMPLES - 0.5
     n_rows = np.floor(hi - lo + 1e-9).astype(np.int64) + 1
     per_candidate = n_rows * FOOTPRINT_SAMPLES
-    owner = np.repeat(candidates, per_candidate)
+    owner = np.repeat(candidates, per_candidate)  # keys
     start = np.repeat(np.cumsum(per_candidate) - per_candidate, per_candidate)
     within = np.arange(owner.size) - start  # index inside the candidate's block
     n_own = np.repeat(n_rows, per_candidate)
-    sub_cols = owner + offsets[within // n_own]
+    sub_cols = owner % W + offsets[within // n_own]
     row_grid = np.repeat(lo, per_candidate) + (within % n_own)
     origin = camera.to_world[:3, 3]
     _, d = camera.chief_rays(sub_cols, row_grid)
-    hit, p, _ = hits.first(origin, d)
+    hit, p, _ = hits.first(origin, d, owner // W)
     s = np.where(hit, plane.signed_distance(p), np.nan)
     # Brackets within one sub-column (consecutive samples of the same sub-column and owner).
     same = (sub_cols[:-1] == sub_cols[1:]) & (owner[:-1] == owner[1:])
@@ -459,50 +506,61 @@ def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int) ->
     i = np.nonzero(bracket)[0]
     if not i.size:
         return found
-    row, point, dist = _refine(hits, camera, plane, sub_cols[i], row_grid[i], row_grid[i + 1], s[i], s[i + 1])
+    frames = owner[i] // W
+    row, point, dist = _refine(
+        hits, camera, plane, sub_cols[i], frames, row_grid[i], row_grid[i + 1], s[i], s[i + 1]
+    )
     ok = np.abs(dist) < PLANE_TOLERANCE_MM
     lit = np.zeros(i.size, dtype=bool)
-    lit[ok] = plane.inside_fan(point[ok]) & ~hits.occluded(point[ok], plane.origin)
+    lit[ok] = plane.inside_fan(point[ok]) & ~hits.occluded(point[ok], plane.origin, frames[ok])
+    # One crossing per line: a candidate's lit samples, by row, split where more than a row apart.
+    sel = np.nonzero(lit)[0]
+    sel = sel[np.lexsort((row[sel], owner[i][sel]))]
+    key, sel_row = owner[i][sel], row[sel]
+    starts = np.ones(sel.size, dtype=bool)
+    starts[1:] = (key[1:] != key[:-1]) | (np.diff(sel_row) > 1.0)
+    group = np.cumsum(starts) - 1
+    count = np.bincount(group)
+    added_key = key[starts]
+    added_row = np.bincount(group, weights=sel_row) / count
+    added_height = np.bincount(group, weights=point[sel, 2]) / count
+    # The hidden crossings of the same line (same key, within one row) give way.
     drop = np.zeros(found.col.size, dtype=bool)
-    added_col, added_row, added_height = [], [], []
-    for c in np.unique(owner[i][lit]):
-        sel = np.nonzero(lit & (owner[i] == c))[0]
-        sel = sel[np.argsort(row[sel])]
-        # One crossing per line: lit samples more than a row apart belong to different lines.
-        for group in np.split(sel, np.nonzero(np.diff(row[sel]) > 1.0)[0] + 1):
-            r = row[group].mean()
-            added_col.append(c)
-            added_row.append(r)
-            added_height.append(point[group, 2].mean())
-            drop |= hidden & (found.col == c) & (np.abs(found.row - r) <= 1.0)
+    by_key = np.argsort(found.col, kind="stable")
+    first, last = np.searchsorted(found.col[by_key], [added_key, added_key + 1])
+    for a, b, r in zip(first, last, added_row, strict=True):
+        idx = by_key[a:b]
+        drop[idx] |= hidden[idx] & (np.abs(found.row[idx] - r) <= 1.0)
     added = _Crossings(
-        np.asarray(added_col, dtype=np.int64),
-        np.asarray(added_row, dtype=np.float64),
-        np.asarray(added_height, dtype=np.float64),
-        np.full(len(added_col), "valid"),
+        added_key.astype(np.int64),
+        added_row.astype(np.float64),
+        added_height.astype(np.float64),
+        np.full(added_key.size, "valid"),
     )
     return found.where(~drop).joined(added)
 
 
-def _camera_occluded(hits, camera, plane: LaserPlane, W: int, H: int, seen_valid: np.ndarray) -> _Crossings:
+def _camera_occluded(hits, camera, plane: LaserPlane, n_frames: int, seen_valid: np.ndarray) -> _Crossings:
     """Lit points hidden from the camera, one per column without a valid crossing (``seen_valid``:
-    the columns with one): the first of the fan's rays that lands there."""
+    the keys of those with one): the first of the fan's rays that lands there, in every frame."""
+    W, H = camera.width, camera.height
     none = _Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, dtype="<U15"))
     dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    valid, p, _ = hits.first(plane.origin, dirs)
-    p = p[valid]
+    frames = np.repeat(np.arange(n_frames), len(dirs))
+    valid, p, _ = hits.first_in_every_frame(plane.origin, dirs, n_frames)
+    p, frames = p[valid], frames[valid]
     if not len(p):
         return none
     cols, rows = camera.project(p)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    p, cols, rows = p[inside], cols[inside], rows[inside]
-    hidden = hits.occluded(p, camera.to_world[:3, 3])
-    col = np.rint(cols[hidden]).astype(np.int64)
-    new = ~np.isin(col, seen_valid)
-    col, rows, heights = col[new], rows[hidden][new], p[hidden][new, 2]
-    _, first = np.unique(col, return_index=True)
+    p, cols, rows, frames = p[inside], cols[inside], rows[inside], frames[inside]
+    hidden = hits.occluded(p, camera.to_world[:3, 3], frames)
+    key = frames[hidden] * W + np.rint(cols[hidden]).astype(np.int64)
+    new = ~np.isin(key, seen_valid)
+    key, rows, heights = key[new], rows[hidden][new], p[hidden][new, 2]
+    _, first = np.unique(key, return_index=True)
     first = np.sort(first)  # in the fan's order
-    return _Crossings(col[first], rows[first], heights[first], np.full(first.size, "camera_occluded"))
+    return _Crossings(key[first], rows[first], heights[first], np.full(first.size, "camera_occluded"))
 
 
 def mark_saturated(

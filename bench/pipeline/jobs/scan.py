@@ -60,6 +60,7 @@ from bench.pipeline.frames.frame import Frame, FrameRequest
 from bench.pipeline.jobs import scan_metric
 from bench.pipeline.jobs.render_gate import RenderGate
 from bench.pipeline.jobs.scan_files import write_scan  # noqa: F401 (callers know it as scan.write_scan)
+from bench.render.truth_batches import ScanTruths
 
 
 @dataclasses.dataclass
@@ -219,7 +220,7 @@ def run_scan(
     preload = _preload_extractor(extractor)
     from bench.pipeline.frames import interreflection
     from bench.pipeline.isolation.runner import ExtractorRunner
-    from bench.render import param_check, scene, truth
+    from bench.render import param_check, scene
     from bench.render import radiance as render
 
     t_start = time.perf_counter()
@@ -257,6 +258,13 @@ def run_scan(
     # Every crossing of the whole travel lies in the band: the truth searches it instead of
     # recomputing the rows from the surfaces each frame.
     truth_rows = (float(row0), float(row1 - 1)) if band else None
+    truths = ScanTruths(
+        loaded,
+        rest_meshes,
+        {key.split(".")[0] for key in moving},
+        start + step * np.arange(frames),
+        truth_rows,
+    )
     settings = render.sensor_settings(loaded)
     exposure_used = None
     if loaded.electronics.get("auto_exposure"):
@@ -391,9 +399,7 @@ def run_scan(
                     _move(params, moving, shift)
                     t0 = time.perf_counter()
                     # The truth first: the windowed render traces the laser around its crossings.
-                    table = truth.compute_truth(
-                        loaded.scene, loaded.camera, loaded.lasers[0], row_range=truth_rows
-                    )
+                    table = truths.table(k)
                     t1 = time.perf_counter()
                     gate.begin(k)  # the writer takes up frame k-1 while this render runs
                     if windowed:  # the laser only where the truth says it can fall
