@@ -16,8 +16,9 @@ from extractors import registry
 
 #: Frame geometry of the speed test (the frame itself: ``bench.model.line_frames.speed_frame``).
 HEIGHT, WIDTH = line_frames.SPEED_HEIGHT, line_frames.SPEED_WIDTH
-#: Targets (x the memory pass) from the design brief.
-TARGETS = {"cog": 2.0, "gaussian": 4.0, "steger": 40.0}
+#: Targets (x the memory pass): the speed issue's, at 640x480 8-bit and 2048x1088 12-bit alike
+#: (the design brief asked for cog <= 2, gaussian <= 4, steger <= 40).
+TARGETS = {"cog": 1.5, "gaussian": 2.0, "steger": 8.0, "robust": 10.0}
 synthetic_frame = line_frames.speed_frame
 
 

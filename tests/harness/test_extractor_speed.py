@@ -48,7 +48,7 @@ def test_measure_table_on_real_extractors():
     rows = speed.measure(["cog", "max"], repeats=2)
     assert [r["name"] for r in rows] == ["cog", "max"]
     assert all(r["valid_columns"] == speed.WIDTH for r in rows)  # the synthetic line is in every column
-    assert rows[0]["target"] == 2.0 and rows[1]["target"] is None
+    assert rows[0]["target"] == 1.5 and rows[1]["target"] is None
     text = speed.format_table(rows)
     assert "memory pass" in text and "cog" in text
     with pytest.raises(ValueError, match="repeats"):

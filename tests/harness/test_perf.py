@@ -65,7 +65,7 @@ def test_perf_json_schema(tiny_run):
         assert e["ms_per_frame"] > 0 and e["floor_ratio"] > 0
         assert e["floor_ratio"] == pytest.approx(e["ms_per_frame"] / e["floor_ms"])
     cog = entries[("cog", "uint8")]
-    assert cog["target"] == 2.0 and cog["passed"] == (cog["floor_ratio"] <= 2.0)
+    assert cog["target"] == 1.5 and cog["passed"] == (cog["floor_ratio"] <= 1.5)
     # The textbook line is a pixel-integrated Gaussian: cog's noise is within a few x the bound, never below.
     assert 1.0 <= cog["crlb_ratio"] <= 3.0
     assert 0 < cog["rms_normal_px"] < 0.1 and cog["rms_saturated_px"] > 0
