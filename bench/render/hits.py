@@ -25,6 +25,23 @@ from __future__ import annotations
 import numpy as np
 
 
+def _columns(kind, values: np.ndarray):
+    """A Dr.Jit 3-vector ``kind`` of (N, 3) values, component by component.
+
+    Converting the (3, N) array whole makes a kernel that holds N (its rows' offsets) and so is
+    compiled again for every new ray count (~60 ms with the hit that consumes it, measured);
+    three contiguous columns are copied, and the kernels that use them are the same for any N.
+    """
+    import mitsuba as mi
+
+    return kind(*(mi.Float64(np.ascontiguousarray(values[:, i], dtype=np.float64)) for i in range(3)))
+
+
+def _rows(vector) -> np.ndarray:
+    """(N, 3) float64 of an evaluated Dr.Jit 3-vector, component by component (see :func:`_columns`)."""
+    return np.stack([np.asarray(vector[i].numpy(), dtype=np.float64) for i in range(3)], axis=1)
+
+
 def _points(values: np.ndarray):
     """``mi.Point3d`` of (N, 3) world points, or of one (3,) point as an opaque value (a point
     shared by every ray, the lens centre or the laser: another one compiles nothing)."""
@@ -34,14 +51,14 @@ def _points(values: np.ndarray):
     values = np.asarray(values, dtype=np.float64)
     if values.ndim == 1:
         return mi.Point3d(*(dr.opaque(mi.Float64, float(c)) for c in values))
-    return mi.Point3d(np.ascontiguousarray(values.T))
+    return _columns(mi.Point3d, values)
 
 
 def _ray(origins, directions: np.ndarray):
     """The float32 ray wavefront and its float64 origins and directions (``Point3d``, ``Vector3d``)."""
     import mitsuba as mi
 
-    o, d = _points(origins), mi.Vector3d(np.ascontiguousarray(directions.T))
+    o, d = _points(origins), _columns(mi.Vector3d, np.asarray(directions))
     return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), o, d
 
 
@@ -104,7 +121,7 @@ class SceneHits:
         _, o, d = _ray(origins, directions)
         valid, point, normal = self.plane_hit(o, d)
         dr.eval(valid, point, normal)  # one kernel for the hit and its plane
-        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+        return valid.numpy().astype(bool), _rows(point), _rows(normal)
 
     def plane_hit(self, o, d):
         """Dr.Jit, not evaluated: ``(valid, point, normal)`` of the rays ``o`` (``Point3d``) +
@@ -135,8 +152,7 @@ class SceneHits:
         valid, p, n = si.is_valid(), si.p, si.n
         dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
         valid = valid.numpy().astype(bool)
-        p = p.numpy().T.astype(np.float64)
-        n = n.numpy().T.astype(np.float64)
+        p, n = _rows(p), _rows(n)
         origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
         # The float64 point where the ray meets the plane of the float32 hit.
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -266,7 +282,7 @@ class MovingHits:
             along = dr.select(nearer, t, along)
             point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
         dr.eval(valid, point, normal)
-        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+        return valid.numpy().astype(bool), _rows(point), _rows(normal)
 
     def first_in_every_frame(self, origin: np.ndarray, directions: np.ndarray, n_frames: int):
         """As :meth:`SceneHits.first_in_every_frame`: the still scene is cast once (its hits are
@@ -297,7 +313,7 @@ class MovingHits:
             valid |= nearer
             point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
         dr.eval(valid, point, normal)
-        return valid.numpy().astype(bool), point.numpy().T, normal.numpy().T
+        return valid.numpy().astype(bool), _rows(point), _rows(normal)
 
     def distance_in_every_frame(self, ray, n_frames: int):
         """As :meth:`SceneHits.distance_in_every_frame`: the still scene cast once, the riding
