@@ -9,9 +9,14 @@ the columns beyond it, on the side away from the gap.
 
 Rule (:func:`cut_at_gap`): a column next to a gap (a column with no line) in the same profile is
 a cut line when its peak is below :data:`CUT_PEAK_FRACTION` of the median peak of the
-:data:`CUT_REACH` valid columns beyond it. Such a point is not a measurement: invalid, counted
-apart. Full columns vary by the speckle contrast (0.1 in the bench's scenes), so a few whole lines
-at gap borders are dropped too; that is the price of never reporting a cut one.
+:data:`CUT_REACH` valid columns beyond it. A scan judges it twice (:func:`cut_lines`): by the
+extractor's peak and by the brightest recorded pixel at the line. A Gaussian fitted to the lit
+half of a line can put a full-height peak past its last lit row (a designed plate's border column
+then read 1.28 mm below the belt with its fitted peak level with its neighbours'), while the
+recorded pixel alone missed other cut lines (scan_target's rms 0.227 -> 0.250 mm). Such a point
+is not a measurement: invalid, counted apart. Full columns vary by the speckle contrast (0.1 in
+the bench's scenes), so a few whole lines at gap borders are dropped too; that is the price of
+never reporting a cut one.
 
 numpy only.
 """
@@ -24,6 +29,15 @@ import numpy as np
 CUT_PEAK_FRACTION = 0.9
 #: How many valid columns beyond the border column make its reference.
 CUT_REACH = 4
+
+
+def cut_lines(rows: np.ndarray, *peak_sets: np.ndarray) -> np.ndarray:
+    """(F, W) bool: :func:`cut_at_gap` by each of ``peak_sets`` ((F, W) counts each, e.g. the
+    extractor's peaks and the recorded ones), cut where any of them says so."""
+    cut = np.zeros(np.shape(rows), dtype=bool)
+    for peaks in peak_sets:
+        cut |= cut_at_gap(rows, peaks)
+    return cut
 
 
 def cut_at_gap(

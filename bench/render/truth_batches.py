@@ -64,13 +64,22 @@ class ScanTruths:
             camera, laser = loaded.camera, loaded.lasers[0]
             return truth.compute_truth(loaded.scene, camera, laser, row_range=self.row_range)
         if k not in self._tables:
-            from bench.render.hits import MovingHits
-
             frames = np.arange(k, min(k + self.batch, len(self.shifts)))
-            hits = MovingHits(self._still, self._riding, self.shifts[frames])
+            hits = self._moving_hits()
+            hits.shifts = self.shifts[frames]
             tables = truth.compute_truths(hits, loaded.camera, loaded.lasers[0], len(frames), self.row_range)
             self._tables.update(zip(frames.tolist(), tables, strict=True))
         return self._tables.pop(k)
+
+    def _moving_hits(self):
+        """The scan's :class:`~bench.render.hits.MovingHits`, built once: its Mitsuba scenes are
+        part of every kernel it launches, so new ones per batch compiled those kernels again
+        (measured on a 20k-triangle part: 2 kernels, 0.25 s a batch)."""
+        if self._hits is None:
+            from bench.render.hits import MovingHits
+
+            self._hits = MovingHits(self._still, self._riding, self.shifts)
+        return self._hits
 
 
 def _all_meshes(scene, meshes: dict) -> bool:

@@ -88,3 +88,18 @@ def test_a_weak_column_beside_a_gap_is_a_cut_line_and_a_strong_one_is_not():
     assert not cut[1].any()
     peaks[0, 2] = 60.0  # weak but not next to a gap: texture, not a cut
     assert not cut_at_gap(rows, peaks)[0, 2]
+
+
+def test_a_line_is_cut_when_its_fitted_or_its_recorded_peak_is_weak():
+    """A half line whose Gaussian fit extrapolates a full peak is cut by its recorded pixels, and
+    one whose fit is weak by the fit: either peak set can tell (``cut_lines``)."""
+    from bench.metrics.partial_lines import cut_lines
+
+    rows = np.full((3, 10), 100.0)
+    rows[:, 5:7] = np.nan
+    fitted, recorded = np.full((3, 10), 170.0), np.full((3, 10), 160.0)
+    recorded[0, 4] = 63.0  # frame 0: the fit extrapolated, the sensor recorded half a line
+    fitted[1, 4] = 60.0  # frame 1: the fit is weak, the brightest pixel is not
+    cut = cut_lines(rows, fitted, recorded)
+    assert cut[0, 4] and cut[1, 4] and not cut[2].any()
+    assert cut.sum() == 2

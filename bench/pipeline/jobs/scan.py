@@ -42,7 +42,7 @@ import numpy as np
 
 from bench.errors import UserInputError
 from bench.metrics import point_sigma, scan_truth
-from bench.metrics.partial_lines import cut_at_gap
+from bench.metrics.partial_lines import cut_lines
 from bench.metrics.range_scores import compare
 from bench.metrics.rangeimage import (
     SCAN_OFFSET_Z_MM,
@@ -475,8 +475,9 @@ def run_scan(
             raise
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
-    # A line cut by a shadow or occlusion boundary is no measurement (bench.metrics.partial_lines).
-    cut = cut_at_gap(line_rows, peaks)
+    # A line cut by a shadow or occlusion boundary is no measurement (bench.metrics.partial_lines),
+    # judged by the extractor's peak and by the brightest recorded pixel at the line.
+    cut = cut_lines(line_rows, peaks, line_model["peak"])
     heights[cut] = np.nan
     native, heights, out_of_range = scan_range_image(
         heights, measure, step_mm=-step, row=row1 - 1.0, offset_y=-start
