@@ -6,7 +6,7 @@ launches rather than rays. :class:`ScanTruths` casts :func:`batch_frames` frames
 :func:`bench.render.truth.compute_truths` on a :class:`~bench.render.hits.MovingHits` (the riding
 shapes at rest, each ray moved back by its frame's shift; the still shapes' hits of rays that are
 the same in every frame cast once), when the first frame of the batch is asked for. The tables
-are those of the per-frame truth (tested: the same states, rows within 1e-9 px).
+are those of the per-frame truth (tested: the same states, rows within 1e-5 px).
 
 A frame taken from the render cache never asks, so a resumed scan casts only what it renders.
 Scenes with a shape that is not a triangle mesh, or a scan without a row band, keep the per-frame
