@@ -54,15 +54,15 @@ def _points(values: np.ndarray):
     return _columns(mi.Point3d, values)
 
 
-def _ray(origins, directions: np.ndarray):
-    """The float32 ray wavefront and its float64 origins and directions (``Point3d``, ``Vector3d``)."""
+def _rays(origins, directions: np.ndarray):
+    """The float64 origins and directions of a ray wavefront (``Point3d``, ``Vector3d``)."""
     import mitsuba as mi
 
-    o, d = _points(origins), _columns(mi.Vector3d, np.asarray(directions))
-    return mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), o, d
+    return _points(origins), _columns(mi.Vector3d, np.asarray(directions))
 
 
-def _all_triangle_meshes(scene) -> bool:
+def all_triangle_meshes(scene) -> bool:
+    """True when every shape of ``scene`` is a triangle mesh (the exact hits need its triangles)."""
     import mitsuba as mi
 
     return all(isinstance(shape, mi.Mesh) for shape in scene.shapes())
@@ -84,7 +84,7 @@ class SceneHits:
         import mitsuba as mi
 
         self.scene = scene
-        self.exact = _all_triangle_meshes(scene)
+        self.exact = all_triangle_meshes(scene)
         if self.exact:
             # Every mesh's vertices (float64 world mm) and triangles in one Dr.Jit table; a hit's
             # triangle is row base[shape registry id] + its triangle index.
@@ -118,8 +118,7 @@ class SceneHits:
             return self._surface_interaction(origins, directions)
         import drjit as dr
 
-        _, o, d = _ray(origins, directions)
-        valid, point, normal = self.plane_hit(o, d)
+        valid, point, normal = self.plane_hit(*_rays(origins, directions))
         dr.eval(valid, point, normal)  # one kernel for the hit and its plane
         return valid.numpy().astype(bool), _rows(point), _rows(normal)
 
@@ -147,8 +146,10 @@ class SceneHits:
 
     def _surface_interaction(self, origins, directions):
         import drjit as dr
+        import mitsuba as mi
 
-        si = self.scene.ray_intersect(_ray(origins, directions)[0])
+        o, d = _rays(origins, directions)
+        si = self.scene.ray_intersect(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)))
         valid, p, n = si.is_valid(), si.p, si.n
         dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
         valid = valid.numpy().astype(bool)
@@ -252,11 +253,12 @@ class MovingHits:
         self.shifts = np.asarray(shifts, dtype=np.float64)
 
     def _offsets(self, frames):
-        """Dr.Jit ``Vector3d``: how far frame ``frames[i]`` has moved the riding shapes."""
+        """Dr.Jit ``Vector3d``: how far frame ``frames[i]`` (numpy or Dr.Jit ``UInt32``) has moved
+        the riding shapes."""
         import drjit as dr
         import mitsuba as mi
 
-        index = mi.UInt32(np.asarray(frames, dtype=np.uint32))
+        index = frames if isinstance(frames, mi.UInt32) else mi.UInt32(np.asarray(frames, dtype=np.uint32))
         return mi.Vector3d(0.0, dr.gather(mi.Float64, mi.Float64(self.shifts), index), 0.0)
 
     def first(self, origins: np.ndarray, directions: np.ndarray, frames):
@@ -267,15 +269,18 @@ class MovingHits:
         import drjit as dr
         import mitsuba as mi
 
-        _, o, d = _ray(origins, directions)
+        o, d = _rays(origins, directions)
         valid, point, normal = mi.Bool(False), mi.Vector3d(dr.nan), mi.Vector3d(dr.nan)
         along = mi.Float64(dr.inf)
         for hits, moved in ((self.still, False), (self.riding, True)):
             if hits is None:
                 continue
-            offset = self._offsets(frames) if moved else mi.Vector3d(0.0)
-            hit, p, n = hits.plane_hit(o - offset, d)
-            p = p + offset
+            if moved:
+                offset = self._offsets(frames)
+                hit, p, n = hits.plane_hit(o - offset, d)
+                p = p + offset
+            else:
+                hit, p, n = hits.plane_hit(o, d)
             t = dr.select(hit, dr.dot(p - o, d), dr.inf)
             nearer = hit & (t < along)
             valid |= nearer
@@ -295,7 +300,7 @@ class MovingHits:
         import drjit as dr
         import mitsuba as mi
 
-        _, o, d = _ray(origin, directions)
+        o, d = _rays(origin, directions)  # one origin: the same Point3d on every lane
         still = self.still.plane_hit(o, d)
         dr.eval(*still)
         lane = dr.arange(mi.UInt32, n_frames * n_rays)
@@ -305,19 +310,18 @@ class MovingHits:
         normal = dr.gather(mi.Vector3d, still[2], ray_index)
         if self.riding is not None:
             d_all = dr.gather(mi.Vector3d, d, ray_index)
-            o_all = dr.gather(mi.Point3d, o, ray_index) if dr.width(o) > 1 else o
-            offset = mi.Vector3d(0.0, dr.gather(mi.Float64, mi.Float64(self.shifts), lane // n_rays), 0.0)
-            hit, p, n = self.riding.plane_hit(o_all - offset, d_all)
+            offset = self._offsets(lane // n_rays)
+            hit, p, n = self.riding.plane_hit(o - offset, d_all)
             p = p + offset
-            nearer = hit & (~valid | (dr.dot(p - o_all, d_all) < dr.dot(point - o_all, d_all)))
+            nearer = hit & (~valid | (dr.dot(p - o, d_all) < dr.dot(point - o, d_all)))
             valid |= nearer
             point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
         dr.eval(valid, point, normal)
         return valid.numpy().astype(bool), _rows(point), _rows(normal)
 
     def distance_in_every_frame(self, ray, n_frames: int):
-        """As :meth:`SceneHits.distance_in_every_frame`: the still scene cast once, the riding
-        one with every frame's rays moved back by its shift."""
+        """As :meth:`SceneHits.distance_in_every_frame` for rays sharing one origin: the still
+        scene cast once, the riding one with every frame's rays moved back by its shift."""
         import drjit as dr
         import mitsuba as mi
 
@@ -328,11 +332,9 @@ class MovingHits:
         if self.still is not None:
             t = self.still.distance_in_every_frame(ray, n_frames)
         if self.riding is not None:
-            dr.eval(ray.o, ray.d)
-            o = dr.gather(mi.Point3f, ray.o, ray_index) if dr.width(ray.o) > 1 else ray.o
+            dr.eval(ray.d)
             d = dr.gather(mi.Vector3f, ray.d, ray_index)
-            shift = dr.gather(mi.Float, mi.Float(self.shifts.astype(np.float32)), lane // n_rays)
-            moved = mi.Ray3f(o - mi.Vector3f(0.0, shift, 0.0), d)
+            moved = mi.Ray3f(ray.o - mi.Vector3f(self._offsets(lane // n_rays)), d)
             t = dr.minimum(t, self.riding.first_distance(moved))
         return t
 

@@ -135,12 +135,13 @@ def render_pixels_split(
     scene = loaded.scene
     sampler, ray, weight = _camera_samples(loaded, rows, cols, spp, seed)
     si = scene.ray_intersect(ray, True)
-    direct = integrator.seen_directly(scene, si, True) if integrator.has_ambient(scene) else mi.Spectrum(0.0)
+    has_ambient = integrator.has_ambient(scene)
+    direct = integrator.seen_directly(scene, si, True) if has_ambient else mi.Spectrum(0.0)
     active = si.is_valid()
     lasers = laser_lights(scene) if integrator.gather_laser else []
     laser = laser_next_event(scene, sampler, si, si.bsdf(ray), lasers, mi.Spectrum(1.0), active)
     camera = [mi.Float(laser[0]) * weight[0], mi.Float(direct[0]) * weight[0]]
-    if not integrator.has_ambient(scene):
+    if not has_ambient:
         dr.eval(*camera)
         return _pixel_means(camera, spp)
     # Only the hit's fields the ambient directions read are stored for them to gather.

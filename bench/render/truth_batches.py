@@ -84,7 +84,6 @@ class ScanTruths:
 
 def _all_meshes(scene, meshes: dict) -> bool:
     """True when every shape of ``scene`` is a triangle mesh listed in ``meshes``."""
-    import mitsuba as mi
+    from bench.render.hits import all_triangle_meshes
 
-    shapes = scene.shapes()
-    return all(isinstance(s, mi.Mesh) for s in shapes) and len(shapes) == len(meshes)
+    return all_triangle_meshes(scene) and len(scene.shapes()) == len(meshes)

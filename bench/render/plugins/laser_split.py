@@ -55,10 +55,9 @@ class LaserSplitIntegrator(LaserIntegrator):
         for depth in range(self.max_depth):
             bsdf = si.bsdf(ray)
             laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active)
-            if not has_ambient and depth + 1 == self.max_depth:
-                break
             if depth + 1 == self.max_depth:
-                ambient += self.ambient_bounce(scene, sampler, si, bsdf, throughput, active)
+                if has_ambient:
+                    ambient += self.ambient_bounce(scene, sampler, si, bsdf, throughput, active)
                 break
             ctx = mi.BSDFContext()
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
