@@ -32,31 +32,35 @@ def laser_window(
     dilation covers those).
     """
     row0, row1 = band
-    mask = np.zeros((row1 - row0, width), dtype=bool)
+    n = row1 - row0
     rows = np.asarray(truth.rows, dtype=np.float64)
     ok = np.isfinite(rows)
+    m = int(margin_px)
+    mc = m if col_margin_px is None else int(col_margin_px)
     r = np.rint(rows[ok]).astype(np.int64) - row0
     c = np.asarray(truth.cols, dtype=np.int64)[ok]
-    inside = (r >= -margin_px) & (r < row1 - row0 + margin_px) & (c >= 0) & (c < width)
-    r, c = r[inside], c[inside]
-    if r.size == 0:
-        return mask
-    # Dilate by a (2m+1) x (2m'+1) box: rows by spans, then columns by a running maximum.
-    m = int(margin_px)
-    # Row dilation: a crossing within m rows of a pixel lights it (clipped crossings just outside
-    # the band still reach in).
-    lo = np.clip(r - m, 0, mask.shape[0])
-    hi = np.clip(r + m + 1, 0, mask.shape[0])
-    cover = np.zeros((mask.shape[0] + 1, width), dtype=np.int32)
-    np.add.at(cover, (lo, c), 1)
-    np.add.at(cover, (hi, c), -1)
-    rows_mask = np.cumsum(cover[:-1], axis=0) > 0
-    # Column dilation: a running OR over 2m+1 columns.
-    m = m if col_margin_px is None else int(col_margin_px)
-    padded = np.pad(rows_mask, ((0, 0), (m, m)))
-    run = np.cumsum(padded, axis=1, dtype=np.int32)
-    run = np.pad(run, ((0, 0), (1, 0)))
-    return (run[:, 2 * m + 1 :] - run[:, : -(2 * m + 1)]) > 0
+    # Crossings up to m rows outside the band still light its edge rows.
+    inside = (r >= -m) & (r < n + m) & (c >= 0) & (c < width)
+    # Seeds on a grid padded by m rows each side, then a box dilation: any seed in a window of
+    # 2m+1 rows, then of 2mc+1 columns (linear in the pixels; a scatter-add or an int cumsum
+    # along the rows cost ~1 ms a scan frame).
+    seeds = np.zeros((n + 2 * m, width), dtype=bool)
+    seeds[r[inside] + m, c[inside]] = True
+    by_rows = _window_any(seeds, 2 * m + 1, axis=0)
+    padded = np.pad(by_rows, ((0, 0), (mc, mc)))
+    return _window_any(padded, 2 * mc + 1, axis=1)
+
+
+def _window_any(a: np.ndarray, window: int, axis: int) -> np.ndarray:
+    """``out[i] = any(a[i : i + window])`` along ``axis`` (length shrinks by ``window - 1``), by
+    OR-ing the array with itself shifted 1, 2, 4, ... places (log2(window) passes over bools)."""
+    a = np.moveaxis(a, axis, 0).copy()
+    span = 1  # a[i] now covers [i, i + span)
+    while span < window:
+        k = min(span, window - span)
+        a[:-k] |= a[k:]
+        span += k
+    return np.moveaxis(a[: a.shape[0] - window + 1], 0, axis)
 
 
 def lineless_columns(truth, width: int) -> np.ndarray:
@@ -74,7 +78,7 @@ def lineless_columns(truth, width: int) -> np.ndarray:
 
 
 def render_pixels(
-    loaded, rows: np.ndarray, cols: np.ndarray, *, spp: int, seed: int, integrator
+    loaded, rows: np.ndarray, cols: np.ndarray, *, spp: int, seed: int, integrator, lazy: bool = False
 ) -> list[np.ndarray]:
     """The integrator's AOVs at the pixels ``(rows[i], cols[i])`` of the scene's camera.
 
@@ -84,6 +88,8 @@ def render_pixels(
     spp : samples per pixel
     seed : Monte Carlo seed (an opaque Dr.Jit value: a new seed compiles nothing)
     integrator : a ``laser_split``-like integrator (its ``sample`` returns the AOVs)
+    lazy : return the means as Dr.Jit arrays whose kernels are launched but not waited for, so
+        the caller can trace its next launch while these run (``np.array`` of each then waits)
 
     Returns
     -------
@@ -98,11 +104,20 @@ def render_pixels(
     _, _, aovs = integrator.sample(loaded.scene, sampler, ray, None, True)
     samples = [mi.Float(a) * weight[0] for a in aovs]
     dr.eval(*samples)  # one kernel for every AOV (each block sum would trace the path again)
-    return _pixel_means(samples, spp)
+    return _pixel_means(samples, spp, lazy)
 
 
 def render_pixels_split(
-    loaded, rows: np.ndarray, cols: np.ndarray, *, spp: int, ambient_per_sample: int, seed: int, integrator
+    loaded,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    *,
+    spp: int,
+    ambient_per_sample: int,
+    seed: int,
+    integrator,
+    laser: bool = True,
+    lazy: bool = False,
 ) -> list[np.ndarray]:
     """Like :func:`render_pixels` with a direct-lighting ``laser_split`` (``max_depth`` 1), but each
     camera sample's hit is lit by ``ambient_per_sample`` ambient directions.
@@ -115,7 +130,9 @@ def render_pixels_split(
     j of a pixel bounces off the hit of camera sample ``j % spp``). Each direction costs a BSDF
     sample and a visibility ray, a third of a camera sample on profile_target. The estimate is the
     one ``render_pixels`` makes (the same expectation per pixel), with lower ambient variance per
-    second.
+    second. ``laser=False`` skips the laser's next-event estimate (its AOV is zero): for pixels
+    the laser's light cannot reach (``radiance.render_windowed``'s far tier). ``lazy``: as for
+    :func:`render_pixels`.
 
     Returns
     -------
@@ -138,12 +155,12 @@ def render_pixels_split(
     has_ambient = integrator.has_ambient(scene)
     direct = integrator.seen_directly(scene, si, True) if has_ambient else mi.Spectrum(0.0)
     active = si.is_valid()
-    lasers = laser_lights(scene) if integrator.gather_laser else []
-    laser = laser_next_event(scene, sampler, si, si.bsdf(ray), lasers, mi.Spectrum(1.0), active)
-    camera = [mi.Float(laser[0]) * weight[0], mi.Float(direct[0]) * weight[0]]
+    lasers = laser_lights(scene) if integrator.gather_laser and laser else []
+    laser_light = laser_next_event(scene, sampler, si, si.bsdf(ray), lasers, mi.Spectrum(1.0), active)
+    camera = [mi.Float(laser_light[0]) * weight[0], mi.Float(direct[0]) * weight[0]]
     if not has_ambient:
         dr.eval(*camera)
-        return _pixel_means(camera, spp)
+        return _pixel_means(camera, spp, lazy)
     # Only the hit's fields the ambient directions read are stored for them to gather.
     dr.eval(*camera, *(getattr(si, name) for name in _HIT_FIELDS), active, weight)
     # The ambient directions: a pixel's `per_pixel` lanes are consecutive, as for the camera.
@@ -159,8 +176,11 @@ def render_pixels_split(
     ambient = integrator.ambient_bounce(scene, bounce, si_b, si_b.bsdf(), mi.Spectrum(1.0), active_b)
     ambient = mi.Float(ambient[0]) * dr.gather(mi.Float, weight[0], hit)
     dr.eval(ambient)
-    laser_mean, direct_mean = _pixel_means(camera, spp)
-    return [laser_mean, direct_mean + _pixel_means([ambient], per_pixel)[0]]
+    laser_mean, direct_mean = _pixel_means(camera, spp, lazy=True)
+    (ambient_mean,) = _pixel_means([ambient], per_pixel, lazy=True)
+    total = direct_mean + ambient_mean
+    dr.eval(laser_mean, total)
+    return [laser_mean, total] if lazy else [np.array(a, dtype=np.float32) for a in (laser_mean, total)]
 
 
 #: The fields of a surface interaction that a BSDF sample and a ray spawned from it read.
@@ -206,10 +226,11 @@ def _camera_samples(loaded, rows, cols, spp: int, seed: int):
     return sampler, ray, weight
 
 
-def _pixel_means(samples, per_pixel: int) -> list[np.ndarray]:
-    """Each (N * per_pixel,) evaluated Dr.Jit array averaged over its pixels' samples, (N,) float32."""
+def _pixel_means(samples, per_pixel: int, lazy: bool = False) -> list:
+    """Each (N * per_pixel,) evaluated Dr.Jit array averaged over its pixels' samples: (N,) float32
+    numpy arrays, or (``lazy``) Dr.Jit arrays whose kernels are launched but not waited for."""
     import drjit as dr
 
     out = [dr.block_sum(a, per_pixel) / per_pixel for a in samples]
     dr.eval(*out)
-    return [np.array(a, dtype=np.float32) for a in out]
+    return out if lazy else [np.array(a, dtype=np.float32) for a in out]

@@ -120,7 +120,8 @@ def render_signature(spp: int) -> str:
     change of every frame's noise."""
     camera, per_sample = outer_sampling(spp)
     dark = outer_sampling(spp, lineless=True)[1]
-    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}@{LASER_MARGIN_PX}"
+    # "unlit": the far tier (beyond LASER_MARGIN_PX of every crossing) traces no laser light.
+    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}@{LASER_MARGIN_PX}:unlit"
 
 
 def can_render_windowed(loaded, integrator=None) -> bool:
@@ -158,7 +159,12 @@ def render_windowed(
       :data:`LASER_MARGIN_PX` of a crossing (where the line's flanks and the background under
       them are read) and in a column where no line is lit and seen
       (``pixel_render.lineless_columns``: nothing but the ambient's noise can make a line there)
-      the ambient gets ``spp`` directions, as in the core.
+      the ambient gets ``spp`` directions, as in the core. Beyond :data:`LASER_MARGIN_PX` of
+      every crossing no laser light is traced (the rule ``laser_band`` bounds the band by: on
+      profile_target that light is below 4e-6 counts a pixel, 7e-5 a frame).
+
+    The three tiers are launched back to back and waited for once: the next tier is traced while
+    the previous one runs.
 
     Returns
     -------
@@ -173,19 +179,20 @@ def render_windowed(
     row0, row1 = band
     chosen = integrator or loaded.scene.integrator()
     core = pixel_render.laser_window(truth, band, loaded.camera.width, LASER_CORE_ROWS, LASER_CORE_COLS)
-    laser = np.zeros(core.shape, dtype=np.float32)
-    ambient = np.zeros(core.shape, dtype=np.float32)
+    # Each tier's kernels are launched without waiting for them (lazy), so the next tier is traced
+    # while the previous one runs; the frame waits once, when the means are copied out below.
     rr, cc = np.nonzero(core)
-    laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels(
-        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=chosen
+    means = pixel_render.render_pixels(
+        loaded, rr + row0, cc, spp=loaded.spp, seed=seed, integrator=chosen, lazy=True
     )
+    tiers = [(rr, cc, means)]
     # Full ambient count near the line (the old laser windows) and in lineless columns.
     full = pixel_render.laser_window(truth, band, loaded.camera.width, LASER_MARGIN_PX)
     full |= pixel_render.lineless_columns(truth, loaded.camera.width)[None, :]
     for dark in (False, True):
         rr, cc = np.nonzero(~core & (full == dark))
         camera, per_sample = outer_sampling(loaded.spp, lineless=dark)
-        laser[rr, cc], ambient[rr, cc] = pixel_render.render_pixels_split(
+        means = pixel_render.render_pixels_split(
             loaded,
             rr + row0,
             cc,
@@ -193,7 +200,16 @@ def render_windowed(
             ambient_per_sample=per_sample,
             seed=seed + (104729 if dark else 1299709),
             integrator=chosen,
+            # Beyond LASER_MARGIN_PX of every crossing no laser light falls (the band's own rule).
+            laser=dark,
+            lazy=True,
         )
+        tiers.append((rr, cc, means))
+    laser = np.zeros(core.shape, dtype=np.float32)
+    ambient = np.zeros(core.shape, dtype=np.float32)
+    for rr, cc, (tier_laser, tier_ambient) in tiers:
+        laser[rr, cc] = np.array(tier_laser, dtype=np.float32)
+        ambient[rr, cc] = np.array(tier_ambient, dtype=np.float32)
     dr.sync_thread()
     seconds = time.perf_counter() - start
     return flush_negligible(laser), flush_negligible(ambient), seconds
