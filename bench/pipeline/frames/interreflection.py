@@ -2,11 +2,11 @@
 
 A ``laser_split`` scene declares ``max_depth`` (1 = direct lighting only). Whether that is a safe
 skip is a property of the scene, not of the declaration: glossy or concave targets reflect the
-line onto other surfaces. :func:`probe` renders the laser AOV twice with the same seed, at the
-declared depth and at :data:`PROBE_DEPTH` (or at depth 1 and the declared depth when more is
-declared). The two renders share every random number of the shallower paths, so their difference
-is the interreflected laser light alone, without the direct light's Monte Carlo noise. In counts
-of a noise-free exposure, smoothed over 3 x 3 pixels (the probe's own noise), it tells:
+line onto other surfaces. :func:`probe` renders the laser light that the second and later surface
+interactions gather, up to :data:`PROBE_DEPTH` bounces (or to the declared depth when more is
+declared), in one render (``laser_split``'s ``indirect_laser``): the interreflected laser light
+alone, without the direct light or its Monte Carlo noise. In counts of a noise-free exposure,
+smoothed over 3 x 3 pixels (the probe's own noise), it tells:
 
 * a scene declaring direct lighting whether it leaves visible light out (a warning in scans);
 * a scene declaring more bounces whether they add anything a pixel can record; if not, scans
@@ -33,29 +33,30 @@ PROBE_SEED = 7
 #: Interreflected light below this (counts, 3 x 3 mean, noise-free) changes no read value
 #: beyond the ADC's rounding: the bounces are a skip that changes nothing.
 NEGLIGIBLE_COUNTS = 0.5
-FORMAT = 1
+FORMAT = 2  # 2: one indirect-only render (1 subtracted a depth-1 render from a deep one)
 
 
 def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_SPP, seed: int = PROBE_SEED):
-    """Laser light that bounces ``shallow+1 .. deep`` add, per pixel.
+    """Laser light that bounces ``shallow+1 .. deep`` add, per pixel (``shallow`` must be 1: the
+    light of every interaction after the first, traced in one render).
 
     Returns
     -------
-    (H, W) float64, counts of a noise-free exposure (>= 0 up to float rounding).
+    (H, W) float64, counts of a noise-free exposure (>= 0).
     """
     import mitsuba as mi
 
     from bench.model import sensor
     from bench.render import radiance as render
 
-    laser = []
-    for depth in (shallow, deep):
-        # Laser light only: the ambient term (its own BSDF samples come after each bounce's laser
-        # sample, so the laser AOV is the same) is not traced.
-        integrator = mi.load_dict({"type": "laser_split", "max_depth": int(depth), "ambient": False})
-        image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=render._opaque_seed(seed))
-        laser.append(np.array(image, dtype=np.float64)[..., -2])
-    extra = np.maximum(laser[1] - laser[0], 0.0)
+    if shallow != 1:
+        raise ValueError(f"indirect_laser_counts: the shallow depth must be 1, got {shallow}")
+    # Laser light only: the ambient term is not traced.
+    integrator = mi.load_dict(
+        {"type": "laser_split", "max_depth": int(deep), "ambient": False, "indirect_laser": True}
+    )
+    image = mi.render(loaded.scene, integrator=integrator, spp=spp, seed=render._opaque_seed(seed))
+    extra = np.maximum(np.array(image, dtype=np.float64)[..., -2], 0.0)
     return sensor.expected_counts(extra, 0.0, render.sensor_settings(loaded))
 
 

@@ -18,6 +18,9 @@ visibility_     when no shape emits (the ambient is the environment alone), end 
 shortcut        ambient bounce with a visibility test instead of a full intersection: the
                 same estimate from the same random numbers, ~15 % faster (default true;
                 false only to test that claim)
+indirect_laser  gather laser light from the second surface interaction on only: the
+                interreflected laser light alone, in one render (default false; the
+                interreflection probe)
 ==============  =====================================================================
 
 AOVs: ``laser``, ``ambient`` (radiance, W/(mm²·sr)). The primary output is their sum.
@@ -40,6 +43,7 @@ class LaserSplitIntegrator(LaserIntegrator):
         Property("ambient", True, attr="gather_ambient"),
         Property("laser", True, attr="gather_laser"),
         Property("visibility_shortcut", True),
+        Property("indirect_laser", False),
     )
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -54,7 +58,8 @@ class LaserSplitIntegrator(LaserIntegrator):
         active &= si.is_valid()
         for depth in range(self.max_depth):
             bsdf = si.bsdf(ray)
-            laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active)
+            if depth > 0 or not self.indirect_laser:
+                laser += laser_next_event(scene, sampler, si, bsdf, lasers, throughput, active)
             if depth + 1 == self.max_depth:
                 if has_ambient:
                     ambient += self.ambient_bounce(scene, sampler, si, bsdf, throughput, active)
