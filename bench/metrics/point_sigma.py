@@ -176,6 +176,7 @@ def point_sigma_mm(
     resolution_z_mm: float,
     flags=None,
     render_noise: float = 0.0,
+    row_px=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The predicted 1-sigma height uncertainty of measured points (module docstring).
 
@@ -191,6 +192,8 @@ def point_sigma_mm(
     flags : (N,) int or None, flags already known (cut, edge, interreflection)
     render_noise : float, the renderer's Monte Carlo noise as a relative std of a line pixel's
         laser light (measured by the scan); added to the pixel speckle in the bound
+    row_px : (N,) float or None, :func:`row_sigma_px` of these points when already computed (a
+        scan bounds each frame's columns while the next frame renders); None computes it
 
     Returns
     -------
@@ -215,10 +218,10 @@ def point_sigma_mm(
     sens = np.asarray(sensitivity, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         speckle_pts = speckle / sens
-    pixel = dataclasses.replace(
-        settings, speckle_contrast=min(1.0, math.hypot(settings.speckle_contrast, float(render_noise)))
-    )
-    row = uncertainty.row_sigma_px(peak, width, background, pixel, pixel_speckle=True)
+    if row_px is None:
+        row = row_sigma_px(peak, width, background, settings, render_noise)
+    else:
+        row = np.asarray(row_px, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         noise = np.where(sens > 0, row / sens, np.nan)
     flags |= np.where(~np.isfinite(noise) & ((flags & FLAGS["saturated"]) == 0), FLAGS["no_model"], 0)
@@ -227,6 +230,16 @@ def point_sigma_mm(
     q = quantisation_mm(resolution_z_mm)
     sigma = np.sqrt((efficiency * noise) ** 2 + speckle_pts**2 + q * q)
     return np.where(flags == 0, sigma, np.nan), flags
+
+
+def row_sigma_px(peak_counts, width_px, background_counts, settings, render_noise: float = 0.0) -> np.ndarray:
+    """The Cramér–Rao 1-sigma bound on each line's row, px (NaN where the model does not hold),
+    with the pixel speckle and the renderer's Monte Carlo noise (:func:`point_sigma_mm`'s ``row``):
+    elementwise, so a frame's columns bounded alone give the numbers the whole scan would."""
+    pixel = dataclasses.replace(
+        settings, speckle_contrast=min(1.0, math.hypot(settings.speckle_contrast, float(render_noise)))
+    )
+    return uncertainty.row_sigma_px(peak_counts, width_px, background_counts, pixel, pixel_speckle=True)
 
 
 #: A second bright feature in a column (a reflection, another line) above this fraction of the

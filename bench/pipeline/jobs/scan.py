@@ -293,7 +293,11 @@ def run_scan(
     peaks = np.full((frames, W), np.nan)
     # The line model of every measured point (bench.metrics.point_sigma): peak above background
     # (counts), width (px), background (counts) and why the model fails (flag bits).
-    line_model = {name: np.full((frames, W), np.nan) for name in ("peak", "width", "background")}
+    # row_sigma_px: the Cramér-Rao bound on each line's row, computed here frame by frame on the
+    # writer thread (while the next frame renders) rather than after the scan.
+    line_model = {
+        name: np.full((frames, W), np.nan) for name in ("peak", "width", "background", "row_sigma_px")
+    }
     line_flags = np.zeros((frames, W), dtype=np.int64)
     truth_line_rows = np.full((frames, W), np.nan)
     truth_heights = np.full((frames, W), np.nan)
@@ -376,8 +380,11 @@ def run_scan(
             model = point_sigma.frame_line_model(
                 frame.frame, outcome.result.rows, outcome.result.width, outcome.result.saturated
             )
-            for name in line_model:
+            for name in ("peak", "width", "background"):
                 line_model[name][k] = model[name]
+            line_model["row_sigma_px"][k] = point_sigma.row_sigma_px(
+                model["peak"], model["width"], model["background"], settings, render_noise
+            )
             line_flags[k] = model["flags"]
             c2m_frame(cols, rows, heights[k].copy(), shift)
         else:  # the frame's profile stays invalid (NaN): missing data stays missing

@@ -65,7 +65,8 @@ def point_sigmas(
     points, calibration, line_rows, line_model, line_flags, cut, heights, settings, extractor, render_noise
 ):
     """(sigma_mm (N,) NaN flagged, flags (N,) int) of the measured points
-    (``bench.metrics.point_sigma``): the line model of each point's column, the calibration's
+    (``bench.metrics.point_sigma``): the line model of each point's column (with its row bound
+    ``line_model["row_sigma_px"]`` when the scan computed it frame by frame), the calibration's
     sensitivity at its row, the settings the frames were exposed with, the extractor's measured
     efficiency and the range image's height step."""
     from bench.metrics import efficiency
@@ -85,6 +86,7 @@ def point_sigmas(
         resolution_z_mm=SCAN_RESOLUTION_Z_MM,
         flags=flags,
         render_noise=render_noise,
+        row_px=line_model["row_sigma_px"][f, c] if "row_sigma_px" in line_model else None,
     )
 
 
