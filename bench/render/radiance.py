@@ -95,9 +95,15 @@ LASER_MARGIN_PX = 10
 #: 1 count of 255 in any pixel (``tests/render/test_pixel_render.py`` checks the fraction).
 LASER_CORE_ROWS = 6
 LASER_CORE_COLS = 3
-#: Camera samples per pixel outside the core: the laser's tail there is a fraction of a count and
-#: the ambient light, whose noise is the environment's visibility, gets its own directions.
+#: Camera samples per pixel outside the core within LASER_MARGIN_PX of a crossing, or in a
+#: lineless column: the laser's tail there is a fraction of a count and the ambient light, whose
+#: noise is the environment's visibility, gets its own directions.
 OUTER_CAMERA_SPP = 2
+#: Camera samples per pixel in the far tier (lit columns, beyond LASER_MARGIN_PX of every
+#: crossing): no laser light is traced there, so they only place the ambient's hits in the pixel.
+#: One against two left profile_target's scores as they were (mean |err| 0.0933 mm, coverage
+#: 0.9948, 638 vs 639 false holes, no filled hole) for 2-3 ms less a frame.
+FAR_CAMERA_SPP = 1
 #: Ambient directions per pixel outside the core, as a fraction of the scene's spp.
 AMBIENT_SPP_FRACTION = 0.5
 
@@ -109,19 +115,20 @@ def ambient_spp(spp: int) -> int:
 
 def outer_sampling(spp: int, lineless: bool = False) -> tuple[int, int]:
     """``(camera samples, ambient directions per camera sample)`` outside a windowed frame's core:
-    :func:`ambient_spp` directions per pixel, or ``spp`` with ``lineless`` (near a crossing or
-    in a lineless column, see :func:`render_windowed`)."""
-    camera = min(OUTER_CAMERA_SPP, spp)
+    in the far tier :data:`FAR_CAMERA_SPP` and :func:`ambient_spp` directions per pixel; with
+    ``lineless`` (near a crossing or in a lineless column, see :func:`render_windowed`)
+    :data:`OUTER_CAMERA_SPP` and ``spp`` directions."""
+    camera = min(OUTER_CAMERA_SPP if lineless else FAR_CAMERA_SPP, spp)
     return camera, max(1, -(-(spp if lineless else ambient_spp(spp)) // camera))
 
 
 def render_signature(spp: int) -> str:
     """How :func:`render_windowed` traces a frame of ``spp``, for cache keys: a change here is a
     change of every frame's noise."""
-    camera, per_sample = outer_sampling(spp)
-    dark = outer_sampling(spp, lineless=True)[1]
+    far = "x".join(map(str, outer_sampling(spp)))
+    near = "x".join(map(str, outer_sampling(spp, lineless=True)))
     # "unlit": the far tier (beyond LASER_MARGIN_PX of every crossing) traces no laser light.
-    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{camera}x{per_sample}:{dark}@{LASER_MARGIN_PX}:unlit"
+    return f"tiered:{LASER_CORE_ROWS}x{LASER_CORE_COLS}:{far}:{near}@{LASER_MARGIN_PX}:unlit"
 
 
 def can_render_windowed(loaded, integrator=None) -> bool:
@@ -153,7 +160,7 @@ def render_windowed(
       :data:`LASER_CORE_COLS`: every truth crossing widened; ~20 % of profile_target's band) at
       the scene's spp, as a band render traces it;
     * every other pixel (the line's far tail, below one count, and the background) with
-      :func:`outer_sampling` camera samples and :func:`ambient_spp` ambient directions
+      :func:`outer_sampling`'s camera samples and :func:`ambient_spp` ambient directions
       (``pixel_render.render_pixels_split``): the laser tail is noisier there, in fractions of
       a count, and the ambient's noise that of :func:`ambient_spp` samples; within
       :data:`LASER_MARGIN_PX` of a crossing (where the line's flanks and the background under

@@ -180,4 +180,4 @@ def test_every_pass_of_a_windowed_frame_is_the_chosen_integrator(frame_inputs):
     assert render.can_render_windowed(loaded, chosen)
     laser, ambient, _ = render.render_windowed(loaded, table, band, seed=3, integrator=chosen)
     assert laser.max() > 0 and not ambient.any()
-    assert render.render_signature(16) == "tiered:6x3:2x4:8@10:unlit"
+    assert render.render_signature(16) == "tiered:6x3:1x8:2x8@10:unlit"
