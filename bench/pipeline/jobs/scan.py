@@ -105,6 +105,9 @@ def _move(params, moving: dict, shift: float) -> None:
     params.update()
 
 
+#: Frames whose row bounds the writer thread computes in one call (one frame a call cost 1.0 s
+#: of CPU over a 200-frame scan, the whole scan at once 0.6 s).
+SIGMA_FRAMES = 25
 #: The largest belt step (and x spacing) a scan takes, mm: beyond it a range image is no image.
 MAX_STEP_MM = 1000.0
 
@@ -293,8 +296,8 @@ def run_scan(
     peaks = np.full((frames, W), np.nan)
     # The line model of every measured point (bench.metrics.point_sigma): peak above background
     # (counts), width (px), background (counts) and why the model fails (flag bits).
-    # row_sigma_px: the Cramér-Rao bound on each line's row, computed here frame by frame on the
-    # writer thread (while the next frame renders) rather than after the scan.
+    # row_sigma_px: the Cramér-Rao bound on each line's row, computed on the writer thread while
+    # later frames render (rather than after the scan), SIGMA_FRAMES frames at a time.
     line_model = {
         name: np.full((frames, W), np.nan) for name in ("peak", "width", "background", "row_sigma_px")
     }
@@ -382,9 +385,6 @@ def run_scan(
             )
             for name in ("peak", "width", "background"):
                 line_model[name][k] = model[name]
-            line_model["row_sigma_px"][k] = point_sigma.row_sigma_px(
-                model["peak"], model["width"], model["background"], settings, render_noise
-            )
             line_flags[k] = model["flags"]
             c2m_frame(cols, rows, heights[k].copy(), shift)
         else:  # the frame's profile stays invalid (NaN): missing data stays missing
@@ -392,6 +392,11 @@ def run_scan(
             first_failure = first_failure or outcome.message
         truth_heights[k], edge[k], states[k] = scan_truth.frame_truth(frame.truth, W)
         truth_line_rows[k] = scan_truth.truth_rows(frame.truth, W, truth_heights[k])
+        if (k + 1) % SIGMA_FRAMES == 0 or k == frames - 1:
+            done = slice(k - k % SIGMA_FRAMES, k + 1)  # this frame and the ones since the last call
+            line_model["row_sigma_px"][done] = point_sigma.row_sigma_px(
+                *(line_model[name][done] for name in ("peak", "width", "background")), settings, render_noise
+            )
 
     if preload is not None:
         preload.join()
