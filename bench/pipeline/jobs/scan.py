@@ -245,10 +245,13 @@ def run_scan(
         start = float(start_mm)
     travel = (start, start + (frames - 1) * step)
     sweeps = {name.split(".")[0]: travel for name in moving}
-    # The direct-lighting skip, measured: bounces that add nothing a pixel records are dropped.
-    probe = (
-        None if full_frame else interreflection.probe(loaded, source, variant=variant, cache_root=cache_root)
-    )
+    # The direct-lighting skip, measured: bounces that add nothing a pixel records are dropped. A
+    # scene declaring direct light only is rendered so whatever the probe finds (it can only warn):
+    # its probe runs after the frames, beside the single-core scoring (`probe_after`).
+    probe_after = not full_frame and loaded.max_depth == 1
+    probe = None
+    if not (full_frame or probe_after):
+        probe = interreflection.probe(loaded, source, variant=variant, cache_root=cache_root)
     depth = loaded.max_depth if probe is None else probe["depth"]
     integrator = None
     if depth < loaded.max_depth:
@@ -485,6 +488,11 @@ def run_scan(
             stopped.set()
             gate.open_all()
             raise
+    probing = None
+    if probe_after:
+        _move(params, moving, 0.0)  # the scene as loaded, as the probe's cache key says
+        probing = ThreadPoolExecutor(max_workers=1, thread_name_prefix="probe")
+        probed = probing.submit(interreflection.probe, loaded, source, variant=variant, cache_root=cache_root)
     # A height the range image cannot hold is invalid, never clipped; the column grid is the
     # sensor's, placed on the belt plane at the band's last row.
     # A line cut by a shadow or occlusion boundary is no measurement (bench.metrics.partial_lines),
@@ -542,6 +550,9 @@ def run_scan(
     scores["truth_states"] = scan_truth.truth_states(states)
     scores["cloud_to_mesh_mm"] = c2m["d"].summary()
     scores["objects"] = scan_metric.object_tops(native, truth_heights, moving, edge)
+    if probing is not None:
+        with probing:
+            probe = probed.result()
     scores["interreflection"] = probe
     scores["scene_inputs"] = loaded.inputs
     scores["extractor_failures"] = {"by_status": failures, "first_message": first_failure}
