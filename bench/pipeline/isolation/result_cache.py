@@ -64,8 +64,26 @@ def builtin_closure(module: str) -> list[Path]:
             continue  # a name imported from a module, not a module
         files.add(path)
         package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
-        todo.extend(_imported_names(ast.parse(path.read_bytes()), package))
+        todo.extend(_module_imports(path, package))
     return sorted(files)
+
+
+#: (path, package) -> (mtime_ns, size, imported names) of module files already parsed.
+_imports: dict[tuple[str, str], tuple[int, int, frozenset]] = {}
+
+
+def _module_imports(path: Path, package: str) -> frozenset:
+    """:func:`_imported_names` of one module file, memoised while its mtime and size hold (a sweep
+    keys every cell by its extractors' code: parsing their modules again each time was ~25 ms a
+    cell and extractor)."""
+    st = path.stat()
+    memo = _imports.get((str(path), package))
+    if memo is not None and memo[:2] == (st.st_mtime_ns, st.st_size):
+        return memo[2]
+    names = frozenset(_imported_names(ast.parse(path.read_bytes()), package))
+    if time.time_ns() - st.st_mtime_ns > 2_000_000_000:  # not "racy": see _file_digest
+        _imports[(str(path), package)] = (st.st_mtime_ns, st.st_size, names)
+    return names
 
 
 def extractor_code_hash(name: str) -> str | None:

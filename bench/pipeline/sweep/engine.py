@@ -297,11 +297,16 @@ class CellStore:
         fileio.write_json(self.folder / f"{record['key']}.json", record)
 
 
-def cell_key(frame_key: str, extractors: Sequence[str]) -> str:
-    """Key of a scene cell: its frame's cache key and each extractor spec with its code hash."""
+def cell_key(frame_key: str, extractors: Sequence[str], code_hashes: dict | None = None) -> str:
+    """Key of a scene cell: its frame's cache key and each extractor spec with its code hash
+    (``code_hashes``: spec -> hash already computed for this sweep, filled in as computed)."""
     from bench.pipeline.isolation.result_cache import extractor_code_hash
 
-    parts = [(text, extractor_code_hash(text)) for text in extractors]
+    code_hashes = {} if code_hashes is None else code_hashes
+    for text in extractors:
+        if text not in code_hashes:
+            code_hashes[text] = extractor_code_hash(text)
+    parts = [(text, code_hashes[text]) for text in extractors]
     blob = json.dumps({"frame": frame_key, "extractors": parts}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
@@ -317,11 +322,12 @@ def sweep_tasks(spec, *, variant: str | None = None, cache: str | None = None) -
 
     variant = variant or default_variant()
     out = []
+    code_hashes: dict = {}  # each extractor's code hashed once a sweep, not once a cell
     for cell in spec.cells():
         source = scenes.resolve(cell.scene)
         params = {k: v for k, v in cell.params.items() if k != "spp"}
         fkey = frame_key(source, variant=variant, spp=cell.params.get("spp"), seed=cell.seed, params=params)
-        key = cell_key(fkey, spec.extractors)
+        key = cell_key(fkey, spec.extractors, code_hashes)
         out.append((cell, cell_task(cell, extractors=spec.extractors, variant=variant, cache=cache, key=key)))
     return out
 
