@@ -761,3 +761,23 @@ def test_in_process_extractor_cannot_turn_the_frame_writable():
     assert scribbled.status == "failed" and "WRITEABLE" in scribbled.message
     assert np.array_equal(frame, original)
     assert good.ok and np.allclose(good.result.rows, centroid_rows(original), equal_nan=True)
+
+
+def test_a_backend_probe_started_ahead_is_the_one_collected(monkeypatch):
+    """``start_probe`` starts the child ahead of need; ``probe_backend`` collects that child's
+    answer (no second child) and a failing child is reported with its last error line."""
+    from bench.render import mitsuba_env
+
+    monkeypatch.delenv(mitsuba_env.ENV_VAR, raising=False)
+    monkeypatch.setattr(mitsuba_env, "_started", {})
+    monkeypatch.setattr(mitsuba_env, "_PROBE", "import sys; sys.exit('the backend is broken')")
+    real_exists = mitsuba_env.os.path.exists
+    monkeypatch.setattr(mitsuba_env.os.path, "exists", lambda p: p != "/dev/nvidiactl" and real_exists(p))
+    monkeypatch.setattr("shutil.which", lambda name: None)
+    mitsuba_env.start_probe()
+    started = mitsuba_env._started["llvm"]
+    spawned = []
+    monkeypatch.setattr(mitsuba_env, "_probe_process", lambda backend: spawned.append(backend))
+    ok, tail = mitsuba_env.probe_backend.__wrapped__("llvm")
+    assert (ok, tail) == (False, "the backend is broken")
+    assert started.returncode == 1 and not spawned and not mitsuba_env._started

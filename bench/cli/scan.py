@@ -49,6 +49,9 @@ def scan(
     set_: SetOption = None,
 ):
     """Scan under motion: range image (PNG16 + JSON, EXR), truth range image, point cloud, scores."""
+    from bench.render import mitsuba_env
+
+    mitsuba_env.start_probe()  # the backend probe's child runs while the scan's modules import
     from bench.cli.progress import ProgressDisplay
     from bench.pipeline.frames import render_cache
     from bench.pipeline.jobs.scan import check_scan_args, run_scan, write_scan

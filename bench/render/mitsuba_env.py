@@ -49,21 +49,54 @@ print(dr.sum(y))
 """
 
 
+#: Probes started ahead of need (:func:`start_probe`), by backend.
+_started: dict[str, subprocess.Popen] = {}
+
+
+def _probe_process(backend: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", _PROBE, backend],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
+
+
+def start_probe() -> None:
+    """Start probing the default variant's backend in a child process now, so that
+    :func:`probe_backend` only collects the answer (the child's ~0.15 s overlaps the caller's
+    imports). Nothing is started when a GPU may be present: choosing the variant probes it."""
+    from shutil import which
+
+    variant = settings.variant()
+    if variant is None and (which("nvidia-smi") is not None or os.path.exists("/dev/nvidiactl")):
+        return
+    backend = (variant or DEFAULT_CPU_VARIANT).split("_", 1)[0]
+    if backend in ("llvm", "cuda") and backend not in _started:
+        try:
+            _started[backend] = _probe_process(backend)
+        except OSError:
+            pass  # probe_backend starts it again and reports what is wrong
+
+
 @functools.cache
 def probe_backend(backend: str) -> tuple[bool, str]:
-    """Run a tiny kernel for ``backend`` ('llvm' or 'cuda') in a child process.
+    """Run a tiny kernel for ``backend`` ('llvm' or 'cuda') in a child process (or collect the
+    one :func:`start_probe` started).
 
     Returns (ok, last line of the child's error output). Cached per process.
     """
+    proc = _started.pop(backend, None) or _probe_process(backend)
     try:
-        proc = subprocess.run(
-            [sys.executable, "-c", _PROBE, backend], capture_output=True, text=True, timeout=120
-        )
+        _, stderr = proc.communicate(timeout=120)
     except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
         return False, "the backend probe timed out"
     if proc.returncode == -signal.SIGINT:  # Ctrl-C reached the probe too: the user's, not the backend's
         raise KeyboardInterrupt
-    tail = (proc.stderr.strip().splitlines() or [""])[-1]
+    tail = (stderr.strip().splitlines() or [""])[-1]
     return proc.returncode == 0, tail
 
 
