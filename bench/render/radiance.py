@@ -147,7 +147,7 @@ def can_render_windowed(loaded, integrator=None) -> bool:
 
 
 def render_windowed(
-    loaded, truth, band: tuple[int, int], *, seed: int, integrator=None
+    loaded, truth, band: tuple[int, int], *, seed: int, integrator=None, on_launched=None
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """One scan frame of the band: the laser's core at the scene's spp, the rest with fewer camera
     samples and the ambient light with its own directions.
@@ -171,7 +171,8 @@ def render_windowed(
       profile_target that light is below 4e-6 counts a pixel, 7e-5 a frame).
 
     The three tiers are launched back to back and waited for once: the next tier is traced while
-    the previous one runs.
+    the previous one runs. ``on_launched()``, if given, is called once all are launched (the
+    tracing, which holds the interpreter lock, is done) and before the wait.
 
     Returns
     -------
@@ -212,6 +213,8 @@ def render_windowed(
             lazy=True,
         )
         tiers.append((rr, cc, means))
+    if on_launched is not None:
+        on_launched()
     laser = np.zeros(core.shape, dtype=np.float32)
     ambient = np.zeros(core.shape, dtype=np.float32)
     for rr, cc, (tier_laser, tier_ambient) in tiers:

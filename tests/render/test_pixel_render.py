@@ -181,3 +181,17 @@ def test_every_pass_of_a_windowed_frame_is_the_chosen_integrator(frame_inputs):
     laser, ambient, _ = render.render_windowed(loaded, table, band, seed=3, integrator=chosen)
     assert laser.max() > 0 and not ambient.any()
     assert render.render_signature(16) == "tiered:6x3:1x8:2x8@10:unlit"
+
+
+def test_a_windowed_frame_says_once_when_its_kernels_are_launched_and_the_far_tier_is_unlit(frame_inputs):
+    """``on_launched`` is called once, after every tier is launched (a scan's writer thread starts
+    then); the far tier, beyond LASER_MARGIN_PX of every crossing, holds no laser light."""
+    loaded, band, table = frame_inputs
+    calls = []
+    laser, ambient, _ = render.render_windowed(
+        loaded, table, band, seed=4, on_launched=lambda: calls.append(len(calls))
+    )
+    assert calls == [0]
+    near = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_MARGIN_PX)
+    far = ~near & ~pixel_render.lineless_columns(table, loaded.camera.width)[None, :]
+    assert far.any() and not laser[far].any() and ambient[far].any()

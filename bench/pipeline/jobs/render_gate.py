@@ -1,12 +1,15 @@
-"""When a scan's writer thread may take up a frame's jobs: once the next frame's render has begun.
+"""When a scan's writer thread may take up a frame's jobs: once the next frame's render is launched.
 
-A scan frame is traced on the main thread in two phases: the ray-cast truth (numpy and small
-Dr.Jit launches, which hold the interpreter lock most of the time) and the render (one long Dr.Jit
-launch, which releases it). The writer thread's jobs for the previous frame (exposure, cache
-store, extraction, measurements) are numpy too. Run during the truth, the two threads take turns
-on the lock and the truth stretches (measured on profile_target: ~25 ms a frame in a scan against
-~13 ms alone); run during the render they only share the cores. :class:`RenderGate` holds the
-writer back until then.
+A scan frame is traced on the main thread in phases: the ray-cast truth (numpy and small Dr.Jit
+launches, which hold the interpreter lock most of the time), the tracing of the render (Python,
+holding it) and the render's kernels (which release it). The writer thread's jobs for the
+previous frame (exposure, cache store, extraction, measurements) are numpy and Python too. Run
+during the truth, the two threads take turns on the lock and the truth stretches (measured on
+profile_target: ~25 ms a frame in a scan against ~13 ms alone); run during the render's tracing,
+its laser windows took 1.4 ms a call instead of 0.4 ms and its three launches 8.6 ms instead of
+6.6 ms. Run while the kernels execute they only share the cores. :class:`RenderGate` holds the
+writer back until the main thread says the render is launched (``radiance.render_windowed``'s
+``on_launched``; a band render opens it as it starts).
 """
 
 from __future__ import annotations

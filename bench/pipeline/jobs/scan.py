@@ -416,12 +416,18 @@ def run_scan(
                     # The truth first: the windowed render traces the laser around its crossings.
                     table = truths.table(k)
                     t1 = time.perf_counter()
-                    gate.begin(k)  # the writer takes up frame k-1 while this render runs
                     if windowed:  # the laser only where the truth says it can fall
+                        # The writer takes up frame k-1 once this frame's kernels are launched.
                         laser, ambient, _ = render.render_windowed(
-                            loaded, table, band, seed=seed, integrator=integrator
+                            loaded,
+                            table,
+                            band,
+                            seed=seed,
+                            integrator=integrator,
+                            on_launched=lambda: gate.begin(k),
                         )
                     else:  # only the band is exposed and searched: rows outside it are not rendered
+                        gate.begin(k)  # the writer takes up frame k-1 while this render runs
                         laser, ambient, _ = render.render_radiance(
                             loaded, seed=seed, band=band, background_spp=0, integrator=integrator
                         )
