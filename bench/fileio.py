@@ -31,6 +31,7 @@ __all__ = [
     "read_png",
     "read_text_bounded",
     "safe_filename",
+    "json_text",
     "write_csv_columns",
     "write_csv_rows",
     "write_exr",
@@ -433,10 +434,14 @@ def write_tiff_float(path: str | os.PathLike, array: np.ndarray) -> Path:
     return _atomic_write(path, write)
 
 
+def json_text(obj: Any, *, indent: int = 2) -> str:
+    """The text :func:`write_json` writes for ``obj``."""
+    return json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+
+
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
     """Write ``obj`` as strict JSON (numpy scalars/arrays converted; NaN and inf become null)."""
-    text = json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
-    return _write_bytes_atomic(path, text.encode("utf-8"))
+    return _write_bytes_atomic(path, json_text(obj, indent=indent).encode("utf-8"))
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

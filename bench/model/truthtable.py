@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.fileio import write_csv_columns
+from bench.fileio import csv_columns_text, write_csv_columns
 
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 
@@ -223,9 +223,16 @@ class TruthTable:
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write ``truth.csv`` atomically, sorted by column (stable); NaN cells are empty."""
+        return write_csv_columns(path, self._csv_columns())
+
+    def csv_text(self) -> str:
+        """The text :meth:`write` writes."""
+        return csv_columns_text(self._csv_columns())
+
+    def _csv_columns(self) -> dict:
         order = np.argsort(self.cols, kind="stable")
         columns = (self.cols, self.rows, self.height_mm, self.state, self.saturated.astype(np.int64))
-        return write_csv_columns(path, {name: col[order] for name, col in zip(HEADER, columns, strict=True)})
+        return {name: col[order] for name, col in zip(HEADER, columns, strict=True)}
 
     # ------------------------------------------------------------------------------ column views
 

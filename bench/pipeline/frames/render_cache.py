@@ -243,14 +243,21 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
     final = directory / key
     tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f"{key}.tmp-{writer_tag()}-"))
     try:
-        fileio._write_bytes_atomic(tmp / NPZ_NAME, npz)
-        frame.truth.write(tmp / TRUTH_NAME)
-        truth_bytes = (tmp / TRUTH_NAME).read_bytes()
+        # Plain writes, no fsync: the folder is private until it is renamed into place whole, and
+        # a file the system lost in a crash fails its sha256 on load (the entry is then a miss).
+        # The three fsyncs were ~1.7 ms of every scan frame.
+        truth_bytes = frame.truth.csv_text().encode("utf-8")
         body["files"] = {
             NPZ_NAME: {"sha256": _sha256(npz), "bytes": len(npz)},
             TRUTH_NAME: {"sha256": _sha256(truth_bytes), "bytes": len(truth_bytes)},
         }
-        fileio.write_json(tmp / MANIFEST_NAME, {"body": body, "body_sha256": _sha256(_canonical(body))})
+        manifest = fileio.json_text({"body": body, "body_sha256": _sha256(_canonical(body))})
+        for name, data in (
+            (NPZ_NAME, npz),
+            (TRUTH_NAME, truth_bytes),
+            (MANIFEST_NAME, manifest.encode("utf-8")),
+        ):
+            (tmp / name).write_bytes(data)
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a shared cache wants the umask
         _publish(tmp, final, key)
     finally:
