@@ -770,6 +770,7 @@ def test_a_backend_probe_started_ahead_is_the_one_collected(monkeypatch):
 
     monkeypatch.delenv(mitsuba_env.ENV_VAR, raising=False)
     monkeypatch.setattr(mitsuba_env, "_started", {})
+    monkeypatch.setattr(mitsuba_env, "_answers", {})
     monkeypatch.setattr(mitsuba_env, "_PROBE", "import sys; sys.exit('the backend is broken')")
     real_exists = mitsuba_env.os.path.exists
     monkeypatch.setattr(mitsuba_env.os.path, "exists", lambda p: p != "/dev/nvidiactl" and real_exists(p))
@@ -778,6 +779,9 @@ def test_a_backend_probe_started_ahead_is_the_one_collected(monkeypatch):
     started = mitsuba_env._started["llvm"]
     spawned = []
     monkeypatch.setattr(mitsuba_env, "_probe_process", lambda backend: spawned.append(backend))
-    ok, tail = mitsuba_env.probe_backend.__wrapped__("llvm")
+    ok, tail = mitsuba_env.probe_backend("llvm")
     assert (ok, tail) == (False, "the backend is broken")
     assert started.returncode == 1 and not spawned and not mitsuba_env._started
+    assert mitsuba_env.probe_backend("llvm") == (ok, tail) and not spawned  # answered once
+    mitsuba_env.start_probe()  # the answer is known: nothing to start
+    assert not mitsuba_env._started

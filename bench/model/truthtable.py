@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.fileio import csv_columns_text, write_csv_columns
+from bench.fileio import write_csv_columns
 
 __all__ = ["HEADER", "SEGMENTS", "STATES", "TruthTable"]
 
@@ -223,16 +223,43 @@ class TruthTable:
 
     def write(self, path: str | os.PathLike) -> Path:
         """Write ``truth.csv`` atomically, sorted by column (stable); NaN cells are empty."""
-        return write_csv_columns(path, self._csv_columns())
-
-    def csv_text(self) -> str:
-        """The text :meth:`write` writes."""
-        return csv_columns_text(self._csv_columns())
-
-    def _csv_columns(self) -> dict:
         order = np.argsort(self.cols, kind="stable")
         columns = (self.cols, self.rows, self.height_mm, self.state, self.saturated.astype(np.int64))
-        return {name: col[order] for name, col in zip(HEADER, columns, strict=True)}
+        return write_csv_columns(path, {name: col[order] for name, col in zip(HEADER, columns, strict=True)})
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The table as ``{header name: (K,) array}`` in :meth:`write`'s order (by column, stable):
+        int64 ``col``, float64 ``row`` and ``height_mm``, str ``state``, bool ``saturated``; for
+        binary storage (the render cache), read back by :meth:`from_arrays`."""
+        order = np.argsort(self.cols, kind="stable")
+        return {
+            "col": np.asarray(self.cols, dtype=np.int64)[order],
+            "row": np.asarray(self.rows, dtype=np.float64)[order],
+            "height_mm": np.asarray(self.height_mm, dtype=np.float64)[order],
+            "state": np.asarray(self.state, dtype=str)[order],
+            "saturated": np.asarray(self.saturated, dtype=bool)[order],
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays) -> TruthTable:
+        """The table :meth:`to_arrays` gave (ValueError when a column is missing or of another
+        kind or length)."""
+        kinds = {"col": "i", "row": "f", "height_mm": "f", "state": "U", "saturated": "b"}
+        columns = {}
+        for name, kind in kinds.items():
+            a = np.asarray(arrays[name])
+            if a.ndim != 1 or a.dtype.kind != kind:
+                raise ValueError(f"truth column {name} is {a.dtype}{a.shape}, expected 1-D of kind {kind!r}")
+            columns[name] = a
+        if len({a.size for a in columns.values()}) != 1 or not columns["col"].size:
+            raise ValueError("truth columns are empty or differ in length")
+        return cls(
+            cols=columns["col"],
+            rows=columns["row"],
+            height_mm=columns["height_mm"],
+            state=columns["state"],
+            saturated=columns["saturated"],
+        )
 
     # ------------------------------------------------------------------------------ column views
 

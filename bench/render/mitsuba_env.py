@@ -9,8 +9,8 @@ one becomes a one-line fix instead of a crash. Variant precedence: ``--variant``
 
 from __future__ import annotations
 
+import atexit
 import contextlib
-import functools
 import os
 import signal
 import subprocess
@@ -49,8 +49,9 @@ print(dr.sum(y))
 """
 
 
-#: Probes started ahead of need (:func:`start_probe`), by backend.
+#: Probes started ahead of need (:func:`start_probe`), and the answers, by backend.
 _started: dict[str, subprocess.Popen] = {}
+_answers: dict[str, tuple[bool, str]] = {}
 
 
 def _probe_process(backend: str) -> subprocess.Popen:
@@ -66,27 +67,39 @@ def _probe_process(backend: str) -> subprocess.Popen:
 def start_probe() -> None:
     """Start probing the default variant's backend in a child process now, so that
     :func:`probe_backend` only collects the answer (the child's ~0.15 s overlaps the caller's
-    imports). Nothing is started when a GPU may be present: choosing the variant probes it."""
+    imports). Nothing is started when a GPU may be present (choosing the variant probes it) or
+    the answer is known."""
     from shutil import which
 
     variant = settings.variant()
     if variant is None and (which("nvidia-smi") is not None or os.path.exists("/dev/nvidiactl")):
         return
     backend = (variant or DEFAULT_CPU_VARIANT).split("_", 1)[0]
-    if backend in ("llvm", "cuda") and backend not in _started:
+    if backend in ("llvm", "cuda") and backend not in _started and backend not in _answers:
         try:
             _started[backend] = _probe_process(backend)
         except OSError:
-            pass  # probe_backend starts it again and reports what is wrong
+            return  # probe_backend starts it again and reports what is wrong
+        if len(_started) == 1:
+            atexit.register(_reap_started)
 
 
-@functools.cache
+def _reap_started() -> None:
+    """End probes nobody collected (a command that stopped early)."""
+    for proc in _started.values():
+        proc.kill()
+        proc.communicate()
+    _started.clear()
+
+
 def probe_backend(backend: str) -> tuple[bool, str]:
     """Run a tiny kernel for ``backend`` ('llvm' or 'cuda') in a child process (or collect the
     one :func:`start_probe` started).
 
     Returns (ok, last line of the child's error output). Cached per process.
     """
+    if backend in _answers:
+        return _answers[backend]
     proc = _started.pop(backend, None) or _probe_process(backend)
     try:
         _, stderr = proc.communicate(timeout=120)
@@ -97,7 +110,8 @@ def probe_backend(backend: str) -> tuple[bool, str]:
     if proc.returncode == -signal.SIGINT:  # Ctrl-C reached the probe too: the user's, not the backend's
         raise KeyboardInterrupt
     tail = (stderr.strip().splitlines() or [""])[-1]
-    return proc.returncode == 0, tail
+    _answers[backend] = (proc.returncode == 0, tail)
+    return _answers[backend]
 
 
 def gpu_available() -> bool:

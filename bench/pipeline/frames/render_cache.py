@@ -10,9 +10,9 @@ interreflection probes, are :mod:`bench.pipeline.frames.cache_folder` (re-export
 
 Entry layout (one frame per entry, a folder named by the 64-hex key)::
 
-    KEY/arrays.npz      frame (counts), laser, ambient (radiance) -- zip-deflated npz
-    KEY/truth.csv       the truth table (bench.model.truthtable format)
-    KEY/manifest.json   format, key, sha256 + size of both files, array dtypes/shapes,
+    KEY/arrays.npz      frame (counts), laser, ambient (radiance) and the truth table's
+                        columns (truth_col, truth_row, ...: TruthTable.to_arrays) -- npz
+    KEY/manifest.json   format, key, sha256 + size of the npz, array dtypes/shapes,
                         calibration, sensor settings, meta; plus a sha256 of itself
 
 An entry is built in ``KEY.tmp-HOST.PID-XXXX/`` and renamed onto ``KEY/`` in one ``os.replace``, so readers
@@ -85,10 +85,13 @@ __all__ = [
 ]
 
 #: Bump when the entry layout or Frame reconstruction changes: old entries become misses.
-FORMAT = 1
+#: 2: the truth table is binary columns in the npz (1: a truth.csv beside it, ~2.7 ms a frame
+#: to parse on load and 1 ms to format on store).
+FORMAT = 2
 ARRAYS = ("frame", "laser", "ambient")
+#: The truth table's columns in the npz: "truth_" + TruthTable.to_arrays' names.
+TRUTH_PREFIX = "truth_"
 NPZ_NAME = "arrays.npz"
-TRUTH_NAME = "truth.csv"
 MANIFEST_NAME = "manifest.json"
 
 _KEY_RE = re.compile(r"^[0-9a-f]{64}$")
@@ -234,7 +237,8 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
         "meta": jsonutil.to_json(frame.meta, nonfinite="tag", where="cache.store: frame.meta"),
     }
     buffer = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS})
+    truth = {TRUTH_PREFIX + n: a for n, a in frame.truth.to_arrays().items()}
+    (np.savez_compressed if compress else np.savez)(buffer, **{n: getattr(frame, n) for n in ARRAYS}, **truth)
     npz = buffer.getvalue()
 
     directory = cache_dir(root)
@@ -245,18 +249,10 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
     try:
         # Plain writes, no fsync: the folder is private until it is renamed into place whole, and
         # a file the system lost in a crash fails its sha256 on load (the entry is then a miss).
-        # The three fsyncs were ~1.7 ms of every scan frame.
-        truth_bytes = frame.truth.csv_text().encode("utf-8")
-        body["files"] = {
-            NPZ_NAME: {"sha256": _sha256(npz), "bytes": len(npz)},
-            TRUTH_NAME: {"sha256": _sha256(truth_bytes), "bytes": len(truth_bytes)},
-        }
+        # The fsyncs were ~1.7 ms of every scan frame.
+        body["files"] = {NPZ_NAME: {"sha256": _sha256(npz), "bytes": len(npz)}}
         manifest = fileio.json_text({"body": body, "body_sha256": _sha256(_canonical(body))})
-        for name, data in (
-            (NPZ_NAME, npz),
-            (TRUTH_NAME, truth_bytes),
-            (MANIFEST_NAME, manifest.encode("utf-8")),
-        ):
+        for name, data in ((NPZ_NAME, npz), (MANIFEST_NAME, manifest.encode("utf-8"))):
             (tmp / name).write_bytes(data)
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a shared cache wants the umask
         _publish(tmp, final, key)
@@ -366,17 +362,17 @@ def _read_entry(entry: Path, key: str) -> Frame:
         if body["key"] != key:
             raise _CorruptEntry("manifest names another key")
         npz = _read_verified(entry, NPZ_NAME, body["files"])
-        _read_verified(entry, TRUTH_NAME, body["files"])
         with np.load(io.BytesIO(npz), allow_pickle=False) as archive:
-            if sorted(archive.files) != sorted(ARRAYS):
+            truth_names = [n for n in archive.files if n.startswith(TRUTH_PREFIX)]
+            if sorted(set(archive.files) - set(truth_names)) != sorted(ARRAYS):
                 raise _CorruptEntry(f"npz holds {sorted(archive.files)}")
             arrays = {n: archive[n] for n in ARRAYS}
+            truth = TruthTable.from_arrays({n[len(TRUTH_PREFIX) :]: archive[n] for n in truth_names})
         for n, spec in body["arrays"].items():
             if arrays[n].dtype.str != spec["dtype"] or list(arrays[n].shape) != spec["shape"]:
                 raise _CorruptEntry(
                     f"array {n} is {arrays[n].dtype}{arrays[n].shape}, manifest says otherwise"
                 )
-        truth = TruthTable.read(entry / TRUTH_NAME)
         calibration = Calibration.from_json(body["calibration"])
         settings = SensorSettings(**jsonutil.from_tagged(body["settings"]))
         meta = jsonutil.from_tagged(body["meta"])

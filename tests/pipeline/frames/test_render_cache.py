@@ -97,7 +97,7 @@ def test_miss_then_store_then_exact_hit(tmp_path, frame):
     assert cache.load(KEY, root=tmp_path) is None
     path = cache.store(KEY, frame, root=tmp_path)
     assert path == tmp_path / KEY and entries(tmp_path) == [KEY]
-    assert sorted(p.name for p in path.iterdir()) == ["arrays.npz", "manifest.json", "truth.csv"]
+    assert sorted(p.name for p in path.iterdir()) == ["arrays.npz", "manifest.json"]
     back = cache.load(KEY, root=tmp_path)
     assert back is not None
     assert_same_frame(frame, back)
@@ -139,13 +139,15 @@ def _truncate(path: Path) -> None:
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
 
 
-def _change_a_digit(path: Path) -> None:
-    """A plausible edit: the last digit of one row value (still a valid truth table)."""
-    lines = path.read_text().splitlines()
-    cells = lines[100].split(",")
-    cells[1] = cells[1][:-1] + ("1" if cells[1][-1] != "1" else "2")
-    lines[100] = ",".join(cells)
-    path.write_text("\n".join(lines) + "\n")
+def _change_a_truth_row(path: Path) -> None:
+    """A plausible edit: one truth row moved by 0.01 px, the npz rewritten whole (still a valid
+    archive and truth table: only the checksum can tell)."""
+    with np.load(path) as archive:
+        arrays = {n: archive[n] for n in archive.files}
+    arrays["truth_row"][100] += 0.01
+    np.savez(path, **arrays)
+    if path.suffix != ".npz":  # np.savez appends .npz to a name without it
+        Path(str(path) + ".npz").replace(path)
 
 
 def _edit_meta_value(path: Path) -> None:
@@ -158,8 +160,7 @@ CORRUPTIONS = {
     "npz byte flipped": ("arrays.npz", _flip_byte),
     "npz truncated": ("arrays.npz", _truncate),
     "npz deleted": ("arrays.npz", Path.unlink),
-    "truth byte flipped": ("truth.csv", _flip_byte),
-    "truth digit changed": ("truth.csv", _change_a_digit),
+    "truth row changed": ("arrays.npz", _change_a_truth_row),
     "manifest deleted": ("manifest.json", Path.unlink),
     "manifest garbage": ("manifest.json", lambda p: p.write_text("{not json")),
     "manifest truncated": ("manifest.json", _truncate),
