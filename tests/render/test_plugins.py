@@ -260,6 +260,7 @@ def test_integrators_read_every_property_with_its_default(mi):
         "ambient": False,
         "laser": True,
         "visibility_shortcut": False,
+        "indirect_laser": False,
     }
     assert (split.gather_ambient, split.gather_laser) == (False, True)
     deep = mi.load_dict({"type": "laser_subsurface", "max_depth": 4, "albedo": 0.0})
@@ -343,3 +344,22 @@ def test_area_lights_still_reach_the_ambient(mi):
     assert ambient.max() == pytest.approx(1.0, rel=1e-3)
     floor = ambient < 0.5
     assert (ambient[floor] > 0).mean() > 0.1
+
+
+def test_indirect_laser_leaves_out_the_first_interaction_only(variant):
+    """``indirect_laser``: no laser light at depth 1 (only a first interaction there); at depth 3 on
+    the glossy prism some, and less than all the laser light of the same depth."""
+    import mitsuba as mi
+
+    from bench.render import radiance as render
+
+    loaded = scene.load(scene.resolve("profile_target"))
+
+    def laser_sum(**props):
+        integrator = mi.load_dict({"type": "laser_split", "ambient": False, **props})
+        image = mi.render(loaded.scene, integrator=integrator, spp=4, seed=render._opaque_seed(3))
+        return float(np.array(image)[..., -2].sum())
+
+    assert laser_sum(max_depth=1, indirect_laser=True) == 0.0
+    indirect, total = laser_sum(max_depth=3, indirect_laser=True), laser_sum(max_depth=3)
+    assert 0.0 < indirect < 0.5 * total
