@@ -214,6 +214,17 @@ class SceneHits:
         return self.scene.ray_test(ray)
 
 
+def _nearer(o, d, found, candidate):
+    """Dr.Jit ``(valid, point, normal)``: lane by lane the nearer along ``d`` from ``o`` of two
+    hits ``found`` and ``candidate`` (each ``(valid, point, normal)``; a tie keeps ``found``)."""
+    import drjit as dr
+
+    valid, point, normal = found
+    hit, p, n = candidate
+    nearer = hit & (~valid | (dr.dot(p - o, d) < dr.dot(point - o, d)))
+    return valid | nearer, dr.select(nearer, p, point), dr.select(nearer, n, normal)
+
+
 def mesh_scene(meshes: dict):
     """A Mitsuba scene of bare triangle meshes (no BSDF, emitter or sensor: geometry for hit
     queries), from ``{name: ((V, 3) vertices mm, (T, 3) faces)}``."""
@@ -270,24 +281,19 @@ class MovingHits:
         import mitsuba as mi
 
         o, d = _rays(origins, directions)
-        valid, point, normal = mi.Bool(False), mi.Vector3d(dr.nan), mi.Vector3d(dr.nan)
-        along = mi.Float64(dr.inf)
-        for hits, moved in ((self.still, False), (self.riding, True)):
-            if hits is None:
-                continue
-            if moved:
-                offset = self._offsets(frames)
-                hit, p, n = hits.plane_hit(o - offset, d)
-                p = p + offset
-            else:
-                hit, p, n = hits.plane_hit(o, d)
-            t = dr.select(hit, dr.dot(p - o, d), dr.inf)
-            nearer = hit & (t < along)
-            valid |= nearer
-            along = dr.select(nearer, t, along)
-            point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
-        dr.eval(valid, point, normal)
-        return valid.numpy().astype(bool), _rows(point), _rows(normal)
+        found = (mi.Bool(False), mi.Vector3d(dr.nan), mi.Vector3d(dr.nan))
+        if self.still is not None:
+            found = _nearer(o, d, found, self.still.plane_hit(o, d))
+        if self.riding is not None:
+            found = _nearer(o, d, found, self._riding_hit(o, d, self._offsets(frames)))
+        dr.eval(*found)
+        return found[0].numpy().astype(bool), _rows(found[1]), _rows(found[2])
+
+    def _riding_hit(self, o, d, offset):
+        """Dr.Jit ``(valid, point, normal)`` of the rays in the riding scene moved by ``offset``
+        (``Vector3d``): cast at rest with the ray moved back, the hit moved forward again."""
+        hit, p, n = self.riding.plane_hit(o - offset, d)
+        return hit, p + offset, n
 
     def first_in_every_frame(self, origin: np.ndarray, directions: np.ndarray, n_frames: int):
         """As :meth:`SceneHits.first_in_every_frame`: the still scene is cast once (its hits are
@@ -308,16 +314,12 @@ class MovingHits:
         valid = dr.gather(mi.Bool, still[0], ray_index)
         point = dr.gather(mi.Vector3d, still[1], ray_index)
         normal = dr.gather(mi.Vector3d, still[2], ray_index)
+        found = (valid, point, normal)
         if self.riding is not None:
             d_all = dr.gather(mi.Vector3d, d, ray_index)
-            offset = self._offsets(lane // n_rays)
-            hit, p, n = self.riding.plane_hit(o - offset, d_all)
-            p = p + offset
-            nearer = hit & (~valid | (dr.dot(p - o, d_all) < dr.dot(point - o, d_all)))
-            valid |= nearer
-            point, normal = dr.select(nearer, p, point), dr.select(nearer, n, normal)
-        dr.eval(valid, point, normal)
-        return valid.numpy().astype(bool), _rows(point), _rows(normal)
+            found = _nearer(o, d_all, found, self._riding_hit(o, d_all, self._offsets(lane // n_rays)))
+        dr.eval(*found)
+        return found[0].numpy().astype(bool), _rows(found[1]), _rows(found[2])
 
     def distance_in_every_frame(self, ray, n_frames: int):
         """As :meth:`SceneHits.distance_in_every_frame` for rays sharing one origin: the still

@@ -69,10 +69,8 @@ def start_probe() -> None:
     :func:`probe_backend` only collects the answer (the child's ~0.15 s overlaps the caller's
     imports). Nothing is started when a GPU may be present (choosing the variant probes it) or
     the answer is known."""
-    from shutil import which
-
     variant = settings.variant()
-    if variant is None and (which("nvidia-smi") is not None or os.path.exists("/dev/nvidiactl")):
+    if variant is None and _gpu_driver_present():
         return
     backend = (variant or DEFAULT_CPU_VARIANT).split("_", 1)[0]
     if backend in ("llvm", "cuda") and backend not in _started and backend not in _answers:
@@ -116,11 +114,14 @@ def probe_backend(backend: str) -> tuple[bool, str]:
 
 def gpu_available() -> bool:
     """True when a CUDA device answers (checked cheaply via nvidia-smi, then a probe)."""
+    return _gpu_driver_present() and probe_backend("cuda")[0]
+
+
+def _gpu_driver_present() -> bool:
+    """True when an NVIDIA driver may be installed (cheap: no probe)."""
     from shutil import which
 
-    if which("nvidia-smi") is None and not os.path.exists("/dev/nvidiactl"):
-        return False
-    return probe_backend("cuda")[0]
+    return which("nvidia-smi") is not None or os.path.exists("/dev/nvidiactl")
 
 
 def default_variant() -> str:

@@ -36,9 +36,9 @@ NEGLIGIBLE_COUNTS = 0.5
 FORMAT = 2  # 2: one indirect-only render (1 subtracted a depth-1 render from a deep one)
 
 
-def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_SPP, seed: int = PROBE_SEED):
-    """Laser light that bounces ``shallow+1 .. deep`` add, per pixel (``shallow`` must be 1: the
-    light of every interaction after the first, traced in one render).
+def indirect_laser_counts(loaded, deep: int, *, spp: int = PROBE_SPP, seed: int = PROBE_SEED):
+    """Laser light that bounces ``2 .. deep`` add, per pixel: the light of every interaction after
+    the first, traced in one render.
 
     Returns
     -------
@@ -49,8 +49,6 @@ def indirect_laser_counts(loaded, shallow: int, deep: int, *, spp: int = PROBE_S
     from bench.model import sensor
     from bench.render import radiance as render
 
-    if shallow != 1:
-        raise ValueError(f"indirect_laser_counts: the shallow depth must be 1, got {shallow}")
     # Laser light only: the ambient term is not traced.
     integrator = mi.load_dict(
         {"type": "laser_split", "max_depth": int(deep), "ambient": False, "indirect_laser": True}
@@ -66,21 +64,21 @@ def measure(loaded) -> dict:
     Returns
     -------
     dict
-        ``declared_depth``, ``compared`` ([shallow, deep] depths), ``max_counts`` (largest 3 x 3
-        mean of the interreflected light, counts), ``pixels_over`` (pixels above
+        ``declared_depth``, ``compared`` ([1, deep]: the light bounces 2 .. deep add),
+        ``max_counts`` (largest 3 x 3 mean of the interreflected light, counts), ``pixels_over`` (pixels above
         :data:`NEGLIGIBLE_COUNTS`), ``negligible`` (bool) and ``depth`` (the depth a scan renders:
         1 when the declared bounces are negligible, else the declared depth).
     """
     declared = int(loaded.max_depth)
-    shallow, deep = (declared, PROBE_DEPTH) if declared == 1 else (1, declared)
+    deep = PROBE_DEPTH if declared == 1 else declared
     from scipy.ndimage import uniform_filter
 
-    smooth = uniform_filter(indirect_laser_counts(loaded, shallow, deep), size=3, mode="mirror")
+    smooth = uniform_filter(indirect_laser_counts(loaded, deep), size=3, mode="mirror")
     negligible = bool(smooth.max() < NEGLIGIBLE_COUNTS)
     return {
         "format": FORMAT,
         "declared_depth": declared,
-        "compared": [shallow, deep],
+        "compared": [1, deep],
         "max_counts": float(smooth.max()),
         "pixels_over": int((smooth >= NEGLIGIBLE_COUNTS).sum()),
         "negligible": negligible,

@@ -76,14 +76,25 @@ def _module_imports(path: Path, package: str) -> frozenset:
     """:func:`_imported_names` of one module file, memoised while its mtime and size hold (a sweep
     keys every cell by its extractors' code: parsing their modules again each time was ~25 ms a
     cell and extractor)."""
-    st = path.stat()
-    memo = _imports.get((str(path), package))
-    if memo is not None and memo[:2] == (st.st_mtime_ns, st.st_size):
-        return memo[2]
-    names = frozenset(_imported_names(ast.parse(path.read_bytes()), package))
-    if time.time_ns() - st.st_mtime_ns > 2_000_000_000:  # not "racy": see _file_digest
-        _imports[(str(path), package)] = (st.st_mtime_ns, st.st_size, names)
-    return names
+    return _while_unchanged(
+        _imports,
+        (str(path), package),
+        path.stat(),
+        lambda: frozenset(_imported_names(ast.parse(path.read_bytes()), package)),
+    )
+
+
+def _while_unchanged(memo: dict, key, st: os.stat_result, compute):
+    """``compute()`` of a file whose stat is ``st``, memoised in ``memo[key]`` while its mtime
+    and size hold. Only a file unchanged for 2 s is memoised: two edits within one timestamp tick
+    (same size, same mtime) must not look alike ("racy" entries, as git calls them)."""
+    found = memo.get(key)
+    if found is not None and found[:2] == (st.st_mtime_ns, st.st_size):
+        return found[2]
+    value = compute()
+    if time.time_ns() - st.st_mtime_ns > 2_000_000_000:
+        memo[key] = (st.st_mtime_ns, st.st_size, value)
+    return value
 
 
 def extractor_code_hash(name: str) -> str | None:
@@ -184,19 +195,11 @@ def _file_digest(path: Path) -> bytes:
         st = path.stat()
         if not path.is_file():
             return b"not a file"
-        memo = _digests.get(str(path))
-        if memo is not None and memo[:2] == (st.st_mtime_ns, st.st_size):
-            return memo[2]
-        digest = hashlib.sha256(path.read_bytes()).digest()
+        return _while_unchanged(_digests, str(path), st, lambda: hashlib.sha256(path.read_bytes()).digest())
     except FileNotFoundError:
         return b"missing"
     except OSError:
         return b"unreadable"
-    if time.time_ns() - st.st_mtime_ns > 2_000_000_000:
-        # Only a file unchanged for 2 s is memoised: two edits within one timestamp tick (same
-        # size, same mtime) must not look alike ("racy" entries, as git calls them).
-        _digests[str(path)] = (st.st_mtime_ns, st.st_size, digest)
-    return digest
 
 
 def result_key(frame_key: str, name: str, params: dict | None = None) -> str | None:
