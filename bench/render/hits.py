@@ -24,6 +24,26 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Byte alignment of the numpy buffers handed to Dr.Jit. Dr.Jit reads a numpy array's memory
+#: where it lies and compiles an unaligned load for a buffer not aligned to its vector width, so
+#: the same kernel has a second form whose use depends on where numpy's allocator put an input:
+#: a fresh ~0.6 s compile at random in a scan (measured on the step-edge kernel). 128 bytes is a
+#: 16-lane vector of float64, the widest the LLVM backend uses.
+JIT_ALIGNMENT = 128
+
+
+def jit_array(kind, values, dtype):
+    """A Dr.Jit ``kind`` (``mi.Float64``, ``mi.UInt32``, …) of the 1-D ``values`` as ``dtype``,
+    read from a buffer aligned to :data:`JIT_ALIGNMENT` bytes (a copy when ``values`` is not)."""
+    values = np.asarray(values, dtype=dtype)
+    if values.ctypes.data % JIT_ALIGNMENT or not values.flags.c_contiguous:
+        raw = np.empty(values.nbytes + JIT_ALIGNMENT, dtype=np.uint8)
+        start = -raw.ctypes.data % JIT_ALIGNMENT
+        aligned = raw[start : start + values.nbytes].view(values.dtype)
+        aligned[:] = values.ravel()
+        values = aligned
+    return kind(values)
+
 
 def _columns(kind, values: np.ndarray):
     """A Dr.Jit 3-vector ``kind`` of (N, 3) values, component by component.
@@ -34,7 +54,7 @@ def _columns(kind, values: np.ndarray):
     """
     import mitsuba as mi
 
-    return kind(*(mi.Float64(np.ascontiguousarray(values[:, i], dtype=np.float64)) for i in range(3)))
+    return kind(*(jit_array(mi.Float64, values[:, i], np.float64) for i in range(3)))
 
 
 def _rows(vector) -> np.ndarray:
@@ -110,25 +130,18 @@ class SceneHits:
         ``origins`` (3,) or (N, 3), ``directions`` (N, 3) world mm (need not be unit length);
         ``frames`` is ignored (one still scene: the interface :class:`MovingHits` shares).
         """
-        directions = np.asarray(directions, dtype=np.float64)
-        n_rays = len(directions)
-        if n_rays == 0:  # Dr.Jit cannot trace an empty wavefront
-            return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
-        if not self.exact:
-            return self._surface_interaction(origins, directions)
-        import drjit as dr
+        return _evaluated_hits(self, origins, directions, frames)
 
-        valid, point, normal = self.plane_hit(*_rays(origins, directions))
-        dr.eval(valid, point, normal)  # one kernel for the hit and its plane
-        return valid.numpy().astype(bool), _rows(point), _rows(normal)
-
-    def plane_hit(self, o, d):
+    def plane_hit(self, o, d, frames=None):
         """Dr.Jit, not evaluated: ``(valid, point, normal)`` of the rays ``o`` (``Point3d``) +
-        t ``d`` (``Vector3d``): the float64 point on the plane of the hit triangle, NaN where
-        the ray escapes (an exact scene: triangle meshes only)."""
+        t ``d`` (``Vector3d``): the float64 point on the plane of the hit triangle (of the
+        float32 surface interaction in a scene that is not all triangle meshes), NaN where the
+        ray escapes. ``frames`` is ignored, as in :meth:`first`."""
         import drjit as dr
         import mitsuba as mi
 
+        if not self.exact:
+            return self._surface_plane_hit(o, d)
         hit = self.scene.ray_intersect_preliminary(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)), False)
         valid = hit.is_valid()
         # The hit triangle's corners, gathered in float64 from the table.
@@ -144,22 +157,17 @@ class SceneHits:
         nan = mi.Vector3d(dr.nan)
         return valid, dr.select(valid, o + along * d, nan), dr.select(valid, normal, nan)
 
-    def _surface_interaction(self, origins, directions):
+    def _surface_plane_hit(self, o, d):
+        """:meth:`plane_hit` from the full surface interaction: the float64 point where the ray
+        meets the plane of the float32 hit point and normal."""
         import drjit as dr
         import mitsuba as mi
 
-        o, d = _rays(origins, directions)
         si = self.scene.ray_intersect(mi.Ray3f(mi.Point3f(o), mi.Vector3f(d)))
-        valid, p, n = si.is_valid(), si.p, si.n
-        dr.eval(valid, p, n)  # one kernel for all three (each read would launch its own)
-        valid = valid.numpy().astype(bool)
-        p, n = _rows(p), _rows(n)
-        origins = np.broadcast_to(np.asarray(origins, dtype=np.float64), directions.shape)
-        # The float64 point where the ray meets the plane of the float32 hit.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            along = np.einsum("ij,ij->i", p - origins, n) / np.einsum("ij,ij->i", directions, n)
-        point = np.where(valid[:, None], origins + along[:, None] * directions, np.nan)
-        return valid, point, np.where(valid[:, None], n, np.nan)
+        valid, normal = si.is_valid(), mi.Vector3d(si.n)
+        along = dr.dot(mi.Point3d(si.p) - o, normal) / dr.dot(d, normal)
+        nan = mi.Vector3d(dr.nan)
+        return valid, dr.select(valid, o + along * d, nan), dr.select(valid, normal, nan)
 
     def first_distance(self, ray, frames=None):
         """Dr.Jit ``Float``: the distance along each ray of ``ray`` (``mi.Ray3f``) to its first hit,
@@ -194,13 +202,12 @@ class SceneHits:
         ``origins`` (N, 3), ``targets`` (N, 3) or (3,) world mm; the segments are built in Dr.Jit.
         ``frames`` is ignored, as in :meth:`first`.
         """
-        if len(origins) == 0:
-            return np.zeros(0, dtype=bool)
-        return self.blocked(_points(origins), _points(targets)).numpy().astype(bool)
+        return _evaluated_blocked(self, origins, targets, frames)
 
-    def blocked(self, start, end):
+    def blocked(self, start, end, frames=None):
         """Dr.Jit, not evaluated: ``Bool``, True where the segment ``start`` -> ``end``
-        (``Point3d``) is blocked, its ends shortened as in :meth:`occluded`."""
+        (``Point3d``) is blocked, its ends shortened as in :meth:`occluded`. ``frames`` is
+        ignored, as in :meth:`first`."""
         import drjit as dr
         import mitsuba as mi
 
@@ -212,6 +219,25 @@ class SceneHits:
         ray = mi.Ray3f(mi.Point3f(start + d * eps), mi.Vector3f(d))
         ray.maxt = mi.Float(dist - 2 * eps)
         return self.scene.ray_test(ray)
+
+
+def _evaluated_hits(hits, origins, directions, frames):
+    """``hits.first``: the Dr.Jit :meth:`plane_hit` of a numpy ray wavefront, in one kernel."""
+    directions = np.asarray(directions, dtype=np.float64)
+    if len(directions) == 0:  # Dr.Jit cannot trace an empty wavefront
+        return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
+    import drjit as dr
+
+    valid, point, normal = hits.plane_hit(*_rays(origins, directions), frames)
+    dr.eval(valid, point, normal)  # one kernel for the hit and its plane
+    return valid.numpy().astype(bool), _rows(point), _rows(normal)
+
+
+def _evaluated_blocked(hits, origins, targets, frames):
+    """``hits.occluded``: the Dr.Jit :meth:`blocked` of numpy segments, as a bool array."""
+    if len(origins) == 0:
+        return np.zeros(0, dtype=bool)
+    return hits.blocked(_points(origins), _points(targets), frames).numpy().astype(bool)
 
 
 def _nearer(o, d, found, candidate):
@@ -269,25 +295,25 @@ class MovingHits:
         import drjit as dr
         import mitsuba as mi
 
-        index = frames if isinstance(frames, mi.UInt32) else mi.UInt32(np.asarray(frames, dtype=np.uint32))
+        index = frames if isinstance(frames, mi.UInt32) else jit_array(mi.UInt32, frames, np.uint32)
         return mi.Vector3d(0.0, dr.gather(mi.Float64, mi.Float64(self.shifts), index), 0.0)
 
     def first(self, origins: np.ndarray, directions: np.ndarray, frames):
         """As :meth:`SceneHits.first`, ray ``i`` in frame ``frames[i]``: both scenes in one kernel."""
-        directions = np.asarray(directions, dtype=np.float64)
-        if len(directions) == 0:
-            return np.zeros(0, dtype=bool), np.zeros((0, 3)), np.zeros((0, 3))
+        return _evaluated_hits(self, origins, directions, frames)
+
+    def plane_hit(self, o, d, frames):
+        """As :meth:`SceneHits.plane_hit` (Dr.Jit, not evaluated), ray ``i`` in frame
+        ``frames[i]`` (numpy or Dr.Jit ``UInt32``): the nearer of the still and riding hits."""
         import drjit as dr
         import mitsuba as mi
 
-        o, d = _rays(origins, directions)
         found = (mi.Bool(False), mi.Vector3d(dr.nan), mi.Vector3d(dr.nan))
         if self.still is not None:
             found = _nearer(o, d, found, self.still.plane_hit(o, d))
         if self.riding is not None:
             found = _nearer(o, d, found, self._riding_hit(o, d, self._offsets(frames)))
-        dr.eval(*found)
-        return found[0].numpy().astype(bool), _rows(found[1]), _rows(found[2])
+        return found
 
     def _riding_hit(self, o, d, offset):
         """Dr.Jit ``(valid, point, normal)`` of the rays in the riding scene moved by ``offset``
@@ -342,15 +368,17 @@ class MovingHits:
 
     def occluded(self, origins: np.ndarray, targets: np.ndarray, frames) -> np.ndarray:
         """As :meth:`SceneHits.occluded`, segment ``i`` in frame ``frames[i]``: one kernel."""
-        if len(origins) == 0:
-            return np.zeros(0, dtype=bool)
+        return _evaluated_blocked(self, origins, targets, frames)
+
+    def blocked(self, start, end, frames):
+        """As :meth:`SceneHits.blocked` (Dr.Jit, not evaluated), segment ``i`` in frame
+        ``frames[i]``: blocked in the still scene or in the riding one moved to that frame."""
         import mitsuba as mi
 
-        start, end = _points(origins), _points(targets)
         blocked = mi.Bool(False)
         if self.still is not None:
             blocked |= self.still.blocked(start, end)
         if self.riding is not None:
             offset = self._offsets(frames)
             blocked |= self.riding.blocked(start - offset, end - offset)
-        return blocked.numpy().astype(bool)
+        return blocked

@@ -83,30 +83,11 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -
     cols, rows = camera.project(p0)
     inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
     dirs, p0, cols, frames = dirs[inside], p0[inside], cols[inside], frames[inside]
-    n = len(p0)
-    if not n:
+    if not len(p0):
         return np.zeros(n_frames * W, dtype=bool)
     t0 = np.linalg.norm(p0 - plane.origin, axis=1)
     w = sheet_half_width(laser_geometry, t0)
-    fractions = np.linspace(-REACH, REACH, OFFSETS)
-    # (K, n, 3) origins of the parallel sheets, with the fan's directions. The centre sheet is
-    # the fan itself, whose hits are p0: only the others are cast.
-    origins = plane.origin + (fractions[:, None] * w[None, :])[..., None] * plane.normal
-    side = np.delete(np.arange(OFFSETS), OFFSETS // 2)
-    hit_side, p_side, _ = hits.first(
-        origins[side].reshape(-1, 3), np.tile(dirs, (side.size, 1)), np.tile(frames, side.size)
-    )
-    hit = np.ones((OFFSETS, n), dtype=bool)
-    p = np.empty((OFFSETS, n, 3))
-    hit[side], p[side] = hit_side.reshape(side.size, n), p_side.reshape(side.size, n, 3)
-    p[OFFSETS // 2] = p0
-    dist = np.where(hit, np.einsum("knj,nj->kn", p - origins, dirs), np.nan)
-    hit, p = hit.ravel(), p.reshape(-1, 3)
-    eye = camera.to_world[:3, 3]
-    seen = np.zeros(OFFSETS * n, dtype=bool)
-    if hit.any():
-        seen[hit] = ~hits.occluded(p[hit], eye, np.tile(frames, OFFSETS)[hit])
-    seen = seen.reshape(OFFSETS, n)
+    dist, hit, seen = _offset_hits(hits, plane, p0, dirs, frames, w, camera.to_world[:3, 3])
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
     step = np.diff(dist, axis=0)
@@ -114,7 +95,7 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -
     with np.errstate(invalid="ignore"):
         jump = np.abs(step - trend) > JUMP_MM
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
-    hidden = hit.reshape(OFFSETS, n) & ~seen
+    hidden = hit & ~seen
     straddles = jump.any(axis=0) | (seen.any(axis=0) & hidden.any(axis=0))
     key = frames * W + np.rint(cols).astype(np.int64)
     total = np.bincount(key, minlength=n_frames * W).reshape(n_frames, W)
@@ -125,6 +106,55 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -
     usual = np.array([max(float(np.median(t[t > 0])) if (t > 0).any() else 1.0, 1.0) for t in total])
     share = edge.reshape(n_frames, W) / np.maximum(total, usual[:, None])
     return (share >= MIN_EDGE_SHARE).ravel()
+
+
+def _offset_hits(hits, plane, p0, dirs, frames, w, eye) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each fan ray cast again from :data:`OFFSETS` parallel sheets, in one Dr.Jit kernel.
+
+    ``p0`` (n, 3) the fan rays' centre-plane hits (world mm), ``dirs`` (n, 3) their directions,
+    ``frames`` (n,) their frames, ``w`` (n,) the sheet's 1/e² half-width there (mm), ``eye`` (3,)
+    the lens centre. Returns (OFFSETS, n) arrays: the distance (mm) along the ray from the
+    offset sheet's origin to its first hit (NaN where it escapes), whether it hits, and whether
+    the lens centre sees that hit. The centre sheet is the fan itself, whose hits are ``p0``:
+    only the others are cast. Only these come back to numpy (the points stay in Dr.Jit).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from bench.render.hits import _columns, _points, jit_array
+
+    d = _columns(mi.Vector3d, dirs)
+    centre = _columns(mi.Point3d, p0)
+    width = jit_array(mi.Float64, w, np.float64)
+    frames = jit_array(mi.UInt32, frames, np.uint32)
+    origin, normal, lens = _points(plane.origin), mi.Vector3d(_points(plane.normal)), _points(eye)
+    origins, hit, points, dist = [], [], [], []
+    for k, fraction in enumerate(np.linspace(-REACH, REACH, OFFSETS)):
+        o = origin + (float(fraction) * width) * normal
+        h, p = (
+            (dr.full(mi.Bool, True, dr.width(width)), centre)
+            if k == OFFSETS // 2
+            else hits.plane_hit(o, d, frames)[:2]
+        )
+        (
+            origins.append(o),
+            hit.append(h),
+            points.append(p),
+            dist.append(dr.select(h, dr.dot(p - o, d), dr.nan)),
+        )
+    dr.eval(*hit, *points, *dist)
+    # The visibility tests in a kernel of their own, each the last step of its lane: Dr.Jit
+    # compiles a kernel that combines a ray test's answer again for every call (measured).
+    # An escaping ray's segment starts at its sheet's origin instead (its answer is not used).
+    blocked = [
+        hits.blocked(dr.select(h, p, o), lens, frames) for h, p, o in zip(hit, points, origins, strict=True)
+    ]
+    dr.eval(*blocked)
+    dist, hit, blocked = (
+        np.stack([np.asarray(a.numpy()) for a in arrays]) for arrays in (dist, hit, blocked)
+    )
+    hit = hit.astype(bool)
+    return dist.astype(np.float64), hit, hit & ~blocked.astype(bool)
 
 
 def _finite_median(values: np.ndarray) -> np.ndarray:

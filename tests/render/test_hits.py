@@ -124,3 +124,27 @@ def test_a_line_behind_the_lens_has_no_row(camera):
     behind = eye - 500.0 * axis
     rows = camera.chief_row_on_planes([320.0], behind, axis, behind + [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
     assert math.isnan(rows[0])
+
+
+def test_numpy_inputs_are_handed_to_dr_jit_aligned_so_a_kernel_compiles_once(mi):
+    """Dr.Jit reads a numpy buffer where it lies and compiles an unaligned load for one that is not
+    aligned to its vector width. ``jit_array`` copies such a buffer to an aligned one: the same
+    kernel over a misaligned and an aligned input is then one cached kernel, with the same values."""
+    import drjit as dr
+
+    from bench.render.hits import JIT_ALIGNMENT, jit_array
+
+    raw = np.arange(4099, dtype=np.float64) * 0.25
+    misaligned = next(raw[k : k + 4096] for k in range(8) if raw[k:].ctypes.data % JIT_ALIGNMENT)
+    aligned = jit_array(mi.Float64, misaligned.copy(), np.float64)
+    shifted = jit_array(mi.Float64, misaligned, np.float64)
+    np.testing.assert_array_equal(shifted.numpy(), misaligned)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        for x in (aligned, shifted):
+            dr.eval(dr.fma(x, 3.0, dr.opaque(mi.Float64, 1.0)) * x)
+        history = [k for k in dr.kernel_history() if k["size"] == 4096]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert len(history) == 2 and len({k["hash"] for k in history}) == 1
