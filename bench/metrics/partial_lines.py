@@ -62,24 +62,20 @@ def cut_at_gap(
     cut = np.zeros((f, w), dtype=bool)
     if w < reach + 2:
         return cut
+    vals = np.where(valid, peaks, np.nan)
     for side in (-1, 1):  # the gap on the left (side -1) or on the right (side +1)
         gap = np.zeros((f, w), dtype=bool)
         if side < 0:
             gap[:, 1:] = ~valid[:, :-1]
         else:
             gap[:, :-1] = ~valid[:, 1:]
-        # The reference: the `reach` columns on the far side of the border column.
-        beyond = np.full((f, w, reach), np.nan)
-        for k in range(1, reach + 1):
-            shift = -side * k
-            src = np.arange(w) + shift
-            inside = (src >= 0) & (src < w)
-            vals = np.where(valid, peaks, np.nan)
-            beyond[:, inside, k - 1] = vals[:, src[inside]]
-        enough = np.isfinite(beyond).sum(axis=2) >= max(1, reach // 2)
-        ref = np.full((f, w), np.nan)
-        ref[enough] = np.nanmedian(beyond[enough], axis=1)
-        with np.errstate(invalid="ignore"):
-            weak = peaks < fraction * ref
-        cut |= valid & gap & enough & weak
+        # Only the border columns are judged (a few per profile). The reference: the median of
+        # the `reach` columns on the far side of each.
+        fi, ci = np.nonzero(valid & gap)
+        src = ci[:, None] - side * np.arange(1, reach + 1)  # (m, reach) columns beyond
+        inside = (src >= 0) & (src < w)
+        beyond = np.where(inside, vals[fi[:, None], np.clip(src, 0, w - 1)], np.nan)
+        enough = np.isfinite(beyond).sum(axis=1) >= max(1, reach // 2)
+        fi, ci = fi[enough], ci[enough]
+        cut[fi, ci] |= peaks[fi, ci] < fraction * np.nanmedian(beyond[enough], axis=1)
     return cut
