@@ -62,7 +62,10 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
                 )
             ]
             med, floor_med = statistics.median(ms), statistics.median(floor)
-            target = speed.TARGETS.get(name)
+            # The speed targets are set for the 640 x 480 uint8 frame (and for a 2048 x 1088 12-bit
+            # one: `perf extractors --width 2048 --height 1088 --bits 12`), not for this frame at
+            # 12 bits, whose one memory pass (~0.1 ms) leaves the per-call cost most of the time.
+            target = speed.TARGETS.get(name) if dtype == "uint8" else None
             out.append(
                 {
                     "name": name,

@@ -73,7 +73,10 @@ def perf_markdown(doc: Mapping[str, Any]) -> str:
             "that time over one memory pass `frame.sum(axis=0)` over the same frame, timed just before. "
             f"Errors and efficiency are on `{ref}` (uint8 rows): RMS of extracted minus true row on the "
             "normal "
-            "and saturated segments, and `x CRLB` (see below).\n"
+            "and saturated segments, and `x CRLB` (see below). The speed targets are set for the uint8 "
+            "frame here and for a 2048 x 1088 12-bit one (`laserbench perf extractors --width 2048 "
+            "--height 1088 --bits 12`), not for this frame at 12 bits, whose memory pass (~0.1 ms) "
+            "leaves the per-call cost most of the time.\n"
         )
         rows = []
         for e in ex:

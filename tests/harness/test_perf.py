@@ -66,6 +66,8 @@ def test_perf_json_schema(tiny_run):
         assert e["floor_ratio"] == pytest.approx(e["ms_per_frame"] / e["floor_ms"])
     cog = entries[("cog", "uint8")]
     assert cog["target"] == 1.5 and cog["passed"] == (cog["floor_ratio"] <= 1.5)
+    # The targets are the 640 x 480 uint8 frame's (the 12-bit one is for a 2048 x 1088 frame).
+    assert entries[("cog", "uint16")]["target"] is None and entries[("cog", "uint16")]["passed"] is None
     # The textbook line is a pixel-integrated Gaussian: cog's noise is within a few x the bound, never below.
     assert 1.0 <= cog["crlb_ratio"] <= 3.0
     assert 0 < cog["rms_normal_px"] < 0.1 and cog["rms_saturated_px"] > 0
