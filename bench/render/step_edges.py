@@ -59,7 +59,7 @@ def sheet_half_width(laser_geometry: dict, distance_mm: np.ndarray) -> np.ndarra
     return w0 * np.sqrt(1.0 + z * z)
 
 
-def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -> np.ndarray:
+def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1, fan=None) -> np.ndarray:
     """(F * W,) bool by key ``frame * W + column``: columns where the sheet's width straddles a
     depth or visibility discontinuity, in each of ``n_frames`` frames ((W,) for one frame).
 
@@ -71,18 +71,17 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1) -
     plane : bench.render.truth.LaserPlane
     laser_geometry : dict from ``LaserSheet.geometry()`` (waist, waist distance, wavelength).
     n_frames : int, the frames ``hits`` holds
+    fan : bench.render.fan_hits.FanHits of :data:`FAN_RAYS_PER_COLUMN` rays a column, already
+        cast in these frames (the truth's own fan serves: ``fan_hits``), or None to cast it here
     """
-    W, H = camera.width, camera.height
-    fan = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    frames = np.repeat(np.arange(n_frames), len(fan))
-    dirs = np.tile(fan, (n_frames, 1))
-    hit0, p0, _ = hits.first_in_every_frame(plane.origin, fan, n_frames)
-    dirs, p0, frames = dirs[hit0], p0[hit0], frames[hit0]
-    if not len(p0):
-        return np.zeros(n_frames * W, dtype=bool)
-    cols, rows = camera.project(p0)
-    inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    dirs, p0, cols, frames = dirs[inside], p0[inside], cols[inside], frames[inside]
+    from bench.render.fan_hits import cast_fan
+
+    W = camera.width
+    if fan is None:
+        fan = cast_fan(hits, camera, plane, FAN_RAYS_PER_COLUMN * W, n_frames)
+    if fan.count != FAN_RAYS_PER_COLUMN * W:
+        raise ValueError(f"edge_columns: a fan of {fan.count} rays, expected {FAN_RAYS_PER_COLUMN * W}")
+    dirs, p0, cols, frames = fan.directions[fan.ray], fan.points, fan.cols, fan.frames
     if not len(p0):
         return np.zeros(n_frames * W, dtype=bool)
     t0 = np.linalg.norm(p0 - plane.origin, axis=1)

@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from bench.model.truthtable import TruthTable
+from bench.render.fan_hits import cast_fan
 from bench.render.hits import SceneHits
 
 #: A refined crossing must lie this close to the laser plane (mm) or it is an occlusion edge.
@@ -43,7 +44,9 @@ REFINE_ITERATIONS = 4
 #: A step this close to the laser plane (mm) has found the crossing: its bracket stops.
 CONVERGED_MM = 1e-9
 #: Fan rays per image column used to find camera-occluded lit points (the fan is wider than the
-#: image, so only part of them land in it; 4 left some columns without any).
+#: image, so only part of them land in it; 4 left some columns without any). The fan holds one
+#: ray less than this times the width, so that its every other ray is the step edges' fan
+#: (``bench.render.fan_hits``).
 FAN_RAYS_PER_COLUMN = 16
 #: Positions across a pixel's width at which a shadow or occlusion edge column is judged (the
 #: smallest lit share it resolves is ~1/16 of the pixel, ~6 % of a line's light).
@@ -200,12 +203,15 @@ def compute_truths(
     keys_k = keys_k.astype(np.int64)
     lit = plane.inside_fan(p_k) & ~hits.occluded(p_k, plane.origin, keys_k // W)
     found = _Crossings(keys_k, rows_k, p_k[:, 2].copy(), np.where(lit, "valid", "laser_shadow"))
-    found = found.joined(_camera_occluded(hits, camera, plane, n_frames, np.unique(keys_k[lit])))
+    # One fan cast serves the occlusion search and (every other ray) the step edges.
+    fan = cast_fan(hits, camera, plane, FAN_RAYS_PER_COLUMN * W - 1, n_frames)
+    found = found.joined(_camera_occluded(fan, hits, camera, np.unique(keys_k[lit])))
     found = _edge_columns(hits, camera, plane, found, W, n_frames)
     if step_edges:
         from bench.render.step_edges import edge_columns
 
-        found = _mark_step_edges(found, edge_columns(hits, camera, plane, laser_geometry, n_frames))
+        edge = edge_columns(hits, camera, plane, laser_geometry, n_frames, fan=fan.every(2))
+        found = _mark_step_edges(found, edge)
     missing = np.setdiff1d(np.arange(n_frames * W), found.col)
     found = found.joined(
         _Crossings(
@@ -540,20 +546,15 @@ def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int, n_
     return found.where(~drop).joined(added)
 
 
-def _camera_occluded(hits, camera, plane: LaserPlane, n_frames: int, seen_valid: np.ndarray) -> _Crossings:
+def _camera_occluded(fan, hits, camera, seen_valid: np.ndarray) -> _Crossings:
     """Lit points hidden from the camera, one per column without a valid crossing (``seen_valid``:
-    the keys of those with one): the first of the fan's rays that lands there, in every frame."""
-    W, H = camera.width, camera.height
+    the keys of those with one): the first of the fan's rays (``fan``: a
+    :class:`~bench.render.fan_hits.FanHits` in every frame) that lands there, in every frame."""
+    W = camera.width
     none = _Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0, dtype="<U15"))
-    dirs = plane.fan_directions(FAN_RAYS_PER_COLUMN * W)
-    frames = np.repeat(np.arange(n_frames), len(dirs))
-    valid, p, _ = hits.first_in_every_frame(plane.origin, dirs, n_frames)
-    p, frames = p[valid], frames[valid]
+    p, cols, rows, frames = fan.points, fan.cols, fan.rows, fan.frames
     if not len(p):
         return none
-    cols, rows = camera.project(p)
-    inside = np.isfinite(cols) & (cols > -0.5) & (cols < W - 0.5) & (rows > -0.5) & (rows < H - 0.5)
-    p, cols, rows, frames = p[inside], cols[inside], rows[inside], frames[inside]
     hidden = hits.occluded(p, camera.to_world[:3, 3], frames)
     key = frames[hidden] * W + np.rint(cols[hidden]).astype(np.int64)
     new = ~np.isin(key, seen_valid)

@@ -149,3 +149,30 @@ def test_the_trend_is_numpys_median_of_the_finite_steps():
             warnings.simplefilter("ignore", RuntimeWarning)  # its All-NaN columns
             want = np.nanmedian(values, axis=0)
         np.testing.assert_array_equal(_finite_median(values), want)
+
+
+def test_the_step_edges_fan_is_every_other_ray_of_the_truths_fan(target):
+    """The truth casts its fan once (16 x W - 1 rays) and hands every other ray to the step edges:
+    those are the 8 x W rays the step edges cast on their own, with the same hits, and the edge
+    columns come out the same; a fan of another size is refused."""
+    from bench.render import step_edges, truth
+    from bench.render.fan_hits import cast_fan
+    from bench.render.hits import SceneHits
+
+    loaded, move, st = target
+    normal = loaded.lasers[0]["to_world"][:3, 1]
+    # The step block's trailing face on the sheet (as in the test above): edge columns exist.
+    move(-(st.STEP["y_center"] - st.STEP["size_y"] / 2) + st.STEP["height"] * abs(normal[2] / normal[1]))
+    hits, camera = SceneHits(loaded.scene), loaded.camera
+    plane, W = truth.LaserPlane(loaded.lasers[0]), camera.width
+    fine = cast_fan(hits, camera, plane, truth.FAN_RAYS_PER_COLUMN * W - 1, 1)
+    own = cast_fan(hits, camera, plane, step_edges.FAN_RAYS_PER_COLUMN * W, 1)
+    shared = fine.every(2)
+    np.testing.assert_array_equal(shared.directions, own.directions)
+    for name in ("frames", "ray", "points", "cols", "rows"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(own, name))
+    edge = step_edges.edge_columns(hits, camera, plane, loaded.lasers[0], fan=shared)
+    assert edge.any()
+    np.testing.assert_array_equal(edge, step_edges.edge_columns(hits, camera, plane, loaded.lasers[0]))
+    with pytest.raises(ValueError, match="fan of"):
+        step_edges.edge_columns(hits, camera, plane, loaded.lasers[0], fan=fine)
