@@ -67,7 +67,7 @@ def cast_fan(hits, camera, plane, count: int, n_frames: int) -> FanHits:
     """
     W, H = camera.width, camera.height
     directions = plane.fan_directions(count)
-    valid, points, _ = hits.first_in_every_frame(plane.origin, directions, n_frames)
+    valid, points = hits.first_in_every_frame(plane.origin, directions, n_frames)
     index = np.flatnonzero(valid)
     points = points[valid]
     cols, rows = camera.project(points) if len(points) else (np.zeros(0), np.zeros(0))

@@ -178,10 +178,11 @@ class SceneHits:
         return dr.select(hit.is_valid(), hit.t, dr.inf)
 
     def first_in_every_frame(self, origin: np.ndarray, directions: np.ndarray, n_frames: int = 1):
-        """:meth:`first` of the same rays (one ``origin`` (3,), ``directions`` (N, 3)) in each of
-        ``n_frames`` frames, frame-major ((F * N,) and (F * N, 3)); a still scene answers alike."""
-        valid, point, normal = self.first(origin, directions)
-        return np.tile(valid, n_frames), np.tile(point, (n_frames, 1)), np.tile(normal, (n_frames, 1))
+        """``(valid, point)`` of :meth:`first` (no normals: no caller needs them) for the same
+        rays (one ``origin`` (3,), ``directions`` (N, 3)) in each of ``n_frames`` frames,
+        frame-major ((F * N,) and (F * N, 3)); a still scene answers alike."""
+        valid, point, _ = self.first(origin, directions)
+        return np.tile(valid, n_frames), np.tile(point, (n_frames, 1))
 
     def distance_in_every_frame(self, ray, n_frames: int = 1):
         """:meth:`first_distance` of the same rays ``ray`` (N lanes) in each of ``n_frames``
@@ -241,14 +242,16 @@ def _evaluated_blocked(hits, origins, targets, frames):
 
 
 def _nearer(o, d, found, candidate):
-    """Dr.Jit ``(valid, point, normal)``: lane by lane the nearer along ``d`` from ``o`` of two
-    hits ``found`` and ``candidate`` (each ``(valid, point, normal)``; a tie keeps ``found``)."""
+    """Dr.Jit ``(valid, point, ...)``: lane by lane the nearer along ``d`` from ``o`` of two hits
+    ``found`` and ``candidate`` (each ``(valid, point)`` and any further per-hit values, e.g.
+    the normal; a tie keeps ``found``)."""
     import drjit as dr
 
-    valid, point, normal = found
-    hit, p, n = candidate
+    valid, point, *more = found
+    hit, p, *candidate_more = candidate
     nearer = hit & (~valid | (dr.dot(p - o, d) < dr.dot(point - o, d)))
-    return valid | nearer, dr.select(nearer, p, point), dr.select(nearer, n, normal)
+    chosen = (dr.select(nearer, c, f) for c, f in zip(candidate_more, more, strict=True))
+    return (valid | nearer, dr.select(nearer, p, point), *chosen)
 
 
 def mesh_scene(meshes: dict):
@@ -328,24 +331,22 @@ class MovingHits:
         n_rays = len(directions)
         if n_rays == 0 or self.still is None:
             frames = np.repeat(np.arange(n_frames), n_rays)
-            return self.first(origin, np.tile(directions, (n_frames, 1)), frames)
+            return self.first(origin, np.tile(directions, (n_frames, 1)), frames)[:2]
         import drjit as dr
         import mitsuba as mi
 
         o, d = _rays(origin, directions)  # one origin: the same Point3d on every lane
-        still = self.still.plane_hit(o, d)
-        dr.eval(*still)
+        valid, point, _ = self.still.plane_hit(o, d)
+        dr.eval(valid, point)
         lane = dr.arange(mi.UInt32, n_frames * n_rays)
         ray_index = lane % n_rays
-        valid = dr.gather(mi.Bool, still[0], ray_index)
-        point = dr.gather(mi.Vector3d, still[1], ray_index)
-        normal = dr.gather(mi.Vector3d, still[2], ray_index)
-        found = (valid, point, normal)
+        found = (dr.gather(mi.Bool, valid, ray_index), dr.gather(mi.Vector3d, point, ray_index))
         if self.riding is not None:
             d_all = dr.gather(mi.Vector3d, d, ray_index)
-            found = _nearer(o, d_all, found, self._riding_hit(o, d_all, self._offsets(lane // n_rays)))
+            riding = self._riding_hit(o, d_all, self._offsets(lane // n_rays))[:2]
+            found = _nearer(o, d_all, found, riding)
         dr.eval(*found)
-        return found[0].numpy().astype(bool), _rows(found[1]), _rows(found[2])
+        return found[0].numpy().astype(bool), _rows(found[1])
 
     def distance_in_every_frame(self, ray, n_frames: int):
         """As :meth:`SceneHits.distance_in_every_frame` for rays sharing one origin: the still

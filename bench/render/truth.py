@@ -212,7 +212,9 @@ def compute_truths(
 
         edge = edge_columns(hits, camera, plane, laser_geometry, n_frames, fan=fan.every(2))
         found = _mark_step_edges(found, edge)
-    missing = np.setdiff1d(np.arange(n_frames * W), found.col)
+    present = np.zeros(n_frames * W, dtype=bool)
+    present[found.col] = True
+    missing = np.flatnonzero(~present)
     found = found.joined(
         _Crossings(
             missing,
@@ -468,11 +470,15 @@ def _edge_columns(hits, camera, plane: LaserPlane, found: _Crossings, W: int, n_
     """
     valid = found.state == "valid"
     hidden = np.isin(found.state, _HIDDEN)
-    valid_keys = np.unique(found.col[valid])
-    inner = valid_keys % W
-    # Neighbours within the frame's own row of columns.
-    candidates = np.union1d(valid_keys[inner > 0] - 1, valid_keys[inner < W - 1] + 1)
-    candidates = np.setdiff1d(candidates, valid_keys)
+    # Columns without a valid crossing beside one with it, in the frame's own row of columns
+    # (a (frames, W) mask: sorted keys, as set operations on the keys give them, in one pass).
+    lit = np.zeros(n_frames * W, dtype=bool)
+    lit[found.col[valid]] = True
+    lit = lit.reshape(n_frames, W)
+    beside = np.zeros_like(lit)
+    beside[:, 1:] |= lit[:, :-1]
+    beside[:, :-1] |= lit[:, 1:]
+    candidates = np.flatnonzero(beside & ~lit)
     if not candidates.size:
         return found
 
