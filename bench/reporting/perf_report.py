@@ -409,9 +409,12 @@ def scan_breakdown_markdown(s: Mapping[str, Any]) -> list[str]:
     band = (s.get("breakdown") or {}).get("band")
     if band and band.get("truth_share") is not None:
         verdict = "meets" if band["truth_meets"] else "misses"
+        frames = f"{s['frames']}-frame " if s.get("frames") else ""
         lines.append(
-            f"\nThe truth's share of the cold {band['render_mode']} scan: {_pct(band['truth_share'])} "
-            f"(target ≤ {100 * band['truth_share_target']:g} % on the built-in scenes: **{verdict}**).\n"
+            f"\nThe truth's share of the cold {band['render_mode']} {frames}scan: "
+            f"{_pct(band['truth_share'])} (target ≤ {100 * band['truth_share_target']:g} % on the "
+            f"built-in scenes: **{verdict}**). The truth is cast a batch of frames at a time, so a "
+            "short scan carries more of a batch's fixed cost per frame than a long one.\n"
         )
     return lines
 
