@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench.metrics.robust_stats import finite_median
+
 #: A border column whose peak is below this fraction of its neighbours' is a cut line.
 CUT_PEAK_FRACTION = 0.9
 #: How many valid columns beyond the border column make its reference.
@@ -77,5 +79,5 @@ def cut_at_gap(
         beyond = np.where(inside, vals[fi[:, None], np.clip(src, 0, w - 1)], np.nan)
         enough = np.isfinite(beyond).sum(axis=1) >= max(1, reach // 2)
         fi, ci = fi[enough], ci[enough]
-        cut[fi, ci] |= peaks[fi, ci] < fraction * np.nanmedian(beyond[enough], axis=1)
+        cut[fi, ci] |= peaks[fi, ci] < fraction * finite_median(beyond[enough], axis=1)
     return cut

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from bench.metrics.rangeimage import RangeImage, check_heights
+from bench.metrics.robust_stats import finite_median
 
 __all__ = ["TOP_MIN_VALID", "TOP_WINDOW", "compare", "top_height"]
 
@@ -148,4 +149,4 @@ def top_height(measured: np.ndarray, region: np.ndarray) -> float:
     enough = np.isfinite(windows).sum(axis=1) >= TOP_MIN_VALID
     if not enough.any():
         return math.nan
-    return float(np.nanmedian(windows[enough], axis=1).max())
+    return float(finite_median(windows[enough], axis=1).max())

@@ -36,6 +36,7 @@ __all__ = [
     "gross_rate",
     "pareto_ranking",
     "compare_extractors",
+    "finite_median",
     "robust_error_stats",
 ]
 
@@ -49,6 +50,23 @@ BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20260
 #: Segments whose errors are compared (the shadowed segment has no errors).
 COMPARED_SEGMENTS = ("normal", "saturated")
+
+
+def finite_median(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    """The median of the finite values of ``values`` along ``axis``, NaN where none is finite.
+
+    ``np.nanmedian`` bit for bit (the mean of the two middle values, as ``(lo + hi) / 2``), from
+    one sort and without its All-NaN warning: for short axes (a handful of offsets, a 5 x 5
+    window) many times faster than ``np.nanmedian``, which falls back to a per-row loop there.
+    """
+    values = np.moveaxis(np.asarray(values, dtype=np.float64), axis, 0)
+    ordered = np.sort(values, axis=0)  # NaN sorts last
+    count = np.isfinite(values).sum(axis=0)
+    safe = np.maximum(count, 1)
+    lo = np.take_along_axis(ordered, ((safe - 1) // 2)[None], axis=0)[0]
+    hi = np.take_along_axis(ordered, (safe // 2)[None], axis=0)[0]
+    with np.errstate(invalid="ignore"):
+        return np.where(count > 0, (lo + hi) / 2, np.nan)
 
 
 def robust_error_stats(err_px: np.ndarray, gross_px: float = GROSS_ERROR_PX) -> dict[str, float]:

@@ -37,6 +37,8 @@ import math
 
 import numpy as np
 
+from bench.metrics.robust_stats import finite_median
+
 #: Parallel copies of the sheet across its width (odd: the centre plane is one of them).
 OFFSETS = 5  # 0.9 mm apart at w = 1.2 mm; the band's extent is set by the outer two
 #: Half-width of the band of parallel sheets, in units of the 1/e² half-width w (±3σ).
@@ -90,7 +92,7 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1, f
     # A plane, at any incidence, moves the hit along the ray linearly with the offset: only a
     # step away from the ray's own trend is a discontinuity (a grazing belt is not an edge).
     step = np.diff(dist, axis=0)
-    trend = _finite_median(step)
+    trend = finite_median(step)
     with np.errstate(invalid="ignore"):
         jump = np.abs(step - trend) > JUMP_MM
     # Offsets that escape the scene (past the belt's far end) are left out, not called edges.
@@ -154,15 +156,3 @@ def _offset_hits(hits, plane, p0, dirs, frames, w, eye) -> tuple[np.ndarray, np.
     )
     hit = hit.astype(bool)
     return dist.astype(np.float64), hit, hit & ~blocked.astype(bool)
-
-
-def _finite_median(values: np.ndarray) -> np.ndarray:
-    """Median over axis 0 of the finite values of (K, n) ``values``, NaN where none is finite:
-    ``np.nanmedian`` without its All-NaN warning, and much faster for a handful of rows."""
-    ordered = np.sort(values, axis=0)  # NaN sorts last
-    count = np.isfinite(values).sum(axis=0)
-    safe = np.maximum(count, 1)
-    lo = np.take_along_axis(ordered, ((safe - 1) // 2)[None], axis=0)[0]
-    hi = np.take_along_axis(ordered, (safe // 2)[None], axis=0)[0]
-    with np.errstate(invalid="ignore"):
-        return np.where(count > 0, (lo + hi) / 2, np.nan)

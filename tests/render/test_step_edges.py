@@ -136,19 +136,21 @@ def test_sheet_half_width_grows_like_a_gaussian_beam():
 
 
 def test_the_trend_is_numpys_median_of_the_finite_steps():
-    """The step edges' per-ray trend equals ``np.nanmedian`` bit for bit, NaN where no offset hit."""
+    """The step edges' per-ray trend (and a range image's top windows, along the other axis)
+    equals ``np.nanmedian`` bit for bit, NaN where no value is finite."""
     import warnings
 
-    from bench.render.step_edges import _finite_median
+    from bench.metrics.robust_stats import finite_median
 
     rng = np.random.default_rng(0)
-    for rows in (1, 2, 3, 4, 5):
+    for rows in (1, 2, 3, 4, 5, 25):
         values = rng.normal(size=(rows, 3000))
         values[rng.random(values.shape) < 0.3] = np.nan
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # its All-NaN columns
             want = np.nanmedian(values, axis=0)
-        np.testing.assert_array_equal(_finite_median(values), want)
+        np.testing.assert_array_equal(finite_median(values), want)
+        np.testing.assert_array_equal(finite_median(values.T, axis=1), want)
 
 
 def test_the_step_edges_fan_is_every_other_ray_of_the_truths_fan(target):
