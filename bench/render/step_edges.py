@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from bench.metrics.robust_stats import finite_median
+from bench.render.fan_hits import cast_fan
 
 #: Parallel copies of the sheet across its width (odd: the centre plane is one of them).
 OFFSETS = 5  # 0.9 mm apart at w = 1.2 mm; the band's extent is set by the outer two
@@ -76,8 +77,6 @@ def edge_columns(hits, camera, plane, laser_geometry: dict, n_frames: int = 1, f
     fan : bench.render.fan_hits.FanHits of :data:`FAN_RAYS_PER_COLUMN` rays a column, already
         cast in these frames (the truth's own fan serves: ``fan_hits``), or None to cast it here
     """
-    from bench.render.fan_hits import cast_fan
-
     W = camera.width
     if fan is None:
         fan = cast_fan(hits, camera, plane, FAN_RAYS_PER_COLUMN * W, n_frames)
@@ -129,30 +128,17 @@ def _offset_hits(hits, plane, p0, dirs, frames, w, eye) -> tuple[np.ndarray, np.
     width = jit_array(mi.Float64, w, np.float64)
     frames = jit_array(mi.UInt32, frames, np.uint32)
     origin, normal, lens = _points(plane.origin), mi.Vector3d(_points(plane.normal)), _points(eye)
-    origins, hit, points, dist = [], [], [], []
+    dist, hit, seen = [], [], []
     for k, fraction in enumerate(np.linspace(-REACH, REACH, OFFSETS)):
         o = origin + (float(fraction) * width) * normal
-        h, p = (
-            (dr.full(mi.Bool, True, dr.width(width)), centre)
-            if k == OFFSETS // 2
-            else hits.plane_hit(o, d, frames)[:2]
-        )
-        (
-            origins.append(o),
-            hit.append(h),
-            points.append(p),
-            dist.append(dr.select(h, dr.dot(p - o, d), dr.nan)),
-        )
-    dr.eval(*hit, *points, *dist)
-    # The visibility tests in a kernel of their own, each the last step of its lane: Dr.Jit
-    # compiles a kernel that combines a ray test's answer again for every call (measured).
-    # An escaping ray's segment starts at its sheet's origin instead (its answer is not used).
-    blocked = [
-        hits.blocked(dr.select(h, p, o), lens, frames) for h, p, o in zip(hit, points, origins, strict=True)
-    ]
-    dr.eval(*blocked)
-    dist, hit, blocked = (
-        np.stack([np.asarray(a.numpy()) for a in arrays]) for arrays in (dist, hit, blocked)
-    )
-    hit = hit.astype(bool)
-    return dist.astype(np.float64), hit, hit & ~blocked.astype(bool)
+        if k == OFFSETS // 2:
+            h, p = dr.full(mi.Bool, True, dr.width(width)), centre
+        else:
+            h, p = hits.plane_hit(o, d, frames)[:2]
+        dist.append(dr.select(h, dr.dot(p - o, d), dr.nan))
+        hit.append(h)
+        # An escaping ray's segment starts at its sheet's origin instead (its answer is unused).
+        seen.append(h & ~hits.blocked(dr.select(h, p, o), lens, frames))
+    dr.eval(*dist, *hit, *seen)
+    dist, hit, seen = (np.stack([np.asarray(a.numpy()) for a in arrays]) for arrays in (dist, hit, seen))
+    return dist.astype(np.float64), hit.astype(bool), seen.astype(bool)
