@@ -288,6 +288,44 @@ def csv_text(fieldnames: Sequence[str], rows: Iterable[Mapping[str, Any] | Seque
     return buf.getvalue()
 
 
+#: Where Python's float repr writes positional digits (it switches to an exponent below 1e-4 and
+#: from 1e16 on): there, and at zero, msgspec's JSON numbers are the same text.
+_POSITIONAL_REPR = (1e-4, 1e16)
+
+
+def _numeric_rows_text(columns: list[np.ndarray]) -> str:
+    """The CSV rows (no header) of equal-length 1-D bool, int and float columns, as
+    :func:`_csv_cell` writes each cell, formatted in C.
+
+    msgspec writes ints as ``str`` does and every float with the shortest digits that read back
+    exactly, as ``repr`` does: a scan's cloud (121k rows x 7) in ~0.13 s against ~0.37 s cell by
+    cell. It differs only in notation outside :data:`_POSITIONAL_REPR` (``0.00001`` for
+    ``1e-05``) and writes NaN and inf as ``null``: NaN becomes the empty cell, and the few rows
+    holding an infinity or a float outside that range are written cell by cell. Byte for byte
+    the text :func:`csv_text` gives.
+    """
+    import msgspec  # a dependency already (the sweep schema): C, shortest round-trip floats
+
+    # bools as 1/0 (JSON would say true/false); float32 read as float64, as the cell writer does
+    values = [c.astype(np.int64) if c.dtype.kind == "b" else c for c in columns]
+    values = [c.astype(np.float64, copy=False) if c.dtype.kind == "f" else c for c in values]
+    rows = list(zip(*(c.tolist() for c in values), strict=True))
+    body = msgspec.json.encode(rows).decode("ascii")[2:-2]  # "[[1,2.5],[3,null]]" -> "1,2.5],[3,null"
+    odd = np.zeros(len(rows), dtype=bool)
+    for c in values:
+        if c.dtype.kind == "f":
+            size = np.abs(c)  # NaN compares False throughout: not odd, its "null" goes below
+            odd |= (size > 0) & ~((size >= _POSITIONAL_REPR[0]) & (size < _POSITIONAL_REPR[1]))
+    if odd.any():
+        lines = body.split("],[")
+        for i in np.flatnonzero(odd).tolist():
+            lines[i] = ",".join(map(_csv_cell, rows[i]))
+        body = "\n".join(lines)
+    else:
+        body = body.replace("],[", "\n")
+    return body.replace("null", "") + "\n"
+
+
 def _column_cells(name: str, values: np.ndarray) -> list[str]:
     """One column's cells as :func:`_csv_cell` formats them, converted in one pass."""
     arr = np.asarray(values)
@@ -337,11 +375,17 @@ def csv_columns_text(columns: Mapping[str, np.ndarray]) -> str:
     names = list(columns)
     if not names:
         raise ValueError("csv_columns_text: no columns")
-    cells = [_column_cells(name, values) for name, values in columns.items()]
-    lengths = {len(c) for c in cells}
+    arrays = [np.asarray(values) for values in columns.values()]
+    for name, arr in zip(names, arrays, strict=True):
+        if arr.ndim != 1:
+            raise ValueError(f"csv_columns_text: column {name!r} must be 1-D, got shape {arr.shape}")
+    lengths = {len(arr) for arr in arrays}
     if len(lengths) > 1:
         raise ValueError(f"csv_columns_text: columns differ in length ({sorted(lengths)})")
     header = csv_text(names, [])  # the csv module quotes the names exactly as for rows
+    if all(arr.dtype.kind in "biuf" for arr in arrays):
+        return header + _numeric_rows_text(arrays) if len(arrays[0]) else header
+    cells = [_column_cells(name, arr) for name, arr in zip(names, arrays, strict=True)]
     if not cells[0]:
         return header
     return header + "\n".join(map(",".join, zip(*cells, strict=True))) + "\n"

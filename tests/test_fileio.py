@@ -75,11 +75,16 @@ def test_csv_json_text(tmp_path):
 
 def test_columns_are_written_as_the_rows_would_be(tmp_path):
     # The columnar writer against the cell-by-cell one on the same table: floats of both widths
-    # (NaN, +-inf, -0.0, subnormal, huge), ints, bools; and the empty table.
+    # (NaN, +-inf, -0.0, subnormal, huge, and either side of where repr changes notation: 1e-4
+    # and 1e16), ints, bools; and the empty table.
     rng = np.random.default_rng(0)
     n = 500
     f64 = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
-    f64[:6] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1 / 3]
+    f64[n // 2 :] = rng.standard_normal(n - n // 2) * 100  # rows of positional digits only, too
+    edges = [1e-4, 1e16, -1e-4, -1e16]
+    f64[:7] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1 / 3, 0.0]
+    f64[7:11] = np.nextafter(edges, 0)  # just inside or outside each edge
+    f64[11:15] = edges
     f32 = rng.standard_normal(n).astype(np.float32)
     f32[::7] = np.nan
     columns = {

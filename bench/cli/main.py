@@ -17,6 +17,7 @@ inside the commands that need them.
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import signal
 import sys
@@ -282,7 +283,13 @@ def main() -> None:
     warnings.formatwarning = one_line_warning
     # From here a Ctrl-C is a KeyboardInterrupt that the commands turn into one line and exit 130.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    sys.exit(run(sys.argv[1:]))
+    code = run(sys.argv[1:])
+    # The interpreter's last garbage collection walks every object the command leaves behind
+    # (~150k after a scan: 0.25-0.4 s of the exit, measured) to free memory the OS takes back
+    # anyway; frozen objects are skipped. Outputs are written and closed by now, and atexit
+    # handlers still run.
+    gc.freeze()
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -186,7 +186,7 @@ def render_windowed(
     start = time.perf_counter()
     row0, row1 = band
     chosen = integrator or loaded.scene.integrator()
-    core = pixel_render.laser_window(truth, band, loaded.camera.width, LASER_CORE_ROWS, LASER_CORE_COLS)
+    core = laser_core(loaded, truth, band)
     # Each tier's kernels are launched without waiting for them (lazy), so the next tier is traced
     # while the previous one runs; the frame waits once, when the means are copied out below.
     rr, cc = np.nonzero(core)
@@ -223,6 +223,27 @@ def render_windowed(
     dr.sync_thread()
     seconds = time.perf_counter() - start
     return flush_negligible(laser), flush_negligible(ambient), seconds
+
+
+def laser_core(loaded, truth, band: tuple[int, int]) -> np.ndarray:
+    """(row1 - row0, W) bool: the band's pixels :func:`render_windowed` traces at the scene's spp."""
+    from bench.render import pixel_render
+
+    return pixel_render.laser_window(truth, band, loaded.camera.width, LASER_CORE_ROWS, LASER_CORE_COLS)
+
+
+def render_laser_core(loaded, truth, band: tuple[int, int], *, seed: int, integrator=None) -> np.ndarray:
+    """The laser radiance of a frame's core alone, traced as :func:`render_windowed` traces it
+    (the scene's spp, ``integrator`` or the scene's): every pixel of the line brighter than its
+    far tail. (N,) float32, W/(mm² sr), the core's pixels in row-major order."""
+    from bench.render import pixel_render
+
+    rr, cc = np.nonzero(laser_core(loaded, truth, band))
+    chosen = integrator or loaded.scene.integrator()
+    laser, _ = pixel_render.render_pixels(
+        loaded, rr + band[0], cc, spp=loaded.spp, seed=seed, integrator=chosen
+    )
+    return flush_negligible(np.array(laser, dtype=np.float32))
 
 
 #: Radiance below this is zero, W/(mm² sr): ~1e-21 photo-electrons in any exposure the sensor

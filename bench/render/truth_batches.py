@@ -64,12 +64,29 @@ class ScanTruths:
             camera, laser = loaded.camera, loaded.lasers[0]
             return truth.compute_truth(loaded.scene, camera, laser, row_range=self.row_range)
         if k not in self._tables:
-            frames = np.arange(k, min(k + self.batch, len(self.shifts)))
-            hits = self._moving_hits()
-            hits.shifts = self.shifts[frames]
-            tables = truth.compute_truths(hits, loaded.camera, loaded.lasers[0], len(frames), self.row_range)
-            self._tables.update(zip(frames.tolist(), tables, strict=True))
+            self._cast(k)
         return self._tables.pop(k)
+
+    def peek(self, k: int):
+        """Frame ``k``'s table ahead of the scan, kept for its :meth:`table` call: the batch cast
+        for it is the one a scan from frame 0 casts (frames from ``k - k % batch``), so peeking
+        costs no extra rays. Without batching, as :meth:`table` (the scene at frame ``k``)."""
+        if not self.batched:
+            return self.table(k)
+        if k not in self._tables:
+            self._cast(k - k % self.batch)
+        return self._tables[k]
+
+    def _cast(self, first: int) -> None:
+        """Cast the truth of the batch of frames from ``first``."""
+        from bench.render import truth
+
+        frames = np.arange(first, min(first + self.batch, len(self.shifts)))
+        hits = self._moving_hits()
+        hits.shifts = self.shifts[frames]
+        camera, laser = self.loaded.camera, self.loaded.lasers[0]
+        tables = truth.compute_truths(hits, camera, laser, len(frames), self.row_range)
+        self._tables.update(zip(frames.tolist(), tables, strict=True))
 
     def _moving_hits(self):
         """The scan's :class:`~bench.render.hits.MovingHits`, built once: its Mitsuba scenes are

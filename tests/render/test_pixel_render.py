@@ -195,3 +195,16 @@ def test_a_windowed_frame_says_once_when_its_kernels_are_launched_and_the_far_ti
     near = pixel_render.laser_window(table, band, loaded.camera.width, render.LASER_MARGIN_PX)
     far = ~near & ~pixel_render.lineless_columns(table, loaded.camera.width)[None, :]
     assert far.any() and not laser[far].any() and ambient[far].any()
+
+
+def test_the_laser_core_alone_is_the_windowed_frames_core(frame_inputs):
+    """The render-noise estimate traces the core alone: the same light a windowed frame of that
+    seed has there, and every pixel over a fifth of the frame's brightest (the pixels
+    ``point_sigma.render_noise`` reads) lies in it."""
+    loaded, band, table = frame_inputs
+    laser, _, _ = render.render_windowed(loaded, table, band, seed=9)
+    core = render.render_laser_core(loaded, table, band, seed=9)
+    inside = render.laser_core(loaded, table, band)
+    assert core.shape == (inside.sum(),)
+    assert np.array_equal(core, laser[inside])
+    assert (laser > 0.2 * laser.max())[~inside].sum() == 0 and core.max() == laser.max()

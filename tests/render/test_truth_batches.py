@@ -56,6 +56,27 @@ def test_batched_truth_is_the_per_frame_truth(scan_case):
     assert states == {"valid", "edge", "laser_shadow", "camera_occluded", "no_target"}
 
 
+def test_a_peeked_frame_is_cast_in_the_batch_the_scan_casts(scan_case, monkeypatch):
+    """A scan peeks at its middle frame (the render-noise estimate) before frame 0: the batches
+    cast are the scan's own (no extra rays), and every table is the one an unpeeked scan gets."""
+    loaded, params, moving, rest, riding, shifts, band = scan_case
+    plain = ScanTruths(loaded, rest, riding, shifts, band)
+    plain.batch = 3
+    want = [plain.table(k) for k in range(len(shifts))]
+    truths = ScanTruths(loaded, rest, riding, shifts, band)
+    truths.batch = 3
+    cast = []
+    original = ScanTruths._cast
+    monkeypatch.setattr(ScanTruths, "_cast", lambda self, first: (cast.append(first), original(self, first)))
+    peeked = truths.peek(4)
+    assert cast == [3] and truths.peek(4) is peeked  # frames 3-5, kept for the scan
+    got = [truths.table(k) for k in range(len(shifts))]
+    assert cast == [3, 0, 6] and got[4] is peeked
+    for a, b in zip(want, got, strict=True):
+        assert np.array_equal(a.state.astype(str), b.state.astype(str))
+        assert np.array_equal(a.rows, b.rows, equal_nan=True)
+
+
 def test_moving_hits_answer_as_the_moved_scene(scan_case):
     """First hits, occlusion and the distance of rays each in its own frame, against a
     ``SceneHits`` of that frame's moved scene."""

@@ -283,14 +283,22 @@ def run_scan(
         settings, exposure_used = exposure.resolve(settings, laser, ambient, auto=True)
     # The renderer's Monte Carlo noise at this spp, a relative std of a line pixel's laser light:
     # the middle frame rendered with two seeds (bench.metrics.point_sigma adds it to the bound).
-    _move(params, moving, start + (frames // 2) * step)
-    mc = [
-        render.render_radiance(
-            loaded, seed=loaded.seed + 7919 + i, band=band, background_spp=0, integrator=integrator
-        )[0]
-        for i in range(2)
-    ]
-    render_noise = point_sigma.render_noise(mc[0][row0:row1], mc[1][row0:row1])
+    # A windowed scan traces its line in the laser core only: that core, as the frames trace it
+    # (2 x ~20 ms against 2 x ~115 ms for the band on profile_target).
+    mid = frames // 2
+    _move(params, moving, start + mid * step)
+    seeds = (loaded.seed + 7919, loaded.seed + 7920)
+    if windowed:
+        mid_truth = truths.peek(mid)  # cast in the batch the scan casts anyway
+        mc = [render.render_laser_core(loaded, mid_truth, band, seed=s, integrator=integrator) for s in seeds]
+    else:
+        mc = [
+            render.render_radiance(loaded, seed=s, band=band, background_spp=0, integrator=integrator)[0][
+                row0:row1
+            ]
+            for s in seeds
+        ]
+    render_noise = point_sigma.render_noise(*mc)
     true_calibration = render.laser_plane_calibration(loaded.camera, loaded.lasers[0])
     measure = true_calibration if calibration is None else calibration
     W = loaded.camera.width
