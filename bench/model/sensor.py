@@ -193,7 +193,10 @@ def speckle_pattern(shape: tuple[int, int], grain_px: float, rng: np.random.Gene
     an Airy-shaped autocovariance of FWHM ~ 0.42 ``grain_px``. Grains below ~2.4 px exceed the
     pixel grid's Nyquist limit and come out uncorrelated pixel to pixel (pixel averaging of sub-pixel
     grains is not modelled). The pattern is periodic over the frame (FFT); this is harmless for
-    stationary statistics.
+    stationary statistics. Grains up to ``1.22 * sqrt(2)`` px (~1.73) leave the pupil holding
+    every frequency of the grid: the field is then white, and the pattern is drawn as what the
+    FFT would give, i.i.d. exponential intensities (the inverse DFT of i.i.d. circular complex
+    Gaussians is one again), without the transform (a scan band: ~1 ms against ~4 ms).
 
     Parameters
     ----------
@@ -217,12 +220,15 @@ def speckle_pattern(shape: tuple[int, int], grain_px: float, rng: np.random.Gene
     fy = np.fft.fftfreq(h)[:, None]
     fx = np.fft.fftfreq(w)[None, :]
     pupil = (fy * fy + fx * fx) <= cutoff * cutoff  # always holds DC
-    # White complex Gaussian spectrum restricted to the pupil == low-passed white field.
-    spectrum = np.zeros((h, w), dtype=np.complex128)
-    n = int(pupil.sum())
-    spectrum[pupil] = rng.standard_normal(n) + 1j * rng.standard_normal(n)
-    field = np.fft.ifft2(spectrum)
-    intensity = field.real**2 + field.imag**2
+    if pupil.all():  # a white field: |field|^2 is exponential, pixel by pixel independent
+        intensity = rng.standard_exponential((h, w))
+    else:
+        # White complex Gaussian spectrum restricted to the pupil == low-passed white field.
+        spectrum = np.zeros((h, w), dtype=np.complex128)
+        n = int(pupil.sum())
+        spectrum[pupil] = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+        field = np.fft.ifft2(spectrum)
+        intensity = field.real**2 + field.imag**2
     return intensity / intensity.mean(dtype=np.float64)
 
 

@@ -132,6 +132,29 @@ def test_speckle_pattern_statistics():
     assert (pattern > 2).mean() == pytest.approx(math.exp(-2), rel=0.08)
 
 
+def test_fine_grains_are_the_white_field_the_fft_would_give():
+    """Grains up to 1.22 sqrt(2) px fill the pupil: the pattern (drawn without the FFT) has the
+    distribution of the band-limited construction done in full here with numpy (two-sample KS),
+    exponential intensities and no correlation between neighbours; a coarser grain keeps the
+    FFT's correlated pattern."""
+    from scipy import stats
+
+    shape = (66, 640)  # a scan band
+    rng = np.random.default_rng(11)
+    spectrum = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)  # every frequency
+    field = np.fft.ifft2(spectrum)
+    oracle = field.real**2 + field.imag**2
+    oracle /= oracle.mean()
+    pattern = sensor.speckle_pattern(shape, 1.1, np.random.default_rng(12))
+    assert pattern.mean() == pytest.approx(1.0, abs=1e-12)
+    assert stats.ks_2samp(pattern.ravel(), oracle.ravel()).pvalue > 0.01
+    assert stats.kstest(pattern.ravel(), "expon").pvalue > 0.01
+    for a, b in ((pattern[:, 1:], pattern[:, :-1]), (pattern[1:], pattern[:-1])):
+        assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < 0.02
+    coarse = sensor.speckle_pattern((256, 256), 4.0, np.random.default_rng(4))
+    assert np.corrcoef(coarse[:, 1:].ravel(), coarse[:, :-1].ravel())[0, 1] > 0.3
+
+
 def autocorrelation_fwhm(image: np.ndarray) -> float:
     """FWHM (px) of the normalised autocovariance along rows and columns, averaged."""
     z = image - image.mean()
