@@ -45,7 +45,6 @@ import os
 import re
 import shutil
 import tempfile
-import time
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -59,7 +58,6 @@ from bench.model.sensor import SensorSettings
 from bench.model.truthtable import TruthTable
 from bench.pipeline.frames.cache_folder import (
     ENV_VAR,
-    STALE_TMP_S,
     cache_dir,
     own_dir,
     sweep_abandoned,
@@ -178,17 +176,6 @@ def _check_frame(frame: Any) -> None:
         raise ValueError("cache.store: frame.calibration / frame.truth have the wrong type")
 
 
-def _sweep_stale(root: Path, key: str) -> None:
-    """Remove unfinished entries of crashed writers of ``key`` (older than STALE_TMP_S)."""
-    now = time.time()
-    for tmp in root.glob(f"{key}.tmp-*"):
-        try:
-            if now - tmp.stat().st_mtime > STALE_TMP_S:
-                shutil.rmtree(tmp, ignore_errors=True)
-        except FileNotFoundError:
-            pass
-
-
 def store_or_warn(key: str, frame: Frame, *, root: str | os.PathLike | None = None, compress: bool = True):
     """:func:`store`, but an unusable cache is one warning (per process) instead of an error.
 
@@ -258,7 +245,8 @@ def store(key: str, frame: Frame, *, root: str | os.PathLike | None = None, comp
         _publish(tmp, final, key)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)  # gone already when the rename succeeded
-    _sweep_stale(directory, key)
+    # Crashed writers' unfinished entries went in `sweep_abandoned` (once per process and folder:
+    # a glob of the folder after every store was ~1 ms of each scan frame, more as it filled).
     return final
 
 
