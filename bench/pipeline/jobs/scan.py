@@ -288,8 +288,11 @@ def run_scan(
     mid = frames // 2
     _move(params, moving, start + mid * step)
     seeds = (loaded.seed + 7919, loaded.seed + 7920)
+    t_peek = 0.0
     if windowed:
-        mid_truth = truths.peek(mid)  # cast in the batch the scan casts anyway
+        t0 = time.perf_counter()
+        mid_truth = truths.peek(mid)  # cast in the batch the scan casts anyway (its time is truth_s's)
+        t_peek = time.perf_counter() - t0
         mc = [render.render_laser_core(loaded, mid_truth, band, seed=s, integrator=integrator) for s in seeds]
     else:
         mc = [
@@ -342,7 +345,8 @@ def run_scan(
         c2m["d"].add(np.column_stack([x, y, z])[measured], shift)
         t_c2m[0] += time.perf_counter() - t0
 
-    t_render = t_truth = t_extract = 0.0
+    t_render = t_extract = 0.0
+    t_truth = t_peek
     hits = 0
     # One request for the whole scan: the scene is read and hashed once, not once per frame.
     request = FrameRequest(source, variant=variant, spp=loaded.spp, band=True, params=overrides)

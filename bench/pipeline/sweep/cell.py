@@ -10,6 +10,7 @@ one-line ``error``, so one bad cell never stops the sweep.
 from __future__ import annotations
 
 import atexit
+import gc
 import math
 import os
 import platform
@@ -91,6 +92,10 @@ def worker_runner(names):
     with _RUNNERS_LOCK:
         if not _RUNNERS:
             atexit.register(_close_runners)
+            # Then the worker's interpreter ends with a garbage collection of everything its
+            # cells left (Mitsuba, scenes, numba), which the cluster's close waits for; frozen,
+            # it is skipped (the OS takes the memory back).
+            atexit.register(gc.freeze)
         if slot not in _RUNNERS:
             _RUNNERS[slot] = ExtractorRunner(list(names))
         return _RUNNERS[slot]
