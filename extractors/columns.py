@@ -344,14 +344,10 @@ class ColumnExtractor(Extractor):
 
         src = self.peak_source(sub, p)
         centre, found = self.select(src, threshold, p)
-        peak_raw = sub[centre, np.arange(width)]
-        peak_value = peak_raw.astype(np.float64)
-
         # Clipped plateau: move the integer peak to the middle of the run of equal maxima.
-        run = kernels.plateau_runs(sub, centre, self.max_plateau)
-        plateau_mid = centre + (run - 1) / 2.0
-        if self.centre_on_plateau:
-            centre = centre + (run - 1) // 2
+        peak_value, plateau_mid, centre = kernels.peak_plateau(
+            sub, centre, self.max_plateau, self.centre_on_plateau
+        )
 
         hw = int(p["half_width"])
         reach = max(self.reach(p), hw + BACKGROUND_ROWS)
@@ -360,20 +356,21 @@ class ColumnExtractor(Extractor):
         band = Band(values, valid, offsets, centre, plateau_mid, background, peak_value, sat, threshold)
 
         out = self.estimate(band, p)
-        strong = found & (peak_value - background > threshold)
-        rows = np.where(strong, lo + centre + out["offset"], np.nan)
-        bad = ~((rows >= -0.5) & (rows <= height - 0.5))
-        rows[bad] = np.nan
-        ok = ~bad
-
-        peak = out.get("peak", peak_value)
-        peak = np.where(ok, peak, np.nan)
-        line_width = out.get("width")
-        if line_width is not None:
-            line_width = np.where(ok, line_width, np.nan)
         saturated = out.get("saturated")
         if saturated is None:
             win, win_valid, _ = band.window(hw)
             saturated = ((win >= sat) & win_valid).any(axis=0)
-        saturated = saturated & ok
+        rows, peak, line_width, saturated = kernels.finish_columns(
+            found,
+            peak_value,
+            background,
+            threshold,
+            lo,
+            centre,
+            out["offset"],
+            height,
+            out.get("peak", peak_value),
+            out.get("width"),
+            saturated,
+        )
         return LineResult(rows=rows, peak=peak, width=line_width, saturated=saturated)

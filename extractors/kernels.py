@@ -101,6 +101,44 @@ if HAVE_NUMBA:
         return run
 
     @numba.njit(cache=True, nogil=True)
+    def _peak_plateau_kernel(a, centre, max_run, to_plateau):  # pragma: no cover - compiled
+        h, w = a.shape
+        peak_value = np.empty(w, dtype=np.float64)
+        plateau_mid = np.empty(w, dtype=np.float64)
+        moved = np.empty(w, dtype=np.int64)
+        for c in range(w):
+            p = centre[c]
+            v = a[p, c]
+            n = 1
+            while n < max_run and p + n < h and a[p + n, c] == v:
+                n += 1
+            peak_value[c] = v
+            plateau_mid[c] = p + (n - 1) / 2.0
+            moved[c] = p + (n - 1) // 2 if to_plateau else p
+        return peak_value, plateau_mid, moved
+
+    @numba.njit(cache=True, nogil=True)
+    def _finish_kernel(
+        found, peak_value, background, threshold, lo, centre, offset, height, peak, width, saturated
+    ):  # pragma: no cover - compiled
+        w = offset.shape[0]
+        rows = np.empty(w, dtype=np.float64)
+        peak_out = np.empty(w, dtype=np.float64)
+        width_out = np.empty(width.shape[0], dtype=np.float64)
+        saturated_out = np.empty(w, dtype=np.bool_)
+        for c in range(w):
+            r = np.nan
+            if found[c] and peak_value[c] - background[c] > threshold:
+                r = (lo + centre[c]) + offset[c]
+            ok = r >= -0.5 and r <= height - 0.5  # False for NaN
+            rows[c] = r if ok else np.nan
+            peak_out[c] = peak[c] if ok else np.nan
+            if width.shape[0]:
+                width_out[c] = width[c] if ok else np.nan
+            saturated_out[c] = saturated[c] and ok
+        return rows, peak_out, width_out, saturated_out
+
+    @numba.njit(cache=True, nogil=True)
     def _band_kernel(a, centre, reach, half_width, background_rows):  # pragma: no cover - compiled
         h, w = a.shape
         k = 2 * reach + 1
@@ -305,6 +343,86 @@ def plateau_runs(sub: np.ndarray, centre: np.ndarray, max_run: int) -> np.ndarra
     from extractors.columns import plateau_runs as numpy_runs
 
     return numpy_runs(sub, centre, sub[centre, np.arange(sub.shape[1])], max_run)
+
+
+def peak_plateau(
+    sub: np.ndarray, centre: np.ndarray, max_run: int, to_plateau: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each column's peak value and clipped plateau, in one pass.
+
+    Returns
+    -------
+    peak_value : (W,) float64
+        ``sub[centre[c], c]`` (counts).
+    plateau_mid : (W,) float64
+        Middle of the run of samples equal to the peak from ``centre`` down (at most
+        ``max_run``), ROI rows; = ``centre`` unless the column is clipped.
+    centre : (W,) intp
+        Moved to that run's middle (rounded down) when ``to_plateau``, else as given.
+    """
+    if HAVE_NUMBA:
+        peak_value, plateau_mid, moved = _peak_plateau_kernel(
+            sub, centre.astype(np.int64, copy=False), max_run, bool(to_plateau)
+        )
+        return peak_value, plateau_mid, moved.astype(np.intp, copy=False)
+    from extractors.columns import plateau_runs as numpy_runs
+
+    peak_raw = sub[centre, np.arange(sub.shape[1])]
+    run = numpy_runs(sub, centre, peak_raw, max_run)
+    plateau_mid = centre + (run - 1) / 2.0
+    if to_plateau:
+        centre = centre + (run - 1) // 2
+    return peak_raw.astype(np.float64), plateau_mid, centre
+
+
+def finish_columns(
+    found: np.ndarray,
+    peak_value: np.ndarray,
+    background: np.ndarray,
+    threshold: float,
+    lo: int,
+    centre: np.ndarray,
+    offset: np.ndarray,
+    height: int,
+    peak: np.ndarray,
+    width: np.ndarray | None,
+    saturated: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """A column extractor's result in image rows, in one pass.
+
+    A column keeps its row ``lo + centre + offset`` when its peak was found and stands more than
+    ``threshold`` counts above ``background``, and the row lies in ``[-0.5, height - 0.5]``; every
+    other column is NaN in ``rows``, ``peak`` and ``width`` and not ``saturated``.
+
+    Returns
+    -------
+    rows, peak : (W,) float64 (px, counts); width : (W,) float64 px or None (as given);
+    saturated : (W,) bool
+    """
+    if HAVE_NUMBA:
+        rows, peak, width_out, saturated = _finish_kernel(
+            np.ascontiguousarray(found, dtype=np.bool_),
+            np.ascontiguousarray(peak_value, dtype=np.float64),
+            np.ascontiguousarray(background, dtype=np.float64),
+            float(threshold),
+            int(lo),
+            centre.astype(np.int64, copy=False),
+            np.ascontiguousarray(offset, dtype=np.float64),
+            int(height),
+            np.ascontiguousarray(peak, dtype=np.float64),
+            np.empty(0) if width is None else np.ascontiguousarray(width, dtype=np.float64),
+            np.ascontiguousarray(saturated, dtype=np.bool_),
+        )
+        return rows, peak, None if width is None else width_out, saturated
+    strong = found & (peak_value - background > threshold)
+    rows = np.where(strong, lo + centre + offset, np.nan)
+    bad = ~((rows >= -0.5) & (rows <= height - 0.5))
+    rows[bad] = np.nan
+    ok = ~bad
+    peak = np.where(ok, peak, np.nan)
+    if width is not None:
+        width = np.where(ok, width, np.nan)
+    return rows, peak, width, saturated & ok
 
 
 def gather_band(

@@ -97,6 +97,48 @@ def test_band_kernel_matches_numpy(dtype):
     np.testing.assert_array_equal(run_fast, run_slow)
 
 
+@pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+def test_fused_peak_and_finish_kernels_match_numpy(dtype, monkeypatch):
+    """The plateau pass and the result pass, compiled against their numpy forms, bit for bit:
+    clipped runs (up to the frame's end and past max_run), rows on and past the [-0.5, H - 0.5]
+    limits, NaN offsets, columns not found or below the threshold, with and without a width."""
+    rng = np.random.default_rng(8)
+    h, w = 40, 300
+    a = rng.integers(0, 30, size=(h, w)).astype(dtype)
+    centre = rng.integers(0, h, size=w)
+    for c in range(0, w, 7):  # runs of equal maxima, some reaching the last row
+        a[centre[c] : centre[c] + rng.integers(1, 12), c] = 250
+    found = rng.random(w) < 0.8
+    background = rng.uniform(0, 40, w)
+    offset = rng.uniform(-3, 3, w)
+    offset[::11] = np.nan
+    offset[5], offset[6] = -0.5 - (centre[5] + 2), h - 0.5 - (centre[6] + 2)  # exactly on the limits
+    peak, width, saturated = rng.uniform(0, 300, w), rng.uniform(0.5, 3, w), rng.random(w) < 0.3
+
+    def both(fn, *args):
+        fast = fn(*args)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "HAVE_NUMBA", False)
+            slow = fn(*args)
+        return fast, slow
+
+    for to_plateau in (True, False):
+        for f, s in zip(*both(kernels.peak_plateau, a, centre, 8, to_plateau), strict=True):
+            assert f.dtype == s.dtype and np.array_equal(f, s)
+    for wid in (width, None):
+        fast, slow = both(
+            kernels.finish_columns, found, peak, background, 20.0, 2, centre, offset, h, peak, wid, saturated
+        )
+        for f, s in zip(fast, slow, strict=True):
+            assert (f is None) == (s is None)
+            if f is not None:
+                assert f.dtype == s.dtype and np.array_equal(f, s, equal_nan=True)
+    rows = fast[0]
+    assert np.isfinite(rows).sum() > w // 2 and not np.isfinite(rows[~found]).any()
+    assert rows[5] == -0.5 or not found[5] or peak[5] - background[5] <= 20
+
+
 @pytest.mark.parametrize("name", registry.builtin_names())
 def test_numpy_fallback_gives_identical_results(name, monkeypatch):
     image = np.clip(np.rint(glint_image(noise=2.0)), 0, 255).astype(np.uint8)
