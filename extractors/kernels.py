@@ -88,19 +88,6 @@ if HAVE_NUMBA:
         return idx
 
     @numba.njit(cache=True, nogil=True)
-    def _plateau_kernel(a, centre, max_run):  # pragma: no cover - compiled
-        h, w = a.shape
-        run = np.ones(w, dtype=np.int64)
-        for c in range(w):
-            p = centre[c]
-            v = a[p, c]
-            n = 1
-            while n < max_run and p + n < h and a[p + n, c] == v:
-                n += 1
-            run[c] = n
-        return run
-
-    @numba.njit(cache=True, nogil=True)
     def _peak_plateau_kernel(a, centre, max_run, to_plateau):  # pragma: no cover - compiled
         h, w = a.shape
         peak_value = np.empty(w, dtype=np.float64)
@@ -334,15 +321,6 @@ def column_argmax(a: np.ndarray) -> np.ndarray:
             return _argmax_unsigned_kernel(a, block, t(0), t(1)).astype(np.intp, copy=False)
         return _argmax_kernel(a).astype(np.intp, copy=False)
     return column_argmax_numpy(a)
-
-
-def plateau_runs(sub: np.ndarray, centre: np.ndarray, max_run: int) -> np.ndarray:
-    """(W,) run length of samples equal to the peak value starting at ``centre`` (1 if none)."""
-    if HAVE_NUMBA:
-        return _plateau_kernel(sub, centre.astype(np.int64, copy=False), max_run).astype(np.intp)
-    from extractors.columns import plateau_runs as numpy_runs
-
-    return numpy_runs(sub, centre, sub[centre, np.arange(sub.shape[1])], max_run)
 
 
 def peak_plateau(

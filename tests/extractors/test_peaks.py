@@ -92,9 +92,9 @@ def test_band_kernel_matches_numpy(dtype):
     slow = kernels.gather_band_numpy(a, centre, 9, 4, 3)
     for f, s in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(f, s)
-    run_fast = kernels.plateau_runs(a, centre, 8)
+    _, plateau_mid, _ = kernels.peak_plateau(a, centre, 8, True)
     run_slow = columns.plateau_runs(a, centre, a[centre, np.arange(30)], 8)
-    np.testing.assert_array_equal(run_fast, run_slow)
+    np.testing.assert_array_equal(plateau_mid, centre + (run_slow - 1) / 2.0)
 
 
 @pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
