@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
 
-__all__ = ["median_ms", "sample_seconds"]
+__all__ = ["median_ms", "paired_samples", "sample_seconds"]
 
 T = TypeVar("T")
 
@@ -55,6 +55,24 @@ def sample_seconds(
             break
         out.append(float(seconds(result)) if seconds is not None else wall)
     return out
+
+
+def paired_samples(
+    call: Callable[[], Any], reference: Callable[[], Any], repeats: int, *, references_per_call: int = 4
+) -> tuple[list[float], list[float]]:
+    """Durations of ``repeats`` calls of ``call``, each right after ``references_per_call`` calls
+    of ``reference``, s: ``(call's, reference's)``.
+
+    Alternated, the two see the same machine: on a shared host whose speed drifts while a
+    benchmark runs (±20 % from minute to minute here), a reference timed in one block and the
+    call in a later one gave their ratio that drift; timed in turn, both slow down alike.
+    """
+    calls: list[float] = []
+    references: list[float] = []
+    for _ in range(repeats):
+        references.extend(sample_seconds(reference, references_per_call))
+        calls.extend(sample_seconds(call, 1))
+    return calls, references
 
 
 def median_ms(samples_s: Iterable[float]) -> float:

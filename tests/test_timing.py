@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from bench.timing import median_ms, sample_seconds
+from bench.timing import median_ms, paired_samples, sample_seconds
 
 
 def test_wall_samples_time_each_call_and_fit_inside_a_stopwatch():
@@ -38,3 +38,19 @@ def test_median_ms_skips_non_finite_samples():
     assert median_ms([0.001, 0.002]) == pytest.approx(1.5)
     assert math.isnan(median_ms([math.nan]))
     assert math.isnan(median_ms([]))
+
+
+def test_paired_samples_alternate_the_reference_and_the_call():
+    order = []
+
+    def call():
+        order.append("c")
+        time.sleep(0.002)
+
+    def reference():
+        order.append("r")
+
+    calls, refs = paired_samples(call, reference, 3, references_per_call=2)
+    assert order == ["r", "r", "c"] * 3  # each call right after its references
+    assert len(calls) == 3 and len(refs) == 6
+    assert min(calls) >= 0.002 > max(refs)

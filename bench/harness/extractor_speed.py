@@ -11,7 +11,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from bench.model import line_frames
-from bench.timing import median_ms, sample_seconds
+from bench.timing import median_ms, paired_samples
 from extractors import registry
 
 #: Frame geometry of the speed test (the frame itself: ``bench.model.line_frames.speed_frame``).
@@ -43,12 +43,13 @@ def measure(names: Iterable[str] | None = None, repeats: int = 50) -> list[dict]
     frame = synthetic_frame()
     names = list(names) if names is not None else list(registry.available())
     frame.sum(axis=0)
-    pass_ms = median_ms(sample_seconds(lambda: frame.sum(axis=0), max(repeats, 200)))
     out = []
     for name in names:
         ext = registry.load(name)
         res = ext.extract(frame)  # warm-up (imports, caches)
-        ms = median_ms(sample_seconds(lambda ext=ext: ext.extract(frame), repeats))
+        # The memory pass timed in turn with the extractor (bench.timing.paired_samples).
+        calls, passes = paired_samples(lambda ext=ext: ext.extract(frame), lambda: frame.sum(axis=0), repeats)
+        ms, pass_ms = median_ms(calls), median_ms(passes)
         out.append(
             {
                 "name": name,
@@ -64,7 +65,13 @@ def measure(names: Iterable[str] | None = None, repeats: int = 50) -> list[dict]
 
 def format_table(rows: list[dict]) -> str:
     """Plain-text table of :func:`measure` output."""
-    lines = [f"memory pass frame.sum(axis=0): {rows[0]['pass_ms']:.3f} ms" if rows else "no extractors"]
+    if rows:  # each extractor's own pass, timed in turn with it: their median here
+        passes = sorted(r["pass_ms"] for r in rows)
+        lines = [
+            f"memory pass frame.sum(axis=0): {passes[len(passes) // 2]:.3f} ms (timed beside each extractor)"
+        ]
+    else:
+        lines = ["no extractors"]
     lines.append(f"{'extractor':<16}{'ms/frame':>10}{'x pass':>9}{'target':>9}{'valid cols':>12}")
     for r in rows:
         target = f"<={r['target']:g}" if r["target"] else "-"

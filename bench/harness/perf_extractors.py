@@ -16,7 +16,7 @@ from bench.harness.perf_common import (
     _slope,
 )
 from bench.metrics.pareto import pareto_front
-from bench.timing import sample_seconds
+from bench.timing import paired_samples, sample_seconds
 
 # ----------------------------------------------------------------------------------- throughput
 
@@ -32,8 +32,9 @@ def _test_frames() -> dict[str, tuple[np.ndarray, int]]:
 def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[str, Any]]:
     """Time per frame and ratio to one memory pass, per extractor and dtype.
 
-    The memory pass (``frame.sum(axis=0)`` on the same array) is timed right before each
-    extractor, so a change of machine load between extractors does not skew their ratios.
+    The memory pass (``frame.sum(axis=0)`` on the same array) is timed in turn with each
+    extractor (``bench.timing.paired_samples``), so a change of machine load during the run moves
+    both alike and does not skew their ratios.
 
     Returns
     -------
@@ -51,16 +52,13 @@ def measure_throughput(names: Sequence[str], params: PerfParams) -> list[dict[st
             ext = registry.load(name)
             res = ext.extract(frame, saturation_level=level)  # warm-up: imports, JIT, caches
             frame.sum(axis=0)
-            floor = [
-                1e3 * t for t in sample_seconds(lambda frame=frame: frame.sum(axis=0), params.floor_repeats)
-            ]
-            ms = [
-                1e3 * t
-                for t in sample_seconds(
-                    lambda ext=ext, frame=frame, level=level: ext.extract(frame, saturation_level=level),
-                    params.repeats,
-                )
-            ]
+            calls, passes = paired_samples(
+                lambda ext=ext, frame=frame, level=level: ext.extract(frame, saturation_level=level),
+                lambda frame=frame: frame.sum(axis=0),
+                params.repeats,
+                references_per_call=max(1, -(-params.floor_repeats // params.repeats)),
+            )
+            ms, floor = [1e3 * t for t in calls], [1e3 * t for t in passes]
             med, floor_med = statistics.median(ms), statistics.median(floor)
             # The speed targets are set for the 640 x 480 uint8 frame (and for a 2048 x 1088 12-bit
             # one: `perf extractors --width 2048 --height 1088 --bits 12`), not for this frame at
@@ -123,7 +121,7 @@ def measure_floor_ratios(
 ) -> list[dict[str, Any]]:
     """Median ms per call of each extractor on ``frame`` and its ratio to one memory pass.
 
-    The memory pass (``frame.sum(axis=0)``) is timed right before each extractor, as in
+    The memory pass (``frame.sum(axis=0)``) is timed in turn with each extractor, as in
     :func:`measure_throughput`. Returns rows in the form of
     :func:`bench.harness.extractor_speed.measure` (``name``, ``ms``, ``ratio``, ``target``,
     ``pass_ms``, ``valid_columns``).
@@ -138,10 +136,10 @@ def measure_floor_ratios(
         ext = registry.load(name)
         res = ext.extract(frame, saturation_level=level)  # warm-up: imports, JIT, caches
         frame.sum(axis=0)
-        floor = statistics.median(sample_seconds(lambda: frame.sum(axis=0), max(repeats, 200)))
-        ms = statistics.median(
-            sample_seconds(lambda ext=ext: ext.extract(frame, saturation_level=level), repeats)
+        calls, passes = paired_samples(
+            lambda ext=ext: ext.extract(frame, saturation_level=level), lambda: frame.sum(axis=0), repeats
         )
+        ms, floor = statistics.median(calls), statistics.median(passes)
         out.append(
             {
                 "name": name,
