@@ -47,12 +47,33 @@ def render_threads() -> int | None:
     threads = settings.render_threads()  # raises, naming the variable, for a bad value
     if threads is not None:
         return threads
+    worker = _dask_worker()
+    return None if worker is None else max(1, int(worker.state.nthreads))
+
+
+def _dask_worker():
+    """The Dask worker this process runs cells for, or None outside one."""
     try:
         from distributed import get_worker
 
-        return max(1, int(get_worker().state.nthreads))
+        return get_worker()
     except (ImportError, ValueError, AttributeError):  # not in a Dask worker
         return None
+
+
+_freeze_registered = threading.Event()
+
+
+def _freeze_gc_at_exit() -> None:
+    """In a Dask worker process: skip the interpreter's last garbage collection at exit.
+
+    It walks everything the cells left (Mitsuba, scenes, numba: 0.25-0.4 s) to free memory the
+    OS takes back anyway, and the cluster's close waits for it. Only in a worker, which exists
+    for the cells: a process running cells in-line keeps its own exit.
+    """
+    if not _freeze_registered.is_set() and _dask_worker() is not None:
+        _freeze_registered.set()
+        atexit.register(gc.freeze)
 
 
 def _apply_render_threads() -> None:
@@ -92,10 +113,6 @@ def worker_runner(names):
     with _RUNNERS_LOCK:
         if not _RUNNERS:
             atexit.register(_close_runners)
-            # Then the worker's interpreter ends with a garbage collection of everything its
-            # cells left (Mitsuba, scenes, numba), which the cluster's close waits for; frozen,
-            # it is skipped (the OS takes the memory back).
-            atexit.register(gc.freeze)
         if slot not in _RUNNERS:
             _RUNNERS[slot] = ExtractorRunner(list(names))
         return _RUNNERS[slot]
@@ -136,6 +153,7 @@ def run_cell(task: dict) -> dict:
     result = {"key": task["key"], "worker": worker_name(), "rows": [], "cache": None, "error": None}
     timings = {}
     try:
+        _freeze_gc_at_exit()
         _apply_render_threads()
         source = scenes.resolve(task["scene"])
         root = cache.cache_dir(task.get("cache"))

@@ -377,3 +377,21 @@ def test_projection_says_where_compute_meets_each_other_limit():
     meets = project(10.0, scheduler_s=0.01, client_s=0.005, entry_bytes=7e5)["compute_meets_at_machines"]
     assert meets["scheduler"] == pytest.approx(10.0)  # 10,000 / (m x 10 cells/s) = 100 s at m = 10
     assert meets["client"] == pytest.approx(20.0)
+
+
+def test_only_a_dask_worker_skips_its_last_garbage_collection(monkeypatch):
+    """A worker process registers gc.freeze at exit once (its cluster's close waits for that
+    collection); a process running cells in-line keeps its own exit."""
+    import gc
+
+    from bench.pipeline.sweep import cell
+
+    registered = []
+    monkeypatch.setattr(cell.atexit, "register", registered.append)
+    monkeypatch.setattr(cell, "_freeze_registered", cell.threading.Event())
+    cell._freeze_gc_at_exit()
+    assert gc.freeze not in registered  # not in a Dask worker (imports may register their own)
+    monkeypatch.setattr(cell, "_dask_worker", lambda: object())
+    cell._freeze_gc_at_exit()
+    cell._freeze_gc_at_exit()
+    assert registered.count(gc.freeze) == 1
