@@ -327,10 +327,8 @@ def _numeric_rows_text(columns: list[np.ndarray]) -> str:
 
 
 def _column_cells(name: str, values: np.ndarray) -> list[str]:
-    """One column's cells as :func:`_csv_cell` formats them, converted in one pass."""
+    """One 1-D column's cells as :func:`_csv_cell` formats them, converted in one pass."""
     arr = np.asarray(values)
-    if arr.ndim != 1:
-        raise ValueError(f"csv_columns_text: column {name!r} must be 1-D, got shape {arr.shape}")
     kind = arr.dtype.kind
     if kind == "b":
         return ["1" if v else "0" for v in arr.tolist()]

@@ -336,7 +336,7 @@ class ColumnExtractor(Extractor):
         img = check_image(image)
         p = self.resolve_params(params)
         self.check_params(p)
-        height, width = img.shape
+        height = img.shape[0]
         lo, hi = check_roi(roi, height)
         sat = resolve_saturation(img.dtype, saturation_level)
         sub = img[lo:hi]

@@ -59,22 +59,25 @@ class ScanTruths:
         caller has moved the scene to frame ``k``; with it the scene's state does not matter."""
         from bench.render import truth
 
-        loaded = self.loaded
+        if k in self._tables:  # cast with its batch, or peeked
+            return self._tables.pop(k)
         if not self.batched:
+            loaded = self.loaded
             camera, laser = loaded.camera, loaded.lasers[0]
             return truth.compute_truth(loaded.scene, camera, laser, row_range=self.row_range)
-        if k not in self._tables:
-            self._cast(k)
+        self._cast(k)
         return self._tables.pop(k)
 
     def peek(self, k: int):
         """Frame ``k``'s table ahead of the scan, kept for its :meth:`table` call: the batch cast
         for it is the one a scan from frame 0 casts (frames from ``k - k % batch``), so peeking
-        costs no extra rays. Without batching, as :meth:`table` (the scene at frame ``k``)."""
-        if not self.batched:
-            return self.table(k)
+        costs no extra rays. Without batching, the per-frame truth on the scene as the caller
+        has moved it to frame ``k``, kept likewise."""
         if k not in self._tables:
-            self._cast(k - k % self.batch)
+            if self.batched:
+                self._cast(k - k % self.batch)
+            else:
+                self._tables[k] = self.table(k)
         return self._tables[k]
 
     def _cast(self, first: int) -> None:

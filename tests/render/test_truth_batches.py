@@ -77,6 +77,21 @@ def test_a_peeked_frame_is_cast_in_the_batch_the_scan_casts(scan_case, monkeypat
         assert np.array_equal(a.rows, b.rows, equal_nan=True)
 
 
+def test_a_peeked_frame_without_batching_is_cast_once(scan_case, monkeypatch):
+    """Scenes the batch cannot hold cast each frame's truth on the moved scene: a peeked frame's
+    table is kept for the scan's own call, not cast again."""
+    loaded, params, moving, rest, riding, shifts, band = scan_case
+    truths = ScanTruths(loaded, rest, riding, shifts, band)
+    truths.batched = False
+    calls = []
+    original = truth.compute_truth
+    monkeypatch.setattr(truth, "compute_truth", lambda *a, **k: (calls.append(1), original(*a, **k))[1])
+    scan._move(params, moving, shifts[4])
+    peeked = truths.peek(4)
+    assert truths.peek(4) is peeked and truths.table(4) is peeked and len(calls) == 1
+    assert truths.table(4) is not peeked and len(calls) == 2  # taken: a later call casts again
+
+
 def test_moving_hits_answer_as_the_moved_scene(scan_case):
     """First hits, occlusion and the distance of rays each in its own frame, against a
     ``SceneHits`` of that frame's moved scene."""
